@@ -1,0 +1,52 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'difftraj_ros'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    description=(
+        'ROS 2 guidance for 6-DoF powered-descent landing: composed diffusion '
+        'models refined with successive convexification (SCvx).'
+    ),
+    license='Apache-2.0',
+    maintainer='difftraj_ros maintainers',
+    maintainer_email='maintainer@difftraj.invalid',
+    python_requires='>=3.10',
+    packages=find_packages(exclude=['test', 'test.*']),
+    package_data={package_name: ['models/*', 'models/**/*']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config',
+         sorted(glob('config/*.yaml') + glob('config/*.json'))),
+    ],
+    install_requires=[
+        'setuptools',
+        'ros-jazzy-rclpy[fastrtps]',
+        'ros-jazzy-common-interfaces',
+        # Pinned: a CPU wheel of this version is on local disk; unpinned pulls multi-GB CUDA.
+        'torch==2.13.0',
+        'cvxpy>=1.5',
+        'clarabel>=0.9',
+        'numpy',
+        'scipy',
+        'mcap',
+        'mcap-ros2-support',
+        'pyyaml',
+        'tqdm',
+        'matplotlib',
+    ],
+    extras_require={
+        'test': ['pytest', 'pytest-xdist', 'dask[distributed]'],
+        'dask': ['dask[distributed]'],
+    },
+    zip_safe=False,
+    entry_points={
+        'console_scripts': [
+            'difftraj = difftraj_ros.cli:main',
+        ],
+    },
+)
