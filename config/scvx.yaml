@@ -18,4 +18,4 @@ tol_cost: 5.0e-3                  # ... or the relative cost change is below thi
 tol_defect: 1.0e-5                # ... and the nonlinear defects are below this
 t_f_min: 0.2
 t_f_max: 30.0
-rk4_substeps: 6                   # RK4 substeps per interval in the FOH discretization
+rk4_substeps: 4                   # RK4 substeps per interval in the FOH discretization

@@ -18,7 +18,7 @@ CAPABLE_THRUST_TO_WEIGHT = 1.5
 def bench_scvx(n, seed, distribution, settings):
     """Solve ``n`` sampled problems cold; returns a dict of per-problem results and the compile time."""
     start = time.perf_counter()
-    solve(distribution.sample(problem_rng(seed, -1)), settings=settings)  # warm-up: compiles the SOCP
+    solve(distribution.sample(problem_rng(seed, n)), settings=settings)  # warm-up: compiles the SOCP
     compile_s = time.perf_counter() - start
     rows = []
     for index in tqdm(range(n), desc="bench scvx", unit="solve"):

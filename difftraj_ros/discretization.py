@@ -40,7 +40,7 @@ class Discretization:
     x_next: np.ndarray
 
 
-def discretize(dynamics, X, U, sigma, substeps=6):
+def discretize(dynamics, X, U, sigma, substeps=4):
     """FOH discretization about ``X (K, 14)``, ``U (K, 3)``, ``σ = t_f``."""
     K = X.shape[0]
     n, p = L.STATE_DIM, L.CONTROL_DIM

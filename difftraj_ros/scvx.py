@@ -49,7 +49,7 @@ class ScvxSettings:
     tol_defect: float = 1e-5
     t_f_min: float = 0.2
     t_f_max: float = 30.0
-    rk4_substeps: int = 6
+    rk4_substeps: int = 4
 
     def __post_init__(self):
         from .config import ConfigError

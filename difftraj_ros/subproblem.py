@@ -13,6 +13,7 @@ Trust region: a hard radius, ``‖(x_k − x̄_k, u_k − ū_k)‖₂ ≤ η`` p
 ``w_Δ (Σ_k ‖(δx_k, δu_k)‖² + δσ²)`` that keeps steps short where the cost is flat.
 """
 
+import warnings
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -57,9 +58,8 @@ class Subproblem:
         X, U = cp.Variable((K, n)), cp.Variable((K, p))
         sigma, nu = cp.Variable(), cp.Variable((K - 1, n))
         P = self.params = {
-            "A": [cp.Parameter((n, n)) for _ in range(K - 1)],
-            "B_minus": [cp.Parameter((n, p)) for _ in range(K - 1)],
-            "B_plus": [cp.Parameter((n, p)) for _ in range(K - 1)],
+            # [A_k | B⁻_k | B⁺_k] stacked over k: one Parameter, one value assignment per iteration.
+            "dynamics": cp.Parameter(((K - 1) * n, n + 2 * p)),
             "Sigma": cp.Parameter((K - 1, n)),
             "z": cp.Parameter((K - 1, n)),
             "X_ref": cp.Parameter((K, n)),
@@ -86,7 +86,7 @@ class Subproblem:
         else:
             constraints.append(X[K - 1, :13] == P["x_final"])
         constraints += [
-            X[k + 1] == P["A"][k] @ X[k] + P["B_minus"][k] @ U[k] + P["B_plus"][k] @ U[k + 1]
+            X[k + 1] == P["dynamics"][k * n:(k + 1) * n, :] @ cp.hstack([X[k], U[k], U[k + 1]])
             + P["Sigma"][k] * sigma + P["z"][k] + nu[k]
             for k in range(K - 1)
         ]
@@ -138,10 +138,7 @@ class Subproblem:
     def set_reference(self, X_ref, U_ref, sigma_ref, disc, eta, w_delta):
         """Load the linearization about the reference and the trust-region radius."""
         P = self.params
-        for k in range(self.structure.K - 1):
-            P["A"][k].value = disc.A[k]
-            P["B_minus"][k].value = disc.B_minus[k]
-            P["B_plus"][k].value = disc.B_plus[k]
+        P["dynamics"].value = np.concatenate([disc.A, disc.B_minus, disc.B_plus], axis=2).reshape(-1, disc.A.shape[2] + 6)
         P["Sigma"].value, P["z"].value = disc.Sigma, disc.z
         P["X_ref"].value, P["U_ref"].value, P["sigma_ref"].value = X_ref, U_ref, sigma_ref
         norms = np.linalg.norm(U_ref, axis=1, keepdims=True)
@@ -152,7 +149,9 @@ class Subproblem:
 
     def solve(self, **solver_options):
         try:
-            self.problem.solve(solver=cp.CLARABEL, **solver_options)
+            with warnings.catch_warnings():  # "optimal_inaccurate" is reported through the status
+                warnings.simplefilter("ignore", UserWarning)
+                self.problem.solve(solver=cp.CLARABEL, **solver_options)
         except cp.error.SolverError as exc:
             return SubproblemResult(status=f"solver_error: {exc}")
         status = self.problem.status
