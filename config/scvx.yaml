@@ -14,8 +14,9 @@ rho2: 0.9
 shrink: 2.0
 grow: 3.2
 tol_step: 1.0e-3                  # converged when the max node step is below this ...
-tol_cost: 5.0e-3                  # ... or the relative cost change is below this,
+tol_cost: 1.0e-2                  # ... or the relative change of t_f (fuel) is below this,
 tol_defect: 1.0e-5                # ... and the nonlinear defects are below this
+tol_infeasible: 1.0e-4            # at a vanished step: defect above this = infeasible, below = accepted
 t_f_min: 0.2
 t_f_max: 30.0
 rk4_substeps: 4                   # RK4 substeps per interval in the FOH discretization

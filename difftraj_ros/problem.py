@@ -91,6 +91,8 @@ class Problem:
         set_("K", int(self.K))
         set_("t_f_guess", as_scalar("t_f_guess", self.t_f_guess, 0.0, low_open=True))
         set_("alpha_m", as_scalar("alpha_m", self.alpha_m, 0.0))
+        if self.objective == "fuel" and self.alpha_m == 0:
+            raise ConfigError("alpha_m", "minimum fuel needs a positive fuel consumption rate")
         if min(self.J) <= 0:
             raise ConfigError("J", f"inertia must be positive, got {self.J}")
 

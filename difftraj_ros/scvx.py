@@ -8,10 +8,13 @@ Szmuk & Açıkmeşe as used by Szmuk & Açıkmeşe 2018:
     L(z)  = φ(z) + w_ν Σ_k ‖ν_k‖₁                         (its convex model)
     ρ     = (J(z̄) − J(z)) / (J(z̄) − L(z))
 
-with ``φ = t_f`` (minimum time) or ``m_wet − m_K`` (minimum fuel). ``ρ < ρ₀``: reject and
+with ``φ = t_f`` (minimum time) or ``(m_wet − m_K)/α_m = ∫‖T‖dt`` (minimum fuel). ``ρ < ρ₀``: reject and
 shrink the radius; ``ρ < ρ₁``: accept and shrink; ``ρ ≥ ρ₂``: accept and grow; else accept.
-Converged when the step (max node change) or the predicted decrease is small and the nonlinear
-defects are below tolerance.
+The ratio test is optional (``ratio_test``); by default every step is taken and the paper's soft
+trust-region penalty sets the step length. Converged when the step (max node change) or the
+relative change of t_f (fuel) is small and the nonlinear defects are below ``tol_defect``;
+when the cost stalls with defects left, the penalty grows by ``polish_factor``. Infeasible when
+the step vanishes with virtual control above ``tol_infeasible`` left.
 """
 
 import time
@@ -45,8 +48,9 @@ class ScvxSettings:
     shrink: float = 2.0
     grow: float = 3.2
     tol_step: float = 1e-3
-    tol_cost: float = 5e-3
+    tol_cost: float = 1e-2
     tol_defect: float = 1e-5
+    tol_infeasible: float = 1e-4
     t_f_min: float = 0.2
     t_f_max: float = 30.0
     rk4_substeps: int = 4
@@ -94,6 +98,7 @@ class Solution:
 
 
 _SUBPROBLEMS = {}
+MAX_TRUST_PENALTY = 1e6  # beyond this the SOCP becomes badly scaled for Clarabel
 
 
 def _subproblem(problem, settings):
@@ -191,7 +196,11 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None, **solver_o
     X, U = guess[:, :L.STATE_DIM], guess[:, L.STATE_DIM:]
 
     w_nu = settings.virtual_control_weight
-    phi = (lambda X, sigma: sigma) if problem.objective == "time" else (lambda X, sigma: X[0, L.M] - X[-1, L.M])
+    if problem.objective == "time":
+        phi = progress = lambda X, sigma: sigma  # noqa: E731
+    else:
+        progress = lambda X, sigma: X[0, L.M] - X[-1, L.M]  # noqa: E731 (fuel burnt)
+        phi = lambda X, sigma: progress(X, sigma) / problem.alpha_m  # noqa: E731 (∫‖T‖dt)
     t_disc = t_solve = 0.0
 
     def linearize(X, U, sigma):
@@ -228,19 +237,23 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None, **solver_o
                   "virtual_control": float(np.abs(result.nu).sum()), "defect": defect, "step": step,
                   "rho": rho, "status": result.status}
         history.append(record)
-        stalled = (step <= settings.tol_step
-                   or abs(phi(result.X, result.sigma) - phi(X, sigma)) <= settings.tol_cost * (1.0 + abs(phi(X, sigma))))
+        before, after = progress(X, sigma), progress(result.X, result.sigma)
+        stalled = step <= settings.tol_step or abs(after - before) <= settings.tol_cost * abs(before)
         record["accepted"] = rho >= settings.rho0 or (stalled and defect <= settings.tol_defect)
         if record["accepted"]:
             X, U, sigma, disc, J_ref = result.X, result.U, result.sigma, disc_c, J_c
         if stalled and defect <= settings.tol_defect:
             converged, reason = True, "converged"
             break
-        if step <= settings.tol_step and record["virtual_control"] > settings.tol_defect:
-            reason = f"infeasible: virtual control {record['virtual_control']:.3g} did not vanish"
+        if step <= settings.tol_step:
+            # Stationary: a small remaining defect is accepted (a nearly active constraint can keep
+            # the L1 penalty from zeroing it); a large one means the problem is locally infeasible.
+            converged = defect <= settings.tol_infeasible
+            reason = "converged" if converged else (
+                f"infeasible: virtual control {record['virtual_control']:.3g} did not vanish")
             break
         if stalled:
-            w_delta *= settings.polish_factor  # shorter steps, so the linearization error vanishes
+            w_delta = min(w_delta * settings.polish_factor, MAX_TRUST_PENALTY)  # shorter steps
         if rho < settings.rho1:
             eta = min(eta, step) / settings.shrink
         elif rho >= settings.rho2:

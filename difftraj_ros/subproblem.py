@@ -110,7 +110,10 @@ class Subproblem:
             landing = X[K - 1, 0:2]
             constraints.append(
                 P["tan_glideslope"] * cp.norm(X[:, 0:2] - cp.vstack([landing] * K), 2, axis=1) <= X[:, 2])
-        self.objective_expr = sigma if s.objective == "time" else P["x0"][L.M] - X[K - 1, L.M]
+        # Minimum fuel as ∫‖T‖dt = (m_wet − m_K)/α_m, on the scale of t_f; the constant goes in offset.
+        P["fuel_weight"] = cp.Parameter(nonneg=True)
+        self.objective_expr = sigma if s.objective == "time" else -P["fuel_weight"] * X[K - 1, L.M]
+        self.objective_offset = 0.0
         self.model_cost = self.objective_expr + self.w_nu * cp.sum(cp.abs(nu))
         proximal = P["w_delta"] * (cp.sum_squares(step) + cp.square(step_sigma))
         self.problem = cp.Problem(cp.Minimize(self.model_cost + proximal), constraints)
@@ -129,6 +132,9 @@ class Subproblem:
         P["cos_gimbal"].value = max(problem.cos_gimbal_max, 0.0)
         P["tilt_bound"].value = problem.tilt_bound
         P["w_max"].value = problem.w_max
+        if self.structure.objective == "fuel":
+            P["fuel_weight"].value = 1.0 / problem.alpha_m
+            self.objective_offset = problem.m_wet / problem.alpha_m
         if self.structure.free_site:
             x_min, x_max, y_min, y_max = problem.landing_box
             P["box_low"].value, P["box_high"].value = np.array([x_min, y_min]), np.array([x_max, y_max])
@@ -159,4 +165,4 @@ class Subproblem:
             return SubproblemResult(status=status)
         return SubproblemResult(status=status, X=self.X.value.copy(), U=self.U.value.copy(),
                                 sigma=float(self.sigma.value), nu=self.nu.value.copy(),
-                                linear_cost=float(self.model_cost.value))
+                                linear_cost=float(self.model_cost.value) + self.objective_offset)

@@ -1,0 +1,79 @@
+"""Shared fixtures: SCvx solutions computed once per test session.
+
+A solve takes 0.3–2 s (the first of each sub-problem structure also compiles a cvxpy problem),
+so the solutions that several tests inspect are solved here, once, and shared.
+"""
+
+import numpy as np
+import pytest
+
+from difftraj_ros import scvx
+from difftraj_ros.problem import Problem
+from difftraj_ros.sampling import ProblemDistribution, problem_rng
+
+SAMPLE_SEED = 7
+SAMPLE_SCAN = range(40)        # indices scanned for well-posed problems
+SAMPLE_COUNT = 6
+MIN_THRUST_TO_WEIGHT = 1.5
+
+
+def sampled_indices():
+    """The first SAMPLE_COUNT indices of stream SAMPLE_SEED with thrust-to-weight >= 1.5."""
+    distribution = ProblemDistribution()
+    indices = [i for i in SAMPLE_SCAN
+               if distribution.sample(problem_rng(SAMPLE_SEED, i)).thrust_to_weight >= MIN_THRUST_TO_WEIGHT]
+    return indices[:SAMPLE_COUNT]
+
+
+SAMPLED_INDICES = sampled_indices()
+
+
+def pytest_generate_tests(metafunc):
+    """Any test taking ``sampled_index`` runs once per sampled problem."""
+    if "sampled_index" in metafunc.fixturenames:
+        metafunc.parametrize("sampled_index", SAMPLED_INDICES, ids=[f"seed{SAMPLE_SEED}-{i}" for i in SAMPLED_INDICES])
+
+
+def sampled_problem(index):
+    return ProblemDistribution().sample(problem_rng(SAMPLE_SEED, index))
+
+
+@pytest.fixture(scope="session")
+def sampled_solutions():
+    """``{index: (problem, solution)}`` for the sampled problems, each solved once (cold start)."""
+    out = {}
+    for index in SAMPLED_INDICES:
+        problem = sampled_problem(index)
+        out[index] = (problem, scvx.solve(problem))
+    return out
+
+
+@pytest.fixture(scope="session")
+def default_solution():
+    """``(Problem(), its minimum-time solution)``."""
+    problem = Problem()
+    return problem, scvx.solve(problem)
+
+
+@pytest.fixture(scope="session")
+def variant_solutions():
+    """Solutions of the default problem with one structural change each, solved once.
+
+    Keys: ``fuel`` (objective="fuel"), ``free_site`` (landing_site=None, default box),
+    ``tight_box`` (landing_site=None, a box that excludes the unconstrained landing point),
+    ``glideslope`` (glideslope_deg=20), ``free_attitude`` (q0=None).
+    """
+    base = Problem()
+    problems = {
+        "fuel": base.replace(objective="fuel"),
+        "free_site": base.replace(landing_site=None),
+        "tight_box": base.replace(landing_site=None, landing_box=(-1.0, 0.5, -1.0, 0.5)),
+        "glideslope": base.replace(glideslope_deg=20.0),
+        "free_attitude": base.replace(q0=None),
+    }
+    return {name: (problem, scvx.solve(problem)) for name, problem in problems.items()}
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
