@@ -19,7 +19,7 @@ the step vanishes with virtual control above ``tol_infeasible`` left.
 
 import time
 from dataclasses import dataclass, field
-from typing import List, Optional
+from typing import List
 
 import numpy as np
 
