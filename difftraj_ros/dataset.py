@@ -38,7 +38,6 @@ removes it. One folder must not be written by two runs at once.
 import dataclasses
 import json
 import os
-import threading
 import time
 from collections import Counter
 from datetime import datetime, timezone
@@ -59,25 +58,18 @@ FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
 RECORDS = "records.jsonl"
 
-# scvx caches one compiled cvxpy sub-problem per process and mutates its parameters in place,
-# so two threads of one process (a multi-threaded Dask worker) must not solve at once.
-_SOLVE_LOCK = threading.Lock()
-
-
 def solve_index(seed, index, distribution, settings):
     """Sample problem ``index`` of stream ``seed``, solve it and return its record (see above).
 
     Never raises for a bad sample: an exception becomes a failed record with reason
-    ``"error: <ExceptionType>: <message>"``. Solves in one process are serialized, so Dask
-    workers should run one thread each (``dask worker --nworkers N --nthreads 1``).
+    ``"error: <ExceptionType>: <message>"``.
     """
     record = {"index": int(index), "seed": int(seed), "problem": None, "thrust_to_weight": None}
     start = time.perf_counter()
     try:
         problem = distribution.sample(problem_rng(seed, index))
         record.update(problem=problem.to_dict(), thrust_to_weight=problem.thrust_to_weight)
-        with _SOLVE_LOCK:
-            solution = solve(problem, settings=settings)
+        solution = solve(problem, settings=settings)
     except Exception as exc:  # noqa: BLE001 — one bad sample must not stop the run
         record.update(converged=False, reason=f"error: {type(exc).__name__}: {exc}", iterations=0,
                       t_f=None, trajectory=None, solve_time_s=time.perf_counter() - start,

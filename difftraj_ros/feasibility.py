@@ -34,9 +34,8 @@ def propagate(problem, trajectory, t_f, rtol=1e-10, atol=1e-10):
 def final_error(problem, trajectory, t_f):
     """Max-norm miss of the propagated final position and velocity against the targets."""
     x_end = propagate(problem, trajectory, t_f)[-1]
-    site = trajectory[-1, 0:2]
-    target_r = np.array([*site, 0.0]) if problem.landing_site is None else np.array([*problem.landing_site, 0.0])
-    return float(max(np.abs(x_end[L.R] - target_r).max(), np.abs(x_end[L.V] - np.array(problem.v_f)).max()))
+    target = problem.final_state(trajectory[-1, 0:2] if problem.landing_site is None else None)
+    return float(np.abs(x_end[:6] - target[:6]).max())  # position and velocity
 
 
 def constraint_violations(problem, trajectory):
@@ -45,10 +44,9 @@ def constraint_violations(problem, trajectory):
     m, T = trajectory[:, L.M], trajectory[:, L.T]
     thrust = np.linalg.norm(T, axis=1)
     pos = lambda a: float(max(np.max(a), 0.0))  # noqa: E731
-    x0 = problem.x0
+    fixed = problem.constrained_initial_state
     checks = {
-        "initial_state": float(np.abs(np.delete(trajectory[0, :L.STATE_DIM] - x0,
-                                                [] if problem.q0 is not None else list(range(6, 10)))).max()),
+        "initial_state": float(np.abs(trajectory[0, fixed] - problem.x0[fixed]).max()),
         "final_velocity": float(np.abs(v[-1] - np.array(problem.v_f)).max()),
         "final_attitude": float(np.abs(q[-1] - np.array(problem.q_f)).max()),
         "final_rate": float(np.abs(w[-1]).max()),

@@ -127,6 +127,17 @@ class Problem:
         q0 = self.q0 if self.q0 is not None else (1.0, 0.0, 0.0, 0.0)
         return np.array([*self.r0, *self.v0, *q0, *self.w0, self.m_wet])
 
+    @property
+    def constrained_initial_state(self):
+        """Indices of the state (14,) fixed at node 0: all but the attitude when q0 is free."""
+        free = range(6, 10) if self.q0 is None else ()
+        return np.array([i for i in range(14) if i not in free])
+
+    def final_state(self, site=None):
+        """``[r, v, q, ω]`` (13,) at touchdown; ``site`` defaults to ``landing_site``."""
+        site = self.landing_site if site is None else site
+        return np.array([*site, 0.0, *self.v_f, *self.q_f, 0.0, 0.0, 0.0])
+
     def replace(self, **changes):
         return dataclasses.replace(self, **changes)
 

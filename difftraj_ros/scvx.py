@@ -17,6 +17,7 @@ when the cost stalls with defects left, the penalty grows by ``polish_factor``. 
 the step vanishes with virtual control above ``tol_infeasible`` left.
 """
 
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import List
@@ -24,6 +25,7 @@ from typing import List
 import numpy as np
 
 from . import layout as L
+from .config import ConfigError
 from .discretization import discretize
 from .dynamics import LanderDynamics
 from .subproblem import Structure, Subproblem
@@ -56,7 +58,6 @@ class ScvxSettings:
     rk4_substeps: int = 4
 
     def __post_init__(self):
-        from .config import ConfigError
         if not self.rho0 <= self.rho1 < self.rho2 < 1:
             raise ConfigError("rho0", "need rho0 <= rho1 < rho2 < 1")
         if self.shrink <= 1 or self.grow <= 1:
@@ -97,18 +98,19 @@ class Solution:
         }
 
 
-_SUBPROBLEMS = {}
+_SUBPROBLEMS = threading.local()  # per thread: a Subproblem's Parameters are mutated in place
 MAX_TRUST_PENALTY = 1e6  # beyond this the SOCP becomes badly scaled for Clarabel
 
 
 def _subproblem(problem, settings):
-    """The compiled sub-problem for this structure, built once per process and reused."""
+    """The compiled sub-problem for this structure, built once per thread and reused."""
     key = (Structure.of(problem), settings.virtual_control_weight, settings.t_f_min, settings.t_f_max,
            settings.trust_radius_sigma_scale)
-    if key not in _SUBPROBLEMS:
-        _SUBPROBLEMS[key] = Subproblem(key[0], settings.virtual_control_weight, (settings.t_f_min, settings.t_f_max),
-                                       settings.trust_radius_sigma_scale)
-    return _SUBPROBLEMS[key]
+    cache = _SUBPROBLEMS.__dict__
+    if key not in cache:
+        cache[key] = Subproblem(key[0], settings.virtual_control_weight, (settings.t_f_min, settings.t_f_max),
+                                settings.trust_radius_sigma_scale)
+    return cache[key]
 
 
 def straight_line_guess(problem):
@@ -121,8 +123,7 @@ def straight_line_guess(problem):
     s = np.linspace(0.0, 1.0, K)[:, None]
     x0 = problem.x0
     site = problem.landing_site if problem.landing_site is not None else _box_point(problem)
-    xf = np.array([*site, 0.0, *problem.v_f, *problem.q_f, 0.0, 0.0, 0.0, 0.0])
-    X = (1 - s) * x0 + s * xf
+    X = (1 - s) * x0 + s * np.append(problem.final_state(site), 0.0)
     X[:, L.Q] /= np.linalg.norm(X[:, L.Q], axis=1, keepdims=True)
     g = float(np.linalg.norm(problem.g))
     hover = np.clip(problem.m_wet * g, problem.T_min, problem.T_max)
@@ -152,17 +153,13 @@ def estimate_t_f(trajectory):
 def project_guess(problem, trajectory):
     """Impose the boundary conditions and thrust bounds on a guess (e.g. a diffusion sample)."""
     z = np.array(trajectory, dtype=float, copy=True)
-    x0 = problem.x0
-    keep_q = problem.q0 is None
-    for i in range(L.STATE_DIM):
-        if not (keep_q and 6 <= i < 10):
-            z[0, i] = x0[i]
+    fixed = problem.constrained_initial_state
+    z[0, fixed] = problem.x0[fixed]
     site = problem.landing_site
     if site is None:
         x_min, x_max, y_min, y_max = problem.landing_box
         site = (np.clip(z[-1, 0], x_min, x_max), np.clip(z[-1, 1], y_min, y_max))
-    z[-1, 0:3] = (*site, 0.0)
-    z[-1, L.V], z[-1, L.Q], z[-1, L.W] = problem.v_f, problem.q_f, 0.0
+    z[-1, :L.M] = problem.final_state(site)
     z[:, L.Q] /= np.maximum(np.linalg.norm(z[:, L.Q], axis=1, keepdims=True), 1e-9)
     z[-1, 14:16] = 0.0
     norms = np.linalg.norm(z[:, L.T], axis=1, keepdims=True)

@@ -77,7 +77,7 @@ class Subproblem:
             "tilt_bound": cp.Parameter(nonneg=True),
             "w_max": cp.Parameter(nonneg=True),
         }
-        initial = list(range(n)) if not s.free_attitude else [i for i in range(n) if i not in range(6, 10)]
+        initial = [i for i in range(n) if not (s.free_attitude and i in range(6, 10))]
         constraints = [X[0, initial] == P["x0"][initial], U[K - 1, 0:2] == 0]
         if s.free_site:
             P["box_low"], P["box_high"] = cp.Parameter(2), cp.Parameter(2)
@@ -112,9 +112,9 @@ class Subproblem:
                 P["tan_glideslope"] * cp.norm(X[:, 0:2] - cp.vstack([landing] * K), 2, axis=1) <= X[:, 2])
         # Minimum fuel as ∫‖T‖dt = (m_wet − m_K)/α_m, on the scale of t_f; the constant goes in offset.
         P["fuel_weight"] = cp.Parameter(nonneg=True)
-        self.objective_expr = sigma if s.objective == "time" else -P["fuel_weight"] * X[K - 1, L.M]
+        objective = sigma if s.objective == "time" else -P["fuel_weight"] * X[K - 1, L.M]
         self.objective_offset = 0.0
-        self.model_cost = self.objective_expr + self.w_nu * cp.sum(cp.abs(nu))
+        self.model_cost = objective + self.w_nu * cp.sum(cp.abs(nu))
         proximal = P["w_delta"] * (cp.sum_squares(step) + cp.square(step_sigma))
         self.problem = cp.Problem(cp.Minimize(self.model_cost + proximal), constraints)
         assert self.problem.is_dcp(dpp=True), "subproblem must be DPP"
@@ -124,8 +124,7 @@ class Subproblem:
         """Load a problem's boundary conditions and bounds into the Parameters."""
         P = self.params
         P["x0"].value = problem.x0
-        site = problem.landing_site if problem.landing_site is not None else (0.0, 0.0)
-        P["x_final"].value = np.array([*site, 0.0, *problem.v_f, *problem.q_f, 0.0, 0.0, 0.0])
+        P["x_final"].value = problem.final_state(problem.landing_site or (0.0, 0.0))  # free site: x, y unused
         P["m_dry"].value = problem.m_dry
         P["T_min"].value = problem.T_min
         P["T_max"].value = problem.T_max
@@ -144,7 +143,7 @@ class Subproblem:
     def set_reference(self, X_ref, U_ref, sigma_ref, disc, eta, w_delta):
         """Load the linearization about the reference and the trust-region radius."""
         P = self.params
-        P["dynamics"].value = np.concatenate([disc.A, disc.B_minus, disc.B_plus], axis=2).reshape(-1, disc.A.shape[2] + 6)
+        P["dynamics"].value = np.concatenate([disc.A, disc.B_minus, disc.B_plus], axis=2).reshape(P["dynamics"].shape)
         P["Sigma"].value, P["z"].value = disc.Sigma, disc.z
         P["X_ref"].value, P["U_ref"].value, P["sigma_ref"].value = X_ref, U_ref, sigma_ref
         norms = np.linalg.norm(U_ref, axis=1, keepdims=True)
