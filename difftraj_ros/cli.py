@@ -1,20 +1,23 @@
-"""The ``difftraj`` command: ``solve``, ``dataset``, ``bench``. Each subcommand has ``--help``."""
+"""The ``difftraj`` command: ``solve``, ``dataset``, ``train``, ``sample``, ``evaluate``, ``bench``.
+
+Each subcommand has ``--help``."""
 
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 
 from . import layout as L
-from .config import ConfigError, load_yaml
+from .config import ConfigError, load_yaml, read_mapping
 from .problem import Problem
 from .sampling import ProblemDistribution
-from .scvx import ScvxSettings, solve
 
 
 def _settings(path):
+    from .scvx import ScvxSettings  # cvxpy is slow to import: only the commands that solve pay for it
     return load_yaml(ScvxSettings, path) if path else ScvxSettings()
 
 
@@ -23,6 +26,7 @@ def _distribution(path):
 
 
 def cmd_solve(args):
+    from .scvx import solve
     problem = Problem.from_json(args.problem)
     guess = None
     if args.guess:
@@ -61,6 +65,101 @@ def cmd_dataset(args):
     return 0
 
 
+def cmd_train(args):
+    from .generator import default_device
+    from .training import TrainConfig, Trainer, load_training_trajectories
+    config = TrainConfig.from_yaml(args.config) if args.config else TrainConfig()
+    trajectories = load_training_trajectories(args.data)
+    print(f"training {config.parameterization} {config.architecture} on {len(trajectories)} trajectories "
+          f"from {args.data}, {config.steps} steps -> {args.out}")
+    trainer = Trainer(config, trajectories, args.out, device=args.device or default_device(), source=args.data,
+                      dataset_seed=_dataset_seed(args.data))
+    result = trainer.run(resume=not args.restart)
+    print(f"wrote {args.out} (step {result['steps']}, validation loss {result['last'].get('val_loss', float('nan')):.4f}, "
+          f"{result['wall_s']:.0f} s of training)")
+    return 0
+
+
+def _dataset_seed(path):
+    manifest = Path(path) / "manifest.json"
+    return read_mapping(manifest).get("seed") if manifest.is_file() else None
+
+
+def cmd_sample(args):
+    from .composer import ComposedSampler, CompositionConfig
+    from .composition import Inpainting
+    from .generator import TrajectoryGenerator
+    from .risk_map import load_risk_map
+    generator = TrajectoryGenerator.from_file(args.model, device=args.device)
+    config = CompositionConfig.from_yaml(args.composition) if args.composition else CompositionConfig()
+    composed = ComposedSampler(
+        generator, config, glideslope_deg=args.glideslope,
+        risk_map=load_risk_map(args.risk_map) if args.risk_map else None,
+        inpainting=Inpainting.from_json(args.inpaint, generator.horizon) if args.inpaint else None,
+        mcmc=args.mcmc)
+    start = time.perf_counter()
+    samples = composed.sample(args.n, sampler=args.sampler, steps=args.steps, seed=args.seed,
+                              batch_size=args.batch_size)
+    elapsed = time.perf_counter() - start
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    np.save(out, samples)
+    print(f"wrote {out}: {samples.shape[0]} x {samples.shape[1]} x {samples.shape[2]} trajectories "
+          f"({args.sampler}, {elapsed:.2f} s of sampling on {generator.device})")
+    return 0
+
+
+def cmd_evaluate_composition(args):
+    from . import composition_evaluation as ce
+    from .composer import CompositionConfig
+    from .generator import TrajectoryGenerator
+    generator = TrajectoryGenerator.from_file(args.model, device=args.device)
+    config = CompositionConfig.from_yaml(args.composition) if args.composition else CompositionConfig()
+    out = Path(args.out) / args.target
+    common = {"seed": args.seed, "steps": args.steps, "out_dir": out}
+    if args.target == "glideslope":
+        report = ce.evaluate_glideslope(generator, config, n=args.n or 50, glideslope_deg=args.angle,
+                                        sampler=args.sampler, mcmc=args.mcmc, **common)
+        text = ce.format_glideslope_report(report)
+    elif args.target == "risk":
+        report = ce.evaluate_risk(generator, config, maps=args.maps, n_per_map=args.n or 50, sampler=args.sampler,
+                                  mcmc=args.mcmc, **common)
+        text = ce.format_risk_report(report)
+    elif args.target == "inpainting":
+        report = ce.evaluate_inpainting(generator, n=args.n or 100, sampler=args.sampler, **common)
+        text = ce.format_inpainting_report(report)
+    else:
+        report = ce.evaluate_cost(generator, config, n=args.n or 100, sampler=args.sampler, **common)
+        text = ce.format_cost_report(report)
+    print(text)
+    print(f"wrote {out}/report.json and {len(report.get('figures', []))} figures")
+    return 0
+
+
+def cmd_evaluate(args):
+    from . import dataset
+    from .evaluation import evaluate_distribution, format_distribution_report
+    from .generator import TrajectoryGenerator
+    if not Path(args.reference).exists():
+        raise ConfigError("--reference", f"no held-out dataset at {args.reference}; generate it with "
+                                         f"`difftraj dataset --n 1150 --seed 1 --out {args.reference}`")
+    held_out = dataset.load(args.reference)
+    generator = TrajectoryGenerator.from_file(args.model, device=args.device)
+    train_seed = generator.info.get("training", {}).get("dataset_seed")
+    held_out_seed = (held_out["manifest"] or {}).get("seed")
+    if train_seed is not None and held_out_seed == train_seed:
+        raise ConfigError("--reference", f"dataset seed {held_out_seed} is the model's training seed; "
+                                         "the reference must be held out (another --seed)")
+    reference = held_out["trajectories"]
+    if len(reference) < args.n:
+        print(f"note: only {len(reference)} converged reference trajectories for --n {args.n}")
+    report = evaluate_distribution(generator, reference, n=args.n, seed=args.seed, sampler=args.sampler,
+                                   steps=args.steps, out_dir=args.out)
+    print(format_distribution_report(report))
+    print(f"wrote {args.out}/report.json and {len(report['figures'])} figures")
+    return 0
+
+
 def cmd_bench(args):
     from . import bench
     report = bench.bench_scvx(n=args.n, seed=args.seed, distribution=_distribution(args.distribution),
@@ -95,6 +194,81 @@ def build_parser():
     p.add_argument("--settings", help="SCvx settings YAML")
     p.set_defaults(func=cmd_dataset)
 
+    p = sub.add_parser("train", help="train a trajectory diffusion model on a dataset",
+                       description="Train the diffusion model on the converged trajectories of DATA (a dataset "
+                                   "folder or an N x K x 17 .npy). Writes the EMA model to OUT every "
+                                   "checkpoint_every steps and the resumable state to OUT.state.pt; rerunning "
+                                   "the same command resumes.")
+    p.add_argument("--data", required=True, help="dataset folder (difftraj dataset) or .npy trajectory array")
+    p.add_argument("--config", help="training YAML (default: built-in, as config/train.yaml)")
+    p.add_argument("--out", required=True, help="model file to write, e.g. model.pt")
+    p.add_argument("--restart", action="store_true", help="ignore OUT.state.pt and start from step 0")
+    p.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("sample", help="sample trajectories from a diffusion model",
+                       description="Draw N trajectories from the model and write an N x 20 x 17 float array "
+                                   "(physical non-dimensional units, layout of the README) to OUT.")
+    p.add_argument("--model", help="model file (default: the bundled model)")
+    p.add_argument("--n", type=int, required=True, help="number of trajectories")
+    p.add_argument("--steps", type=int, help="network evaluations (default: 50 for ddim, all T for ddpm)")
+    p.add_argument("--sampler", choices=("ddpm", "ddim"), default="ddim", help="reverse process (default ddim)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--batch-size", type=int, default=1000, help="trajectories per batch (default 1000)")
+    p.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
+    p.add_argument("--glideslope", type=float, metavar="DEG",
+                   help="compose with the glideslope constraint energy at this angle (negation)")
+    p.add_argument("--risk-map", metavar="FILE",
+                   help="compose with a landing-risk map: .npz map or .json obstacle list (negation)")
+    p.add_argument("--inpaint", metavar="FILE.json",
+                   help='equality constraints: JSON list of {"node": k, "channel": 0-16 or name, "value": v}')
+    p.add_argument("--mcmc", choices=("none", "ula", "mala", "hmc"),
+                   help="MCMC corrector between reverse steps (default: config's mcmc.kind)")
+    p.add_argument("--composition", help="composition weights YAML (default: built-in, as config/composition.yaml)")
+    p.add_argument("--out", required=True, help="output .npy file")
+    p.set_defaults(func=cmd_sample)
+
+    p = sub.add_parser("evaluate", help="evaluate a diffusion model",
+                       description="Evaluations; `evaluate distribution` compares model samples with "
+                                   "held-out optimizer trajectories.")
+    evaluate_sub = p.add_subparsers(dest="target", required=True)
+    e = evaluate_sub.add_parser("distribution", help="samples vs held-out optimizer trajectories, per channel",
+                                description="Sample N trajectories and compare them with N held-out optimizer "
+                                            "trajectories: per-channel worst-node mean difference (IQR units) and "
+                                            "std ratio, dynamics defect, quaternion norm, monotone mass; writes "
+                                            "report.json and PNG figures to OUT.")
+    e.add_argument("--model", help="model file (default: the bundled model)")
+    e.add_argument("--n", type=int, default=1000, help="samples and reference trajectories (default 1000)")
+    e.add_argument("--reference", default="data/heldout",
+                   help="held-out dataset folder, seed not used in training (default data/heldout)")
+    e.add_argument("--sampler", choices=("ddpm", "ddim"), default="ddim", help="reverse process (default ddim)")
+    e.add_argument("--steps", type=int, help="network evaluations (default: the sampler's default)")
+    e.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    e.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
+    e.add_argument("--out", default="out/evaluation", help="folder for report.json and figures")
+    e.set_defaults(func=cmd_evaluate)
+    helps = {"glideslope": "share of segments outside the glideslope cone, composed vs plain (same seeds)",
+             "risk": "share of landings where risk > 10 %, composed vs plain, over random risk maps",
+             "inpainting": "exactness of inpainted entries and the left/right split around a waypoint",
+             "cost": "time per sample: plain, composed, inpainted, with each MCMC corrector"}
+    for target, text in helps.items():
+        e = evaluate_sub.add_parser(target, help=text, description=text + "; writes report.json and PNGs.")
+        e.add_argument("--model", help="model file (default: the bundled model)")
+        e.add_argument("--n", type=int, help="samples (per map for risk; default 50, or 100 for inpainting/cost)")
+        if target == "glideslope":
+            e.add_argument("--angle", type=float, default=30.0, help="glideslope angle in degrees (default 30)")
+        if target == "risk":
+            e.add_argument("--maps", type=int, default=20, help="random risk maps (default 20)")
+        if target in ("glideslope", "risk"):
+            e.add_argument("--mcmc", choices=("none", "ula", "mala", "hmc"), help="MCMC corrector for the composed run")
+        e.add_argument("--sampler", choices=("ddpm", "ddim"), default="ddim", help="reverse process (default ddim)")
+        e.add_argument("--steps", type=int, help="network evaluations (default: the sampler's default)")
+        e.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+        e.add_argument("--composition", help="composition weights YAML (default: as config/composition.yaml)")
+        e.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
+        e.add_argument("--out", default="out/evaluation", help="parent folder; results go to OUT/" + target)
+        e.set_defaults(func=cmd_evaluate_composition)
+
     p = sub.add_parser("bench", help="benchmarks", description="Benchmarks; `bench scvx` times cold SCvx solves.")
     bench_sub = p.add_subparsers(dest="target", required=True)
     b = bench_sub.add_parser("scvx", help="convergence and wall time of cold SCvx solves on Table 2 problems")
@@ -111,7 +285,7 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError) as exc:  # ConfigError, ModelFileError, bad composition
         print(f"difftraj {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

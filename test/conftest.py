@@ -77,3 +77,24 @@ def variant_solutions():
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+TINY_TRAIN_CONFIG = {"widths": (8, 16), "time_dim": 16, "diffusion_steps": 50, "batch_size": 8, "steps": 30,
+                     "warmup_steps": 5, "validation_fraction": 0.0, "validation_every": 10, "checkpoint_every": 30}
+
+
+@pytest.fixture(scope="session")
+def solved_trajectories(sampled_solutions, default_solution):
+    """``(7, K, 17)``: the sampled solutions and the default problem's."""
+    solutions = [solution for _, solution in sampled_solutions.values()] + [default_solution[1]]
+    return np.stack([solution.trajectory for solution in solutions])
+
+
+@pytest.fixture(scope="session")
+def tiny_model_file(tmp_path_factory, solved_trajectories):
+    """Path of a tiny energy model (8/16-wide U-Net, T = 50) trained 30 steps on ``solved_trajectories``."""
+    from difftraj_ros.training import TrainConfig, Trainer
+
+    out = tmp_path_factory.mktemp("tiny_model") / "model.pt"
+    Trainer(TrainConfig(**TINY_TRAIN_CONFIG), solved_trajectories, out).run(progress=False)
+    return out

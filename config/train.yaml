@@ -1,0 +1,18 @@
+# Training of the trajectory diffusion model (difftraj_ros.training.TrainConfig).
+architecture: unet1d          # unet1d (temporal Conv1d U-Net) or unet2d (the paper's Table 4 conv2d U-Net)
+parameterization: energy      # energy: eps = grad_x E (composable); eps: direct eps-prediction (faster)
+widths: [32, 64, 64]          # channels per U-Net level (unet1d: at most 3 levels for K = 20)
+time_dim: 64                  # sinusoidal time-embedding width
+diffusion_steps: 1000         # T of the cosine schedule (s = 0.008)
+batch_size: 64
+steps: 12000                  # optimizer steps (~270 epochs of the 3,000-trajectory set)
+learning_rate: 1.0e-3         # Adam peak learning rate
+warmup_steps: 500             # linear warm-up, then cosine decay ...
+final_lr_fraction: 0.05       # ... to this fraction of the peak
+grad_clip: 1.0                # gradient-norm clip
+ema_decay: 0.999              # EMA of the weights (the EMA weights are shipped)
+validation_fraction: 0.05     # share of the dataset held out for the validation loss
+validation_every: 500         # steps between validation losses
+checkpoint_every: 1000        # steps between checkpoints (OUT and OUT.state.pt)
+seed: 0
+threads: 2                    # torch CPU threads (0: torch default)

@@ -1,0 +1,229 @@
+"""Inference-time composition: one ε-prediction for the samplers from energy terms, and inpainting.
+
+Every term is a callable ``term(x, t) -> (B,)``: the log-density energy ``E_t`` of the scaled
+batch ``x (B, K, C)`` at integer step ``t`` (``p_t ∝ exp(−E_t)``). Terms combine as in the paper
+(generalized composition ``p ∝ Π p_i Π c_j Π g_k``):
+
+    product    E = Σ_i w_i E_i                        p ∝ Π p_i^{w_i}
+    negation   E = (1 + α) E_base − α E_negated       p ∝ p_base^{1+α} / p_negated^{α}
+    mixture    E = −log Σ_i w_i exp(−E_i)             p ∝ Σ_i w_i p_i
+
+and ``composed_eps`` returns ``ε(x, t) = σ_t ∇ₓ E(x, t)``, the ε-prediction the samplers expect.
+
+Term scales. The learned model's log-density energy is ``Ê_θ / σ_t`` (``diffusion_model.py``),
+so ``ModelEnergy`` alone reproduces the plain sampler. An analytic energy ``f(z)`` on physical
+trajectories (``energies.py``) is written in the paper's units, where ``ε = ∇E / σ_t``; its
+log-density energy is therefore ``w s(t) f(z) / σ_t²`` (``TrajectoryEnergy``). In DDIM this moves
+the predicted ``x̂_0`` by a fixed ``−w s(t) ∇ₓ f`` at every step, whatever the noise level.
+``s(t)`` is the time scaling: ``constant`` (1) or ``sine`` (the paper's ``sin(π t / T)``).
+
+Inpainting (the paper's Dirac-delta equality constraints) is not an energy: ``Inpainting``
+overwrites the constrained (node, channel) entries after every reverse step, and writes their
+exact physical values into the returned trajectories.
+"""
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from . import layout as L
+from .config import ConfigError
+
+TIME_SCALINGS = ("constant", "sine")
+
+
+def _check_weights(name, weights):
+    weights = [float(w) for w in weights]
+    for w in weights:
+        if not (math.isfinite(w) and w >= 0):
+            raise ValueError(f"{name} weights must be finite and >= 0, got {weights}")
+    return weights
+
+
+class ModelEnergy:
+    """The learned trajectory model as a term: ``E_t = Ê_θ(x, t) / σ_t``."""
+
+    def __init__(self, generator):
+        if not generator.model.has_energy:
+            raise TypeError("composition needs an energy-parameterized model; this one predicts ε directly")
+        self.model, self.schedule = generator.model, generator.schedule
+
+    def __call__(self, x, t):
+        steps = torch.full((x.shape[0],), int(t), dtype=torch.long, device=x.device)
+        return self.model.energy(x, steps) / float(self.schedule.sigmas[int(t)])
+
+
+class TrajectoryEnergy:
+    """An analytic energy ``f(z) -> (B,)`` of physical trajectories: ``E_t = w s(t) f(z) / σ_t²``.
+
+    ``z = x · scale + center`` is the robust scaler's inverse, kept differentiable.
+    """
+
+    def __init__(self, fn, generator, weight=1.0, time_scaling="constant"):
+        if time_scaling not in TIME_SCALINGS:
+            raise ValueError(f"unknown time scaling {time_scaling!r}; expected one of {TIME_SCALINGS}")
+        (self.weight,) = _check_weights("energy", [weight])
+        self.fn, self.schedule, self.time_scaling = fn, generator.schedule, time_scaling
+        self.center = torch.as_tensor(generator.scaler.center, dtype=torch.float32, device=generator.device)
+        self.scale = torch.as_tensor(generator.scaler.scale, dtype=torch.float32, device=generator.device)
+
+    def time_scale(self, t):
+        if self.time_scaling == "sine":
+            return math.sin(math.pi * t / self.schedule.steps)
+        return 1.0
+
+    def __call__(self, x, t):
+        z = x * self.scale.to(x.dtype) + self.center.to(x.dtype)
+        factor = self.weight * self.time_scale(t) / float(self.schedule.sigmas[int(t)]) ** 2
+        return factor * self.fn(z)
+
+
+class Product:
+    def __init__(self, *terms, weights=None):
+        self.terms = terms
+        self.weights = _check_weights("product", weights if weights is not None else [1.0] * len(terms))
+
+    def __call__(self, x, t):
+        return sum(w * term(x, t) for w, term in zip(self.weights, self.terms) if w != 0.0)
+
+
+class Negation:
+    """``(1 + Σ_j α_j) E_base − Σ_j α_j E_j`` (Du et al.); one term with α = 0.3 is the paper's
+    α₁ = 1.3, α₂ = 0.3, and α = 0 is the base model alone.
+
+    ``negated`` is one term or a list, ``alpha`` one weight or one per term.
+    """
+
+    def __init__(self, base, negated, alpha=0.3):
+        self.base = base
+        self.negated = list(negated) if isinstance(negated, (list, tuple)) else [negated]
+        alpha = list(alpha) if isinstance(alpha, (list, tuple)) else [alpha] * len(self.negated)
+        if len(alpha) != len(self.negated):
+            raise ValueError(f"negation has {len(self.negated)} negated terms but {len(alpha)} weights")
+        self.alpha = _check_weights("negation", alpha)
+
+    def __call__(self, x, t):
+        energy = (1.0 + sum(self.alpha)) * self.base(x, t)
+        for alpha, term in zip(self.alpha, self.negated):
+            if alpha != 0.0:
+                energy = energy - alpha * term(x, t)
+        return energy
+
+
+class Mixture:
+    def __init__(self, *terms, weights=None):
+        self.terms = terms
+        weights = _check_weights("mixture", weights if weights is not None else [1.0] * len(terms))
+        if not any(weights):
+            raise ValueError("mixture needs at least one positive weight")
+        self.log_weights = [math.log(w) if w > 0 else -math.inf for w in weights]
+
+    def __call__(self, x, t):
+        stacked = torch.stack([lw - term(x, t) for lw, term in zip(self.log_weights, self.terms)], dim=0)
+        return -torch.logsumexp(stacked, dim=0)
+
+
+def composed_eps(energy, schedule):
+    """``ε(x, t) = σ_t ∇ₓ E(x, t)`` for a composed log-density energy (the samplers' ``eps_fn``)."""
+
+    def eps(x, t):
+        with torch.enable_grad():
+            x = x.detach().requires_grad_(True)
+            (grad,) = torch.autograd.grad(energy(x, t).sum(), x)
+        return float(schedule.sigmas[int(t)]) * grad
+
+    return eps
+
+
+@dataclass(frozen=True)
+class Inpainting:
+    """Equality constraints ``z[node, channel] = value`` (physical units), one entry per constraint."""
+
+    nodes: tuple
+    channels: tuple
+    values: tuple
+
+    @classmethod
+    def from_entries(cls, entries, horizon=20, source="inpainting"):
+        """From ``[{"node": k, "channel": index or name, "value": v}, ...]``; errors name the entry.
+
+        Negative nodes count from the end (−1 is the landing node).
+        """
+        if not isinstance(entries, list) or not entries:
+            raise ConfigError(source, "expected a non-empty list of {node, channel, value} entries")
+        seen = {}
+        for i, entry in enumerate(entries):
+            where = f"{source}[{i}]"
+            if not isinstance(entry, dict) or set(entry) != {"node", "channel", "value"}:
+                raise ConfigError(where, f"expected keys node, channel, value; got {entry!r}")
+            node = entry["node"]
+            if isinstance(node, bool) or not isinstance(node, int) or not -horizon <= node < horizon:
+                raise ConfigError(where, f"node must be an integer in {-horizon}..{horizon - 1}, got {node!r}")
+            try:
+                channel = L.channel_index(entry["channel"])
+            except (TypeError, ValueError) as exc:
+                raise ConfigError(where, str(exc)) from exc
+            value = entry["value"]
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ConfigError(where, f"value must be a finite number, got {value!r}")
+            key = (node % horizon, channel)
+            if key in seen and seen[key] != float(value):
+                raise ConfigError(where, f"node {key[0]} channel {L.CHANNEL_NAMES[channel]} constrained twice "
+                                         f"with different values")
+            seen[key] = float(value)
+        keys = sorted(seen)
+        return cls(tuple(k for k, _ in keys), tuple(c for _, c in keys), tuple(seen[k] for k in keys))
+
+    @classmethod
+    def from_json(cls, path, horizon=20):
+        try:
+            entries = json.loads(Path(path).read_text())
+        except OSError as exc:
+            raise ConfigError(str(path), f"cannot read file ({exc.strerror})") from exc
+        except json.JSONDecodeError as exc:
+            raise ConfigError(str(path), f"malformed JSON at line {exc.lineno}: {exc.msg}") from exc
+        return cls.from_entries(entries, horizon, source=str(path))
+
+    @classmethod
+    def initial_state(cls, x0, node=0):
+        """All 14 state channels of ``node`` fixed to ``x0 (14,)``."""
+        x0 = np.asarray(x0, dtype=float).reshape(-1)
+        if x0.shape != (L.STATE_DIM,):
+            raise ValueError(f"initial state must have {L.STATE_DIM} entries, got {x0.shape}")
+        return cls.from_entries([{"node": node, "channel": c, "value": float(v)} for c, v in enumerate(x0)])
+
+    def merged(self, other):
+        """Both sets of constraints (``other`` wins where they overlap)."""
+        values = dict(zip(zip(self.nodes, self.channels), self.values))
+        values.update(zip(zip(other.nodes, other.channels), other.values))
+        keys = sorted(values)
+        return Inpainting(tuple(k for k, _ in keys), tuple(c for _, c in keys), tuple(values[k] for k in keys))
+
+    def projector(self, generator):
+        """``project(x, t)`` for the samplers: the constrained entries of the scaled batch set to the
+        scaled values (the clean values at every step, as Diffuser and the paper)."""
+        nodes, channels = list(self.nodes), list(self.channels)
+        scaled = (np.asarray(self.values) - generator.scaler.center[channels]) / generator.scaler.scale[channels]
+        target = torch.as_tensor(scaled, dtype=torch.float32, device=generator.device)
+
+        def project(x, t):
+            x = x.clone()
+            x[:, nodes, channels] = target.to(x.dtype)
+            return x
+
+        return project
+
+    def apply(self, z):
+        """Physical trajectories ``(N, K, C)`` with the constrained entries set exactly."""
+        z = np.array(z, dtype=float, copy=True)
+        z[:, list(self.nodes), list(self.channels)] = self.values
+        return z
+
+    def max_error(self, z):
+        """Worst ``|z[node, channel] − value|`` over the batch and the constraints."""
+        z = np.asarray(z, dtype=float)
+        return float(np.max(np.abs(z[:, list(self.nodes), list(self.channels)] - np.asarray(self.values))))
