@@ -1,3 +1,4 @@
+# Penalties measured on the bundled model (README, 'Measured here').
 # Inference-time composition (difftraj_ros.composer.CompositionConfig), used by
 # `difftraj sample --glideslope DEG --risk-map FILE --inpaint FILE --mcmc KIND`.
 # Negation (Du et al.): E = (1 + alpha) E_model - alpha E_term; alpha 0.3 is the paper's 1.3 / 0.3.
@@ -5,15 +6,15 @@
 # sine (the paper's s(t) = sin(pi t / T)).
 glideslope:
   alpha: 0.3
-  penalty: 10.0          # lambda of E_constraint = -lambda sum_k softplus(tan(gamma) |r_xy| - r_z)^2
+  penalty: 0.03          # lambda of E_constraint = -lambda sum_k softplus(tan(gamma) |r_xy| - r_z)^2
   time_scaling: constant
 risk:
   alpha: 0.3
-  penalty: 10.0          # lambda of E_obstacle = lambda sum_k w_k max(0, tau - R(x_k, y_k)) s(t)
+  penalty: 2.0           # lambda of E_obstacle = lambda sum_k w_k max(0, tau - R(x_k, y_k)) s(t)
   threshold: 1.0         # tau
   nodes: [15, 16, 17, 18, 19]
   weights: [1.0, 2.0, 2.0, 2.0, 1.0]
-  time_scaling: sine
+  time_scaling: constant # measured: sine needs ~10x the penalty for half the effect
 mcmc:
   kind: none             # none, ula, mala or hmc: corrector steps between reverse steps
   steps: 2               # MCMC steps per noise level

@@ -28,7 +28,7 @@ def _nonnegative(owner, name, value):
 @dataclasses.dataclass(frozen=True)
 class GlideslopeTerm:
     alpha: float = 0.3
-    penalty: float = 10.0
+    penalty: float = 0.03
     time_scaling: str = "constant"
 
     def __post_init__(self):
@@ -41,11 +41,11 @@ class GlideslopeTerm:
 @dataclasses.dataclass(frozen=True)
 class RiskTerm:
     alpha: float = 0.3
-    penalty: float = 10.0
+    penalty: float = 2.0
     threshold: float = 1.0
     nodes: tuple = (15, 16, 17, 18, 19)
     weights: tuple = (1.0, 2.0, 2.0, 2.0, 1.0)
-    time_scaling: str = "sine"
+    time_scaling: str = "constant"
 
     def __post_init__(self):
         _nonnegative("risk", "alpha", self.alpha)
