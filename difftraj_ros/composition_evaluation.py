@@ -32,9 +32,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 
-from . import figures
-from . import layout as L
+from . import energies, figures
 from .composer import ComposedSampler, CompositionConfig
 from .composition import Inpainting
 from .evaluation import _without_non_finite
@@ -61,16 +61,9 @@ MCMC_VARIANTS = ("ula", "mala", "hmc")
 # --- glideslope ---------------------------------------------------------------------------------
 
 def glideslope_violations(trajectories, glideslope_deg):
-    """``(N, K, 17) -> (N, K − 1)`` bool: node ``k < K − 1`` outside the glideslope cone.
-
-    The cone has its apex at each trajectory's own landing node; the test is that of
-    :func:`energies.glideslope_violated` (in float64), except that a non-finite node counts as
-    violating.
-    """
-    z = np.asarray(trajectories, float)
-    relative = z[:, :-1, L.R] - z[:, -1:, L.R]
-    lateral = np.linalg.norm(relative[..., :2], axis=-1)
-    return ~(np.tan(np.radians(glideslope_deg)) * lateral <= relative[..., 2])
+    """``(N, K, 17) -> (N, K − 1)`` bool: :func:`energies.glideslope_violated` in float64."""
+    z = torch.as_tensor(np.asarray(trajectories, float))
+    return energies.glideslope_violated(z, glideslope_deg).numpy()
 
 
 def glideslope_summary(trajectories, glideslope_deg, seconds):

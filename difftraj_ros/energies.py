@@ -45,10 +45,11 @@ def glideslope_violation(z, glideslope_deg):
 
 
 def glideslope_violated(z, glideslope_deg):
-    """Hard check per segment ``(B, K − 1)``: node k (not the landing node) lies outside the cone."""
+    """Hard check per segment ``(B, K − 1)``: node k (not the landing node) lies outside the cone;
+    a non-finite node counts as outside."""
     relative = z[:, :-1, L.R] - z[:, -1:, L.R]
     lateral = torch.linalg.vector_norm(relative[:, :, :2], dim=-1)
-    return math.tan(math.radians(glideslope_deg)) * lateral > relative[:, :, 2]
+    return ~(math.tan(math.radians(glideslope_deg)) * lateral <= relative[:, :, 2])
 
 
 def glideslope_energy(z, glideslope_deg, penalty=1.0):

@@ -4,10 +4,8 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
 from difftraj_ros import composition_evaluation as ce
-from difftraj_ros import energies
 from difftraj_ros import layout as L
 from difftraj_ros.generator import TrajectoryGenerator
 from difftraj_ros.risk_map import RiskMap
@@ -51,8 +49,6 @@ def test_glideslope_violations_are_counted_at_the_known_nodes():
 
     assert violated.shape == (2, K - 1)
     assert np.flatnonzero(violated[0]).tolist() == [3, 7, 12] and not violated[1].any()
-    expected = energies.glideslope_violated(torch.as_tensor(z), 30.0).numpy()
-    np.testing.assert_array_equal(violated, expected)
     summary = ce.glideslope_summary(z, 30.0, seconds=1.0)
     assert summary["segments"] == 2 * (K - 1) and summary["violating_segments"] == 3
     assert summary["segment_share"] == pytest.approx(3 / 38) and summary["trajectory_share"] == 0.5
