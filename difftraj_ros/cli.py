@@ -136,6 +136,34 @@ def cmd_evaluate_composition(args):
     return 0
 
 
+def torch_threads(count):
+    import torch
+    torch.set_num_threads(count)
+
+
+def cmd_evaluate_warmstart(args):
+    from . import dataset
+    from .generator import TrajectoryGenerator
+    from .warmstart import evaluate_warmstart, format_warmstart_report, training_pairs
+    torch_threads(1)  # batches of 1-8 samples: a second thread only contends with the solver
+    generator = TrajectoryGenerator.from_file(args.model, device=args.device)
+    features, trajectories = training_pairs(dataset.load(args.data))
+    report = evaluate_warmstart(generator, features, trajectories, n=args.n, seed=args.seed, samples=args.samples,
+                                out_dir=Path(args.out) / "warmstart")
+    print(format_warmstart_report(report))
+    print(f"wrote {args.out}/warmstart/report.json and {len(report['figures'])} figures")
+    return 0
+
+
+def cmd_evaluate_homotopy(args):
+    from .homotopy import evaluate_homotopy, format_homotopy_report
+    out = Path(args.out) / "homotopy"
+    report = evaluate_homotopy(n_train=args.n_train, n_test=args.n_test, seed=args.seed, out_dir=out)
+    print(format_homotopy_report(report))
+    print(f"wrote {out}")
+    return 0
+
+
 def cmd_evaluate(args):
     from . import dataset
     from .evaluation import evaluate_distribution, format_distribution_report
@@ -247,6 +275,29 @@ def build_parser():
     e.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
     e.add_argument("--out", default="out/evaluation", help="folder for report.json and figures")
     e.set_defaults(func=cmd_evaluate)
+    e = evaluate_sub.add_parser("warmstart", help="SCvx from cold, diffusion, best-of-N and regression guesses",
+                                description="Solve N held-out Table 2 problems with SCvx from the straight line, "
+                                            "an inpainted diffusion sample, the best of SAMPLES samples and a "
+                                            "regression network trained on DATA; prints the table, writes "
+                                            "OUT/warmstart/report.json and warmstart.png.")
+    e.add_argument("--model", help="model file (default: the bundled model)")
+    e.add_argument("--data", default="data/train", help="training dataset for the regression baseline")
+    e.add_argument("--n", type=int, default=200, help="problems (default 200)")
+    e.add_argument("--seed", type=int, default=2, help="held-out problem stream seed (default 2; training used 0)")
+    e.add_argument("--samples", type=int, default=8, help="diffusion samples for best-of-N (default 8)")
+    e.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
+    e.add_argument("--out", default="out/evaluation", help="parent folder; results go to OUT/warmstart")
+    e.set_defaults(func=cmd_evaluate_warmstart)
+    e = evaluate_sub.add_parser("homotopy", help="2-D obstacle example: regression DNN vs diffusion crossing share",
+                                description="Builds a 2-D powered-descent dataset around a circular obstacle (one "
+                                            "convex program per homotopy class), trains a feed-forward DNN and a small "
+                                            "diffusion model on it and reports the share of held-out samples that "
+                                            "cross the obstacle; writes OUT/homotopy/homotopy.png and homotopy.json.")
+    e.add_argument("--n-train", type=int, default=400, help="training starts (default 400)")
+    e.add_argument("--n-test", type=int, default=100, help="held-out starts (default 100)")
+    e.add_argument("--seed", type=int, default=0, help="seed (held-out starts use seed + 1)")
+    e.add_argument("--out", default="out/evaluation", help="parent folder; results go to OUT/homotopy")
+    e.set_defaults(func=cmd_evaluate_homotopy)
     helps = {"glideslope": "share of segments outside the glideslope cone, composed vs plain (same seeds)",
              "risk": "share of landings where risk > 10 %, composed vs plain, over random risk maps",
              "inpainting": "exactness of inpainted entries and the left/right split around a waypoint",

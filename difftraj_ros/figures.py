@@ -302,3 +302,19 @@ def plot_inpainting_top_view(samples, left, start, waypoint, path, background=No
     axes.set_title(f"{len(samples)} inpainted samples: side taken after the waypoint")
     axes.legend(loc="best", fontsize="small")
     return _save(figure, path)
+
+
+def plot_warmstart(rows, methods, path):
+    """Box plots of SCvx iterations and wall time per solve (guess included) per initialization.
+
+    ``rows``: dicts with ``method``, ``iterations``, ``time_s`` and ``converged``; returns ``path``.
+    """
+    figure = Figure(figsize=(12, 4.5), layout="constrained")
+    for i, (key, label) in enumerate((("iterations", "SCvx iterations"), ("time_s", "wall time per solve (s)"))):
+        axes = figure.add_subplot(1, 2, i + 1)
+        data = [[r[key] for r in rows if r["method"] == method] for method in methods]
+        axes.boxplot(data, tick_labels=list(methods), showfliers=True)
+        axes.set_ylabel(label)
+        converged = [np.mean([r["converged"] for r in rows if r["method"] == m]) for m in methods]
+        axes.set_title(label + " — converged: " + ", ".join(f"{100 * c:.0f}%" for c in converged), fontsize="small")
+    return _save(figure, path)
