@@ -22,16 +22,14 @@ overwrites the constrained (node, channel) entries after every reverse step, and
 exact physical values into the returned trajectories.
 """
 
-import json
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import torch
 
 from . import layout as L
-from .config import ConfigError
+from .config import ConfigError, read_file_data
 
 TIME_SCALINGS = ("constant", "sine")
 
@@ -180,13 +178,7 @@ class Inpainting:
 
     @classmethod
     def from_json(cls, path, horizon=20):
-        try:
-            entries = json.loads(Path(path).read_text())
-        except OSError as exc:
-            raise ConfigError(str(path), f"cannot read file ({exc.strerror})") from exc
-        except json.JSONDecodeError as exc:
-            raise ConfigError(str(path), f"malformed JSON at line {exc.lineno}: {exc.msg}") from exc
-        return cls.from_entries(entries, horizon, source=str(path))
+        return cls.from_entries(read_file_data(path), horizon, source=str(path))
 
     @classmethod
     def initial_state(cls, x0, node=0):

@@ -19,19 +19,24 @@ class ConfigError(ValueError):
         super().__init__(f"{field}: {message}")
 
 
-def read_mapping(path):
-    """Read a YAML or JSON file that holds one mapping; errors name the file and position."""
+def read_file_data(path):
+    """The value in a YAML or JSON file (by suffix); errors name the file and position."""
     path = Path(path)
     try:
         text = path.read_text()
     except OSError as exc:
         raise ConfigError(str(path), f"cannot read file ({exc.strerror})") from exc
     try:
-        data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
+        return json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
     except json.JSONDecodeError as exc:
         raise ConfigError(str(path), f"malformed JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from exc
     except yaml.YAMLError as exc:
         raise ConfigError(str(path), f"malformed YAML: {exc}") from exc
+
+
+def read_mapping(path):
+    """Read a YAML or JSON file that holds one mapping (an empty file is an empty mapping)."""
+    data = read_file_data(path)
     if data is None:
         data = {}
     if not isinstance(data, dict):

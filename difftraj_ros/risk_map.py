@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .config import ConfigError, as_range, as_scalar, as_vector
+from .config import ConfigError, as_range, as_scalar, as_vector, read_file_data
 
 # Table 3 of the paper.
 X_RANGE = (-4.0, 4.0)
@@ -365,15 +365,7 @@ def save_obstacles(path, obstacles):
 
 def load_obstacles(path):
     """Read a JSON obstacle list (``{a, b, h, k, alpha_deg}`` each) into Ellipses; errors name the entry."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError(str(path), f"cannot read file ({exc.strerror})") from exc
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ConfigError(str(path), f"malformed JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from exc
+    data = read_file_data(path)
     if not isinstance(data, list):
         raise ConfigError(str(path), f"expected a JSON list of obstacles {list(OBSTACLE_KEYS)}, got {type(data).__name__}")
     return [Ellipse.from_mapping(item, where=f"{path}[{index}]") for index, item in enumerate(data)]
