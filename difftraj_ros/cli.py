@@ -13,6 +13,7 @@ import numpy as np
 from . import layout as L
 from .config import ConfigError, load_yaml, read_mapping
 from .problem import Problem
+from .samplers import DEFAULT_DDIM_STEPS, SAMPLERS
 from .sampling import ProblemDistribution
 
 
@@ -198,6 +199,17 @@ def cmd_bench(args):
     return 0
 
 
+def _model_options(parser):
+    parser.add_argument("--model", help="model file (default: the bundled model)")
+    parser.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
+
+
+def _sampler_options(parser):
+    parser.add_argument("--sampler", choices=SAMPLERS, default="ddim", help="reverse process (default ddim)")
+    parser.add_argument("--steps", type=int, help=f"network evaluations (default: {DEFAULT_DDIM_STEPS} for ddim, "
+                                                  "every step for ddpm)")
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog="difftraj", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -237,13 +249,11 @@ def build_parser():
     p = sub.add_parser("sample", help="sample trajectories from a diffusion model",
                        description="Draw N trajectories from the model and write an N x 20 x 17 float array "
                                    "(physical non-dimensional units, layout of the README) to OUT.")
-    p.add_argument("--model", help="model file (default: the bundled model)")
+    _model_options(p)
     p.add_argument("--n", type=int, required=True, help="number of trajectories")
-    p.add_argument("--steps", type=int, help="network evaluations (default: 50 for ddim, all T for ddpm)")
-    p.add_argument("--sampler", choices=("ddpm", "ddim"), default="ddim", help="reverse process (default ddim)")
+    _sampler_options(p)
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--batch-size", type=int, default=1000, help="trajectories per batch (default 1000)")
-    p.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
     p.add_argument("--glideslope", type=float, metavar="DEG",
                    help="compose with the glideslope constraint energy at this angle (negation)")
     p.add_argument("--risk-map", metavar="FILE",
@@ -265,14 +275,12 @@ def build_parser():
                                             "trajectories: per-channel worst-node mean difference (IQR units) and "
                                             "std ratio, dynamics defect, quaternion norm, monotone mass; writes "
                                             "report.json and PNG figures to OUT.")
-    e.add_argument("--model", help="model file (default: the bundled model)")
+    _model_options(e)
     e.add_argument("--n", type=int, default=1000, help="samples and reference trajectories (default 1000)")
     e.add_argument("--reference", default="data/heldout",
                    help="held-out dataset folder, seed not used in training (default data/heldout)")
-    e.add_argument("--sampler", choices=("ddpm", "ddim"), default="ddim", help="reverse process (default ddim)")
-    e.add_argument("--steps", type=int, help="network evaluations (default: the sampler's default)")
+    _sampler_options(e)
     e.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
-    e.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
     e.add_argument("--out", default="out/evaluation", help="folder for report.json and figures")
     e.set_defaults(func=cmd_evaluate)
     e = evaluate_sub.add_parser("warmstart", help="SCvx from cold, diffusion, best-of-N and regression guesses",
@@ -280,12 +288,11 @@ def build_parser():
                                             "an inpainted diffusion sample, the best of SAMPLES samples and a "
                                             "regression network trained on DATA; prints the table, writes "
                                             "OUT/warmstart/report.json and warmstart.png.")
-    e.add_argument("--model", help="model file (default: the bundled model)")
+    _model_options(e)
     e.add_argument("--data", default="data/train", help="training dataset for the regression baseline")
     e.add_argument("--n", type=int, default=200, help="problems (default 200)")
     e.add_argument("--seed", type=int, default=2, help="held-out problem stream seed (default 2; training used 0)")
     e.add_argument("--samples", type=int, default=8, help="diffusion samples for best-of-N (default 8)")
-    e.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
     e.add_argument("--out", default="out/evaluation", help="parent folder; results go to OUT/warmstart")
     e.set_defaults(func=cmd_evaluate_warmstart)
     e = evaluate_sub.add_parser("homotopy", help="2-D obstacle example: regression DNN vs diffusion crossing share",
@@ -304,7 +311,7 @@ def build_parser():
              "cost": "time per sample: plain, composed, inpainted, with each MCMC corrector"}
     for target, text in helps.items():
         e = evaluate_sub.add_parser(target, help=text, description=text + "; writes report.json and PNGs.")
-        e.add_argument("--model", help="model file (default: the bundled model)")
+        _model_options(e)
         e.add_argument("--n", type=int, help="samples (per map for risk; default 50, or 100 for inpainting/cost)")
         if target == "glideslope":
             e.add_argument("--angle", type=float, default=30.0, help="glideslope angle in degrees (default 30)")
@@ -312,11 +319,9 @@ def build_parser():
             e.add_argument("--maps", type=int, default=20, help="random risk maps (default 20)")
         if target in ("glideslope", "risk"):
             e.add_argument("--mcmc", choices=("none", "ula", "mala", "hmc"), help="MCMC corrector for the composed run")
-        e.add_argument("--sampler", choices=("ddpm", "ddim"), default="ddim", help="reverse process (default ddim)")
-        e.add_argument("--steps", type=int, help="network evaluations (default: the sampler's default)")
+        _sampler_options(e)
         e.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
         e.add_argument("--composition", help="composition weights YAML (default: as config/composition.yaml)")
-        e.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
         e.add_argument("--out", default="out/evaluation", help="parent folder; results go to OUT/" + target)
         e.set_defaults(func=cmd_evaluate_composition)
 

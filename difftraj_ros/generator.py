@@ -60,10 +60,10 @@ class TrajectoryGenerator:
             raise ValueError(f"n must be >= 1, got {n}")
         generator = torch.Generator().manual_seed(int(seed))
         eps_fn = eps_fn or self.eps
+        project = inpainting.projector(self) if inpainting is not None else None
         out = []
         for start in range(0, n, batch_size):
             count = min(batch_size, n - start)
-            project = inpainting.projector(self) if inpainting is not None else None
             x = reverse_sample(eps_fn, self.schedule, (count, self.horizon, self.channels), sampler=sampler,
                                steps=steps, generator=generator, device=self.device, callback=callback,
                                corrector=corrector, project=project)

@@ -67,7 +67,7 @@ def reverse_sample(eps_fn, schedule, shape, sampler="ddim", steps=None, eta=0.0,
         else:
             x0 = (x - (1.0 - abar_t) ** 0.5 * eps) / abar_t ** 0.5
             x = abar_p ** 0.5 * x0 + max(1.0 - abar_p - s * s, 0.0) ** 0.5 * eps
-        if p >= 0 and s > 0:
+        if s > 0:  # β̃ = 0 at the last step
             x = x + s * noise()
         if corrector is not None and p >= 0:
             x = corrector(x, p)
