@@ -1,24 +1,27 @@
 # difftraj_ros — developer entry points.
 #   make demo   set up .venv (if needed) and solve the default landing problem
 #   make test   set up .venv (if needed) and run the test suite on 2 cores
-#   make setup  only create .venv and install the package into it
+#   make setup  only create .venv, install the package and build the difftraj_msgs interfaces into it
 #   make clean  remove .venv and build artefacts
 
 PYTHON ?= python3
 VENV   := .venv
 STAMP  := $(VENV)/.installed-stamp
+MSGS   := $(VENV)/.difftraj_msgs-stamp
+MSG_BUILD := build/difftraj_msgs
 
 # ament_index_python needs this with the ROS pip wheels (the venv is the ament prefix).
-demo test: export AMENT_PREFIX_PATH := $(abspath $(VENV))
+demo test $(MSGS): export AMENT_PREFIX_PATH := $(abspath $(VENV))
+$(MSGS): export PATH := $(abspath $(VENV))/bin:$(PATH)
 
 .PHONY: setup demo test clean
 
-setup: $(STAMP)
+setup: $(STAMP) $(MSGS)
 
-demo: $(STAMP)
+demo: $(STAMP) $(MSGS)
 	$(VENV)/bin/difftraj solve config/default_problem.json
 
-test: $(STAMP)
+test: $(STAMP) $(MSGS)
 	$(VENV)/bin/python -m pytest -n 2 test
 
 $(VENV)/bin/python:
@@ -27,7 +30,16 @@ $(VENV)/bin/python:
 # Reinstall only when the packaging metadata changes (editable install: code edits need no reinstall).
 # The editable finder records the top-level packages at install time, hence difftraj_ros/__init__.py.
 $(STAMP): setup.py setup.cfg package.xml $(wildcard difftraj_ros/__init__.py) | $(VENV)/bin/python
-	$(VENV)/bin/pip install -e '.[test]'
+	$(VENV)/bin/pip install -e '.[test,interfaces]'
+	touch $@
+
+# The package's own messages (msg_schemas/, an ament_cmake package) compiled by rosidl from the
+# pip wheels and installed into the venv prefix, where rclpy finds them with no extra variables.
+$(MSGS): $(STAMP) msg_schemas/CMakeLists.txt msg_schemas/package.xml $(wildcard msg_schemas/msg/*.msg)
+	cmake -S msg_schemas -B $(MSG_BUILD) -DCMAKE_INSTALL_PREFIX=$(abspath $(VENV)) \
+	  -DPython3_EXECUTABLE=$(abspath $(VENV))/bin/python -DBUILD_TESTING=OFF -DCMAKE_BUILD_TYPE=Release
+	cmake --build $(MSG_BUILD) -j 2
+	cmake --install $(MSG_BUILD)
 	touch $@
 
 clean:

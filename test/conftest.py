@@ -98,3 +98,6 @@ def tiny_model_file(tmp_path_factory, solved_trajectories):
     out = tmp_path_factory.mktemp("tiny_model") / "model.pt"
     Trainer(TrainConfig(**TINY_TRAIN_CONFIG), solved_trajectories, out).run(progress=False)
     return out
+
+
+from ros_support import executor, ros_context  # noqa: E402,F401  (fixtures for the ROS tests)
