@@ -57,3 +57,13 @@ def tilt_angle(q):
     """Angle (rad) between the body z axis and the inertial z axis: ``acos(1 - 2(x² + y²))``."""
     q = np.asarray(q, dtype=float)
     return np.arccos(np.clip(1.0 - 2.0 * (q[..., 1] ** 2 + q[..., 2] ** 2), -1.0, 1.0))
+
+
+def to_euler_deg(q):
+    """``(roll, pitch, yaw)`` in degrees of a unit quaternion: the inverse of :func:`from_euler_deg`
+    (pitch in [−90°, 90°])."""
+    w, x, y, z = np.asarray(q, dtype=float)
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return tuple(float(a) for a in np.degrees([roll, pitch, yaw]))

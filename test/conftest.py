@@ -101,3 +101,19 @@ def tiny_model_file(tmp_path_factory, solved_trajectories):
 
 
 from ros_support import executor, ros_context  # noqa: E402,F401  (fixtures for the ROS tests)
+
+
+@pytest.fixture(scope="session")
+def bundled_generator():
+    """The bundled model, loaded once, on the CPU."""
+    from difftraj_ros.generator import TrajectoryGenerator
+
+    return TrajectoryGenerator.from_file(device="cpu")
+
+
+@pytest.fixture(scope="session")
+def obstacle_map():
+    """An Algorithm-1 risk map of the random obstacle field of seed 0 (80 × 80 over [−4, 4]²)."""
+    from difftraj_ros.risk_map import RiskMap, random_obstacle_field
+
+    return RiskMap.from_obstacles(random_obstacle_field(np.random.default_rng(0)))

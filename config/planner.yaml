@@ -1,0 +1,74 @@
+# Parameters of the planner node (ROS 2 parameter file):
+#   planner --ros-args --params-file config/planner.yaml
+# The node's built-in defaults are these values (test/test_planner_parameters.py checks that).
+# Units: non-dimensional (Table 1), angles in degrees at this boundary.
+planner:
+  ros__parameters:
+    model_path: ""              # '' = the bundled model (difftraj_ros/models/default.pt)
+    replan_rate_hz: 1.0         # plans per second while both inputs are fresh; 0 = only on the planner/plan service
+    state_timeout_s: 1.0        # lander state older than this (header stamp vs node clock) is stale; 0 = never
+    risk_map_timeout_s: 0.0     # same for the risk map; 0 = never (maps are latched)
+    mcap_dir: log/difftraj      # one MCAP file per run here; '' = no log
+    frame_id: map               # inertial frame (REP-103, z up) expected on inputs and used on outputs
+    torch_threads: 1            # torch intra-op threads (1 is fastest for 64 candidates on 2 cores)
+
+    candidates: 64              # diffusion samples per plan
+    sampler: ddim               # ddim or ddpm
+    steps: 20                   # reverse steps
+    seed: 0                     # sampling seed: the same inputs give the same plan
+    max_refinements: 4          # candidates refined with SCvx before the cold start
+    glideslope_deg: 30.0        # glideslope cone, composed into sampling and imposed on SCvx; 0 = off
+    risk_threshold: 0.2         # highest acceptable landing-site risk (risk = OccupancyGrid value / 100)
+    risk_weight: 10.0           # ranking score = risk_weight * risk + fuel_weight * fuel + defect_weight * defect
+    fuel_weight: 1.0
+    defect_weight: 1.0
+    propagation_tolerance: 0.001  # max miss of the nonlinear propagation at touchdown (position, velocity)
+    constraint_tolerance: 0.0001  # max violation of any node constraint
+    deadline_s: 3.0             # wall-clock budget of one plan
+    cold_start: true            # try a cold-start SCvx solve when every candidate fails
+    out_of_range: cold_start    # state outside the model's training range: cold_start or reject
+    range_margin: 0.25          # training range widened by this fraction of its width on both sides
+
+    vehicle:                    # the vehicle (the lander state gives position, velocity, attitude, rate, mass)
+      m_dry: 2.2
+      T_min: 0.3
+      T_max: 5.0
+      gimbal_max_deg: 20.0
+      tilt_max_deg: 90.0
+      w_max_deg_s: 60.0
+      landing_box: [-4.0, 4.0, -4.0, 4.0]   # x_min, x_max, y_min, y_max of admissible landing sites
+      objective: time           # time or fuel
+
+    composition:                # as config/composition.yaml
+      glideslope: {alpha: 0.3, penalty: 0.03, time_scaling: constant}
+      risk:
+        alpha: 0.3
+        penalty: 2.0
+        threshold: 1.0
+        nodes: [15, 16, 17, 18, 19]
+        weights: [1.0, 2.0, 2.0, 2.0, 1.0]
+        time_scaling: constant
+      mcmc: {kind: none, steps: 2, step_scale: 0.1, t_min_fraction: 0.1}
+
+    scvx:                       # as config/scvx.yaml, but a softer trust penalty for warm starts
+      max_iterations: 30
+      virtual_control_weight: 10000.0
+      trust_radius: 2.0
+      trust_radius_sigma_scale: 4.0
+      trust_penalty: 0.1
+      polish_factor: 10.0
+      trust_radius_min: 1.0e-05
+      trust_radius_max: 20.0
+      ratio_test: false
+      rho0: 0.0
+      rho1: 0.25
+      rho2: 0.9
+      shrink: 2.0
+      grow: 3.2
+      tol_step: 0.001
+      tol_cost: 0.01
+      tol_defect: 1.0e-05
+      tol_infeasible: 0.0001
+      t_f_min: 0.2
+      t_f_max: 30.0
+      rk4_substeps: 4
