@@ -261,7 +261,10 @@ class Planner:
         candidates = sampler.sample(config.candidates, sampler=config.sampler, steps=config.steps, seed=seed,
                                     callback=check_deadline)
         t1 = time.perf_counter()
-        risks = risk_map.lookup(candidates[:, -1, 0:2])
+        sites = candidates[:, -1, 0:2]
+        finite = np.all(np.isfinite(sites), axis=1)
+        risks = np.ones(len(candidates))   # a diverged sample's site counts as an obstacle
+        risks[finite] = risk_map.lookup(sites[finite])
         scores = self.scores(candidates, risks)
         t2 = time.perf_counter()
         return Plan(PlanStatus.FAILED, "", candidates=candidates, candidate_risks=risks, scores=scores,
