@@ -16,7 +16,7 @@ setup(
     maintainer_email='maintainer@difftraj.invalid',
     python_requires='>=3.10',
     packages=find_packages(exclude=['test', 'test.*']),
-    package_data={package_name: ['models/*', 'models/**/*']},
+    package_data={package_name: ['models/*', 'models/**/*', 'bags/*.mcap']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -55,6 +55,10 @@ setup(
     entry_points={
         'console_scripts': [
             'difftraj = difftraj_ros.cli:main',
+            'planner = difftraj_ros.planner_node:main',
+            'replay = difftraj_ros.replay:main',
+            'risk_map_publisher = difftraj_ros.risk_map_publisher:main',
+            'lander_state_publisher = difftraj_ros.lander_state_publisher:main',
         ],
     },
 )

@@ -10,11 +10,11 @@ planner:
     risk_map_timeout_s: 0.0     # same for the risk map; 0 = never (maps are latched)
     mcap_dir: log/difftraj      # one MCAP file per run here; '' = no log
     frame_id: map               # inertial frame (REP-103, z up) expected on inputs and used on outputs
-    torch_threads: 1            # torch intra-op threads (1 is fastest for 64 candidates on 2 cores)
+    torch_threads: 2            # torch intra-op threads for sampling (2 on 2 cores: -25 % sampling time vs 1)
 
     candidates: 64              # diffusion samples per plan
     sampler: ddim               # ddim or ddpm
-    steps: 20                   # reverse steps
+    steps: 10                   # reverse steps
     seed: 0                     # sampling seed: the same inputs give the same plan
     max_refinements: 4          # candidates refined with SCvx before the cold start
     glideslope_deg: 30.0        # glideslope cone, composed into sampling and imposed on SCvx; 0 = off
@@ -50,12 +50,12 @@ planner:
         time_scaling: constant
       mcmc: {kind: none, steps: 2, step_scale: 0.1, t_min_fraction: 0.1}
 
-    scvx:                       # as config/scvx.yaml, but a softer trust penalty for warm starts
-      max_iterations: 30
+    scvx:                       # as config/scvx.yaml, but a softer trust penalty, a 3 % cost tolerance, 15 iterations
+      max_iterations: 15
       virtual_control_weight: 10000.0
       trust_radius: 2.0
       trust_radius_sigma_scale: 4.0
-      trust_penalty: 0.1
+      trust_penalty: 0.03
       polish_factor: 10.0
       trust_radius_min: 1.0e-05
       trust_radius_max: 20.0
@@ -66,7 +66,7 @@ planner:
       shrink: 2.0
       grow: 3.2
       tol_step: 0.001
-      tol_cost: 0.01
+      tol_cost: 0.03
       tol_defect: 1.0e-05
       tol_infeasible: 0.0001
       t_f_min: 0.2

@@ -4,8 +4,17 @@ The core (this package minus its ROS adapters) imports no ROS. Conventions: :mod
 The solver names load on first use, so commands that only sample do not import cvxpy.
 """
 
-from .problem import Problem
-from .sampling import ProblemDistribution
+import os
+import sys
+
+# With ROS from pip wheels the Python prefix (the venv) is the ament prefix, but nothing sets
+# AMENT_PREFIX_PATH, which ament_index_python (message definitions for MCAP) needs. A sourced ROS
+# workspace sets it; then this does nothing.
+if "AMENT_PREFIX_PATH" not in os.environ and os.path.isdir(os.path.join(sys.prefix, "share", "ament_index")):
+    os.environ["AMENT_PREFIX_PATH"] = sys.prefix
+
+from .problem import Problem  # noqa: E402
+from .sampling import ProblemDistribution  # noqa: E402
 
 _SOLVER_NAMES = ("ScvxSettings", "Solution", "solve")
 

@@ -1,4 +1,5 @@
-"""The ``difftraj`` command: ``solve``, ``dataset``, ``train``, ``sample``, ``evaluate``, ``bench``.
+"""The ``difftraj`` command: ``demo``, ``solve``, ``dataset``, ``train``, ``sample``, ``evaluate``, ``bench``,
+``replay``, ``mcap``.
 
 Each subcommand has ``--help``."""
 
@@ -189,6 +190,52 @@ def cmd_evaluate(args):
     return 0
 
 
+def _parameter_overrides(pairs):
+    """``["name=value", ...]`` → ``{name: value}`` with YAML typing (``8`` int, ``0.5`` float, ``ddpm`` str)."""
+    import yaml
+    out = {}
+    for pair in pairs or []:
+        name, sep, value = pair.partition("=")
+        if not sep or not name:
+            raise ConfigError("--param", f"expected NAME=VALUE, got {pair!r}")
+        out[name] = yaml.safe_load(value)
+    return out
+
+
+def cmd_demo(args):
+    from .demo import BUNDLED_BAG, exit_code, format_summary, run_demo
+    bag = BUNDLED_BAG if args.bundled_bag else args.bag
+    result = run_demo(out_dir=args.out, bag=bag, planner_parameters=_parameter_overrides(args.param))
+    print(format_summary(result))
+    return exit_code(result)
+
+
+def cmd_replay(args):
+    from .replay import main as replay_main
+    return replay_main(args.arguments)
+
+
+def cmd_mcap_recover(args):
+    from .mcap_log import recover, recover_in_place
+    if args.out:
+        count = recover(args.file, args.out)
+        print(f"recovered {count} messages from {args.file} into {args.out}")
+    else:
+        count = recover_in_place(args.file)
+        print(f"recovered {count} messages; {args.file} is whole again (original kept as {args.file}.bak)")
+    return 0
+
+
+def cmd_bench_planner(args):
+    from . import bench_planner
+    report = bench_planner.bench_planner(n=args.n, seed=args.seed, out_dir=args.log_dir,
+                                         parameters=_parameter_overrides(args.param))
+    print(bench_planner.format_report(report))
+    if args.out:
+        Path(args.out).write_text(json.dumps(report, indent=1))
+    return 0
+
+
 def cmd_bench(args):
     from . import bench
     report = bench.bench_scvx(n=args.n, seed=args.seed, distribution=_distribution(args.distribution),
@@ -213,6 +260,32 @@ def _sampler_options(parser):
 def build_parser():
     parser = argparse.ArgumentParser(prog="difftraj", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("demo", help="the main job: planner and demo publishers in one process, one plan",
+                       description="Run the risk-map publisher, the lander-state publisher and the planner node "
+                                   "in one process (or replay a bag's inputs), plan once, print a summary and "
+                                   "write OUT/plan.png and the planner's MCAP log in OUT.")
+    source = p.add_mutually_exclusive_group()
+    source.add_argument("--bag", help="replay this MCAP bag's /lander/state and /landing/risk_map instead")
+    source.add_argument("--bundled-bag", action="store_true", help="replay the bundled example bag")
+    p.add_argument("--out", default="out/demo", help="folder for plan.png and the MCAP log (default out/demo)")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE",
+                   help="planner parameter override, e.g. --param candidates=32 (repeatable)")
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("replay", help="publish a recorded MCAP bag on its topics (as the `replay` executable)",
+                       add_help=False)
+    p.add_argument("arguments", nargs=argparse.REMAINDER, help="BAG [--rate R] [--loop] [--topics T ...]")
+    p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("mcap", help="MCAP log tools", description="MCAP log tools.")
+    mcap_sub = p.add_subparsers(dest="target", required=True)
+    m = mcap_sub.add_parser("recover", help="make a cut-off MCAP file (crash, SIGKILL) whole again",
+                            description="Rewrite every complete record of FILE into a valid indexed MCAP file: "
+                                        "in place (original kept as FILE.bak) or into --out.")
+    m.add_argument("file", help="the MCAP file")
+    m.add_argument("--out", help="write the recovered file here instead of replacing FILE")
+    m.set_defaults(func=cmd_mcap_recover)
 
     p = sub.add_parser("solve", help="solve one landing problem with SCvx",
                        description="Solve the problem in PROBLEM.json (keys in the README) and print a summary.")
@@ -334,6 +407,16 @@ def build_parser():
     b.add_argument("--settings", help="SCvx settings YAML")
     b.add_argument("--out", help="write the per-problem results as JSON here")
     b.set_defaults(func=cmd_bench)
+    b = bench_sub.add_parser("planner", help="latency, acceptance and log size of the planner node",
+                             description="Plan N times in a real planner node on Table 2 states and random "
+                                         "risk maps; reports latency p50/p90 split by stage, accepted share "
+                                         "and MCAP bytes per plan.")
+    b.add_argument("--n", type=int, default=50, help="number of plans (default 50)")
+    b.add_argument("--seed", type=int, default=0, help="state and map stream seed")
+    b.add_argument("--param", action="append", metavar="NAME=VALUE", help="planner parameter override")
+    b.add_argument("--log-dir", default="out/bench_planner", help="where the planner's MCAP log goes")
+    b.add_argument("--out", help="write the per-plan results as JSON here")
+    b.set_defaults(func=cmd_bench_planner)
     return parser
 
 

@@ -104,17 +104,17 @@ class ComposedSampler:
         self.inpainting = inpainting
         negated, alphas = [], []
         if glideslope_deg is not None:
-            term = self.config.glideslope
+            glideslope = self.config.glideslope
             negated.append(TrajectoryEnergy(
-                lambda z: energies.glideslope_energy(z, glideslope_deg, term.penalty), generator,
-                time_scaling=term.time_scaling))
-            alphas.append(term.alpha)
+                lambda z: energies.glideslope_energy(z, glideslope_deg, glideslope.penalty), generator,
+                time_scaling=glideslope.time_scaling))
+            alphas.append(glideslope.alpha)
         if risk_map is not None:
-            term = self.config.risk
+            risk = self.config.risk   # distinct names: each lambda reads its own term when called
             negated.append(TrajectoryEnergy(
-                lambda z: energies.risk_energy(z, risk_map, term.nodes, term.weights, term.threshold, term.penalty),
-                generator, time_scaling=term.time_scaling))
-            alphas.append(term.alpha)
+                lambda z: energies.risk_energy(z, risk_map, risk.nodes, risk.weights, risk.threshold, risk.penalty),
+                generator, time_scaling=risk.time_scaling))
+            alphas.append(risk.alpha)
         kind = mcmc if mcmc is not None else self.config.mcmc.kind
         if kind not in MCMC_KINDS:
             raise ConfigError("mcmc", f"expected one of {MCMC_KINDS}, got {kind!r}")

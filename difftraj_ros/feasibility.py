@@ -9,26 +9,57 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from . import layout as L
-from .dynamics import LanderDynamics
-
-
-def foh_thrust(trajectory, t_f):
-    """Callable ``t -> T_B(t)``: linear interpolation of the nodes' thrust over ``[0, t_f]``."""
-    times = np.linspace(0.0, t_f, trajectory.shape[0])
-    thrust = trajectory[:, L.T]
-    return lambda t: np.array([np.interp(t, times, thrust[:, i]) for i in range(3)])
 
 
 def propagate(problem, trajectory, t_f, rtol=1e-10, atol=1e-10):
-    """States ``(K, 14)`` at the node times from the nonlinear model, started at node 0."""
-    dynamics = LanderDynamics(problem)
-    thrust = foh_thrust(trajectory, t_f)
+    """States ``(K, 14)`` at the node times from the nonlinear model, started at node 0.
+
+    Integrated interval by interval: the FOH thrust has a kink at every node, and an adaptive
+    step across a kink costs many rejected steps.
+    """
+    f = single_state_dynamics(problem)
+    thrust = trajectory[:, L.T]
     times = np.linspace(0.0, t_f, trajectory.shape[0])
-    result = solve_ivp(lambda t, x: dynamics.f(x, thrust(t)), (0.0, t_f), trajectory[0, :L.STATE_DIM],
-                       method="DOP853", t_eval=times, rtol=rtol, atol=atol)
-    if not result.success:
-        raise RuntimeError(f"propagation failed: {result.message}")
-    return result.y.T
+    states = [np.asarray(trajectory[0, :L.STATE_DIM], dtype=float)]
+    for k in range(len(times) - 1):
+        t0, dt, u0, du = times[k], times[k + 1] - times[k], thrust[k], thrust[k + 1] - thrust[k]
+        result = solve_ivp(lambda t, x: f(x, u0 + du * ((t - t0) / dt)), (t0, times[k + 1]), states[-1],
+                           method="DOP853", rtol=rtol, atol=atol)
+        if not result.success:
+            raise RuntimeError(f"propagation failed on interval {k}: {result.message}")
+        states.append(result.y[:, -1])
+    return np.array(states)
+
+
+def single_state_dynamics(problem):
+    """``f(x (14,), u (3,)) -> ẋ (14,)``: the 6-DoF model written out for one state.
+
+    The same equations as :class:`~dynamics.LanderDynamics` (which is batched and also gives
+    Jacobians) in plain per-component form: ~20x faster for the integrator's one-state calls,
+    and an independent implementation for the check.
+    """
+    J, r_T, g = (np.array(v, dtype=float) for v in (problem.J, problem.r_T, problem.g))
+    alpha_m = problem.alpha_m
+
+    def f(x, u):
+        qw, qx, qy, qz = x[6:10]
+        wx, wy, wz = x[10:13]
+        rotation = np.array([
+            [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)],
+            [2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx)],
+            [2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)],
+        ])
+        w, Jw = x[10:13], J * x[10:13]
+        out = np.empty(L.STATE_DIM)
+        out[0:3] = x[3:6]
+        out[3:6] = rotation @ u / x[L.M] + g
+        out[6:10] = 0.5 * np.array([-qx * wx - qy * wy - qz * wz, qw * wx + qy * wz - qz * wy,
+                                    qw * wy - qx * wz + qz * wx, qw * wz + qx * wy - qy * wx])
+        out[10:13] = (np.cross(r_T, u) - np.cross(w, Jw)) / J
+        out[L.M] = -alpha_m * np.sqrt(u @ u)
+        return out
+
+    return f
 
 
 def final_error(problem, trajectory, t_f):

@@ -318,3 +318,50 @@ def plot_warmstart(rows, methods, path):
         converged = [np.mean([r["converged"] for r in rows if r["method"] == m]) for m in methods]
         axes.set_title(label + " — converged: " + ", ".join(f"{100 * c:.0f}%" for c in converged), fontsize="small")
     return _save(figure, path)
+
+
+PLAN_COLOR = "tab:blue"
+
+
+def plot_plan(risk_map, plan, threshold, glideslope_deg, path):
+    """One plan (:class:`planner.Plan`): top view over the risk map and side view; returns ``path``.
+
+    Top: the candidates coloured by their landing-site risk (green 0 → red 1), the refined plan
+    in blue from its start (circle) to its landing site (star). Side: altitude against the
+    horizontal distance to the landing site, with the glideslope cone (if any).
+    """
+    figure = Figure(figsize=(12.0, 5.2), layout="constrained")
+    top, side = figure.add_subplot(1, 2, 1), figure.add_subplot(1, 2, 2)
+    image, extent = _draw_risk_map(top, risk_map, threshold)
+    colors = [(min(1.0, r), max(0.0, 1.0 - r), 0.0, 0.5) for r in np.nan_to_num(plan.candidate_risks, nan=1.0)]
+    for trajectory, color in zip(plan.candidates, colors):
+        top.plot(trajectory[:, 0], trajectory[:, 1], color=color, linewidth=0.7)
+        top.plot(trajectory[-1, 0], trajectory[-1, 1], "o", color=color, markersize=3)
+    if plan.trajectory is not None:
+        z = plan.trajectory
+        top.plot(z[:, 0], z[:, 1], color=PLAN_COLOR, linewidth=2.5, label=f"plan (t_f {plan.t_f:.2f})")
+        top.plot(*z[0, 0:2], "o", color=PLAN_COLOR, markersize=8)
+        top.plot(*z[-1, 0:2], "*", color=PLAN_COLOR, markersize=14)
+        distance = np.linalg.norm(z[:, 0:2] - z[-1, 0:2], axis=1)
+        side.plot(distance, z[:, 2], color=PLAN_COLOR, linewidth=2.5, marker=".", label="plan")
+        if glideslope_deg:
+            reach = np.array([0.0, distance.max() * 1.1])
+            side.plot(reach, np.tan(np.radians(glideslope_deg)) * reach, "--", color=VIOLATION_COLOR,
+                      label=f"glideslope {glideslope_deg:g}°")
+    for trajectory, color in zip(plan.candidates, colors):
+        side.plot(np.linalg.norm(trajectory[:, 0:2] - trajectory[-1, 0:2], axis=1), trajectory[:, 2], color=color,
+                  linewidth=0.5)
+    top.set_xlim(extent[:2])
+    top.set_ylim(extent[2:])
+    top.set_title(f"{plan.status.name}: {len(plan.candidates)} candidates, landing risk {plan.landing_risk:.3f}",
+                  fontsize="medium")
+    top.set_xlabel("x (non-dimensional)")
+    top.set_ylabel("y (non-dimensional)")
+    side.set_xlabel("horizontal distance to the landing site")
+    side.set_ylabel("altitude z")
+    side.set_ylim(bottom=0.0)
+    for axes in (top, side):
+        if axes.get_legend_handles_labels()[0]:
+            axes.legend(loc="upper right", fontsize="small")
+    figure.colorbar(image, ax=top, shrink=0.8, label="risk R")
+    return _save(figure, path)

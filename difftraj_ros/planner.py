@@ -4,7 +4,8 @@ One call of :meth:`Planner.plan` turns a lander state ``(14,)`` (layout of :mod:
 :class:`~risk_map.RiskMap` into a :class:`Plan`:
 
 1. **Sample** ``candidates`` trajectories from the bundled model composed at inference time:
-   node 0 inpainted to the current state, the glideslope cone and the risk map by negation
+   node 0 inpainted to the current state and the last node to touchdown (altitude 0, v_f, upright,
+   no rate; the site's x, y left free), the glideslope cone and the risk map by negation
    (:class:`~composer.ComposedSampler`).
 2. **Rank** them by ``score = w_risk·R(site) + w_fuel·(m_0 − m_K) + w_defect·d`` where ``d``
    is the translational dynamics defect (:func:`translational_defect`); candidates whose site is
@@ -16,8 +17,8 @@ One call of :meth:`Planner.plan` turns a lander state ``(14,)`` (layout of :mod:
 4. If none is accepted, a **cold start** to the nearest admissible low-risk cell, then failure.
 
 A deadline bounds the whole call: sampling is cut off with ``TIMEOUT``; before each refinement
-the planner checks that the previous refinement's duration still fits, and otherwise returns
-the best accepted plan so far. No ROS import: the node in :mod:`planner_node` adapts messages.
+the planner checks that the previous refinement's duration, plus a reserve for the cold start,
+still fits, and otherwise goes on to the cold start; ``TIMEOUT`` if even that cannot start. No ROS import: the node in :mod:`planner_node` adapts messages.
 """
 
 import enum
@@ -36,7 +37,7 @@ from .config import ConfigError, as_scalar, from_mapping
 from .feasibility import constraint_violations, final_error
 from .problem import Problem
 from .quaternion import to_dcm, to_euler_deg
-from .samplers import DEFAULT_DDIM_STEPS, SAMPLERS
+from .samplers import SAMPLERS
 from .sampling import ProblemDistribution
 from .scvx import ScvxSettings, estimate_t_f, solve
 
@@ -58,9 +59,14 @@ class PlanStatus(enum.IntEnum):
         return self in (PlanStatus.OK, PlanStatus.OK_COLD_START)
 
 
-# A softer trust-region penalty than the solver's default lets t_f move ~3x further per iteration:
-# measured from diffusion samples, 8-10 SCvx iterations instead of 15-23, and 20 % shorter t_f.
-REFINEMENT_TRUST_PENALTY = 0.1
+# Refinement settings measured on diffusion samples (README, planner figures): a softer trust-region
+# penalty than the solver's default lets t_f move further per iteration (8-10 SCvx iterations
+# instead of 15-23, and ~25 % shorter t_f), a 3 % cost tolerance stops the slow final crawl, and
+# 15 iterations bound a failing refinement (accepted ones converge in 5-10).
+REFINEMENT_SCVX = dict(trust_penalty=0.03, tol_cost=0.03, max_iterations=15)
+COLD_START_RESERVE_S = 0.5   # time kept for the cold start (a cold solve: median 0.34 s, README)
+CONE_MARGIN = 0.9   # a landing site is reachable when the start is this far inside its glideslope cone
+PLANNER_DDIM_STEPS = 10   # 20 steps: +0.4 s per plan, same acceptance on the benchmark
 
 # Vehicle fields of Problem the planner takes from its configuration (the state gives the rest).
 VEHICLE_FIELDS = ("m_dry", "T_min", "T_max", "gimbal_max_deg", "tilt_max_deg", "w_max_deg_s", "landing_box",
@@ -78,7 +84,7 @@ class PlannerConfig:
 
     candidates: int = 64
     sampler: str = "ddim"
-    steps: int = DEFAULT_DDIM_STEPS
+    steps: int = PLANNER_DDIM_STEPS
     seed: int = 0
     max_refinements: int = 4
     glideslope_deg: Optional[float] = 30.0
@@ -94,7 +100,7 @@ class PlannerConfig:
     range_margin: float = 0.25
     vehicle: dict = field(default_factory=dict)
     composition: CompositionConfig = field(default_factory=CompositionConfig)
-    scvx: ScvxSettings = field(default_factory=lambda: ScvxSettings(trust_penalty=REFINEMENT_TRUST_PENALTY))
+    scvx: ScvxSettings = field(default_factory=lambda: ScvxSettings(**REFINEMENT_SCVX))
 
     def __post_init__(self):
         for name in ("candidates", "steps", "max_refinements"):
@@ -256,8 +262,9 @@ class Planner:
                 raise PlanningTimeout
 
         t0 = time.perf_counter()
+        inpainting = Inpainting.initial_state(state).merged(touchdown_inpainting(config.problem_for(state, (0, 0))))
         sampler = ComposedSampler(self.generator, config.composition, glideslope_deg=config.glideslope_deg,
-                                  risk_map=risk_map, inpainting=Inpainting.initial_state(state))
+                                  risk_map=risk_map, inpainting=inpainting)
         candidates = sampler.sample(config.candidates, sampler=config.sampler, steps=config.steps, seed=seed,
                                     callback=check_deadline)
         t1 = time.perf_counter()
@@ -271,8 +278,12 @@ class Planner:
                     time_sampling=t1 - t0, time_ranking=t2 - t1)
 
     def scores(self, candidates, risks):
-        """Ranking score ``(N,)`` of ``candidates (N, K, 17)`` with site risks ``(N,)``: lower is better;
-        inadmissible sites (risk above the threshold, outside the box, non-finite) add 10⁶."""
+        """Ranking score ``(N,)`` of ``candidates (N, K, 17)`` with site risks ``(N,)``: lower is better.
+
+        Inadmissible sites add 10⁶: risk above the threshold, outside the landing box, non-finite,
+        or (with a glideslope) so far that the start is outside the site's cone — SCvx would be
+        infeasible at node 0.
+        """
         config = self.config
         fuel = candidates[:, 0, L.M] - candidates[:, -1, L.M]
         defect = translational_defect(candidates)
@@ -281,6 +292,10 @@ class Planner:
         site = candidates[:, -1, 0:2]
         inside = (site[:, 0] >= box[0]) & (site[:, 0] <= box[1]) & (site[:, 1] >= box[2]) & (site[:, 1] <= box[3])
         admissible = inside & (risks <= config.risk_threshold) & np.isfinite(score)
+        if config.glideslope_deg is not None:
+            start = candidates[:, 0, L.R]
+            reach = math.tan(math.radians(config.glideslope_deg)) * np.linalg.norm(site - start[:, 0:2], axis=1)
+            admissible &= reach <= CONE_MARGIN * start[:, 2]
         return np.where(admissible, score, 1e6 + np.nan_to_num(score, nan=1e6, posinf=1e6))
 
     def _refine(self, plan, state, risk_map, deadline):
@@ -292,9 +307,11 @@ class Planner:
             if plan.scores[index] >= 1e6:
                 rejections.append("no remaining candidate has an admissible landing site")
                 break
-            if time.perf_counter() + last_duration > deadline:
-                plan.status, plan.message = PlanStatus.TIMEOUT, (
-                    f"deadline {self.config.deadline_s:g} s: no refinement accepted in time")
+            reserve = COLD_START_RESERVE_S if self.config.cold_start else 0.0
+            if time.perf_counter() + last_duration + reserve > deadline:
+                if not self.config.cold_start:
+                    plan.status = PlanStatus.TIMEOUT
+                rejections.insert(0, f"deadline {self.config.deadline_s:g} s: no refinement accepted in time")
                 break
             begin = time.perf_counter()
             candidate = plan.candidates[index]
@@ -305,7 +322,7 @@ class Planner:
                 self._accept(plan, attempt, PlanStatus.OK, int(index))
                 break
             rejections.append(f"candidate {index}: {attempt.rejection}")
-        if not plan.status.accepted and plan.status != PlanStatus.TIMEOUT:
+        if not plan.status.accepted:
             plan.message = "; ".join(rejections) or "no candidates"
         plan.time_refining += time.perf_counter() - t0
 
@@ -368,6 +385,13 @@ class Planner:
         plan.propagation_error = attempt.propagation_error
 
 
+def touchdown_inpainting(problem, horizon=20):
+    """The last node's altitude, velocity, attitude and rate fixed to touchdown (site x, y free)."""
+    final = problem.final_state()
+    return Inpainting.from_entries([{"node": horizon - 1, "channel": c, "value": float(final[c])}
+                                    for c in range(2, 13)], horizon)
+
+
 def translational_defect(trajectories):
     """Max translational dynamics defect per trajectory, ``(N, K, 17) -> (N,)`` (vectorized, cheap).
 
@@ -396,7 +420,7 @@ def fallback_site(risk_map, problem, threshold):
     ok = (risk_map.risk <= threshold) & (x >= x_min) & (x <= x_max) & (y >= y_min) & (y <= y_max)
     distance = np.hypot(x - problem.r0[0], y - problem.r0[1])
     if problem.tan_glideslope is not None:
-        ok &= problem.tan_glideslope * distance <= 0.9 * problem.r0[2]  # margin: node 0 strictly inside
+        ok &= problem.tan_glideslope * distance <= CONE_MARGIN * problem.r0[2]
     if not ok.any():
         return None
     index = np.argmin(np.where(ok, distance, np.inf))

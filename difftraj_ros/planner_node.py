@@ -248,7 +248,7 @@ class PlannerNode(Node):
         msg.header.stamp, msg.header.frame_id, msg.plan_id = stamp, self.settings.frame_id, self.plan_id
         # A diverged sample may hold NaN; messages carry it as 0 (its score marks it inadmissible).
         for trajectory, risk in zip(np.nan_to_num(plan.candidates), plan.candidate_risks):
-            t_f = _finite(estimate_t_f(trajectory))
+            t_f = max(_finite(estimate_t_f(trajectory)), 0.0)   # a diverged sample can imply t_f < 0
             msg.candidates.append(messages.trajectory_to_msg(
                 trajectory, t_f, stamp=stamp, frame_id=self.settings.frame_id, plan_id=self.plan_id,
                 status=int(PlanStatus.CANDIDATE), landing_risk=_finite(float(risk)),

@@ -35,7 +35,7 @@ class NodeSettings:
     risk_map_timeout_s: float = 0.0
     mcap_dir: str = "log/difftraj"
     frame_id: str = "map"
-    torch_threads: int = 1
+    torch_threads: int = 2
 
     def __post_init__(self):
         for name in ("replan_rate_hz", "state_timeout_s", "risk_map_timeout_s"):

@@ -10,6 +10,7 @@ import pytest
 
 from difftraj_ros import feasibility as F
 from difftraj_ros import layout as L
+from difftraj_ros.problem import Problem
 
 FINAL_ERROR_TOL = 1e-3
 CONSTRAINT_TOL = 1e-6
@@ -77,14 +78,14 @@ def test_final_error_detects_wrong_thrust_and_wrong_time(default_solution):
     assert F.final_error(problem, sol.trajectory, 1.03 * sol.t_f) > 10 * FINAL_ERROR_TOL
 
 
-def test_foh_thrust_interpolates_linearly_between_nodes(default_solution):
-    _, sol = default_solution
-    Z, t_f = sol.trajectory, sol.t_f
-    thrust = F.foh_thrust(Z, t_f)
-    dt = t_f / (Z.shape[0] - 1)
-    np.testing.assert_allclose(thrust(0.0), Z[0, L.T])
-    np.testing.assert_allclose(thrust(3 * dt), Z[3, L.T])
-    np.testing.assert_allclose(thrust(3.25 * dt), 0.75 * Z[3, L.T] + 0.25 * Z[4, L.T])
+def test_the_checks_own_dynamics_equal_the_solvers_model(rng):
+    from difftraj_ros.dynamics import LanderDynamics
+    problem = Problem()
+    f, model = F.single_state_dynamics(problem), LanderDynamics(problem)
+    for _ in range(5):
+        x, u = rng.normal(size=14), rng.normal(size=3)
+        x[L.M] = 2.5
+        np.testing.assert_allclose(f(x, u), model.f(x, u), rtol=1e-12, atol=1e-12)
 
 
 def test_constraint_violations_detect_injected_violations(default_solution):

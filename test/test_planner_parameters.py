@@ -20,7 +20,7 @@ def test_parameters_round_trip_through_the_config():
     node, config = from_parameters(default_parameters())
     assert node == NodeSettings()
     assert {**dataclasses.asdict(node), **flatten_planner(config)} == default_parameters()
-    assert config.glideslope_deg == 30.0 and config.scvx.trust_penalty == 0.1
+    assert config.glideslope_deg == 30.0 and config.scvx.trust_penalty == 0.03
     assert config.composition.risk.nodes == (15, 16, 17, 18, 19)
 
 
