@@ -14,6 +14,9 @@
   <buildtool_depend>ament_python</buildtool_depend>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>difftraj_msgs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
@@ -27,7 +30,7 @@
     Pip-only dependencies, not declared here because rosdep has no keys for them
     that resolve on every platform: install them with pip into the Python that ROS
     uses (setup.py install_requires lists them too):
-      cvxpy>=1.5, clarabel>=0.9, torch==2.13.0 (CPU build), mcap, mcap-ros2-support.
+      cvxpy>=1.5, clarabel>=0.9, torch==2.13.0 (CPU build), mcap, mcap-ros2-support, matplotlib, tqdm.
   -->
 
   <test_depend>python3-pytest</test_depend>

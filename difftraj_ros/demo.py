@@ -47,7 +47,8 @@ def run_demo(out_dir="out/demo", bag=None, planner_parameters=None, timeout_s=30
     rclpy.init(context=context)
     executor = SingleThreadedExecutor(context=context)
     try:
-        overrides = {"mcap_dir": str(out_dir), "replan_rate_hz": 0.0, **(planner_parameters or {})}
+        # A demo on a shared or slow machine should show a plan, not the flight deadline: 30 s.
+        overrides = {"mcap_dir": str(out_dir), "replan_rate_hz": 0.0, "deadline_s": 30.0, **(planner_parameters or {})}
         if bag is not None:
             overrides["state_timeout_s"] = 0.0   # recorded stamps are old by design
         planner = PlannerNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])

@@ -48,6 +48,20 @@ def test_negated_constraint_adds_its_scaled_gradient(generator):
     torch.testing.assert_close(composed, (1 + alpha) * plain - alpha * sigma * grad_c, rtol=1e-4, atol=1e-4)
 
 
+def test_composed_glideslope_and_risk_each_keep_their_own_settings(generator):
+    """Regression: both terms' energies were built with the last term's penalty."""
+    from difftraj_ros.risk_map import RiskMap
+    risk_map = RiskMap(np.linspace(0.0, 1.0, 64).reshape(8, 8), (-4.0, -4.0), 1.0)
+    config = CompositionConfig.from_mapping({"glideslope": {"penalty": 0.03}, "risk": {"penalty": 2.0}})
+    sampler = ComposedSampler(generator, config, glideslope_deg=30.0, risk_map=risk_map)
+    glideslope, risk = sampler.energy.negated
+    z = torch.randn(3, 20, 17, dtype=torch.float64)
+    torch.testing.assert_close(glideslope.fn(z), energies.glideslope_energy(z, 30.0, 0.03))
+    risk_term = config.risk
+    torch.testing.assert_close(risk.fn(z), energies.risk_energy(z, risk_map, risk_term.nodes, risk_term.weights,
+                                                                risk_term.threshold, 2.0))
+
+
 def test_product_mixture_and_negation_combine_energies():
     x = torch.randn(4, 3, 2)
     a, b = quadratic(torch.zeros(3, 2)), quadratic(torch.ones(3, 2))

@@ -40,6 +40,9 @@ def test_candidates_start_at_the_state_and_the_refined_one_ranks_best_admissible
     plan = default_plan
     assert plan.candidates.shape == (16, 20, L.CHANNELS)
     assert np.abs(plan.candidates[:, 0, :L.STATE_DIM] - Problem().x0).max() == 0.0   # exact inpainting
+    touchdown = Problem().final_state()
+    assert np.abs(plan.candidates[:, -1, 2:13] - touchdown[2:13]).max() == 0.0        # site x, y left free
+    assert np.ptp(plan.candidates[:, -1, 0]) > 0.1
     assert 0 <= plan.selected < 16
     assert plan.scores[plan.selected] < 1e6
     assert np.allclose(plan.landing_site, plan.candidates[plan.selected, -1, 0:2])
@@ -118,6 +121,8 @@ def test_inadmissible_candidates_rank_last(planner, default_plan):
     scores = planner.scores(candidates, risks)
     assert scores[1] >= 1e6 and scores[2] >= 1e6
     assert scores[0] < 1e6 and scores[3] < 1e6
+    candidates[3, 0, 2] = 0.1   # start nearly on the ground: the site is outside its glideslope cone
+    assert planner.scores(candidates, risks)[3] >= 1e6
 
 
 def test_translational_defect_is_small_on_a_solution_and_large_on_noise(default_solution):
