@@ -424,7 +424,7 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, FileNotFoundError) as exc:  # ConfigError, ModelFileError, bad composition
+    except (ValueError, OSError) as exc:  # ConfigError, ModelFileError, bad composition, file errors
         print(f"difftraj {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

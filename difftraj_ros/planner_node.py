@@ -94,7 +94,8 @@ class PlannerNode(Node):
             generator = self.generator
             if settings.model_path != self.settings.model_path:
                 generator = TrajectoryGenerator.from_file(settings.model_path or None)
-        except (ConfigError, ModelFileError, ValueError, TypeError) as exc:
+            new_log = self._open_log(settings.mcap_dir) if settings.mcap_dir != self.settings.mcap_dir else None
+        except (ConfigError, ModelFileError, ValueError, TypeError, OSError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         old = self.settings
         self.settings, self.generator = settings, generator
@@ -104,7 +105,7 @@ class PlannerNode(Node):
             self._start_timer()
         if settings.mcap_dir != old.mcap_dir:
             self.close_log()
-            self.log = self._open_log(settings.mcap_dir)
+            self.log = new_log
         return SetParametersResult(successful=True)
 
     def _start_timer(self):

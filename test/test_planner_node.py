@@ -128,26 +128,23 @@ def test_without_inputs_the_service_reports_what_is_missing(harness):
     assert harness.statuses()[-1][0] == PlanStatus.NO_INPUT
 
 
-def _state_msg(harness, **changes):
-    msg = messages.state_to_msg(Problem().x0, harness.now(), "map")
+def _with_changes(msg, changes):
+    """``msg`` with dotted fields set: ``{"info.width": 79}``."""
     for path, value in changes.items():
-        target = msg
         *parents, leaf = path.split(".")
+        target = msg
         for name in parents:
             target = getattr(target, name)
         setattr(target, leaf, value)
     return msg
+
+
+def _state_msg(harness, **changes):
+    return _with_changes(messages.state_to_msg(Problem().x0, harness.now(), "map"), changes)
 
 
 def _map_msg(harness, obstacle_map, **changes):
-    msg = messages.risk_map_to_msg(obstacle_map, harness.now(), "map")
-    for path, value in changes.items():
-        target = msg
-        *parents, leaf = path.split(".")
-        for name in parents:
-            target = getattr(target, name)
-        setattr(target, leaf, value)
-    return msg
+    return _with_changes(messages.risk_map_to_msg(obstacle_map, harness.now(), "map"), changes)
 
 
 BAD_STATES = {
@@ -224,10 +221,8 @@ def test_a_thousand_malformed_messages_do_not_stop_the_node(harness, obstacle_ma
 
     def malformed_state():
         msg = _state_msg(harness)
-        for field in ("position.x", "velocity.y", "orientation.w", "orientation.z", "angular_velocity.x", "mass"):
-            if rng.random() < 0.4:
-                *parents, leaf = field.split(".")
-                setattr(getattr(msg, parents[0]) if parents else msg, leaf, number())
+        fields = ("position.x", "velocity.y", "orientation.w", "orientation.z", "angular_velocity.x", "mass")
+        _with_changes(msg, {field: number() for field in fields if rng.random() < 0.4})
         msg.orientation.x = 3.0   # never a unit quaternion: always malformed
         return msg
 

@@ -17,6 +17,7 @@ from pathlib import Path
 import domain_coordinator
 import numpy as np
 import pytest
+import torch
 from difftraj_msgs.msg import LanderState
 from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
@@ -31,7 +32,8 @@ from difftraj_ros.replay import BagReplayer
 from ros_support import spin_until
 
 REPO = Path(__file__).resolve().parents[1]
-FAST = {"candidates": 16, "max_refinements": 3, "deadline_s": 120.0, "replan_rate_hz": 0.0}
+# One torch thread: on 2 shared cores a second thread mostly waits for the other developer's work.
+FAST = {"candidates": 16, "max_refinements": 3, "deadline_s": 120.0, "replan_rate_hz": 0.0, "torch_threads": 1}
 INPUT_TOPICS = ["/lander/state", "/landing/risk_map"]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -112,10 +114,18 @@ def domain():
         yield domain_id
 
 
+@pytest.fixture
+def torch_threads_restored():
+    """PlannerNode sets torch's process-wide thread count: put it back for the tests after this one."""
+    threads = torch.get_num_threads()
+    yield
+    torch.set_num_threads(threads)
+
+
 # --- 1. replaying a planner's log reproduces its plan --------------------------------------------
 
 def test_replaying_a_planners_log_reproduces_its_plan(executor, ros_context, bundled_generator, obstacle_map,
-                                                      tmp_path):
+                                                      tmp_path, torch_threads_restored):
     planner_a = make_planner(ros_context, bundled_generator, tmp_path / "a")
     feeder = Node("feeder", context=ros_context)
     state_pub = feeder.create_publisher(LanderState, "lander/state", 10)
@@ -173,15 +183,16 @@ def test_the_planner_executable_stops_cleanly_on_a_signal(domain, tmp_path, sig)
         started = wait_for(lambda: any(log_dir.glob("*.mcap")) or "planning with" in "".join(output(process)),
                            60.0, process)
         assert started and process.poll() is None, "planner did not start: {}\n{}".format(*output(process))
-        # The log file is opened just before the "planning with" line: wait for the line, so the
-        # signal arrives while spinning.
-        assert wait_for(lambda: "planning with" in "".join(output(process)), 20.0, process), output(process)
+        # The log file is opened just before the "planning with" line: give the line a moment, so
+        # the signal usually arrives while spinning (one during construction must work as well).
+        wait_for(lambda: "planning with" in "".join(output(process)), 10.0, process)
         process.send_signal(sig)
         assert finish(process, 20.0) == 0, output(process)[1][-3000:]
     finally:
         if process.poll() is None:
             process.kill()
             process.wait()
+    assert "planning with 8 candidates" in "".join(output(process))   # the -p overrides took effect
     log = only_log(log_dir)
     assert has_footer(log)
     assert list(read_messages(log)) == []   # no inputs, no plans: a complete, empty log
