@@ -1,5 +1,5 @@
 # difftraj_ros — developer entry points.
-#   make demo   set up .venv (if needed) and solve the default landing problem
+#   make demo   set up .venv (if needed) and run the main job: the planner graph plans one landing
 #   make test   set up .venv (if needed) and run the test suite on 2 cores
 #   make setup  only create .venv, install the package and build the difftraj_msgs interfaces into it
 #   make clean  remove .venv and build artefacts
@@ -19,7 +19,7 @@ $(MSGS): export PATH := $(abspath $(VENV))/bin:$(PATH)
 setup: $(STAMP) $(MSGS)
 
 demo: $(STAMP) $(MSGS)
-	$(VENV)/bin/difftraj solve config/default_problem.json
+	$(VENV)/bin/difftraj demo
 
 test: $(STAMP) $(MSGS)
 	$(VENV)/bin/python -m pytest -n 2 test
