@@ -66,7 +66,9 @@ class PlanStatus(enum.IntEnum):
 REFINEMENT_SCVX = dict(trust_penalty=0.03, tol_cost=0.03, max_iterations=15)
 COLD_START_RESERVE_S = 0.5   # time kept for the cold start (a cold solve: median 0.34 s, README)
 CONE_MARGIN = 0.9   # a landing site is reachable when the start is this far inside its glideslope cone
-PLANNER_DDIM_STEPS = 10   # 20 steps: +0.4 s per plan, same acceptance on the benchmark
+# `bench planner --n 60`: 10 steps p50 0.74 s / p90 2.54 s, 52 plans from a candidate; 20 steps p50
+# 1.09 s / p90 1.93 s, 56; both 57/60 accepted with the cold start.
+PLANNER_DDIM_STEPS = 10
 
 # Vehicle fields of Problem the planner takes from its configuration (the state gives the rest).
 VEHICLE_FIELDS = ("m_dry", "T_min", "T_max", "gimbal_max_deg", "tilt_max_deg", "w_max_deg_s", "landing_box",
