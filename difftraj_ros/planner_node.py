@@ -144,7 +144,7 @@ class PlannerNode(Node):
         reason = f"{what} rejected: {exc}"
         self.get_logger().warning(reason, throttle_duration_sec=1.0)
         self._publish_diagnostics(DiagnosticStatus.WARN, reason, {})
-        status = self._status_msg(PlanStatus.INVALID_INPUT, reason, Plan(PlanStatus.INVALID_INPUT, reason), 0.0)
+        status = self._status_msg(Plan(PlanStatus.INVALID_INPUT, reason), 0.0)
         self.status_pub.publish(status)
         self._log([("/planner/status", status, False)])
 
@@ -221,7 +221,7 @@ class PlannerNode(Node):
             self.path_pub.publish(path)
             records += [("/planner/trajectory", trajectory, False), ("/planner/path", path, False)]
         total = time.perf_counter() - start
-        status = self._status_msg(plan.status, plan.message, plan, total)
+        status = self._status_msg(plan, total)
         self.status_pub.publish(status)
         records.append(("/planner/status", status, False))
         level = DiagnosticStatus.OK if plan.status.accepted else (
@@ -258,12 +258,12 @@ class PlannerNode(Node):
         msg.selected = int(plan.selected)
         return msg
 
-    def _status_msg(self, status, message, plan, total):
+    def _status_msg(self, plan, total):
         msg = PlanStatusMsg()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = self.settings.frame_id
-        msg.plan_id, msg.status, msg.status_message = self.plan_id, int(status), message
-        msg.accepted = status.accepted
+        msg.plan_id, msg.status, msg.status_message = self.plan_id, int(plan.status), plan.message
+        msg.accepted = plan.status.accepted
         msg.candidates_sampled, msg.candidates_refined = len(plan.candidates), plan.refinements
         msg.time_sampling, msg.time_ranking = plan.time_sampling, plan.time_ranking
         msg.time_refining, msg.time_total = plan.time_refining, total
