@@ -50,8 +50,8 @@ planner:
         time_scaling: constant
       mcmc: {kind: none, steps: 2, step_scale: 0.1, t_min_fraction: 0.1}
 
-    scvx:                       # as config/scvx.yaml, but a softer trust penalty, a 3 % cost tolerance, 15 iterations
-      max_iterations: 15
+    scvx:                       # as config/scvx.yaml, but a softer trust penalty, a 3 % cost tolerance, 10 iterations
+      max_iterations: 10
       virtual_control_weight: 10000.0
       trust_radius: 2.0
       trust_radius_sigma_scale: 4.0

@@ -62,12 +62,13 @@ class PlanStatus(enum.IntEnum):
 # Refinement settings measured on diffusion samples (README, planner figures): a softer trust-region
 # penalty than the solver's default lets t_f move further per iteration (8-10 SCvx iterations
 # instead of 15-23, and ~25 % shorter t_f), a 3 % cost tolerance stops the slow final crawl, and
-# 15 iterations bound a failing refinement (accepted ones converge in 5-10).
-REFINEMENT_SCVX = dict(trust_penalty=0.03, tol_cost=0.03, max_iterations=15)
+# 10 iterations bound a failing refinement (accepted ones: median 6; 15 gave the same acceptance
+# on `bench planner --n 60` with p90 latency 2.27 s instead of 1.85 s).
+REFINEMENT_SCVX = dict(trust_penalty=0.03, tol_cost=0.03, max_iterations=10)
 COLD_START_RESERVE_S = 0.5   # time kept for the cold start (a cold solve: median 0.34 s, README)
 CONE_MARGIN = 0.9   # a landing site is reachable when the start is this far inside its glideslope cone
-# `bench planner --n 60`: 10 steps p50 0.74 s / p90 2.54 s, 52 plans from a candidate; 20 steps p50
-# 1.09 s / p90 1.93 s, 56; both 57/60 accepted with the cold start.
+# `bench planner --n 60`: 10 steps p50 0.62-0.72 s / p90 1.85-2.07 s, 52 plans from a candidate;
+# 20 steps p50 1.08 s / p90 1.58 s, 56; both 57/60 accepted with the cold start.
 PLANNER_DDIM_STEPS = 10
 
 # Vehicle fields of Problem the planner takes from its configuration (the state gives the rest).
