@@ -213,7 +213,8 @@ class PlannerNode(Node):
             self.candidates_pub.publish(candidates)
             self.markers_pub.publish(messages.candidate_markers(
                 np.nan_to_num(plan.candidates), plan.candidate_risks, stamp, frame, selected=plan.selected))
-            records.append(("/planner/plan_candidates", candidates, False))
+            if self.settings.log_candidates:
+                records.append(("/planner/plan_candidates", candidates, False))
         if plan.status.accepted:
             trajectory = self._trajectory_msg(plan, stamp)
             path = messages.path_msg(plan.trajectory, stamp, frame)

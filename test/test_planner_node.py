@@ -249,3 +249,16 @@ def test_a_thousand_malformed_messages_do_not_stop_the_node(harness, obstacle_ma
     harness.send_state()
     harness.settle()
     assert harness.request_plan().success
+
+
+def test_candidates_can_be_left_out_of_the_log(executor, ros_context, bundled_generator, tmp_path, obstacle_map):
+    harness = Harness(executor, ros_context, bundled_generator, tmp_path, log_candidates=False)
+    harness.send_map(obstacle_map)
+    harness.send_state()
+    harness.settle()
+    assert harness.request_plan().success
+    harness.planner.close_log()
+    [log] = tmp_path.glob("*.mcap")
+    with open(log, "rb") as stream:
+        topics = {m.channel.topic for m in read_ros2_messages(stream)}
+    assert "/planner/trajectory" in topics and "/planner/plan_candidates" not in topics
