@@ -9,7 +9,7 @@ planner:
     state_timeout_s: 1.0        # lander state older than this (header stamp vs node clock) is stale; 0 = never
     risk_map_timeout_s: 0.0     # same for the risk map; 0 = never (maps are latched)
     mcap_dir: log/difftraj      # one MCAP file per run here; '' = no log
-    log_candidates: true        # also log every candidate (~200 of the ~205 KiB per plan)
+    log_candidates: true        # also log every candidate (~190 of the ~205 KiB per plan)
     frame_id: map               # inertial frame (REP-103, z up) expected on inputs and used on outputs
     torch_threads: 2            # torch intra-op threads for sampling (2 on 2 cores: -25 % sampling time vs 1)
 

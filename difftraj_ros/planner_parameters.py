@@ -26,7 +26,7 @@ class NodeSettings:
     ``replan_rate_hz``: plans per second while both inputs are fresh (0: only on the
     ``planner/plan`` service). ``state_timeout_s`` / ``risk_map_timeout_s``: an input whose
     header stamp is older than this is stale (0: never). ``mcap_dir``: where each run's MCAP log
-    goes ('' = no log); ``log_candidates``: also log every candidate (PlanCandidates, ~200 KiB of
+    goes ('' = no log); ``log_candidates``: also log every candidate (PlanCandidates, ~190 KiB of
     the ~205 KiB a plan takes). ``model_path``: '' = the bundled model.
     """
 
