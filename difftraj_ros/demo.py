@@ -61,12 +61,7 @@ def run_demo(out_dir="out/demo", bag=None, planner_parameters=None, timeout_s=30
             nodes += [RiskMapPublisher(context=context, parameter_overrides=obstacles),
                       LanderStatePublisher(context=context)]
         else:
-            replayer = BagReplayer(client_node, bag, topics=list(INPUT_TOPICS))
-            # Discovery runs outside the executor: let the planner's subscriptions match before
-            # the first spin starts playback, or a volatile state could go out to no one.
-            matched = time.monotonic() + 5.0
-            while any(p.get_subscription_count() == 0 for p in replayer.publishers) and time.monotonic() < matched:
-                time.sleep(0.01)
+            BagReplayer(client_node, bag, topics=list(INPUT_TOPICS)).wait_for_subscribers(5.0)
         for node in nodes:
             executor.add_node(node)
         deadline = time.monotonic() + timeout_s

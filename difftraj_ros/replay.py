@@ -57,6 +57,7 @@ class BagReplayer:
     """
 
     def __init__(self, node, path, rate=1.0, loop=False, topics=None):
+        self._context = node.context
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"bag {path} does not exist")
@@ -107,6 +108,19 @@ class BagReplayer:
         """The publishers, one per (topic, type) of the replayed messages."""
         return list(self._publishers.values())
 
+    def wait_for_subscribers(self, timeout_s):
+        """Block until every publisher has a subscriber or ``timeout_s`` passes; returns whether all do.
+
+        Discovery runs outside the executor, so this needs no spinning; call it before the first
+        spin, which starts playback, so a volatile message does not go out to no one.
+        """
+        deadline = time.monotonic() + timeout_s
+        while self._context.ok() and any(p.get_subscription_count() == 0 for p in self.publishers):
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.01)
+        return self._context.ok()
+
     def _on_timer(self):
         """Publish every message that is due, then sleep until the next one."""
         now = time.monotonic_ns()
@@ -136,6 +150,9 @@ def build_parser():
     parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor, > 0 (default 1)")
     parser.add_argument("--loop", action="store_true", help="start again at the end, until interrupted")
     parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="replay only these topics")
+    parser.add_argument("--wait-for-subscribers", type=float, default=2.0, metavar="SECONDS",
+                        help="before playing, wait up to this long for every topic to have a subscriber "
+                             "(default 2; 0: start at once)")
     return parser
 
 
@@ -157,8 +174,11 @@ def main(argv=None):
     outcome = ""
     try:
         replayer = BagReplayer(node, args.bag, rate=args.rate, loop=args.loop, topics=args.topics)
-        while not replayer.finished:
+        replayer.wait_for_subscribers(args.wait_for_subscribers)
+        while not replayer.finished and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
+        if not rclpy.ok():
+            raise ExternalShutdownException   # a signal during the wait for subscribers
         for publisher in replayer.publishers:
             publisher.wait_for_all_acked(ACK_TIMEOUT)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -98,6 +98,16 @@ def test_late_subscriber_still_gets_the_map(executor, bag):
     assert late.items() == [("/map", [0, 100, -1, 50])]   # volatile topics are not replayed to it
 
 
+def test_waiting_for_subscribers_returns_once_every_topic_has_one(executor, bag):
+    replayer = BagReplayer(replay_node(executor), bag, topics=["/a", "/b"])
+    start = time.monotonic()
+    assert not replayer.wait_for_subscribers(0.2)            # nobody listens yet
+    assert time.monotonic() - start >= 0.2
+    Recorder(executor)
+    assert replayer.wait_for_subscribers(5.0)
+    assert replayer.published == 0                            # waiting does not start playback
+
+
 def test_loop_starts_again(executor, bag):
     recorder = Recorder(executor)
     replayer = BagReplayer(replay_node(executor), bag, rate=10.0, loop=True)
