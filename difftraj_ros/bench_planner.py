@@ -12,16 +12,15 @@ import time
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from difftraj_msgs.msg import LanderState
 from nav_msgs.msg import OccupancyGrid
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from tqdm import tqdm
 
 from . import layout as L
 from . import messages
+from .node_runner import in_process_graph
 from .planner_node import MAP_QOS, PlannerNode
 from .problem import Problem
 from .risk_map import RiskMap, random_obstacle_field
@@ -30,19 +29,17 @@ from .sampling import ProblemDistribution, problem_rng
 
 def bench_planner(n=50, seed=0, out_dir="out/bench_planner", parameters=None):
     """Plan ``n`` times; returns ``{"rows": [...], "log_bytes": ..., "parameters": ...}``."""
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    overrides = {"mcap_dir": str(out_dir), "replan_rate_hz": 0.0, **(parameters or {})}
-    planner = PlannerNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
-    feeder = Node("bench_feeder", context=context)
-    state_pub = feeder.create_publisher(LanderState, "lander/state", 10)
-    map_pub = feeder.create_publisher(OccupancyGrid, "landing/risk_map", MAP_QOS)
-    for node in (planner, feeder):
-        executor.add_node(node)
     distribution, mass = ProblemDistribution(), Problem().m_wet
     rows = []
-    try:
+    with in_process_graph() as (context, executor):
+        overrides = {"mcap_dir": str(out_dir), "replan_rate_hz": 0.0, **(parameters or {})}
+        planner = PlannerNode(context=context,
+                              parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        executor.add_node(planner)
+        feeder = Node("bench_feeder", context=context)
+        executor.add_node(feeder)
+        state_pub = feeder.create_publisher(LanderState, "lander/state", 10)
+        map_pub = feeder.create_publisher(OccupancyGrid, "landing/risk_map", MAP_QOS)
         for index in tqdm(range(n), desc="bench planner", unit="plan"):
             problem = distribution.sample(problem_rng(seed, index))
             state = problem.x0
@@ -69,12 +66,6 @@ def bench_planner(n=50, seed=0, out_dir="out/bench_planner", parameters=None):
         log_path = planner.log.path if planner.log else None
         planner.close_log()
         log_bytes = Path(log_path).stat().st_size if log_path else 0
-    finally:
-        for node in (planner, feeder):
-            executor.remove_node(node)
-            node.destroy_node()
-        executor.shutdown()
-        context.try_shutdown()
     return {"n": n, "seed": seed, "parameters": overrides, "log": str(log_path), "log_bytes": log_bytes,
             "rows": rows}
 

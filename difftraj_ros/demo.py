@@ -12,15 +12,14 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import rclpy
 from difftraj_msgs.msg import Trajectory
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
 from .figures import plot_plan
 from .lander_state_publisher import LanderStatePublisher
+from .node_runner import in_process_graph
 from .planner_node import PlannerNode
 from .replay import BagReplayer
 from .risk_map_publisher import RiskMapPublisher
@@ -43,27 +42,24 @@ def run_demo(out_dir="out/demo", bag=None, planner_parameters=None, timeout_s=30
     """Run the graph until one plan is published (or ``timeout_s``); returns a :class:`DemoResult`."""
     out_dir = Path(out_dir)
     start = time.perf_counter()
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    try:
+    with in_process_graph() as (context, executor):
         # A demo on a shared or slow machine should show a plan, not the flight deadline: 30 s.
         overrides = {"mcap_dir": str(out_dir), "replan_rate_hz": 0.0, "deadline_s": 30.0, **(planner_parameters or {})}
         if bag is not None:
             overrides["state_timeout_s"] = 0.0   # recorded stamps are old by design
+        # Each node joins the executor as soon as it exists, so it is destroyed (its log closed) on any error.
         planner = PlannerNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        executor.add_node(planner)
         client_node = Node("difftraj_demo", context=context)
+        executor.add_node(client_node)
         received = []
         client_node.create_subscription(Trajectory, "planner/trajectory", received.append, 10)
-        nodes = [planner, client_node]
         if bag is None:
             obstacles = [Parameter("obstacles_file", value=str(DEFAULT_OBSTACLES))] if DEFAULT_OBSTACLES.is_file() else []
-            nodes += [RiskMapPublisher(context=context, parameter_overrides=obstacles),
-                      LanderStatePublisher(context=context)]
+            executor.add_node(RiskMapPublisher(context=context, parameter_overrides=obstacles))
+            executor.add_node(LanderStatePublisher(context=context))
         else:
             BagReplayer(client_node, bag, topics=list(INPUT_TOPICS)).wait_for_subscribers(5.0)
-        for node in nodes:
-            executor.add_node(node)
         deadline = time.monotonic() + timeout_s
         while planner.state is None or planner.risk_map is None:
             _spin_until(executor, deadline, "the lander state and the risk map")
@@ -79,12 +75,6 @@ def run_demo(out_dir="out/demo", bag=None, planner_parameters=None, timeout_s=30
                            planner.planner.config.glideslope_deg, out_dir / "plan.png")
         planner.close_log()
         return DemoResult(plan, received[0] if received else None, log_path, figure, time.perf_counter() - start)
-    finally:
-        for node in executor.get_nodes():
-            executor.remove_node(node)
-            node.destroy_node()
-        executor.shutdown()
-        context.try_shutdown()
 
 
 def _spin_until(executor, deadline, what):

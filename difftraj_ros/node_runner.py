@@ -1,4 +1,5 @@
-"""Running one node as a console script: ROS arguments, clean shutdown on SIGINT/SIGTERM.
+"""Running nodes: one as a console script (ROS arguments, clean shutdown on SIGINT/SIGTERM), or
+several on one executor in this process (:func:`in_process_graph`: the demo, the benchmark).
 
 A signal only sets a flag; the node finishes the callback in flight (a plan, a log write) and is
 then destroyed, which closes its MCAP log, so a stopped node leaves a complete file.
@@ -7,6 +8,7 @@ then destroyed, which closes its MCAP log, so a stopped node leaves a complete f
 import signal
 import sys
 import threading
+from contextlib import contextmanager
 
 import rclpy
 from rclpy.exceptions import ParameterException
@@ -59,3 +61,20 @@ def run_node(factory, argv=None, parse_args=None):
         context.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+@contextmanager
+def in_process_graph():
+    """``(context, executor)``: a fresh initialised Context and a single-threaded executor on it;
+    every node added to the executor is destroyed on exit, then the context is shut down."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    try:
+        yield context, executor
+    finally:
+        for node in executor.get_nodes():
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        context.try_shutdown()

@@ -134,6 +134,11 @@ class PlannerConfig:
     def from_mapping(cls, data):
         return from_mapping(cls, data)
 
+    @property
+    def landing_box(self):
+        """``(x_min, x_max, y_min, y_max)`` of admissible landing sites."""
+        return tuple(self.vehicle.get("landing_box", Problem.landing_box))
+
     def problem_for(self, state, site):
         """The SCvx problem from ``state (14,)`` to ``site (2,)`` with this vehicle."""
         state = np.asarray(state, dtype=float)
@@ -291,7 +296,7 @@ class Planner:
         fuel = candidates[:, 0, L.M] - candidates[:, -1, L.M]
         defect = translational_defect(candidates)
         score = config.risk_weight * risks + config.fuel_weight * fuel + config.defect_weight * defect
-        box = config.problem_for(Problem().x0, (0.0, 0.0)).landing_box
+        box = config.landing_box
         site = candidates[:, -1, 0:2]
         inside = (site[:, 0] >= box[0]) & (site[:, 0] <= box[1]) & (site[:, 1] >= box[2]) & (site[:, 1] <= box[3])
         admissible = inside & (risks <= config.risk_threshold) & np.isfinite(score)
@@ -350,7 +355,7 @@ class Planner:
     def _attempt(self, state, site, risk_map, guess):
         """SCvx from ``guess`` (None: cold) to ``site``, then the acceptance checks."""
         config = self.config
-        box = config.problem_for(state, (0.0, 0.0)).landing_box
+        box = config.landing_box
         site = np.array([np.clip(site[0], box[0], box[1]), np.clip(site[1], box[2], box[3])])
         problem = config.problem_for(state, site)
         risk = float(risk_map.lookup(site))

@@ -53,11 +53,7 @@ NODE_FIELDS = tuple(f.name for f in dataclasses.fields(NodeSettings))
 
 def default_parameters():
     """``{name: value}`` of every planner-node parameter with its default."""
-    return {**flatten_node(NodeSettings()), **flatten_planner(PlannerConfig())}
-
-
-def flatten_node(settings):
-    return dataclasses.asdict(settings)
+    return {**dataclasses.asdict(NodeSettings()), **flatten_planner(PlannerConfig())}
 
 
 def flatten_planner(config):
