@@ -12,7 +12,7 @@ risk:
   alpha: 0.3
   penalty: 2.0           # lambda of E_obstacle = lambda sum_k w_k max(0, tau - R(x_k, y_k)) s(t)
   threshold: 1.0         # tau
-  nodes: [15, 16, 17, 18, 19]
+  nodes: [-5, -4, -3, -2, -1]
   weights: [1.0, 2.0, 2.0, 2.0, 1.0]
   time_scaling: constant # measured: sine needs ~10x the penalty for half the effect
 mcmc:

@@ -46,7 +46,7 @@ planner:
         alpha: 0.3
         penalty: 2.0
         threshold: 1.0
-        nodes: [15, 16, 17, 18, 19]
+        nodes: [-5, -4, -3, -2, -1]
         weights: [1.0, 2.0, 2.0, 2.0, 1.0]
         time_scaling: constant
       mcmc: {kind: none, steps: 2, step_scale: 0.1, t_min_fraction: 0.1}

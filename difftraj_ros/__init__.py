@@ -13,8 +13,8 @@ import sys
 if "AMENT_PREFIX_PATH" not in os.environ and os.path.isdir(os.path.join(sys.prefix, "share", "ament_index")):
     os.environ["AMENT_PREFIX_PATH"] = sys.prefix
 
-from .problem import Problem  # noqa: E402
-from .sampling import ProblemDistribution  # noqa: E402
+from difftraj_ros.vehicle.problem import Problem  # noqa: E402
+from difftraj_ros.vehicle.distribution import ProblemDistribution  # noqa: E402
 
 _SOLVER_NAMES = ("ScvxSettings", "Solution", "solve")
 
@@ -23,6 +23,6 @@ __all__ = ["Problem", "ProblemDistribution", *_SOLVER_NAMES]
 
 def __getattr__(name):
     if name in _SOLVER_NAMES:
-        from . import scvx
+        from difftraj_ros.scvx import solver as scvx
         return getattr(scvx, name)
     raise AttributeError(f"module 'difftraj_ros' has no attribute {name!r}")

@@ -11,15 +11,16 @@ from pathlib import Path
 
 import numpy as np
 
-from . import layout as L
-from .config import ConfigError, load_yaml, read_mapping
-from .problem import Problem
-from .samplers import DEFAULT_DDIM_STEPS, SAMPLERS
-from .sampling import ProblemDistribution
+from difftraj_ros.core import layout as L
+from difftraj_ros.core.validation import ConfigError, load_yaml, read_mapping
+from difftraj_ros.vehicle.problem import Problem
+from difftraj_ros.composition.mcmc import CORRECTORS
+from difftraj_ros.diffusion.samplers import DEFAULT_DDIM_STEPS, SAMPLERS
+from difftraj_ros.vehicle.distribution import ProblemDistribution
 
 
 def _settings(path):
-    from .scvx import ScvxSettings  # cvxpy is slow to import: only the commands that solve pay for it
+    from difftraj_ros.scvx.solver import ScvxSettings  # cvxpy is slow to import: only the commands that solve pay for it
     return load_yaml(ScvxSettings, path) if path else ScvxSettings()
 
 
@@ -28,7 +29,7 @@ def _distribution(path):
 
 
 def cmd_solve(args):
-    from .scvx import solve
+    from difftraj_ros.scvx.solver import solve
     problem = Problem.from_json(args.problem)
     guess = None
     if args.guess:
@@ -60,7 +61,7 @@ def summary(problem, solution):
 
 
 def cmd_dataset(args):
-    from . import dataset
+    from difftraj_ros.data import dataset
     result = dataset.generate(args.out, n=args.n, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
                               distribution=_distribution(args.distribution), settings=_settings(args.settings))
     print(json.dumps(result, indent=1))
@@ -68,8 +69,9 @@ def cmd_dataset(args):
 
 
 def cmd_train(args):
-    from .generator import default_device
-    from .training import TrainConfig, Trainer, load_training_trajectories
+    from difftraj_ros.diffusion.pipeline import default_device
+    from difftraj_ros.data.dataset import load_training_trajectories
+    from difftraj_ros.diffusion.training import TrainConfig, Trainer
     config = TrainConfig.from_yaml(args.config) if args.config else TrainConfig()
     trajectories = load_training_trajectories(args.data)
     print(f"training {config.parameterization} {config.architecture} on {len(trajectories)} trajectories "
@@ -88,16 +90,16 @@ def _dataset_seed(path):
 
 
 def cmd_sample(args):
-    from .composer import ComposedSampler, CompositionConfig
-    from .composition import Inpainting
-    from .generator import TrajectoryGenerator
-    from .risk_map import load_risk_map
-    generator = TrajectoryGenerator.from_file(args.model, device=args.device)
+    from difftraj_ros.composition.composed import ComposedSampler, CompositionConfig
+    from difftraj_ros.composition.inpainting import Inpainting
+    from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
+    from difftraj_ros.core.risk_map import load_risk_map
+    pipeline = TrajectoryPipeline.from_file(args.model, device=args.device)
     config = CompositionConfig.from_yaml(args.composition) if args.composition else CompositionConfig()
     composed = ComposedSampler(
-        generator, config, glideslope_deg=args.glideslope,
+        pipeline, config, glideslope_deg=args.glideslope,
         risk_map=load_risk_map(args.risk_map) if args.risk_map else None,
-        inpainting=Inpainting.from_json(args.inpaint, generator.horizon) if args.inpaint else None,
+        inpainting=Inpainting.from_json(args.inpaint, pipeline.horizon) if args.inpaint else None,
         mcmc=args.mcmc)
     start = time.perf_counter()
     samples = composed.sample(args.n, sampler=args.sampler, steps=args.steps, seed=args.seed,
@@ -107,31 +109,31 @@ def cmd_sample(args):
     out.parent.mkdir(parents=True, exist_ok=True)
     np.save(out, samples)
     print(f"wrote {out}: {samples.shape[0]} x {samples.shape[1]} x {samples.shape[2]} trajectories "
-          f"({args.sampler}, {elapsed:.2f} s of sampling on {generator.device})")
+          f"({args.sampler}, {elapsed:.2f} s of sampling on {pipeline.device})")
     return 0
 
 
 def cmd_evaluate_composition(args):
-    from . import composition_evaluation as ce
-    from .composer import CompositionConfig
-    from .generator import TrajectoryGenerator
-    generator = TrajectoryGenerator.from_file(args.model, device=args.device)
+    from difftraj_ros.studies import composition_evaluation as ce
+    from difftraj_ros.composition.composed import CompositionConfig
+    from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
+    pipeline = TrajectoryPipeline.from_file(args.model, device=args.device)
     config = CompositionConfig.from_yaml(args.composition) if args.composition else CompositionConfig()
     out = Path(args.out) / args.target
     common = {"seed": args.seed, "steps": args.steps, "out_dir": out}
     if args.target == "glideslope":
-        report = ce.evaluate_glideslope(generator, config, n=args.n or 50, glideslope_deg=args.angle,
+        report = ce.evaluate_glideslope(pipeline, config, n=args.n or 50, glideslope_deg=args.angle,
                                         sampler=args.sampler, mcmc=args.mcmc, **common)
         text = ce.format_glideslope_report(report)
     elif args.target == "risk":
-        report = ce.evaluate_risk(generator, config, maps=args.maps, n_per_map=args.n or 50, sampler=args.sampler,
+        report = ce.evaluate_risk(pipeline, config, maps=args.maps, n_per_map=args.n or 50, sampler=args.sampler,
                                   mcmc=args.mcmc, **common)
         text = ce.format_risk_report(report)
     elif args.target == "inpainting":
-        report = ce.evaluate_inpainting(generator, n=args.n or 100, sampler=args.sampler, **common)
+        report = ce.evaluate_inpainting(pipeline, n=args.n or 100, sampler=args.sampler, **common)
         text = ce.format_inpainting_report(report)
     else:
-        report = ce.evaluate_cost(generator, config, n=args.n or 100, sampler=args.sampler, **common)
+        report = ce.evaluate_cost(pipeline, config, n=args.n or 100, sampler=args.sampler, **common)
         text = ce.format_cost_report(report)
     print(text)
     print(f"wrote {out}/report.json and {len(report.get('figures', []))} figures")
@@ -144,13 +146,13 @@ def torch_threads(count):
 
 
 def cmd_evaluate_warmstart(args):
-    from . import dataset
-    from .generator import TrajectoryGenerator
-    from .warmstart import evaluate_warmstart, format_warmstart_report, training_pairs
+    from difftraj_ros.data import dataset
+    from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
+    from difftraj_ros.studies.warmstart import evaluate_warmstart, format_warmstart_report, training_pairs
     torch_threads(1)  # batches of 1-8 samples: a second thread only contends with the solver
-    generator = TrajectoryGenerator.from_file(args.model, device=args.device)
+    pipeline = TrajectoryPipeline.from_file(args.model, device=args.device)
     features, trajectories = training_pairs(dataset.load(args.data))
-    report = evaluate_warmstart(generator, features, trajectories, n=args.n, seed=args.seed, samples=args.samples,
+    report = evaluate_warmstart(pipeline, features, trajectories, n=args.n, seed=args.seed, samples=args.samples,
                                 out_dir=Path(args.out) / "warmstart")
     print(format_warmstart_report(report))
     print(f"wrote {args.out}/warmstart/report.json and {len(report['figures'])} figures")
@@ -158,7 +160,7 @@ def cmd_evaluate_warmstart(args):
 
 
 def cmd_evaluate_homotopy(args):
-    from .homotopy import evaluate_homotopy, format_homotopy_report
+    from difftraj_ros.studies.homotopy import evaluate_homotopy, format_homotopy_report
     out = Path(args.out) / "homotopy"
     report = evaluate_homotopy(n_train=args.n_train, n_test=args.n_test, seed=args.seed, out_dir=out)
     print(format_homotopy_report(report))
@@ -167,15 +169,15 @@ def cmd_evaluate_homotopy(args):
 
 
 def cmd_evaluate(args):
-    from . import dataset
-    from .evaluation import evaluate_distribution, format_distribution_report
-    from .generator import TrajectoryGenerator
+    from difftraj_ros.data import dataset
+    from difftraj_ros.studies.evaluation import evaluate_distribution, format_distribution_report
+    from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
     if not Path(args.reference).exists():
         raise ConfigError("--reference", f"no held-out dataset at {args.reference}; generate it with "
                                          f"`difftraj dataset --n 1150 --seed 1 --out {args.reference}`")
     held_out = dataset.load(args.reference)
-    generator = TrajectoryGenerator.from_file(args.model, device=args.device)
-    train_seed = generator.info.get("training", {}).get("dataset_seed")
+    pipeline = TrajectoryPipeline.from_file(args.model, device=args.device)
+    train_seed = pipeline.info.get("training", {}).get("dataset_seed")
     held_out_seed = (held_out["manifest"] or {}).get("seed")
     if train_seed is not None and held_out_seed == train_seed:
         raise ConfigError("--reference", f"dataset seed {held_out_seed} is the model's training seed; "
@@ -183,7 +185,7 @@ def cmd_evaluate(args):
     reference = held_out["trajectories"]
     if len(reference) < args.n:
         print(f"note: only {len(reference)} converged reference trajectories for --n {args.n}")
-    report = evaluate_distribution(generator, reference, n=args.n, seed=args.seed, sampler=args.sampler,
+    report = evaluate_distribution(pipeline, reference, n=args.n, seed=args.seed, sampler=args.sampler,
                                    steps=args.steps, out_dir=args.out)
     print(format_distribution_report(report))
     print(f"wrote {args.out}/report.json and {len(report['figures'])} figures")
@@ -203,7 +205,7 @@ def _parameter_overrides(pairs):
 
 
 def cmd_demo(args):
-    from .demo import BUNDLED_BAG, exit_code, format_summary, run_demo
+    from difftraj_ros.ros.demo import BUNDLED_BAG, exit_code, format_summary, run_demo
     bag = BUNDLED_BAG if args.bundled_bag else args.bag
     result = run_demo(out_dir=args.out, bag=bag, planner_parameters=_parameter_overrides(args.param))
     print(format_summary(result))
@@ -211,12 +213,12 @@ def cmd_demo(args):
 
 
 def cmd_replay(args):
-    from .replay import main as replay_main
+    from difftraj_ros.ros.replay import main as replay_main
     return replay_main(args.arguments)
 
 
 def cmd_mcap_recover(args):
-    from .mcap_log import recover, recover_in_place
+    from difftraj_ros.ros.mcap_log import recover, recover_in_place
     if args.out:
         count = recover(args.file, args.out)
         print(f"recovered {count} messages from {args.file} into {args.out}")
@@ -227,7 +229,7 @@ def cmd_mcap_recover(args):
 
 
 def cmd_bench_planner(args):
-    from . import bench_planner
+    from difftraj_ros.ros import bench_planner
     report = bench_planner.bench_planner(n=args.n, seed=args.seed, out_dir=args.log_dir,
                                          parameters=_parameter_overrides(args.param))
     print(bench_planner.format_report(report))
@@ -237,7 +239,7 @@ def cmd_bench_planner(args):
 
 
 def cmd_bench(args):
-    from . import bench
+    from difftraj_ros.studies import bench_scvx as bench
     report = bench.bench_scvx(n=args.n, seed=args.seed, distribution=_distribution(args.distribution),
                               settings=_settings(args.settings))
     print(bench.format_report(report))
@@ -333,7 +335,7 @@ def build_parser():
                    help="compose with a landing-risk map: .npz map or .json obstacle list (negation)")
     p.add_argument("--inpaint", metavar="FILE.json",
                    help='equality constraints: JSON list of {"node": k, "channel": 0-16 or name, "value": v}')
-    p.add_argument("--mcmc", choices=("none", "ula", "mala", "hmc"),
+    p.add_argument("--mcmc", choices=CORRECTORS,
                    help="MCMC corrector between reverse steps (default: config's mcmc.kind)")
     p.add_argument("--composition", help="composition weights YAML (default: built-in, as config/composition.yaml)")
     p.add_argument("--out", required=True, help="output .npy file")
@@ -391,7 +393,7 @@ def build_parser():
         if target == "risk":
             e.add_argument("--maps", type=int, default=20, help="random risk maps (default 20)")
         if target in ("glideslope", "risk"):
-            e.add_argument("--mcmc", choices=("none", "ula", "mala", "hmc"), help="MCMC corrector for the composed run")
+            e.add_argument("--mcmc", choices=CORRECTORS, help="MCMC corrector for the composed run")
         _sampler_options(e)
         e.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
         e.add_argument("--composition", help="composition weights YAML (default: as config/composition.yaml)")

@@ -7,9 +7,9 @@ so the solutions that several tests inspect are solved here, once, and shared.
 import numpy as np
 import pytest
 
-from difftraj_ros import scvx
-from difftraj_ros.problem import Problem
-from difftraj_ros.sampling import ProblemDistribution, problem_rng
+from difftraj_ros.scvx import solver as scvx
+from difftraj_ros.vehicle.problem import Problem
+from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 
 SAMPLE_SEED = 7
 SAMPLE_SCAN = range(40)        # indices scanned for well-posed problems
@@ -93,7 +93,7 @@ def solved_trajectories(sampled_solutions, default_solution):
 @pytest.fixture(scope="session")
 def tiny_model_file(tmp_path_factory, solved_trajectories):
     """Path of a tiny energy model (8/16-wide U-Net, T = 50) trained 30 steps on ``solved_trajectories``."""
-    from difftraj_ros.training import TrainConfig, Trainer
+    from difftraj_ros.diffusion.training import TrainConfig, Trainer
 
     out = tmp_path_factory.mktemp("tiny_model") / "model.pt"
     Trainer(TrainConfig(**TINY_TRAIN_CONFIG), solved_trajectories, out).run(progress=False)
@@ -104,16 +104,16 @@ from ros_support import executor, ros_context  # noqa: E402,F401  (fixtures for 
 
 
 @pytest.fixture(scope="session")
-def bundled_generator():
+def bundled_pipeline():
     """The bundled model, loaded once, on the CPU."""
-    from difftraj_ros.generator import TrajectoryGenerator
+    from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 
-    return TrajectoryGenerator.from_file(device="cpu")
+    return TrajectoryPipeline.from_file(device="cpu")
 
 
 @pytest.fixture(scope="session")
 def obstacle_map():
     """An Algorithm-1 risk map of the random obstacle field of seed 0 (80 × 80 over [−4, 4]²)."""
-    from difftraj_ros.risk_map import RiskMap, random_obstacle_field
+    from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
 
     return RiskMap.from_obstacles(random_obstacle_field(np.random.default_rng(0)))

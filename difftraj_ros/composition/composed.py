@@ -1,0 +1,138 @@
+"""Composed sampling set up from ``config/composition.yaml``: glideslope and risk-map negation,
+inpainting and an optional MCMC corrector around the bundled (or any energy) model.
+
+    composed = ComposedSampler(pipeline, CompositionConfig.from_yaml(path),
+                               glideslope_deg=30, risk_map=map, inpainting=constraints)
+    trajectories = composed.sample(n, seed=0)
+
+With nothing to compose, ``sample`` is exactly ``pipeline.sample``.
+"""
+
+import dataclasses
+
+import torch
+
+from difftraj_ros.composition import energies
+from difftraj_ros.composition.mcmc import CORRECTORS, build_corrector
+from difftraj_ros.composition.terms import TIME_SCALINGS, ModelEnergy, Negation, TrajectoryEnergy, composed_eps
+from difftraj_ros.core.validation import (ConfigError, as_choice, as_int, as_scalar, from_mapping, read_mapping)
+
+
+@dataclasses.dataclass(frozen=True)
+class GlideslopeTerm:
+    alpha: float = 0.3
+    penalty: float = 0.03
+    time_scaling: str = "constant"
+
+    def __post_init__(self):
+        as_scalar("glideslope.alpha", self.alpha, 0.0)
+        as_scalar("glideslope.penalty", self.penalty, 0.0)
+        as_choice("glideslope.time_scaling", self.time_scaling, TIME_SCALINGS)
+
+
+@dataclasses.dataclass(frozen=True)
+class RiskTerm:
+    """``nodes`` index the model's horizon; negative ones count from the end (−1: the landing node)."""
+
+    alpha: float = 0.3
+    penalty: float = 2.0
+    threshold: float = 1.0
+    nodes: tuple = (-5, -4, -3, -2, -1)
+    weights: tuple = (1.0, 2.0, 2.0, 2.0, 1.0)
+    time_scaling: str = "constant"
+
+    def __post_init__(self):
+        as_scalar("risk.alpha", self.alpha, 0.0)
+        as_scalar("risk.penalty", self.penalty, 0.0)
+        as_scalar("risk.threshold", self.threshold, 0.0)
+        object.__setattr__(self, "nodes", tuple(as_int("risk.nodes", k) for k in self.nodes))
+        object.__setattr__(self, "weights", tuple(as_scalar("risk.weights", w, 0.0) for w in self.weights))
+        if not self.nodes or len(self.nodes) != len(self.weights):
+            raise ConfigError("risk.weights", f"need one weight per node: {len(self.nodes)} nodes, "
+                                              f"{len(self.weights)} weights")
+        as_choice("risk.time_scaling", self.time_scaling, TIME_SCALINGS)
+
+    def check_horizon(self, horizon):
+        """Refuse ``nodes`` outside ``−K..K−1`` for a model of ``horizon`` K nodes."""
+        for k in self.nodes:
+            if not -horizon <= k < horizon:
+                raise ConfigError("risk.nodes", f"node {k} outside the model's {horizon} nodes "
+                                                f"({-horizon}..{horizon - 1})")
+
+
+@dataclasses.dataclass(frozen=True)
+class McmcTerm:
+    kind: str = "none"
+    steps: int = 2
+    step_scale: float = 0.1
+    t_min_fraction: float = 0.1
+
+    def __post_init__(self):
+        as_choice("mcmc.kind", self.kind, CORRECTORS)
+        as_int("mcmc.steps", self.steps, 1)
+        as_scalar("mcmc.step_scale", self.step_scale, 0.0, low_open=True)
+        as_scalar("mcmc.t_min_fraction", self.t_min_fraction, 0.0, 1.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class CompositionConfig:
+    """Mirrors ``config/composition.yaml``; see the comments there."""
+
+    glideslope: GlideslopeTerm = GlideslopeTerm()
+    risk: RiskTerm = RiskTerm()
+    mcmc: McmcTerm = McmcTerm()
+
+    @classmethod
+    def from_mapping(cls, data):
+        sections = {"glideslope": GlideslopeTerm, "risk": RiskTerm, "mcmc": McmcTerm}
+        data = dict(data)
+        for key, section in sections.items():
+            if key in data:
+                data[key] = from_mapping(section, data[key] or {})
+        return from_mapping(cls, data)
+
+    @classmethod
+    def from_yaml(cls, path):
+        return cls.from_mapping(read_mapping(path))
+
+
+class ComposedSampler:
+    """A pipeline plus the composition asked for; ``mcmc`` overrides the config's kind."""
+
+    def __init__(self, pipeline, config=None, glideslope_deg=None, risk_map=None, inpainting=None, mcmc=None):
+        self.pipeline, self.config = pipeline, config or CompositionConfig()
+        self.inpainting = inpainting
+        negated, alphas = [], []
+        if glideslope_deg is not None:
+            glideslope = self.config.glideslope
+            negated.append(TrajectoryEnergy(
+                lambda z: energies.glideslope_energy(z, glideslope_deg, glideslope.penalty), pipeline,
+                time_scaling=glideslope.time_scaling))
+            alphas.append(glideslope.alpha)
+        if risk_map is not None:
+            risk = self.config.risk   # distinct names: each lambda reads its own term when called
+            risk.check_horizon(pipeline.horizon)
+            negated.append(TrajectoryEnergy(
+                lambda z: energies.risk_energy(z, risk_map, risk.nodes, risk.weights, risk.threshold, risk.penalty),
+                pipeline, time_scaling=risk.time_scaling))
+            alphas.append(risk.alpha)
+        kind = mcmc if mcmc is not None else self.config.mcmc.kind
+        as_choice("mcmc", kind, CORRECTORS)
+        self.energy = None
+        if negated or kind != "none":
+            model = ModelEnergy(pipeline)
+            self.energy = Negation(model, negated, alphas) if negated else model
+        self.kind = kind
+
+    def sample(self, n, sampler="ddim", steps=None, seed=0, batch_size=1000, callback=None):
+        """``(n, K, 17)`` physical trajectories of the composed distribution."""
+        eps_fn = composed_eps(self.energy, self.pipeline.schedule) if self.energy is not None else None
+        corrector = None
+        if self.kind != "none":
+            options = self.config.mcmc
+            corrector = build_corrector(self.kind, self.energy, self.pipeline.schedule,
+                                        torch.Generator().manual_seed(int(seed) + 1), steps=options.steps,
+                                        step_scale=options.step_scale, t_min_fraction=options.t_min_fraction)
+        return self.pipeline.sample(n, sampler=sampler, steps=steps, seed=seed, batch_size=batch_size,
+                                     eps_fn=eps_fn, callback=callback, corrector=corrector,
+                                     inpainting=self.inpainting)

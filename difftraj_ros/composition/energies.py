@@ -1,0 +1,118 @@
+"""Analytic constraint and cost energies on physical trajectories, differentiable in torch.
+
+Every function takes ``z`` of shape ``(B, K, 17)`` in physical (non-dimensional) units, layout
+of ``layout.py``, and returns ``(B,)``. They are written in the paper's energy units; the
+composition (``composition.py``) turns them into log-density energies of the diffusion steps.
+
+- glideslope (the paper's Eq. glideslope, relative to the sample's own landing point r_K)::
+
+      violation_k = softplus(tan γ ‖(r_k − r_K)_xy‖ − (r_k − r_K)_z)
+      E_constraint = −λ Σ_k violation_k²          (negative, for negation composition)
+
+- landing-site risk (the paper's obstacle energy, risk map R, threshold τ, node weights w_k)::
+
+      E_obstacle = λ Σ_{k ∈ key nodes} w_k max(0, τ − R(x_k, y_k))
+
+  composed by negation, so low-risk key points lower the composed energy.
+- thrust bounds and fuel (product composition, positive penalties)::
+
+      E_thrust = λ Σ_k (relu(‖T_k‖ − T_max)² + relu(T_min − ‖T_k‖)²)
+      E_fuel   = λ (m_0 − m_K)
+"""
+
+import math
+
+import weakref
+
+import torch
+from torch.nn import functional as F
+
+from difftraj_ros.core import layout as L
+
+NORM_EPS = 1e-9
+
+
+def _smooth_norm(v):
+    """‖v‖ over the last axis with a differentiable zero."""
+    return torch.sqrt((v * v).sum(dim=-1) + NORM_EPS)
+
+
+def glideslope_violation(z, glideslope_deg):
+    """Per-node smooth violation ``(B, K)`` of the glideslope cone with apex at ``r_K``."""
+    if not 0.0 <= glideslope_deg < 90.0:
+        raise ValueError(f"glideslope angle must be in [0, 90) degrees, got {glideslope_deg}")
+    relative = z[:, :, L.R] - z[:, -1:, L.R]
+    lateral = _smooth_norm(relative[:, :, :2])
+    return F.softplus(math.tan(math.radians(glideslope_deg)) * lateral - relative[:, :, 2])
+
+
+def glideslope_violated(z, glideslope_deg):
+    """Hard check per segment ``(B, K − 1)``: node k (not the landing node) lies outside the cone;
+    a non-finite node counts as outside."""
+    relative = z[:, :-1, L.R] - z[:, -1:, L.R]
+    lateral = torch.linalg.vector_norm(relative[:, :, :2], dim=-1)
+    return ~(math.tan(math.radians(glideslope_deg)) * lateral <= relative[:, :, 2])
+
+
+def glideslope_energy(z, glideslope_deg, penalty=1.0):
+    """``E_constraint = −λ Σ_k violation_k²``, ``(B,)``."""
+    return -penalty * (glideslope_violation(z, glideslope_deg) ** 2).sum(dim=1)
+
+
+def risk_energy(z, risk_map, nodes, weights, threshold, penalty=1.0):
+    """``E_obstacle = λ Σ_k w_k max(0, τ − R(x_k, y_k))`` over ``nodes``, ``(B,)``.
+
+    ``risk_map``: a :class:`~difftraj_ros.core.risk_map.RiskMap`, looked up with :func:`risk_lookup`.
+    """
+    weights = torch.as_tensor(weights, dtype=z.dtype, device=z.device)
+    risk = risk_lookup(risk_map, z[:, list(nodes), L.R_XY])
+    return penalty * (weights * torch.relu(threshold - risk)).sum(dim=1)
+
+
+def thrust_bound_energy(z, T_min, T_max, penalty=1.0):
+    """``λ Σ_k relu(‖T_k‖ − T_max)² + relu(T_min − ‖T_k‖)²``, ``(B,)``."""
+    thrust = _smooth_norm(z[:, :, L.T])
+    return penalty * (torch.relu(thrust - T_max) ** 2 + torch.relu(T_min - thrust) ** 2).sum(dim=1)
+
+
+def fuel_energy(z, penalty=1.0):
+    """``λ (m_0 − m_K)``, ``(B,)``: fuel burnt."""
+    return penalty * (z[:, 0, L.M] - z[:, -1, L.M])
+
+
+# The guidance loop looks a map up at every diffusion step: one tensor copy per map, dtype and device.
+_RISK_TENSORS = weakref.WeakKeyDictionary()
+
+
+def risk_tensor(risk_map, dtype=torch.float64, device="cpu"):
+    """``risk_map.risk`` as an ``(H, W)`` torch tensor of ``dtype`` on ``device`` (cached)."""
+    tensors = _RISK_TENSORS.setdefault(risk_map, {})
+    key = (dtype, torch.device(device))
+    if key not in tensors:
+        tensors[key] = torch.tensor(risk_map.risk, dtype=dtype, device=device)
+    return tensors[key]
+
+
+def risk_lookup(risk_map, xy):
+    """Differentiable bilinear ``R(x, y)`` at ``xy (..., 2)`` (floating tensor) → ``(...)``.
+
+    Same values as :meth:`RiskMap.lookup <difftraj_ros.core.risk_map.RiskMap.lookup>`, in ``xy``'s
+    dtype and on its device. Points outside the map clamp to the border (zero gradient across it);
+    NaN gives NaN, without a device sync.
+    """
+    if not torch.is_floating_point(xy):
+        raise TypeError(f"expected a floating-point tensor, got {xy.dtype}")
+    if xy.shape[-1:] != (2,):
+        raise ValueError(f"points must have shape (..., 2), got {tuple(xy.shape)}")
+    r = risk_tensor(risk_map, xy.dtype, xy.device)
+    height, width = r.shape
+    origin = risk_map.origin
+    u = ((xy[..., 0] - float(origin[0])) / risk_map.resolution - 0.5).clamp(0, width - 1)
+    v = ((xy[..., 1] - float(origin[1])) / risk_map.resolution - 0.5).clamp(0, height - 1)
+    # NaN survives the clamp above and casts to an arbitrary index; clamping the index keeps
+    # the gather in bounds, and the NaN fraction then carries into the result.
+    j0 = u.detach().floor().long().clamp(0, width - 1)
+    i0 = v.detach().floor().long().clamp(0, height - 1)
+    j1, i1 = (j0 + 1).clamp(max=width - 1), (i0 + 1).clamp(max=height - 1)
+    fu, fv = u - j0.to(u.dtype), v - i0.to(v.dtype)
+    return (1 - fv) * ((1 - fu) * r[i0, j0] + fu * r[i0, j1]) + fv * ((1 - fu) * r[i1, j0] + fu * r[i1, j1])

@@ -1,0 +1,133 @@
+"""Inference-time composition: one ε-prediction for the samplers from energy terms, and inpainting.
+
+Every term is a callable ``term(x, t) -> (B,)``: the log-density energy ``E_t`` of the scaled
+batch ``x (B, K, C)`` at integer step ``t`` (``p_t ∝ exp(−E_t)``). Terms combine as in the paper
+(generalized composition ``p ∝ Π p_i Π c_j Π g_k``):
+
+    product    E = Σ_i w_i E_i                        p ∝ Π p_i^{w_i}
+    negation   E = (1 + α) E_base − α E_negated       p ∝ p_base^{1+α} / p_negated^{α}
+    mixture    E = −log Σ_i w_i exp(−E_i)             p ∝ Σ_i w_i p_i
+
+and ``composed_eps`` returns ``ε(x, t) = σ_t ∇ₓ E(x, t)``, the ε-prediction the samplers expect.
+
+Term scales. The learned model's log-density energy is ``Ê_θ / σ_t`` (``diffusion_model.py``),
+so ``ModelEnergy`` alone reproduces the plain sampler. An analytic energy ``f(z)`` on physical
+trajectories (``energies.py``) is written in the paper's units, where ``ε = ∇E / σ_t``; its
+log-density energy is therefore ``w s(t) f(z) / σ_t²`` (``TrajectoryEnergy``). In DDIM this moves
+the predicted ``x̂_0`` by a fixed ``−w s(t) ∇ₓ f`` at every step, whatever the noise level.
+``s(t)`` is the time scaling: ``constant`` (1) or ``sine`` (the paper's ``sin(π t / T)``).
+
+Inpainting (the paper's Dirac-delta equality constraints) is not an energy: see
+:mod:`difftraj_ros.composition.inpainting`.
+"""
+
+import math
+
+import torch
+
+from difftraj_ros.core import layout as L
+
+TIME_SCALINGS = ("constant", "sine")
+
+
+def _check_weights(name, weights):
+    weights = [float(w) for w in weights]
+    for w in weights:
+        if not (math.isfinite(w) and w >= 0):
+            raise ValueError(f"{name} weights must be finite and >= 0, got {weights}")
+    return weights
+
+
+class ModelEnergy:
+    """The learned trajectory model as a term: ``E_t = Ê_θ(x, t) / σ_t``."""
+
+    def __init__(self, pipeline):
+        if not pipeline.model.has_energy:
+            raise TypeError("composition needs an energy-parameterized model; this one predicts ε directly")
+        self.model, self.schedule = pipeline.model, pipeline.schedule
+
+    def __call__(self, x, t):
+        steps = torch.full((x.shape[0],), int(t), dtype=torch.long, device=x.device)
+        return self.model.energy(x, steps) / float(self.schedule.sigmas[int(t)])
+
+
+class TrajectoryEnergy:
+    """An analytic energy ``f(z) -> (B,)`` of physical trajectories: ``E_t = w s(t) f(z) / σ_t²``.
+
+    ``z = x · scale + center`` is the robust scaler's inverse, kept differentiable.
+    """
+
+    def __init__(self, fn, pipeline, weight=1.0, time_scaling="constant"):
+        if time_scaling not in TIME_SCALINGS:
+            raise ValueError(f"unknown time scaling {time_scaling!r}; expected one of {TIME_SCALINGS}")
+        (self.weight,) = _check_weights("energy", [weight])
+        self.fn, self.schedule, self.time_scaling = fn, pipeline.schedule, time_scaling
+        self.center = torch.as_tensor(pipeline.scaler.center, dtype=torch.float32, device=pipeline.device)
+        self.scale = torch.as_tensor(pipeline.scaler.scale, dtype=torch.float32, device=pipeline.device)
+
+    def time_scale(self, t):
+        if self.time_scaling == "sine":
+            return math.sin(math.pi * t / self.schedule.steps)
+        return 1.0
+
+    def __call__(self, x, t):
+        z = x * self.scale.to(x.dtype) + self.center.to(x.dtype)
+        factor = self.weight * self.time_scale(t) / float(self.schedule.sigmas[int(t)]) ** 2
+        return factor * self.fn(z)
+
+
+class Product:
+    def __init__(self, *terms, weights=None):
+        self.terms = terms
+        self.weights = _check_weights("product", weights if weights is not None else [1.0] * len(terms))
+
+    def __call__(self, x, t):
+        return sum(w * term(x, t) for w, term in zip(self.weights, self.terms) if w != 0.0)
+
+
+class Negation:
+    """``(1 + Σ_j α_j) E_base − Σ_j α_j E_j`` (Du et al.); one term with α = 0.3 is the paper's
+    α₁ = 1.3, α₂ = 0.3, and α = 0 is the base model alone.
+
+    ``negated`` is one term or a list, ``alpha`` one weight or one per term.
+    """
+
+    def __init__(self, base, negated, alpha=0.3):
+        self.base = base
+        self.negated = list(negated) if isinstance(negated, (list, tuple)) else [negated]
+        alpha = list(alpha) if isinstance(alpha, (list, tuple)) else [alpha] * len(self.negated)
+        if len(alpha) != len(self.negated):
+            raise ValueError(f"negation has {len(self.negated)} negated terms but {len(alpha)} weights")
+        self.alpha = _check_weights("negation", alpha)
+
+    def __call__(self, x, t):
+        energy = (1.0 + sum(self.alpha)) * self.base(x, t)
+        for alpha, term in zip(self.alpha, self.negated):
+            if alpha != 0.0:
+                energy = energy - alpha * term(x, t)
+        return energy
+
+
+class Mixture:
+    def __init__(self, *terms, weights=None):
+        self.terms = terms
+        weights = _check_weights("mixture", weights if weights is not None else [1.0] * len(terms))
+        if not any(weights):
+            raise ValueError("mixture needs at least one positive weight")
+        self.log_weights = [math.log(w) if w > 0 else -math.inf for w in weights]
+
+    def __call__(self, x, t):
+        stacked = torch.stack([lw - term(x, t) for lw, term in zip(self.log_weights, self.terms)], dim=0)
+        return -torch.logsumexp(stacked, dim=0)
+
+
+def composed_eps(energy, schedule):
+    """``ε(x, t) = σ_t ∇ₓ E(x, t)`` for a composed log-density energy (the samplers' ``eps_fn``)."""
+
+    def eps(x, t):
+        with torch.enable_grad():
+            x = x.detach().requires_grad_(True)
+            (grad,) = torch.autograd.grad(energy(x, t).sum(), x)
+        return float(schedule.sigmas[int(t)]) * grad
+
+    return eps

@@ -1,0 +1,224 @@
+"""Training the trajectory diffusion model on a dataset of SCvx solutions.
+
+Loss: the paper's ε-matching loss ``E ‖ε − ε_θ(√ᾱ_t x_0 + σ_t ε, t)‖²`` with ``t`` uniform over
+the schedule, on robust-scaled trajectories (``scaler.py``). Adam with linear warm-up and cosine
+decay, gradient-norm clipping, and an exponential moving average (EMA) of the weights, which is
+what the model file ships.
+
+Runs are reproducible: one seed fixes the weight init, the train/validation split, the batches,
+the steps and the noise. Every ``checkpoint_every`` steps the full state (weights, EMA, Adam,
+random generator, history) goes to ``OUT.state.pt`` and the EMA model to ``OUT``, both written
+atomically; rerunning the same command resumes from the state file and ends with the same
+weights as an uninterrupted run.
+"""
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from difftraj_ros.diffusion.checkpoint import ModelFileError, read_checkpoint, save_model
+from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar, load_yaml
+from difftraj_ros.diffusion.model import PARAMETERIZATIONS, build_model
+from difftraj_ros.diffusion.networks import ARCHITECTURES
+from difftraj_ros.diffusion.scaler import RobustScaler
+from difftraj_ros.diffusion.schedule import NoiseSchedule
+
+STATE_FORMAT = "difftraj_ros.train_state"
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Mirrors ``config/train.yaml``; see the comments there."""
+
+    architecture: str = "unet1d"
+    parameterization: str = "energy"
+    widths: tuple = (32, 64, 64)
+    time_dim: int = 64
+    diffusion_steps: int = 1000
+    batch_size: int = 64
+    steps: int = 12000
+    learning_rate: float = 1e-3
+    warmup_steps: int = 500
+    final_lr_fraction: float = 0.05
+    grad_clip: float = 1.0
+    ema_decay: float = 0.999
+    validation_fraction: float = 0.05
+    validation_every: int = 500
+    checkpoint_every: int = 1000
+    seed: int = 0
+    threads: int = 2
+
+    def __post_init__(self):
+        as_choice("architecture", self.architecture, sorted(ARCHITECTURES))
+        as_choice("parameterization", self.parameterization, PARAMETERIZATIONS)
+        object.__setattr__(self, "widths", tuple(as_int("widths", w, 1) for w in self.widths))
+        for name in ("time_dim", "diffusion_steps", "batch_size", "steps", "validation_every", "checkpoint_every",
+                     "threads"):
+            as_int(name, getattr(self, name), 1)
+        as_int("seed", self.seed, 0)
+        if not self.widths:
+            raise ConfigError("widths", "must list at least one channel count")
+        as_scalar("learning_rate", self.learning_rate, 0.0, low_open=True)
+        as_scalar("ema_decay", self.ema_decay, 0.0, 1.0, high_open=True)
+        if not 0 <= self.validation_fraction < 0.5:
+            raise ConfigError("validation_fraction", f"must be in [0, 0.5), got {self.validation_fraction!r}")
+        if not 0 < self.final_lr_fraction <= 1:
+            raise ConfigError("final_lr_fraction", f"must be in (0, 1], got {self.final_lr_fraction!r}")
+        if self.warmup_steps < 0 or self.threads < 0 or not self.grad_clip > 0:
+            raise ConfigError("warmup_steps/threads/grad_clip", "warmup_steps, threads >= 0 and grad_clip > 0")
+
+    @classmethod
+    def from_yaml(cls, path):
+        return load_yaml(cls, path)
+
+    def model_config(self, horizon, channels):
+        return {"architecture": self.architecture, "parameterization": self.parameterization, "horizon": horizon,
+                "channels": channels, "widths": list(self.widths), "time_dim": self.time_dim}
+
+    def learning_rate_at(self, step):
+        """Linear warm-up to ``learning_rate``, then cosine decay to ``final_lr_fraction`` of it."""
+        if step < self.warmup_steps:
+            return self.learning_rate * (step + 1) / self.warmup_steps
+        progress = (step - self.warmup_steps) / max(self.steps - self.warmup_steps, 1)
+        floor = self.final_lr_fraction
+        return self.learning_rate * (floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * min(progress, 1.0))))
+
+
+class Trainer:
+    """One training run: ``Trainer(config, trajectories, out).run()``."""
+
+    def __init__(self, config, trajectories, out, device="cpu", source=None, dataset_seed=None):
+        self.config, self.out, self.device = config, Path(out), device
+        self.dataset_seed = dataset_seed
+        self.state_path = self.out.with_name(self.out.name + ".state.pt")
+        self.source = str(source) if source is not None else None
+        if config.threads:
+            torch.set_num_threads(config.threads)
+        torch.manual_seed(config.seed)
+        _, horizon, channels = trajectories.shape
+        self.model_config = config.model_config(horizon, channels)
+        self.model = build_model(**self.model_config).to(device)
+        self.ema = build_model(**self.model_config).to(device)
+        self.ema.load_state_dict(self.model.state_dict())
+        self.ema.eval()
+        self.schedule = NoiseSchedule(config.diffusion_steps)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=config.learning_rate)
+        self.generator = torch.Generator().manual_seed(config.seed)
+
+        order = torch.randperm(len(trajectories), generator=self.generator).numpy()
+        n_val = int(round(config.validation_fraction * len(trajectories)))
+        val, train = trajectories[order[:n_val]], trajectories[order[n_val:]]
+        self.scaler = RobustScaler.fit(train)
+        self.train_data = torch.as_tensor(self.scaler.transform(train), dtype=torch.float32, device=device)
+        self.val_data = torch.as_tensor(self.scaler.transform(val), dtype=torch.float32, device=device)
+        # Fixed validation draws, so the validation loss is comparable across steps and runs.
+        val_gen = torch.Generator().manual_seed(config.seed + 1)
+        self.val_t = torch.randint(0, config.diffusion_steps, (len(val),), generator=val_gen).to(device)
+        self.val_noise = torch.randn(self.val_data.shape, generator=val_gen).to(device)
+        self.step = 0
+        self.history = {"step": [], "train_loss": [], "val_loss": [], "lr": []}
+        self.wall_s = 0.0
+
+    # --- state -----------------------------------------------------------------------------------
+    def _fingerprint(self):
+        return {"config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self.config).items()},
+                "n_train": int(len(self.train_data)), "scaler": self.scaler.to_dict()}
+
+    def save_state(self):
+        state = {"format": STATE_FORMAT, "fingerprint": self._fingerprint(), "step": self.step,
+                 "model": self.model.state_dict(), "ema": self.ema.state_dict(),
+                 "optimizer": self.optimizer.state_dict(), "generator": self.generator.get_state(),
+                 "history": self.history, "wall_s": self.wall_s}
+        self.state_path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.state_path.with_name(self.state_path.name + ".tmp")
+        torch.save(state, tmp)
+        tmp.replace(self.state_path)
+        save_model(self.out, self.model_config, self.ema, self.scaler, self.config.diffusion_steps, self.provenance())
+
+    def try_resume(self):
+        """Load ``OUT.state.pt`` if present; returns the step resumed from (0 if none)."""
+        if not self.state_path.exists():
+            return 0
+        state = read_checkpoint(self.state_path)
+        if state.get("format") != STATE_FORMAT:
+            raise ModelFileError(self.state_path, "not a difftraj_ros training state file")
+        if state["fingerprint"] != self._fingerprint():
+            raise ModelFileError(self.state_path, "was written by a run with a different config or dataset; "
+                                                  "delete it (or choose another --out) to start over")
+        self.model.load_state_dict(state["model"])
+        self.ema.load_state_dict(state["ema"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.generator.set_state(state["generator"])
+        self.history, self.step, self.wall_s = state["history"], int(state["step"]), float(state["wall_s"])
+        return self.step
+
+    def provenance(self):
+        last = {key: values[-1] for key, values in self.history.items() if values}
+        return {"dataset": self.source, "dataset_seed": self.dataset_seed, "n_train": int(len(self.train_data)), "n_validation": int(len(self.val_data)),
+                "steps": self.step, "config": self._fingerprint()["config"], "wall_s": round(self.wall_s, 1),
+                "last": last, "history": self.history}
+
+    # --- loop ------------------------------------------------------------------------------------
+    def validation_loss(self):
+        if len(self.val_data) == 0:
+            return float("nan")
+        losses = []
+        for start in range(0, len(self.val_data), 256):
+            sl = slice(start, start + 256)
+            x_t = self.schedule.add_noise(self.val_data[sl], self.val_noise[sl], self.val_t[sl])
+            eps = self.ema.eps(x_t, self.val_t[sl]).detach()
+            losses.append(((eps - self.val_noise[sl]) ** 2).mean(dim=(1, 2)))
+        return float(torch.cat(losses).mean())
+
+    def train_step(self):
+        cfg = self.config
+        index = torch.randint(0, len(self.train_data), (cfg.batch_size,), generator=self.generator)
+        t = torch.randint(0, cfg.diffusion_steps, (cfg.batch_size,), generator=self.generator)
+        noise = torch.randn((cfg.batch_size,) + tuple(self.train_data.shape[1:]), generator=self.generator)
+        for group in self.optimizer.param_groups:
+            group["lr"] = cfg.learning_rate_at(self.step)
+        self.model.train()
+        loss = self.model.loss(self.train_data[index.to(self.device)], t.to(self.device), noise.to(self.device),
+                               self.schedule)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)
+        self.optimizer.step()
+        with torch.no_grad():
+            decay = min(cfg.ema_decay, (1 + self.step) / (10 + self.step))
+            for ema_p, p in zip(self.ema.parameters(), self.model.parameters()):
+                ema_p.lerp_(p, 1 - decay)
+        self.step += 1
+        return float(loss.detach())
+
+    def run(self, resume=True, progress=True):
+        """Train to ``config.steps``; returns the provenance dict written into the model file."""
+        cfg = self.config
+        if resume and self.try_resume():
+            print(f"resuming from step {self.step} ({self.state_path})")
+        bar = tqdm(total=cfg.steps, initial=self.step, desc="training", unit="step", disable=not progress,
+                   dynamic_ncols=True)
+        running, count = 0.0, 0
+        started = time.perf_counter() - self.wall_s
+        while self.step < cfg.steps:
+            running += self.train_step()
+            count += 1
+            bar.update(1)
+            if self.step % cfg.validation_every == 0 or self.step == cfg.steps:
+                self.history["step"].append(self.step)
+                self.history["train_loss"].append(running / count)
+                self.history["val_loss"].append(self.validation_loss())
+                self.history["lr"].append(cfg.learning_rate_at(self.step - 1))
+                bar.set_postfix(loss=f"{running / count:.4f}", val=f"{self.history['val_loss'][-1]:.4f}")
+                running, count = 0.0, 0
+            if self.step % cfg.checkpoint_every == 0 or self.step == cfg.steps:
+                self.wall_s = time.perf_counter() - started
+                self.save_state()
+        bar.close()
+        return self.provenance()
+

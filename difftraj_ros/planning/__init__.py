@@ -1,0 +1,1 @@
+"""The ROS-free landing planner: composed sampling, ranking, SCvx refinement and acceptance checks."""

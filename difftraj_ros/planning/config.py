@@ -1,0 +1,101 @@
+"""Planner settings: :class:`PlannerConfig` (the ``planner`` section of ``config/planner.yaml``)
+and the measured constants of the refinement stage."""
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from difftraj_ros.composition.composed import CompositionConfig
+from difftraj_ros.core import layout as L
+from difftraj_ros.core.geometry import LandingBox
+from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar, from_mapping
+from difftraj_ros.diffusion.samplers import SAMPLERS
+from difftraj_ros.scvx.solver import ScvxSettings
+from difftraj_ros.vehicle.problem import Problem
+
+# Refinement settings measured on diffusion samples (README, planner figures): a softer trust-region
+# penalty than the solver's default lets t_f move further per iteration (8-10 SCvx iterations
+# instead of 15-23, and ~25 % shorter t_f), a 3 % cost tolerance stops the slow final crawl, and
+# 10 iterations bound a failing refinement (accepted ones: median 6; 15 gave the same acceptance
+# on `bench planner --n 60` with p90 latency 2.27 s instead of 1.85 s).
+REFINEMENT_SCVX = dict(trust_penalty=0.03, tol_cost=0.03, max_iterations=10)
+COLD_START_RESERVE_S = 0.5   # time kept for the cold start (a cold solve: median 0.34 s, README)
+CONE_MARGIN = 0.9   # a landing site is reachable when the start is this far inside its glideslope cone
+# `bench planner --n 60`: 10 steps p50 0.62-0.72 s / p90 1.85-2.07 s, 52 plans from a candidate;
+# 20 steps p50 1.08 s / p90 1.58 s, 56; both 57/60 accepted with the cold start.
+PLANNER_DDIM_STEPS = 10
+
+OUT_OF_RANGE_ACTIONS = ("cold_start", "reject")
+
+# Vehicle fields of Problem the planner takes from its configuration (the state gives the rest).
+VEHICLE_FIELDS = ("m_dry", "T_min", "T_max", "gimbal_max_deg", "tilt_max_deg", "w_max_deg_s", "landing_box",
+                  "objective")
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Planner settings (the ``planner`` section of ``config/planner.yaml``).
+
+    ``glideslope_deg`` (None: off) is both composed into the sampling and imposed on SCvx.
+    ``out_of_range``: what to do with a state outside the model's training range (Table 2
+    widened by ``range_margin`` of each range's width): ``cold_start`` (skip sampling) or ``reject``.
+    """
+
+    candidates: int = 64
+    sampler: str = "ddim"
+    steps: int = PLANNER_DDIM_STEPS
+    seed: int = 0
+    max_refinements: int = 4
+    glideslope_deg: Optional[float] = 30.0
+    risk_threshold: float = 0.2
+    risk_weight: float = 10.0
+    fuel_weight: float = 1.0
+    defect_weight: float = 1.0
+    propagation_tolerance: float = 1e-3
+    constraint_tolerance: float = 1e-4
+    deadline_s: float = 3.0
+    cold_start: bool = True
+    out_of_range: str = "cold_start"
+    range_margin: float = 0.25
+    vehicle: dict = field(default_factory=dict)
+    composition: CompositionConfig = field(default_factory=CompositionConfig)
+    scvx: ScvxSettings = field(default_factory=lambda: ScvxSettings(**REFINEMENT_SCVX))
+
+    def __post_init__(self):
+        for name in ("candidates", "steps", "max_refinements"):
+            as_int(name, getattr(self, name), 1)
+        as_int("seed", self.seed, 0)
+        as_choice("sampler", self.sampler, SAMPLERS)
+        if self.glideslope_deg is not None:
+            as_scalar("glideslope_deg", self.glideslope_deg, 0.0, 90.0, high_open=True)
+        as_scalar("risk_threshold", self.risk_threshold, 0.0, 1.0)
+        for name in ("risk_weight", "fuel_weight", "defect_weight", "range_margin"):
+            as_scalar(name, getattr(self, name), 0.0)
+        for name in ("propagation_tolerance", "constraint_tolerance", "deadline_s"):
+            as_scalar(name, getattr(self, name), 0.0, low_open=True)
+        as_choice("out_of_range", self.out_of_range, OUT_OF_RANGE_ACTIONS)
+        unknown = set(self.vehicle) - set(VEHICLE_FIELDS)
+        if unknown:
+            raise ConfigError("vehicle", f"unknown fields {sorted(unknown)}; expected some of {VEHICLE_FIELDS}")
+        if isinstance(self.composition, dict):
+            object.__setattr__(self, "composition", CompositionConfig.from_mapping(self.composition))
+        if isinstance(self.scvx, dict):
+            object.__setattr__(self, "scvx", from_mapping(ScvxSettings, self.scvx))
+        self.problem_for(Problem().x0, (0.0, 0.0))  # the vehicle fields must make a valid Problem
+
+    @classmethod
+    def from_mapping(cls, data):
+        return from_mapping(cls, data)
+
+    @property
+    def landing_box(self):
+        """The :class:`~difftraj_ros.core.geometry.LandingBox` of admissible landing sites."""
+        return LandingBox(*self.vehicle.get("landing_box", Problem.landing_box))
+
+    def problem_for(self, state, site, K=L.HORIZON):
+        """The SCvx problem with ``K`` nodes from ``state (14,)`` to ``site (2,)`` with this vehicle."""
+        state = np.asarray(state, dtype=float)
+        return Problem(r0=tuple(state[L.R]), v0=tuple(state[L.V]), q0=tuple(state[L.Q]), w0=tuple(state[L.W]),
+                       m_wet=float(state[L.M]), landing_site=tuple(float(s) for s in site),
+                       glideslope_deg=self.glideslope_deg, K=K, **self.vehicle)

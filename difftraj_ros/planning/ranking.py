@@ -1,0 +1,113 @@
+"""Ranking planner candidates and the small state computations around it (numpy only).
+
+Candidates are ``(N, K, 17)`` trajectories in the layout of :mod:`difftraj_ros.core.layout`.
+"""
+
+import math
+
+import numpy as np
+
+from difftraj_ros.composition.inpainting import Inpainting
+from difftraj_ros.core import layout as L
+from difftraj_ros.core.geometry import glideslope_excess
+from difftraj_ros.core.quaternion import to_dcm, to_euler_deg
+from difftraj_ros.planning.config import CONE_MARGIN
+from difftraj_ros.scvx.solver import estimate_t_f
+
+INADMISSIBLE = 1e6   # added to the score of a candidate that must not be refined
+
+
+def candidate_scores(candidates, risks, config, gravity=(0.0, 0.0, -1.0)):
+    """Ranking score ``(N,)`` of ``candidates (N, K, 17)`` with site risks ``(N,)``: lower is better.
+
+    ``score = w_risk·R(site) + w_fuel·(m_0 − m_K) + w_defect·d`` with ``d`` the translational
+    defect (:func:`translational_defect`). Inadmissible sites add :data:`INADMISSIBLE`: risk above
+    ``config.risk_threshold``, outside the landing box, non-finite, or (with a glideslope) so far
+    that the start is outside the site's cone — SCvx would be infeasible at node 0.
+    """
+    fuel = candidates[:, 0, L.M] - candidates[:, -1, L.M]
+    defect = translational_defect(candidates, gravity)
+    score = config.risk_weight * risks + config.fuel_weight * fuel + config.defect_weight * defect
+    site = candidates[:, -1, L.R_XY]
+    admissible = config.landing_box.contains(site) & (risks <= config.risk_threshold) & np.isfinite(score)
+    if config.glideslope_deg is not None:
+        admissible &= reachable(candidates[:, 0, L.R], site, config.glideslope_deg)
+    return np.where(admissible, score, INADMISSIBLE + np.nan_to_num(score, nan=INADMISSIBLE, posinf=INADMISSIBLE))
+
+
+def reachable(start, site, glideslope_deg):
+    """``(N,)`` bool: ``start (N, 3)`` lies within :data:`CONE_MARGIN` of the height of the
+    glideslope cone at ``site (N, 2)`` (apex on the ground), so the cone holds at node 0."""
+    start = np.asarray(start, dtype=float)
+    apex = np.concatenate([np.asarray(site, dtype=float), np.zeros(np.shape(site)[:-1] + (1,))], axis=-1)
+    lowered = start * np.array([1.0, 1.0, CONE_MARGIN])
+    return glideslope_excess(lowered, apex, math.tan(math.radians(glideslope_deg))) <= 0.0
+
+
+def touchdown_inpainting(problem, horizon):
+    """The last node's altitude, velocity, attitude and rate fixed to touchdown (site x, y free)."""
+    final = problem.final_state()
+    channels = range(L.TOUCHDOWN.start, L.TOUCHDOWN.stop)
+    return Inpainting.from_entries([{"node": horizon - 1, "channel": c, "value": float(final[c])}
+                                    for c in channels], horizon)
+
+
+def translational_defect(trajectories, gravity=(0.0, 0.0, -1.0)):
+    """Max translational dynamics defect per trajectory, ``(N, K, 17) -> (N,)`` (vectorized, cheap).
+
+    With ``Δt = t̂_f / (K − 1)`` from :func:`~difftraj_ros.scvx.solver.estimate_t_f`, the trapezoidal
+    residuals ``r_{k+1} − r_k − Δt (v_k + v_{k+1}) / 2`` and ``v_{k+1} − v_k − Δt (a_k + a_{k+1}) / 2``
+    with ``a = R(q) T_B / m + g``; the larger max-norm of the two. NaN where t̂_f ≤ 0.
+    """
+    z = np.asarray(trajectories, dtype=float)
+    dt = np.array([estimate_t_f(traj) for traj in z]) / (z.shape[1] - 1)
+    r, v, q, m, thrust = z[..., L.R], z[..., L.V], z[..., L.Q], z[..., L.M], z[..., L.T]
+    accel = np.einsum("nkij,nkj->nki", to_dcm(q / np.linalg.norm(q, axis=-1, keepdims=True)), thrust)
+    accel = accel / m[..., None] + np.asarray(gravity, dtype=float)
+    dt_ = dt[:, None, None]
+    position = r[:, 1:] - r[:, :-1] - dt_ * 0.5 * (v[:, 1:] + v[:, :-1])
+    velocity = v[:, 1:] - v[:, :-1] - dt_ * 0.5 * (accel[:, 1:] + accel[:, :-1])
+    defect = np.maximum(np.abs(position).max(axis=(1, 2)), np.abs(velocity).max(axis=(1, 2)))
+    return np.where(dt > 0, defect, np.nan)
+
+
+def fallback_site(risk_map, problem, threshold):
+    """The cell center with risk ≤ ``threshold`` nearest to the ground point below the lander, inside
+    the landing box and (if the problem has one) reachable under its glideslope; ``(2,)`` or None."""
+    xs, ys = risk_map.cell_centers()
+    x, y = np.meshgrid(xs, ys)
+    cells = np.stack([x, y], axis=-1)
+    ok = (risk_map.risk <= threshold) & problem.box.contains(cells)
+    distance = np.hypot(x - problem.r0[0], y - problem.r0[1])
+    if problem.glideslope_deg is not None:
+        ok &= reachable(np.broadcast_to(problem.r0, cells.shape[:-1] + (3,)), cells, problem.glideslope_deg)
+    if not ok.any():
+        return None
+    index = np.argmin(np.where(ok, distance, np.inf))
+    return np.array([x.flat[index], y.flat[index]])
+
+
+STATE_QUANTITIES = ("r_x0", "r_y0", "r_z0", "v_x0", "v_y0", "v_z0", "pitch0_deg", "roll0_deg", "w_x0_deg_s",
+                    "w_y0_deg_s", "m_wet")
+
+
+def state_quantities(state):
+    """The Table 2 quantities of ``state (14,)``: position, velocity, pitch/roll (deg),
+    body rates (deg per unit time) and mass, keyed as :class:`~difftraj_ros.vehicle.distribution.ProblemDistribution`."""
+    roll, pitch, _ = to_euler_deg(state[L.Q])
+    w_x, w_y = np.degrees(state[L.W_XY])
+    values = dict(zip(STATE_QUANTITIES[:6], (float(s) for s in np.concatenate([state[L.R], state[L.V]]))))
+    values.update(pitch0_deg=pitch, roll0_deg=roll, w_x0_deg_s=float(w_x), w_y0_deg_s=float(w_y),
+                  m_wet=float(state[L.M]))
+    return values
+
+
+def training_ranges(distribution, margin):
+    """``{name: (low, high)}`` of the state quantities in ``distribution``, each widened by
+    ``margin`` times its width on both sides."""
+    out = {}
+    for name in STATE_QUANTITIES:
+        low, high = getattr(distribution, name)
+        pad = margin * (high - low)
+        out[name] = (low - pad, high + pad)
+    return out

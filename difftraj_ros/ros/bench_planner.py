@@ -1,0 +1,95 @@
+"""``difftraj bench planner``: the planner node's latency, acceptance and log size.
+
+A real :class:`~planner_node.PlannerNode` and a feeder node share one executor. For each of
+``n`` plans the feeder publishes a random Algorithm-1 risk map (:func:`risk_map.random_obstacle_field`)
+and a lander state — the initial position, velocity, attitude and rate of a Table 2 draw, with
+the configured vehicle's wet mass (3.0 by default: Table 2's masses and thrusts describe other
+vehicles) — and the planner plans once. Latency runs from the state's arrival in the planner's
+callback to the return of its publish-and-log step, split into sampling / ranking / refining.
+"""
+
+import time
+from pathlib import Path
+
+import numpy as np
+from difftraj_msgs.msg import LanderState
+from nav_msgs.msg import OccupancyGrid
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from tqdm import tqdm
+
+from difftraj_ros.core import layout as L
+from difftraj_ros.ros import conversions as messages
+from difftraj_ros.ros.runner import in_process_graph
+from difftraj_ros.ros.planner_node import MAP_QOS, PlannerNode
+from difftraj_ros.vehicle.problem import Problem
+from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
+from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
+
+
+def bench_planner(n=50, seed=0, out_dir="out/bench_planner", parameters=None):
+    """Plan ``n`` times; returns ``{"rows": [...], "log_bytes": ..., "parameters": ...}``."""
+    distribution, mass = ProblemDistribution(), Problem().m_wet
+    rows = []
+    with in_process_graph() as (context, executor):
+        overrides = {"mcap_dir": str(out_dir), "replan_rate_hz": 0.0, **(parameters or {})}
+        planner = PlannerNode(context=context,
+                              parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        executor.add_node(planner)
+        feeder = Node("bench_feeder", context=context)
+        executor.add_node(feeder)
+        state_pub = feeder.create_publisher(LanderState, "lander/state", 10)
+        map_pub = feeder.create_publisher(OccupancyGrid, "landing/risk_map", MAP_QOS)
+        for index in tqdm(range(n), desc="bench planner", unit="plan"):
+            problem = distribution.sample(problem_rng(seed, index))
+            state = problem.x0
+            state[L.M] = mass
+            risk_map = RiskMap.from_obstacles(random_obstacle_field(np.random.default_rng([seed, index])))
+            stamp = feeder.get_clock().now().to_msg()
+            map_msg = messages.risk_map_to_msg(risk_map, stamp, "map")
+            state_msg = messages.state_to_msg(state, stamp, "map")
+            map_pub.publish(map_msg)
+            deadline = time.monotonic() + 10.0
+            while planner.state_msg != state_msg or planner.risk_map_msg is None or \
+                    planner.risk_map_msg.header != map_msg.header:   # float32 resolution: compare headers
+                if time.monotonic() > deadline:
+                    raise TimeoutError("the planner did not receive the benchmark's inputs")
+                state_pub.publish(state_msg)   # volatile: repeated until the subscription has matched
+                executor.spin_once(timeout_sec=0.02)
+            plan = planner.plan_now()
+            latency = time.perf_counter() - planner.state_received
+            rows.append({"index": index, "status": plan.status.name, "accepted": plan.status.accepted,
+                         "message": plan.message, "latency_s": latency, "time_sampling": plan.time_sampling,
+                         "time_ranking": plan.time_ranking, "time_refining": plan.time_refining,
+                         "refinements": plan.refinements, "scvx_iterations": plan.scvx_iterations,
+                         "landing_risk": plan.landing_risk, "t_f": plan.t_f})
+        log_path = planner.log.path if planner.log else None
+        planner.close_log()
+        log_bytes = Path(log_path).stat().st_size if log_path else 0
+    return {"n": n, "seed": seed, "parameters": overrides, "log": str(log_path), "log_bytes": log_bytes,
+            "rows": rows}
+
+
+def format_report(report):
+    rows = report["rows"]
+    latency = np.array([r["latency_s"] for r in rows])
+    split = {key: np.array([r[key] for r in rows]) for key in ("time_sampling", "time_ranking", "time_refining")}
+    statuses = {}
+    for r in rows:
+        statuses[r["status"]] = statuses.get(r["status"], 0) + 1
+    accepted = [r for r in rows if r["accepted"]]
+    risks = np.array([r["landing_risk"] for r in accepted] or [np.nan])
+    iterations = np.array([r["scvx_iterations"] for r in accepted] or [np.nan])
+    p = lambda a, q: float(np.percentile(a, q))  # noqa: E731
+    return "\n".join([
+        f"planner node, {len(rows)} plans (Table 2 states, random risk maps, seed {report['seed']})",
+        f"  latency        p50 {p(latency, 50):.3f} s, p90 {p(latency, 90):.3f} s, max {latency.max():.3f} s"
+        " (state arrival -> trajectory published and logged)",
+        "  split (p50)    " + ", ".join(f"{k[5:]} {p(v, 50):.3f} s" for k, v in split.items())
+        + "; p90 " + ", ".join(f"{k[5:]} {p(v, 90):.3f} s" for k, v in split.items()),
+        f"  accepted       {len(accepted)}/{len(rows)} = {100.0 * len(accepted) / len(rows):.1f} %; "
+        f"by status {statuses}",
+        f"  accepted plans landing risk max {np.nanmax(risks):.3f}; SCvx iterations median "
+        f"{np.nanmedian(iterations):.0f}, refinements per plan mean {np.mean([r['refinements'] for r in rows]):.2f}",
+        f"  MCAP log       {report['log_bytes'] / len(rows) / 1024:.0f} KiB per plan ({report['log']})",
+    ])

@@ -1,0 +1,144 @@
+"""The planner node's configuration as flat ROS parameters, and back (no ROS import).
+
+ROS parameters are flat, typed names; the planner's configuration is nested dataclasses. A
+nested field becomes a dotted name (``composition.risk.alpha``, ``scvx.trust_penalty``,
+``vehicle.T_max``), exactly as a ROS parameter file nests them under ``ros__parameters``.
+ROS has no null: ``glideslope_deg: 0.0`` turns the glideslope off.
+"""
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import yaml
+
+from difftraj_ros.composition.composed import CompositionConfig
+from difftraj_ros.core.validation import ConfigError, as_int, as_scalar
+from difftraj_ros.planning.config import VEHICLE_FIELDS, PlannerConfig
+from difftraj_ros.vehicle.problem import Problem
+from difftraj_ros.scvx.solver import ScvxSettings
+
+
+@dataclass(frozen=True)
+class NodeSettings:
+    """What the node does around the planner.
+
+    ``replan_rate_hz``: plans per second while both inputs are fresh (0: only on the
+    ``planner/plan`` service). ``state_timeout_s`` / ``risk_map_timeout_s``: an input whose
+    header stamp is older than this is stale (0: never). ``mcap_dir``: where each run's MCAP log
+    goes ('' = no log); ``log_candidates``: also log every candidate (PlanCandidates, ~190 KiB of
+    the ~205 KiB a plan takes). ``model_path``: '' = the bundled model.
+    """
+
+    model_path: str = ""
+    replan_rate_hz: float = 1.0
+    state_timeout_s: float = 1.0
+    risk_map_timeout_s: float = 0.0
+    mcap_dir: str = "log/difftraj"
+    log_candidates: bool = True
+    frame_id: str = "map"
+    torch_threads: int = 2
+
+    def __post_init__(self):
+        for name in ("replan_rate_hz", "state_timeout_s", "risk_map_timeout_s"):
+            as_scalar(name, getattr(self, name), 0.0)
+        as_int("torch_threads", self.torch_threads, 1)
+        if not self.frame_id:
+            raise ConfigError("frame_id", "must not be empty")
+
+
+NODE_FIELDS = tuple(f.name for f in dataclasses.fields(NodeSettings))
+
+
+def default_parameters():
+    """``{name: value}`` of every planner-node parameter with its default."""
+    return {**dataclasses.asdict(NodeSettings()), **flatten_planner(PlannerConfig())}
+
+
+def flatten_planner(config):
+    """Flat parameters of a :class:`PlannerConfig` (vehicle fields filled from :class:`Problem`)."""
+    out = {}
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if f.name == "glideslope_deg":
+            out[f.name] = 0.0 if value is None else float(value)
+        elif f.name == "vehicle":
+            vehicle = {name: value.get(name, getattr(Problem, name)) for name in VEHICLE_FIELDS}
+            out.update({f"vehicle.{name}": _plain(v) for name, v in vehicle.items()})
+        elif f.name == "composition":
+            for term in dataclasses.fields(value):
+                section = getattr(value, term.name)
+                out.update({f"composition.{term.name}.{k}": _plain(v) for k, v in dataclasses.asdict(section).items()})
+        elif f.name == "scvx":
+            out.update({f"scvx.{k}": _plain(v) for k, v in dataclasses.asdict(value).items()})
+        else:
+            out[f.name] = _plain(value)
+    return out
+
+
+def _plain(value):
+    return list(value) if isinstance(value, tuple) else value
+
+
+def from_parameters(params):
+    """``(NodeSettings, PlannerConfig)`` from flat parameters; unknown names and bad values raise
+    :class:`ConfigError` naming the parameter."""
+    known = default_parameters()
+    unknown = sorted(set(params) - set(known))
+    if unknown:
+        raise ConfigError(unknown[0], f"unknown parameter; known: {sorted(known)}")
+    values = {**known, **params}
+    for name, value in values.items():
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(name, f"must be finite, got {value}")
+    node = NodeSettings(**{name: values[name] for name in NODE_FIELDS})
+    top, nested = {}, {"vehicle": {}, "composition": {}, "scvx": {}}
+    for name, value in values.items():
+        if name in NODE_FIELDS:
+            continue
+        head, _, rest = name.partition(".")
+        if rest:
+            nested[head][rest] = value
+        else:
+            top[name] = value
+    top["glideslope_deg"] = top["glideslope_deg"] if top["glideslope_deg"] > 0 else None
+    vehicle = dict(nested["vehicle"])
+    vehicle["landing_box"] = tuple(vehicle["landing_box"])
+    composition = {}
+    for name, value in nested["composition"].items():
+        term, _, key = name.partition(".")
+        composition.setdefault(term, {})[key] = value
+    try:
+        config = PlannerConfig(**top, vehicle=vehicle, composition=CompositionConfig.from_mapping(composition),
+                               scvx=ScvxSettings(**nested["scvx"]))
+    except TypeError as exc:
+        raise ConfigError("parameters", str(exc)) from exc
+    return node, config
+
+
+def load_parameter_file(path, node_name="planner"):
+    """Flat parameters of ``node_name`` (or ``/**``) from a ROS parameter YAML file."""
+    try:
+        with open(path) as file:
+            data = yaml.safe_load(file) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(str(path), f"cannot read parameter file: {exc}") from exc
+    section = None
+    for key in (node_name, "/" + node_name, "/**"):
+        if isinstance(data.get(key), dict):
+            section = data[key].get("ros__parameters")
+            break
+    if not isinstance(section, dict):
+        raise ConfigError(str(path), f"no '{node_name}: ros__parameters:' section")
+    return _flatten_mapping(section)
+
+
+def _flatten_mapping(mapping, prefix=""):
+    out = {}
+    for key, value in mapping.items():
+        if isinstance(value, dict):
+            out.update(_flatten_mapping(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+

@@ -1,0 +1,199 @@
+"""Replaying an MCAP bag (see :mod:`difftraj_ros.ros.mcap_log`) onto ROS topics with its recorded timing.
+
+Timing
+    Message ``i`` is published ``(t_i − t_0) / rate`` after playback starts (``t``: log times),
+    measured on the monotonic clock from the start, so late wake-ups never add up. A steady-clock
+    node timer wakes the replayer for the next due message: it never blocks, works under any
+    executor, and keeps running when the node uses simulated time. With ``loop`` the bag starts
+    again at the last message's due time (so a bag whose messages share one log time is
+    republished every MIN_WAKE_NS).
+
+QoS
+    One publisher per (topic, type), reliable. Channels whose recorded QoS is transient local, and
+    every ``nav_msgs/msg/OccupancyGrid`` (a map), get transient-local durability with depth 1, so
+    a late subscriber still receives the latest one; the others are volatile with depth 10.
+
+The bag is read into memory whole (a log of plans is megabytes); the recorded CDR bytes are
+published as they are, without decoding.
+"""
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
+
+from difftraj_ros.ros.mcap_log import message_class, read_messages
+
+NODE_NAME = "difftraj_replay"
+MAP_TYPE = "nav_msgs/msg/OccupancyGrid"
+DEPTH = 10
+MIN_WAKE_NS = 1_000_000   # shortest timer period (1 ms): messages closer than this go out together
+ACK_TIMEOUT = Duration(seconds=1.0)   # main: wait this long for subscribers to acknowledge the end
+
+
+def replay_qos(logged):
+    """The publisher QoS for a :class:`~difftraj_ros.ros.mcap_log.LoggedMessage`'s channel."""
+    if logged.transient_local or logged.type_name == MAP_TYPE:
+        return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    return QoSProfile(depth=DEPTH, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+
+class BagReplayer:
+    """Publishes the messages of MCAP bag ``path`` from ``node`` with their recorded spacing / ``rate``.
+
+    ``rate``: playback speed factor (> 0; 2 plays twice as fast); ``loop``: start again at the
+    end, forever; ``topics``: the topics to replay (None: all). Playback starts when the node
+    is first spun. Raises FileNotFoundError for a missing bag and ValueError for a bad rate, an
+    empty bag or a topic filter that matches nothing (the message lists the bag's topics).
+    """
+
+    def __init__(self, node, path, rate=1.0, loop=False, topics=None):
+        self._context = node.context
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"bag {path} does not exist")
+        rate = float(rate)
+        if not (math.isfinite(rate) and rate > 0.0):
+            raise ValueError(f"rate must be a finite number > 0, got {rate}")
+        messages = list(read_messages(path))
+        if not messages:
+            raise ValueError(f"bag {path} holds no messages")
+        if topics is not None:
+            wanted = set(topics)
+            available = sorted({m.topic for m in messages})
+            messages = [m for m in messages if m.topic in wanted]
+            if not messages:
+                raise ValueError(f"no messages on {sorted(wanted)} in {path}; its topics: {available}")
+
+        self.path = path
+        self.rate = rate
+        self.loop = loop
+        self._publishers = {}   # (topic, type name) -> Publisher
+        for m in messages:
+            if (m.topic, m.type_name) not in self._publishers:
+                publisher = node.create_publisher(message_class(m.type_name), m.topic, replay_qos(m))
+                self._publishers[(m.topic, m.type_name)] = publisher
+        start = messages[0].log_time_ns
+        # (due offset from the playback start in ns, publisher, CDR bytes), in log-time order
+        self._schedule = [(round((m.log_time_ns - start) / rate), self._publishers[(m.topic, m.type_name)], m.data)
+                          for m in messages]
+        self._next = 0
+        self._start_ns = None   # monotonic time of the current pass's first message
+        self._published = 0
+        self._finished = False
+        self._timer = node.create_timer(MIN_WAKE_NS * 1e-9, self._on_timer,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    @property
+    def finished(self):
+        """Whether every message has been published (never true with ``loop``)."""
+        return self._finished
+
+    @property
+    def published(self):
+        """Messages published so far (all passes)."""
+        return self._published
+
+    @property
+    def publishers(self):
+        """The publishers, one per (topic, type) of the replayed messages."""
+        return list(self._publishers.values())
+
+    def wait_for_subscribers(self, timeout_s):
+        """Block until every publisher has a subscriber or ``timeout_s`` passes; returns whether all do.
+
+        Discovery runs outside the executor, so this needs no spinning; call it before the first
+        spin, which starts playback, so a volatile message does not go out to no one.
+        """
+        deadline = time.monotonic() + timeout_s
+        while self._context.ok() and any(p.get_subscription_count() == 0 for p in self.publishers):
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.01)
+        return self._context.ok()
+
+    def _on_timer(self):
+        """Publish every message that is due, then sleep until the next one."""
+        now = time.monotonic_ns()
+        if self._start_ns is None:
+            self._start_ns = now
+        while self._next < len(self._schedule) and self._start_ns + self._schedule[self._next][0] <= now:
+            _, publisher, data = self._schedule[self._next]
+            publisher.publish(data)
+            self._published += 1
+            self._next += 1
+        if self._next == len(self._schedule):
+            if not self.loop:
+                self._timer.cancel()
+                self._finished = True
+                return
+            self._start_ns += self._schedule[-1][0]   # the next pass starts at the last message's due time
+            self._next = 0
+        wake = self._start_ns + self._schedule[self._next][0] - time.monotonic_ns()
+        self._timer.timer_period_ns = max(wake, MIN_WAKE_NS)
+        self._timer.reset()
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(
+        prog="replay", description="Replay an MCAP bag onto ROS topics with its recorded timing.")
+    parser.add_argument("bag", help="MCAP file (as written by difftraj_ros.ros.mcap_log or rosbag2)")
+    parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor, > 0 (default 1)")
+    parser.add_argument("--loop", action="store_true", help="start again at the end, until interrupted")
+    parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="replay only these topics")
+    parser.add_argument("--wait-for-subscribers", type=float, default=2.0, metavar="SECONDS",
+                        help="before playing, wait up to this long for every topic to have a subscriber "
+                             "(default 2; 0: start at once)")
+    return parser
+
+
+def main(argv=None):
+    """``replay BAG [--rate R] [--loop] [--topics T ...] [--ros-args ...]``; returns the exit code.
+
+    Spins node ``difftraj_replay`` until the bag has been published (with ``--loop``: until
+    SIGINT or SIGTERM, which also end a normal run early, cleanly, with exit code 0), then
+    prints one summary line. A bad bag or argument prints an error and returns 1.
+    """
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser().parse_args(remove_ros_args(argv))
+    rclpy.init(args=[NODE_NAME, *argv])   # installs the SIGINT and SIGTERM handlers
+    node = rclpy.create_node(NODE_NAME)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    start = time.monotonic()
+    replayer = None
+    outcome = ""
+    try:
+        replayer = BagReplayer(node, args.bag, rate=args.rate, loop=args.loop, topics=args.topics)
+        replayer.wait_for_subscribers(args.wait_for_subscribers)
+        while not replayer.finished and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+        if not rclpy.ok():
+            raise ExternalShutdownException   # a signal during the wait for subscribers
+        for publisher in replayer.publishers:
+            publisher.wait_for_all_acked(ACK_TIMEOUT)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        outcome = " (interrupted)"
+    except (OSError, ValueError) as exc:
+        print(f"replay: error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    published = replayer.published if replayer else 0
+    print(f"replay: published {published} messages from {args.bag} in {time.monotonic() - start:.2f} s{outcome}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

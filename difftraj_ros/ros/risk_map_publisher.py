@@ -1,0 +1,90 @@
+"""A perception stand-in: publishes a landing-site risk map as ``nav_msgs/OccupancyGrid``.
+
+Topic ``landing/risk_map``, QoS RELIABLE + TRANSIENT_LOCAL, depth 1 (as ROS maps are
+published: a subscriber that joins late still gets the last map). Cell values are
+``round(100·risk)``; the grid layout is :mod:`difftraj_ros.core.risk_map`'s (metres, map frame).
+
+Parameters
+    ``risk_map_file`` (string, '' = none): an ``.npz`` risk grid or a ``.json`` obstacle list
+    (:func:`~difftraj_ros.core.risk_map.load_risk_map`); overrides the obstacles below.
+    ``obstacles_file`` (string, '' = built-in): a ``.json`` obstacle list on Table 3's grid; the
+    built-in field is ``random_obstacle_field(np.random.default_rng(seed))``.
+    ``seed`` (int, 0): seed of the built-in field.
+    ``frame_id`` (string, 'map'): header frame.
+    ``period_s`` (float, 0.0): 0 publishes once at start; > 0 also republishes every period (s).
+
+Run: ``python -m difftraj_ros.ros.risk_map_publisher --ros-args -p obstacles_file:=config/obstacles.json``.
+"""
+
+import sys
+
+import numpy as np
+from nav_msgs.msg import OccupancyGrid
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from difftraj_ros.core.validation import ConfigError, as_scalar
+from difftraj_ros.ros.runner import run_node
+from difftraj_ros.ros.conversions import risk_map_to_msg
+from difftraj_ros.core.risk_map import RiskMap, load_obstacles, load_risk_map, random_obstacle_field
+
+TOPIC = "landing/risk_map"
+MAP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class RiskMapPublisher(Node):
+    """Node ``risk_map_publisher``; ``node_kwargs`` go to ``Node`` (context, parameter_overrides, ...).
+
+    Invalid parameters (unreadable or malformed file, negative period) raise ConfigError at
+    construction. ``risk_map`` is the published :class:`RiskMap`.
+    """
+
+    def __init__(self, **node_kwargs):
+        super().__init__("risk_map_publisher", **node_kwargs)
+        try:
+            self.risk_map, source = self._load_map()
+            period = as_scalar("period_s", self.declare_parameter("period_s", 0.0).value, low=0.0)
+            frame_id = self.declare_parameter("frame_id", "map").value
+        except (ValueError, ParameterException):
+            self.destroy_node()
+            raise
+        self._msg = risk_map_to_msg(self.risk_map, self.get_clock().now().to_msg(), frame_id)
+        self._publisher = self.create_publisher(OccupancyGrid, TOPIC, MAP_QOS)
+        self.publish_map()
+        if period > 0.0:
+            self.create_timer(period, self.publish_map)
+        height, width = self.risk_map.risk.shape
+        self.get_logger().info(
+            f"publishing {TOPIC}: {width} x {height} cells of {self.risk_map.resolution} m from "
+            f"{self.risk_map.origin.tolist()} in frame '{frame_id}' ({source}), "
+            + (f"every {period} s" if period > 0.0 else "once (transient local)"))
+
+    def _load_map(self):
+        """``(RiskMap, description of its source)`` from the map parameters."""
+        risk_map_file = self.declare_parameter("risk_map_file", "").value
+        obstacles_file = self.declare_parameter("obstacles_file", "").value
+        seed = self.declare_parameter("seed", 0).value
+        if seed < 0:
+            raise ConfigError("seed", f"must be >= 0, got {seed}")
+        if risk_map_file:
+            return load_risk_map(risk_map_file), risk_map_file
+        if obstacles_file:
+            return RiskMap.from_obstacles(load_obstacles(obstacles_file)), obstacles_file
+        obstacles = random_obstacle_field(np.random.default_rng(seed))
+        return RiskMap.from_obstacles(obstacles), f"random field, seed {seed}"
+
+    def publish_map(self):
+        """Publish the map, stamped now (``info.map_load_time`` stays the construction time)."""
+        self._msg.header.stamp = self.get_clock().now().to_msg()
+        self._publisher.publish(self._msg)
+
+
+def main(argv=None):
+    """Console script ``risk_map_publisher [--ros-args -p name:=value]``: runs until SIGINT or SIGTERM (exit 0);
+    bad parameters exit 2 (:func:`node_runner.run_node`)."""
+    return run_node(RiskMapPublisher, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,80 @@
+"""Running nodes: one as a console script (ROS arguments, clean shutdown on SIGINT/SIGTERM), or
+several on one executor in this process (:func:`in_process_graph`: the demo, the benchmark).
+
+A signal only sets a flag; the node finishes the callback in flight (a plan, a log write) and is
+then destroyed, which closes its MCAP log, so a stopped node leaves a complete file.
+"""
+
+import signal
+import sys
+import threading
+from contextlib import contextmanager
+
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
+
+from difftraj_ros.diffusion.checkpoint import ModelFileError
+from difftraj_ros.core.validation import ConfigError
+
+STARTUP_ERRORS = (ConfigError, ModelFileError, ParameterException, ValueError, OSError)
+
+
+def run_node(factory, argv=None, parse_args=None):
+    """Create ``factory(context=..., [options])`` and spin it until a signal or ``node.finished``.
+
+    ``argv``: the arguments after the program name (default ``sys.argv[1:]``); ROS arguments
+    (``--ros-args ...``) go to rclpy, the rest to ``parse_args`` (a callable returning options
+    passed as ``options=``), if given. Returns the exit code: 0, or 2 when the node refuses its
+    parameters or files at startup (the reason is printed).
+    """
+    argv = sys.argv[1:] if argv is None else list(argv)
+    user_args = remove_ros_args(["_"] + argv)[1:]
+    extra = {}
+    if parse_args is not None:
+        extra["options"] = parse_args(user_args)
+    elif user_args:
+        print(f"error: unexpected arguments {user_args}; set parameters with --ros-args -p name:=value",
+              file=sys.stderr)
+        return 2
+    context = rclpy.Context()
+    rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    try:
+        try:
+            node = factory(context=context, **extra)
+        except STARTUP_ERRORS as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        while not stop.is_set() and context.ok() and not getattr(node, "finished", False):
+            executor.spin_once(timeout_sec=0.1)
+        return 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        context.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+@contextmanager
+def in_process_graph():
+    """``(context, executor)``: a fresh initialised Context and a single-threaded executor on it;
+    every node added to the executor is destroyed on exit, then the context is shut down."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    try:
+        yield context, executor
+    finally:
+        for node in executor.get_nodes():
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        context.try_shutdown()

@@ -1,0 +1,132 @@
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from difftraj_ros.diffusion.checkpoint import ModelFileError, load_model
+from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.data.dataset import load_training_trajectories
+from difftraj_ros.diffusion.training import TrainConfig, Trainer
+
+from conftest import TINY_TRAIN_CONFIG
+
+
+def tiny_config(**changes):
+    return TrainConfig(**{**TINY_TRAIN_CONFIG, **changes})
+
+
+def test_train_yaml_matches_the_defaults():
+    assert TrainConfig.from_yaml("config/train.yaml") == TrainConfig()
+
+
+def test_a_training_step_reduces_the_loss_on_a_fixed_batch(solved_trajectories):
+    """Repeated steps on one fixed batch (same x_0, t, ε) must lower its loss."""
+    trainer = Trainer(tiny_config(learning_rate=3e-3, warmup_steps=0), solved_trajectories, "unused.pt")
+    x0 = trainer.train_data
+    generator = torch.Generator().manual_seed(0)
+    t = torch.randint(0, 50, (len(x0),), generator=generator)
+    noise = torch.randn(x0.shape, generator=generator)
+
+    def fixed_loss():
+        return trainer.model.loss(x0, t, noise, trainer.schedule)
+
+    before = float(fixed_loss().detach())
+    for _ in range(20):
+        loss = fixed_loss()
+        trainer.optimizer.zero_grad()
+        loss.backward()
+        trainer.optimizer.step()
+    assert float(fixed_loss().detach()) < 0.7 * before
+
+
+def test_training_is_reproducible_and_resume_continues_exactly(solved_trajectories, tmp_path):
+    straight = Trainer(tiny_config(steps=8, checkpoint_every=4), solved_trajectories, tmp_path / "a.pt")
+    straight.run(progress=False)
+
+    # The same run interrupted right after its step-4 checkpoint.
+    interrupted = Trainer(tiny_config(steps=8, checkpoint_every=4), solved_trajectories, tmp_path / "c.pt")
+    while interrupted.step < 4:
+        interrupted.train_step()
+    interrupted.save_state()
+    resumed = Trainer(tiny_config(steps=8, checkpoint_every=4), solved_trajectories, tmp_path / "c.pt")
+    assert resumed.try_resume() == 4
+    resumed.run(progress=False)
+
+    for key, value in straight.ema.state_dict().items():
+        assert torch.equal(value, resumed.ema.state_dict()[key]), key
+    again = Trainer(tiny_config(steps=8, checkpoint_every=4), solved_trajectories, tmp_path / "d.pt")
+    again.run(progress=False)
+    assert all(torch.equal(v, again.model.state_dict()[k]) for k, v in straight.model.state_dict().items())
+
+
+def test_resume_refuses_a_state_from_another_config(solved_trajectories, tmp_path):
+    Trainer(tiny_config(steps=2, checkpoint_every=2), solved_trajectories, tmp_path / "m.pt").run(progress=False)
+    other = Trainer(tiny_config(steps=2, checkpoint_every=2, learning_rate=5e-4), solved_trajectories,
+                    tmp_path / "m.pt")
+    with pytest.raises(ModelFileError, match="different config"):
+        other.run(progress=False)
+
+
+def test_checkpoint_round_trip(tiny_model_file, solved_trajectories):
+    model, scaler, schedule, info = load_model(tiny_model_file)
+    assert schedule.steps == TINY_TRAIN_CONFIG["diffusion_steps"]
+    assert info["model"]["widths"] == list(TINY_TRAIN_CONFIG["widths"])
+    assert info["training"]["steps"] == TINY_TRAIN_CONFIG["steps"]
+    np.testing.assert_allclose(scaler.center, np.median(solved_trajectories.reshape(-1, 17), axis=0))
+    state = torch.load(tiny_model_file, weights_only=True)["state_dict"]
+    assert all(torch.equal(state[k], v) for k, v in model.state_dict().items())
+
+
+def test_bad_model_files_give_clear_errors(tiny_model_file, tmp_path):
+    with pytest.raises(ModelFileError, match="no such file"):
+        load_model(tmp_path / "missing.pt")
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(tiny_model_file.read_bytes()[:1000])
+    with pytest.raises(ModelFileError, match="truncated or corrupt"):
+        load_model(truncated)
+    data = torch.load(tiny_model_file, weights_only=True)
+    data["model"]["widths"] = [8, 32]
+    mismatched = tmp_path / "mismatched.pt"
+    torch.save(data, mismatched)
+    with pytest.raises(ModelFileError, match="do not match"):
+        load_model(mismatched)
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": torch.zeros(2)}, foreign)
+    with pytest.raises(ModelFileError, match="not a difftraj_ros model"):
+        load_model(foreign)
+
+
+def test_config_errors_name_the_field():
+    with pytest.raises(ConfigError, match="architecture"):
+        TrainConfig(architecture="mlp")
+    with pytest.raises(ConfigError, match="batch_size"):
+        TrainConfig(batch_size=0)
+    with pytest.raises(ConfigError, match="ema_decay"):
+        dataclasses.replace(TrainConfig(), ema_decay=1.0)
+
+
+def test_training_data_is_validated(tmp_path):
+    bad = tmp_path / "bad.npy"
+    np.save(bad, np.full((3, 20, 17), np.nan))
+    with pytest.raises(ConfigError, match="non-finite"):
+        load_training_trajectories(bad)
+    np.save(bad, np.zeros((20, 17)))
+    with pytest.raises(ConfigError, match="shape"):
+        load_training_trajectories(bad)
+
+
+def test_train_command_trains_and_resumes(solved_trajectories, tmp_path, capsys):
+    from difftraj_ros.cli import main
+    import yaml
+
+    data, config, out = tmp_path / "data.npy", tmp_path / "train.yaml", tmp_path / "model.pt"
+    np.save(data, solved_trajectories)
+    config.write_text(yaml.safe_dump({**TINY_TRAIN_CONFIG, "widths": list(TINY_TRAIN_CONFIG["widths"]), "steps": 4,
+                                      "checkpoint_every": 2}))
+    args = ["train", "--data", str(data), "--config", str(config), "--out", str(out)]
+    assert main(args) == 0
+    assert load_model(out)[3]["training"]["steps"] == 4
+    assert main(args) == 0
+    assert "resuming from step 4" in capsys.readouterr().out
+    assert main(["train", "--data", str(tmp_path / "none.npy"), "--out", str(out)]) == 2

@@ -1,0 +1,151 @@
+"""The planning pipeline (difftraj_ros.planning.planner): sample, rank, refine, check — without ROS."""
+
+import numpy as np
+import pytest
+
+from difftraj_ros.core import layout as L
+from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
+from difftraj_ros.planning.config import PlannerConfig
+from difftraj_ros.planning.planner import Planner, PlanStatus
+from difftraj_ros.planning.ranking import candidate_scores, fallback_site, state_quantities, translational_defect
+from difftraj_ros.vehicle.problem import Problem
+from difftraj_ros.core.risk_map import RiskMap
+
+SMALL = dict(candidates=16, max_refinements=3, deadline_s=120.0)   # CI machines are slow and shared
+
+
+@pytest.fixture(scope="module")
+def planner(bundled_pipeline):
+    return Planner(bundled_pipeline, PlannerConfig(**SMALL))
+
+
+@pytest.fixture(scope="module")
+def default_plan(planner, obstacle_map):
+    return planner.plan(Problem().x0, obstacle_map)
+
+
+def test_plan_is_dynamically_feasible_and_lands_in_low_risk(planner, default_plan, obstacle_map):
+    plan = default_plan
+    assert plan.status == PlanStatus.OK, plan.message
+    problem = planner.config.problem_for(Problem().x0, plan.landing_site)
+    assert final_error(problem, plan.trajectory, plan.t_f) <= 1e-3       # independent DOP853 propagation
+    assert max(constraint_violations(problem, plan.trajectory).values()) <= 1e-4
+    assert np.allclose(plan.trajectory[0, :L.STATE_DIM], Problem().x0, atol=1e-6)
+    assert obstacle_map.lookup(plan.trajectory[-1, 0:2]) <= planner.config.risk_threshold
+    assert plan.landing_risk == pytest.approx(obstacle_map.lookup(plan.landing_site))
+    assert plan.fuel > 0 and plan.scvx_iterations >= 1 and plan.refinements >= 1
+
+
+def test_candidates_start_at_the_state_and_the_refined_one_ranks_best_admissible(default_plan):
+    plan = default_plan
+    assert plan.candidates.shape == (16, 20, L.CHANNELS)
+    assert np.abs(plan.candidates[:, 0, :L.STATE_DIM] - Problem().x0).max() == 0.0   # exact inpainting
+    touchdown = Problem().final_state()
+    assert np.abs(plan.candidates[:, -1, 2:13] - touchdown[2:13]).max() == 0.0        # site x, y left free
+    assert np.ptp(plan.candidates[:, -1, 0]) > 0.1
+    assert 0 <= plan.selected < 16
+    assert plan.scores[plan.selected] < 1e6
+    assert np.allclose(plan.landing_site, plan.candidates[plan.selected, -1, 0:2])
+    assert plan.time_sampling > 0 and plan.time_refining > 0
+
+
+def test_same_inputs_give_the_same_plan(planner, default_plan, obstacle_map):
+    again = planner.plan(Problem().x0, obstacle_map)
+    assert np.array_equal(again.candidates, default_plan.candidates)
+    assert again.selected == default_plan.selected
+    assert np.allclose(again.trajectory, default_plan.trajectory, atol=1e-6)   # the solver's round-off
+
+
+@pytest.mark.parametrize("state, reason", [
+    (np.full(14, np.nan), "non-finite"),
+    (Problem().x0 * np.r_[np.ones(13), 0.5], "dry mass"),
+    (np.r_[Problem().x0[:2], -0.1, Problem().x0[3:]], "altitude"),
+    (np.r_[Problem().x0[:6], 2.0, 0, 0, 0, Problem().x0[10:]], "quaternion"),
+    (np.zeros(3), "14 entries"),
+])
+def test_bad_states_are_rejected_with_the_reason(planner, obstacle_map, state, reason):
+    plan = planner.plan(state, obstacle_map)
+    assert plan.status == PlanStatus.INVALID_INPUT
+    assert reason in plan.message
+    assert plan.trajectory is None
+
+
+def test_a_state_outside_the_training_range_is_rejected_or_cold_started(bundled_pipeline, obstacle_map):
+    state = Problem().x0.copy()
+    state[2] = 6.0  # r_z beyond Table 2's [1, 4] widened by 25 %
+    rejecting = Planner(bundled_pipeline, PlannerConfig(**SMALL, out_of_range="reject"))
+    plan = rejecting.plan(state, obstacle_map)
+    assert plan.status == PlanStatus.INVALID_INPUT and "training range" in plan.message and "r_z0" in plan.message
+
+    config = PlannerConfig(**SMALL)
+    plan = Planner(bundled_pipeline, config).plan(state, obstacle_map)
+    assert plan.status == PlanStatus.OK_COLD_START, plan.message
+    assert "training range" in plan.message and len(plan.candidates) == 0 and plan.selected == -1
+    problem = config.problem_for(state, plan.landing_site)
+    assert np.allclose(plan.landing_site, fallback_site(obstacle_map, problem, config.risk_threshold))
+    assert final_error(problem, plan.trajectory, plan.t_f) <= 1e-3
+    assert max(constraint_violations(problem, plan.trajectory).values()) <= 1e-4
+
+
+def test_fallback_site_is_the_nearest_low_risk_cell_inside_the_cone(obstacle_map):
+    problem = PlannerConfig().problem_for(Problem().x0, (0.0, 0.0))
+    site = fallback_site(obstacle_map, problem, 0.2)
+    assert obstacle_map.lookup(site) <= 0.2
+    distance = np.hypot(*(site - problem.r0[:2]))
+    assert problem.tan_glideslope * distance <= problem.r0[2]
+    xs, ys = obstacle_map.cell_centers()
+    x, y = np.meshgrid(xs, ys)
+    closer = np.hypot(x - problem.r0[0], y - problem.r0[1]) < distance - 1e-9
+    assert np.all(obstacle_map.risk[closer] > 0.2)
+    blocked = RiskMap(np.ones((80, 80)), (-4.0, -4.0), 0.1)
+    assert fallback_site(blocked, problem, 0.2) is None
+
+
+def test_a_missed_deadline_is_a_timeout(bundled_pipeline, obstacle_map):
+    plan = Planner(bundled_pipeline, PlannerConfig(**{**SMALL, "deadline_s": 1e-3})).plan(Problem().x0, obstacle_map)
+    assert plan.status == PlanStatus.TIMEOUT and "deadline" in plan.message
+    assert plan.trajectory is None
+
+
+def test_no_admissible_site_fails_with_the_reason(planner):
+    everywhere_risky = RiskMap(np.ones((80, 80)), (-4.0, -4.0), 0.1)
+    plan = planner.plan(Problem().x0, everywhere_risky)
+    assert plan.status == PlanStatus.FAILED
+    assert "admissible landing site" in plan.message and "cold start: no cell" in plan.message
+
+
+def test_inadmissible_candidates_rank_last(planner, default_plan):
+    candidates = default_plan.candidates[:4].copy()
+    candidates[1, -1, 0] = 9.0                       # outside the landing box
+    risks = np.array([0.0, 0.0, 0.9, 0.1])           # candidate 2 above the threshold
+    scores = candidate_scores(candidates, risks, planner.config)
+    assert scores[1] >= 1e6 and scores[2] >= 1e6
+    assert scores[0] < 1e6 and scores[3] < 1e6
+    candidates[3, 0, 2] = 0.1   # start nearly on the ground: the site is outside its glideslope cone
+    assert candidate_scores(candidates, risks, planner.config)[3] >= 1e6
+
+
+def test_translational_defect_is_small_on_a_solution_and_large_on_noise(default_solution):
+    _, solution = default_solution
+    noisy = solution.trajectory + np.random.default_rng(0).normal(0.0, 0.05, solution.trajectory.shape)
+    defect = translational_defect(np.stack([solution.trajectory, noisy]))
+    assert defect[0] < 0.05 < defect[1]
+
+
+def test_state_quantities_read_back_a_table_2_draw():
+    problem = Problem(q0=tuple(np.array([0.9914449, 0.0, 0.1305262, 0.0])))   # pitch 15°
+    values = state_quantities(problem.x0)
+    assert values["pitch0_deg"] == pytest.approx(15.0, abs=1e-4) and values["roll0_deg"] == pytest.approx(0.0)
+    assert values["m_wet"] == problem.m_wet and values["r_z0"] == problem.r0[2]
+
+
+@pytest.mark.parametrize("changes, field", [
+    ({"candidates": 0}, "candidates"), ({"sampler": "euler"}, "sampler"), ({"glideslope_deg": 95.0}, "glideslope_deg"),
+    ({"risk_threshold": 1.5}, "risk_threshold"), ({"deadline_s": 0.0}, "deadline_s"),
+    ({"vehicle": {"mass": 1.0}}, "vehicle"), ({"vehicle": {"m_dry": -1.0}}, "m_dry"),
+    ({"out_of_range": "ignore"}, "out_of_range"),
+])
+def test_config_rejects_bad_values_by_name(changes, field):
+    with pytest.raises(ConfigError, match=field):
+        PlannerConfig(**changes)

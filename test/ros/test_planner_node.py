@@ -1,0 +1,264 @@
+"""The planner node in-process (rclpy, no launch): inputs in, trajectory out, service, parameters,
+bad input, MCAP log. One Context per test on a reserved domain with discovery off (ros_support)."""
+
+import time
+
+import numpy as np
+import pytest
+from difftraj_msgs.msg import LanderState, PlanStatus as PlanStatusMsg, Trajectory
+from mcap_ros2.reader import read_ros2_messages
+from nav_msgs.msg import OccupancyGrid, Path as PathMsg
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
+
+from difftraj_ros.ros import conversions as messages
+from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
+from difftraj_ros.planning.planner import PlanStatus
+from difftraj_ros.ros.planner_node import MAP_QOS, PlannerNode
+from difftraj_ros.vehicle.problem import Problem
+from ros_support import spin_until
+
+FAST = {"candidates": 16, "max_refinements": 3, "deadline_s": 120.0, "replan_rate_hz": 0.0}
+
+
+class Harness:
+    """A PlannerNode plus a test node that feeds it and records what it publishes."""
+
+    def __init__(self, executor, context, pipeline, tmp_path, **parameters):
+        overrides = [Parameter(k, value=v) for k, v in {**FAST, "mcap_dir": str(tmp_path), **parameters}.items()]
+        self.executor = executor
+        self.planner = PlannerNode(pipeline=pipeline, context=context, parameter_overrides=overrides)
+        self.node = Node("planner_test", context=context)
+        self.received = {name: [] for name in ("trajectory", "status", "path", "markers")}
+        for name, msg_type, topic in (("trajectory", Trajectory, "planner/trajectory"),
+                                      ("status", PlanStatusMsg, "planner/status"),
+                                      ("path", PathMsg, "planner/path"), ("markers", MarkerArray, "planner/candidates")):
+            self.node.create_subscription(msg_type, topic, self.received[name].append, 10)
+        self.state_pub = self.node.create_publisher(LanderState, "lander/state", 10)
+        self.map_pub = self.node.create_publisher(OccupancyGrid, "landing/risk_map", MAP_QOS)
+        self.client = self.node.create_client(Trigger, "planner/plan")
+        executor.add_node(self.planner)
+        executor.add_node(self.node)
+
+    def now(self):
+        return self.node.get_clock().now().to_msg()
+
+    def send_state(self, state=None, frame_id="map", stamp=None):
+        msg = state if isinstance(state, LanderState) else messages.state_to_msg(
+            Problem().x0 if state is None else state, stamp or self.now(), frame_id)
+        self.state_pub.publish(msg)
+        return msg
+
+    def send_map(self, risk_map_or_msg):
+        msg = risk_map_or_msg if isinstance(risk_map_or_msg, OccupancyGrid) else messages.risk_map_to_msg(
+            risk_map_or_msg, self.now(), "map")
+        self.map_pub.publish(msg)
+
+    def settle(self, seconds=0.3):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def request_plan(self):
+        assert self.client.wait_for_service(timeout_sec=5.0)
+        future = self.client.call_async(Trigger.Request())
+        assert spin_until(self.executor, future.done, timeout=300.0)
+        self.settle(0.2)
+        return future.result()
+
+    def statuses(self):
+        return [(PlanStatus(s.status), s.status_message) for s in self.received["status"]]
+
+
+@pytest.fixture
+def harness(executor, ros_context, bundled_pipeline, tmp_path):
+    return Harness(executor, ros_context, bundled_pipeline, tmp_path)
+
+
+def test_a_plan_from_state_and_map_is_feasible_low_risk_published_and_logged(harness, obstacle_map, tmp_path):
+    harness.send_map(obstacle_map)
+    harness.send_state()
+    harness.settle()
+    response = harness.request_plan()
+    assert response.success, response.message
+
+    assert len(harness.received["trajectory"]) == 1
+    msg = harness.received["trajectory"][0]
+    trajectory, t_f = messages.trajectory_from_msg(msg)
+    problem = harness.planner.planner.config.problem_for(Problem().x0, (msg.landing_site.x, msg.landing_site.y))
+    assert final_error(problem, trajectory, t_f) <= 1e-3                      # nonlinear propagation
+    assert max(constraint_violations(problem, trajectory).values()) <= 1e-4
+    assert obstacle_map.lookup(trajectory[-1, 0:2]) <= 0.2 and msg.landing_risk <= 0.2
+    assert msg.status == Trajectory.STATUS_OK and msg.candidates_sampled == 16 and msg.scvx_iterations >= 1
+    assert msg.propagation_error <= 1e-3 and msg.time_sampling > 0 and msg.time_refining > 0
+    status = harness.received["status"][-1]
+    assert status.accepted and status.plan_id == msg.plan_id and status.time_total >= status.time_refining
+    assert len(harness.received["path"][-1].poses) == 20
+    assert len(harness.received["markers"][-1].markers) > 16
+
+    harness.planner.close_log()
+    [log] = tmp_path.glob("*.mcap")
+    with open(log, "rb") as stream:   # an independent decoder: mcap_ros2, from the schemas in the file
+        decoded = {m.channel.topic: m.ros_msg for m in read_ros2_messages(stream)}
+    assert {"/lander/state", "/landing/risk_map", "/planner/plan_candidates", "/planner/trajectory",
+            "/planner/path", "/planner/status"} <= set(decoded)
+    logged = decoded["/planner/trajectory"]
+    assert [p.x for p in logged.positions] == [p.x for p in msg.positions]
+    assert len(decoded["/planner/plan_candidates"].candidates) == 16
+    assert decoded["/lander/state"].position.z == Problem().x0[2]
+
+
+def test_the_timer_replans_while_inputs_are_fresh_and_reports_stale_ones(
+        executor, ros_context, bundled_pipeline, tmp_path, obstacle_map):
+    harness = Harness(executor, ros_context, bundled_pipeline, tmp_path, replan_rate_hz=20.0, state_timeout_s=1.0)
+    harness.send_map(obstacle_map)
+    harness.send_state()
+    assert spin_until(executor, lambda: harness.received["trajectory"], timeout=120.0)
+    assert spin_until(executor, lambda: any(s == PlanStatus.STALE_INPUT for s, _ in harness.statuses()), 10.0)
+    assert "old" in next(m for s, m in harness.statuses() if s == PlanStatus.STALE_INPUT)
+
+
+def test_without_inputs_the_service_reports_what_is_missing(harness):
+    response = harness.request_plan()
+    assert not response.success
+    assert "no lander state and no risk map" in response.message
+    assert harness.statuses()[-1][0] == PlanStatus.NO_INPUT
+
+
+def _with_changes(msg, changes):
+    """``msg`` with dotted fields set: ``{"info.width": 79}``."""
+    for path, value in changes.items():
+        *parents, leaf = path.split(".")
+        target = msg
+        for name in parents:
+            target = getattr(target, name)
+        setattr(target, leaf, value)
+    return msg
+
+
+def _state_msg(harness, **changes):
+    return _with_changes(messages.state_to_msg(Problem().x0, harness.now(), "map"), changes)
+
+
+def _map_msg(harness, obstacle_map, **changes):
+    return _with_changes(messages.risk_map_to_msg(obstacle_map, harness.now(), "map"), changes)
+
+
+BAD_STATES = {
+    "nan position": ({"position.x": float("nan")}, "position"),
+    "infinite velocity": ({"velocity.z": float("inf")}, "velocity"),
+    "non-unit quaternion": ({"orientation.w": 2.0}, "norm"),
+    "zero mass": ({"mass": 0.0}, "mass"),
+    "wrong frame": ({"header.frame_id": "odom"}, "frame"),
+}
+BAD_MAPS = {
+    "wrong size": ({"info.width": 79}, "size"),
+    "value above 100": ({"data": [101] * 6400}, "100"),
+    "value below -1": ({"data": [-2] * 6400}, "-1"),
+    "empty": ({"info.width": 0, "info.height": 0, "data": []}, "empty"),
+    "non-finite resolution": ({"info.resolution": float("nan")}, "resolution"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_STATES) + list(BAD_MAPS))
+def test_a_bad_message_gets_a_status_with_the_reason_and_the_node_plans_on(harness, obstacle_map, case):
+    if case in BAD_STATES:
+        changes, reason = BAD_STATES[case]
+        harness.send_state(_state_msg(harness, **changes))
+    else:
+        changes, reason = BAD_MAPS[case]
+        harness.send_map(_map_msg(harness, obstacle_map, **changes))
+    assert spin_until(harness.executor, lambda: harness.statuses(), timeout=5.0)
+    status, message = harness.statuses()[-1]
+    assert status == PlanStatus.INVALID_INPUT and reason in message, message
+    assert harness.planner.state is None or harness.planner.risk_map is None
+
+
+def test_stale_and_out_of_range_states_are_reported(executor, ros_context, bundled_pipeline, tmp_path,
+                                                    obstacle_map):
+    harness = Harness(executor, ros_context, bundled_pipeline, tmp_path, out_of_range="reject")
+    harness.send_map(obstacle_map)
+    old = harness.node.get_clock().now().nanoseconds * 1e-9 - 30.0
+    harness.send_state(stamp=messages.seconds_to_stamp(old))
+    harness.settle()
+    response = harness.request_plan()
+    assert not response.success and "STALE_INPUT" in response.message and "30" in response.message
+    state = Problem().x0.copy()
+    state[2] = 9.0
+    harness.send_state(state)
+    harness.settle()
+    response = harness.request_plan()
+    assert not response.success and "training range" in response.message
+    assert harness.statuses()[-1][0] == PlanStatus.INVALID_INPUT
+
+
+def test_parameters_are_validated_at_startup_and_on_set(executor, ros_context, bundled_pipeline, tmp_path):
+    with pytest.raises(ConfigError, match="candidates"):
+        PlannerNode(pipeline=bundled_pipeline, context=ros_context,
+                    parameter_overrides=[Parameter("candidates", value=0)])
+    harness = Harness(executor, ros_context, bundled_pipeline, tmp_path)
+    [result] = harness.planner.set_parameters([Parameter("sampler", value="euler")])
+    assert not result.successful and "sampler" in result.reason
+    [result] = harness.planner.set_parameters([Parameter("vehicle.T_min", value=99.0)])
+    assert not result.successful and "T_min" in result.reason
+    [result] = harness.planner.set_parameters([Parameter("model_path", value=str(tmp_path / "missing.pt"))])
+    assert not result.successful and "missing.pt" in result.reason
+    assert harness.planner.planner.config.sampler == "ddim"
+    results = harness.planner.set_parameters([Parameter("candidates", value=8), Parameter("glideslope_deg", value=0.0)])
+    assert all(result.successful for result in results)
+    assert harness.planner.planner.config.candidates == 8 and harness.planner.planner.config.glideslope_deg is None
+
+
+def test_a_thousand_malformed_messages_do_not_stop_the_node(harness, obstacle_map):
+    rng = np.random.default_rng(0)
+    specials = [float("nan"), float("inf"), -float("inf"), 0.0, -1e300, 1e300]
+
+    def number():
+        return float(rng.choice(specials)) if rng.random() < 0.5 else float(rng.normal(0, 1e3))
+
+    def malformed_state():
+        msg = _state_msg(harness)
+        fields = ("position.x", "velocity.y", "orientation.w", "orientation.z", "angular_velocity.x", "mass")
+        _with_changes(msg, {field: number() for field in fields if rng.random() < 0.4})
+        msg.orientation.x = 3.0   # never a unit quaternion: always malformed
+        return msg
+
+    def malformed_map():
+        grid = _map_msg(harness, obstacle_map)
+        grid.info.width, grid.info.height = int(rng.integers(0, 100)), int(rng.integers(0, 100))
+        grid.info.resolution = float(rng.choice([0.1, 0.0, -0.1, float("nan")]))
+        size = grid.info.width * grid.info.height + int(rng.choice([-1, 1]))
+        grid.data = [int(v) for v in rng.integers(-128, 128, max(size, 0))]
+        return grid
+
+    for i in range(1000):
+        before = len(harness.received["status"])
+        if i % 2:
+            harness.send_state(malformed_state())
+        else:
+            harness.send_map(malformed_map())
+        assert spin_until(harness.executor, lambda: len(harness.received["status"]) > before, timeout=5.0)
+    assert all(s == PlanStatus.INVALID_INPUT for s, _ in harness.statuses())
+    assert len(harness.statuses()) == 1000
+    assert harness.planner.state is None and harness.planner.risk_map is None
+
+    harness.send_map(obstacle_map)
+    harness.send_state()
+    harness.settle()
+    assert harness.request_plan().success
+
+
+def test_candidates_can_be_left_out_of_the_log(executor, ros_context, bundled_pipeline, tmp_path, obstacle_map):
+    harness = Harness(executor, ros_context, bundled_pipeline, tmp_path, log_candidates=False)
+    harness.send_map(obstacle_map)
+    harness.send_state()
+    harness.settle()
+    assert harness.request_plan().success
+    harness.planner.close_log()
+    [log] = tmp_path.glob("*.mcap")
+    with open(log, "rb") as stream:
+        topics = {m.channel.topic for m in read_ros2_messages(stream)}
+    assert "/planner/trajectory" in topics and "/planner/plan_candidates" not in topics

@@ -1,0 +1,193 @@
+"""The SCvx solver (difftraj_ros.scvx.solver): convergence, objectives, structure variants, warm start, API."""
+
+import json
+
+import numpy as np
+import pytest
+
+from difftraj_ros.vehicle import feasibility as F
+from difftraj_ros.core import layout as L
+from difftraj_ros.scvx import solver as scvx
+from difftraj_ros.vehicle.problem import Problem
+from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
+
+HISTORY_KEYS = {"cost", "virtual_control", "trust_radius", "defect"}
+
+
+def test_sampled_problems_are_well_posed(sampled_solutions):
+    assert len(sampled_solutions) == 6
+    assert all(problem.thrust_to_weight >= 1.5 for problem, _ in sampled_solutions.values())
+    # the filter is not vacuous: the same stream also holds weaker vehicles, which were skipped
+    skipped = set(range(max(sampled_solutions))) - set(sampled_solutions)
+    assert skipped
+    assert all(ProblemDistribution().sample(problem_rng(7, i)).thrust_to_weight < 1.5 for i in skipped)
+
+
+def test_sampled_problem_converges(sampled_index, sampled_solutions):
+    problem, sol = sampled_solutions[sampled_index]
+    settings = scvx.ScvxSettings()
+    assert sol.converged, f"{sol.reason} after {sol.iterations} iterations; t_f = {sol.t_f}"
+    assert sol.reason == "converged"
+    assert 1 <= sol.iterations <= settings.max_iterations
+    assert settings.t_f_min <= sol.t_f <= settings.t_f_max
+    assert sol.trajectory.shape == (problem.K, L.CHANNELS)
+    assert sol.history[-1]["defect"] <= settings.tol_infeasible  # tol_defect, or a stationary point
+
+
+def test_default_problem_solves(default_solution):
+    problem, sol = default_solution
+    assert sol.converged, sol.reason
+    assert sol.reason == "converged"
+    assert 0 < sol.fuel < problem.m_wet - problem.m_dry
+    np.testing.assert_allclose(sol.trajectory[0, :L.STATE_DIM], problem.x0, atol=1e-8)
+    np.testing.assert_allclose(sol.trajectory[-1, L.R], [*problem.landing_site, 0.0], atol=1e-8)
+
+
+def test_fuel_objective_uses_no_more_fuel_than_minimum_time(default_solution, variant_solutions):
+    """The min-time trajectory is feasible for the min-fuel problem, so min-fuel refinement started
+    from it must not burn more (SCvx is a local method: compare from the same starting point)."""
+    problem, time_sol = default_solution
+    fuel_problem, fuel_sol = variant_solutions["fuel"]
+    assert fuel_sol.converged, fuel_sol.reason
+    refined = scvx.solve(fuel_problem, initial_guess=time_sol.trajectory, t_f_guess=time_sol.t_f)
+    assert refined.converged, refined.reason
+    assert refined.fuel <= time_sol.fuel + 1e-4, (
+        f"min-fuel refinement burns {refined.fuel:.6f} > min-time solution's {time_sol.fuel:.6f}")
+
+
+@pytest.mark.parametrize("variant", ["free_site", "tight_box"])
+def test_free_landing_site_ends_inside_box(variant, variant_solutions):
+    problem, sol = variant_solutions[variant]
+    assert sol.converged, sol.reason
+    x_min, x_max, y_min, y_max = problem.landing_box
+    x, y, z = sol.trajectory[-1, L.R]
+    assert x_min - 1e-6 <= x <= x_max + 1e-6 and y_min - 1e-6 <= y <= y_max + 1e-6, (x, y)
+    assert abs(z) <= 1e-6  # dynamic feasibility of these solutions: test_feasibility.py
+
+
+def test_tight_box_moves_the_landing_point(variant_solutions):
+    """The tight box excludes where the free-site solution lands, so its constraint is exercised."""
+    free_end = variant_solutions["free_site"][1].trajectory[-1, 0:2]
+    box_problem, box_sol = variant_solutions["tight_box"]
+    x_min, x_max, y_min, y_max = box_problem.landing_box
+    assert not (x_min <= free_end[0] <= x_max and y_min <= free_end[1] <= y_max), free_end
+    assert box_sol.converged
+
+
+def test_glideslope_is_respected(variant_solutions):
+    problem, sol = variant_solutions["glideslope"]
+    assert sol.converged, sol.reason
+    assert F.constraint_violations(problem, sol.trajectory)["glideslope"] <= 1e-6
+
+
+def test_free_initial_attitude(variant_solutions):
+    problem, sol = variant_solutions["free_attitude"]
+    assert problem.q0 is None
+    assert sol.converged, sol.reason
+    assert F.constraint_violations(problem, sol.trajectory)["initial_state"] <= 1e-6
+    assert abs(np.linalg.norm(sol.trajectory[0, L.Q]) - 1.0) <= 1e-3
+
+
+def test_infeasible_problem_is_reported_not_converged():
+    problem = Problem(T_max=0.5, T_min=0.3, m_wet=3.0)   # thrust-to-weight 0.17: cannot stop the descent
+    assert problem.thrust_to_weight < 1
+    sol = scvx.solve(problem)
+    assert sol.converged is False
+    assert isinstance(sol.reason, str) and sol.reason and sol.reason != "converged"
+    assert sol.trajectory.shape == (problem.K, L.CHANNELS)
+
+
+def _warm_start_check(problem, cold):
+    assert cold.converged, cold.reason
+    warm = scvx.solve(problem, initial_guess=cold.trajectory)  # no t_f_guess: estimate_t_f is used
+    assert warm.converged, warm.reason
+    # The stopping rule is practical (relative t_f change below tol_cost): a restart may keep
+    # descending the minimum-time valley, but it must never end worse than where it started.
+    assert warm.t_f <= cold.t_f + 1e-3, (
+        f"warm start from the converged solution moved t_f from {cold.t_f:.6f} up to {warm.t_f:.6f}")
+
+
+def test_warm_start_from_solution_default(default_solution):
+    _warm_start_check(*default_solution)
+
+
+def test_warm_start_from_solution_sampled(sampled_index, sampled_solutions):
+    _warm_start_check(*sampled_solutions[sampled_index])
+
+
+@pytest.mark.parametrize("make_bad", [
+    lambda Z: Z[:-1],                          # K - 1 nodes
+    lambda Z: Z[:, :L.STATE_DIM],              # no thrust channels
+    lambda Z: Z.T,
+    lambda Z: np.where(np.arange(Z.size).reshape(Z.shape) == 40, np.nan, Z),
+    lambda Z: np.where(np.arange(Z.size).reshape(Z.shape) == 7, np.inf, Z),
+], ids=["short", "no-thrust", "transposed", "nan", "inf"])
+def test_bad_initial_guess_raises(make_bad):
+    problem = Problem()
+    guess, _ = scvx.straight_line_guess(problem)
+    with pytest.raises(ValueError):
+        scvx.solve(problem, initial_guess=make_bad(guess))
+
+
+def test_history_records_each_iteration(default_solution):
+    _, sol = default_solution
+    assert len(sol.history) == sol.iterations
+    for entry in sol.history:
+        assert HISTORY_KEYS <= entry.keys(), entry.keys()
+        assert all(np.isfinite(entry[key]) for key in HISTORY_KEYS), entry
+        assert entry["trust_radius"] > 0 and entry["virtual_control"] >= 0 and entry["defect"] >= 0
+    last = sol.history[-1]
+    assert last["defect"] <= scvx.ScvxSettings().tol_defect
+    assert last["virtual_control"] <= 1e-4
+    assert sol.history[0]["defect"] > last["defect"]  # the straight-line guess is not dynamically feasible
+    json.dumps(sol.to_dict())  # serializable as-is
+
+
+def test_timings_are_consistent(default_solution, sampled_solutions):
+    for _, sol in [default_solution, *sampled_solutions.values()]:
+        assert sol.time_discretize_s > 0 and sol.time_solve_s > 0
+        assert sol.time_discretize_s + sol.time_solve_s <= sol.solve_time_s
+
+
+def test_estimate_t_f_of_solution(default_solution, sampled_solutions):
+    for problem, sol in [default_solution, *sampled_solutions.values()]:
+        assert scvx.estimate_t_f(sol.trajectory) == pytest.approx(sol.t_f, rel=0.05), problem
+
+
+def test_estimate_t_f_is_exact_for_constant_acceleration():
+    K, t_f = 11, 4.0
+    t = np.linspace(0.0, t_f, K)[:, None]
+    Z = np.zeros((K, L.CHANNELS))
+    a, v0 = np.array([0.1, -0.2, 0.3]), np.array([1.0, 0.5, -2.0])
+    Z[:, L.R], Z[:, L.V] = v0 * t + 0.5 * a * t ** 2, v0 + a * t
+    assert scvx.estimate_t_f(Z) == pytest.approx(t_f, rel=1e-12)
+
+
+def test_straight_line_guess_meets_boundary_conditions():
+    problem = Problem()
+    Z, t_f = scvx.straight_line_guess(problem)
+    assert Z.shape == (problem.K, L.CHANNELS) and t_f == problem.t_f_guess
+    np.testing.assert_allclose(Z[0, :L.STATE_DIM], problem.x0)
+    np.testing.assert_allclose(Z[-1, L.R], [*problem.landing_site, 0.0])
+    np.testing.assert_allclose(Z[-1, L.V], problem.v_f)
+    np.testing.assert_allclose(np.linalg.norm(Z[:, L.Q], axis=1), 1.0)
+    norms = np.linalg.norm(Z[:, L.T], axis=1)
+    assert np.all(norms >= problem.T_min - 1e-12) and np.all(norms <= problem.T_max + 1e-12)
+
+
+def test_project_guess_imposes_boundary_conditions_and_thrust_bounds(rng):
+    problem = Problem(landing_site=(1.0, -0.5))
+    Z = rng.standard_normal((problem.K, L.CHANNELS)) * 3.0
+    original = Z.copy()
+    P = scvx.project_guess(problem, Z)
+    np.testing.assert_allclose(P[0, :L.STATE_DIM], problem.x0)
+    np.testing.assert_allclose(P[-1, L.R], [1.0, -0.5, 0.0])
+    np.testing.assert_allclose(P[-1, L.V], problem.v_f)
+    np.testing.assert_allclose(P[-1, L.Q], problem.q_f)
+    np.testing.assert_allclose(P[-1, 14:16], 0.0)
+    np.testing.assert_allclose(np.linalg.norm(P[:, L.Q], axis=1), 1.0)
+    norms = np.linalg.norm(P[:, L.T], axis=1)
+    assert np.all(norms >= problem.T_min - 1e-12) and np.all(norms <= problem.T_max + 1e-12)
+    np.testing.assert_array_equal(P[1:-1, L.R], Z[1:-1, L.R])  # interior positions untouched
+    np.testing.assert_array_equal(Z, original)  # input not modified in place
+    np.testing.assert_array_equal(scvx.project_guess(problem, Z), P)

@@ -1,0 +1,123 @@
+"""The key property: converged SCvx trajectories are dynamically feasible and satisfy every constraint.
+
+Checked independently of the solver: :mod:`difftraj_ros.vehicle.feasibility` propagates the nonlinear
+model with SciPy's adaptive DOP853 under the trajectory's first-order-hold thrust, and measures
+every path and boundary constraint at the nodes.
+"""
+
+import numpy as np
+import pytest
+
+from difftraj_ros.vehicle import feasibility as F
+from difftraj_ros.core import layout as L
+from difftraj_ros.vehicle.problem import Problem
+
+FINAL_ERROR_TOL = 1e-3
+CONSTRAINT_TOL = 1e-6
+QUATERNION_NORM_TOL = 1e-3
+
+
+def assert_feasible(problem, sol):
+    """(a) propagation lands within 1e-3, (b) constraints hold to 1e-6, (c) |q| ~ 1, mass non-increasing."""
+    assert sol.converged, f"not converged: {sol.reason} after {sol.iterations} iterations"
+    Z = sol.trajectory
+    assert Z.shape == (problem.K, L.CHANNELS) and np.all(np.isfinite(Z))
+    error = F.final_error(problem, Z, sol.t_f)
+    assert error <= FINAL_ERROR_TOL, f"propagated final state misses by {error:.3e} (t_f = {sol.t_f:.6f})"
+    violations = F.constraint_violations(problem, Z)
+    bad = {name: value for name, value in violations.items() if not value <= CONSTRAINT_TOL}
+    assert not bad, f"constraint violations above {CONSTRAINT_TOL}: {bad}"
+    q_norm = np.linalg.norm(Z[:, L.Q], axis=1)
+    assert np.abs(q_norm - 1.0).max() <= QUATERNION_NORM_TOL, q_norm
+    assert np.all(np.diff(Z[:, L.M]) <= 1e-9), np.diff(Z[:, L.M])
+
+
+def test_sampled_problem_solution_is_feasible(sampled_index, sampled_solutions):
+    problem, sol = sampled_solutions[sampled_index]
+    assert_feasible(problem, sol)
+
+
+def test_sampled_problem_propagation_tracks_every_node(sampled_index, sampled_solutions):
+    """Not just the last node: the propagated positions and velocities follow the whole trajectory,
+    and the fuel burnt, m_0 − m_K, equals α_m ∫‖T‖ dt of the propagated model."""
+    problem, sol = sampled_solutions[sampled_index]
+    assert sol.converged, sol.reason
+    # 1e-8 is ample for a 1e-3 check and several times faster than the default 1e-10
+    propagated = F.propagate(problem, sol.trajectory, sol.t_f, rtol=1e-8, atol=1e-8)
+    Z = sol.trajectory
+    miss = max(np.abs(propagated[:, L.R] - Z[:, L.R]).max(), np.abs(propagated[:, L.V] - Z[:, L.V]).max())
+    assert miss <= FINAL_ERROR_TOL, miss
+    assert sol.fuel > 0
+    assert sol.fuel == pytest.approx(propagated[0, L.M] - propagated[-1, L.M], rel=1e-3, abs=1e-6)
+
+
+def test_default_problem_solution_is_feasible(default_solution):
+    assert_feasible(*default_solution)
+
+
+@pytest.mark.parametrize("variant", ["fuel", "free_site", "tight_box", "glideslope", "free_attitude"])
+def test_variant_solution_is_feasible(variant, variant_solutions):
+    problem, sol = variant_solutions[variant]
+    assert_feasible(problem, sol)
+
+
+# --- the checker itself can fail ---------------------------------------------------------------
+
+def test_propagate_starts_at_node_zero_and_returns_all_nodes(default_solution):
+    problem, sol = default_solution
+    propagated = F.propagate(problem, sol.trajectory, sol.t_f, rtol=1e-6, atol=1e-6)
+    assert propagated.shape == (problem.K, L.STATE_DIM)
+    np.testing.assert_array_equal(propagated[0], sol.trajectory[0, :L.STATE_DIM])
+
+
+def test_final_error_detects_wrong_thrust_and_wrong_time(default_solution):
+    problem, sol = default_solution
+    weak = sol.trajectory.copy()
+    weak[:, L.T] *= 0.97
+    assert F.final_error(problem, weak, sol.t_f) > 10 * FINAL_ERROR_TOL
+    assert F.final_error(problem, sol.trajectory, 1.03 * sol.t_f) > 10 * FINAL_ERROR_TOL
+
+
+def test_the_checks_own_dynamics_equal_the_solvers_model(rng):
+    from difftraj_ros.vehicle.dynamics import LanderDynamics
+    problem = Problem()
+    f, model = F.single_state_dynamics(problem), LanderDynamics(problem)
+    for _ in range(5):
+        x, u = rng.normal(size=14), rng.normal(size=3)
+        x[L.M] = 2.5
+        np.testing.assert_allclose(f(x, u), model.f(x, u), rtol=1e-12, atol=1e-12)
+
+
+def test_constraint_violations_detect_injected_violations(default_solution):
+    problem, sol = default_solution
+    Z = sol.trajectory
+
+    def violated(name, edit):
+        bad = Z.copy()
+        edit(bad)
+        return F.constraint_violations(problem, bad)[name]
+
+    def set_thrust(Z_, k, vector):
+        Z_[k, L.T] = vector
+
+    assert violated("thrust_max", lambda Z_: set_thrust(Z_, 5, [0, 0, problem.T_max + 0.1])) == pytest.approx(0.1)
+    assert violated("thrust_min", lambda Z_: set_thrust(Z_, 5, [0, 0, problem.T_min - 0.1])) == pytest.approx(0.1)
+    tilted = problem.T_max * 0.9 * np.array([np.sin(np.radians(30)), 0, np.cos(np.radians(30))])
+    assert violated("gimbal", lambda Z_: set_thrust(Z_, 5, tilted)) > 1e-2          # 30° > 20° gimbal
+    assert violated("mass", lambda Z_: Z_.__setitem__((7, L.M), problem.m_dry - 0.05)) == pytest.approx(0.05)
+    assert violated("angular_rate", lambda Z_: Z_.__setitem__((7, L.W), [2 * problem.w_max, 0, 0])) > 0.5
+    assert violated("landing_site", lambda Z_: Z_.__setitem__((-1, 0), 0.2)) == pytest.approx(0.2)
+    assert violated("final_velocity", lambda Z_: Z_.__setitem__((-1, 5), 0.0)) == pytest.approx(0.1)
+    assert violated("initial_state", lambda Z_: Z_.__setitem__((0, L.M), problem.m_wet + 0.3)) == pytest.approx(0.3)
+    tilt_q = np.array([np.cos(np.radians(50)), np.sin(np.radians(50)), 0, 0])        # 100° tilt > 90°
+    assert violated("tilt", lambda Z_: Z_.__setitem__((7, L.Q), tilt_q)) > 1e-2
+
+
+def test_glideslope_and_landing_box_entries_appear_when_relevant(default_solution):
+    problem, sol = default_solution
+    assert "glideslope" not in F.constraint_violations(problem, sol.trajectory)
+    steep = problem.replace(glideslope_deg=80.0)
+    assert F.constraint_violations(steep, sol.trajectory)["glideslope"] > 0.1  # 2.8·tan 80° ≫ 4
+    boxed = problem.replace(landing_site=None, landing_box=(1.0, 2.0, 1.0, 2.0))
+    checks = F.constraint_violations(boxed, sol.trajectory)
+    assert "landing_site" not in checks and checks["landing_box"] == pytest.approx(1.0)
