@@ -5,8 +5,9 @@
   <version>0.1.0</version>
   <description>
     Guidance for 6-DoF powered-descent landing: trajectories from composed diffusion
-    models, refined with successive convexification (SCvx). This version ships the
-    SCvx solver and the dataset generator.
+    models, refined with successive convexification (SCvx): the planner node, stand-in
+    publishers, MCAP logging and replay, the SCvx solver, the dataset generator, a trained
+    energy-based trajectory diffusion model and inference-time composition.
   </description>
   <maintainer email="maintainer@difftraj.invalid">difftraj_ros maintainers</maintainer>
   <license>Apache-2.0</license>

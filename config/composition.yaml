@@ -1,5 +1,5 @@
 # Penalties measured on the bundled model (README, 'Measured here').
-# Inference-time composition (difftraj_ros.composer.CompositionConfig), used by
+# Inference-time composition (difftraj_ros.composition.composed.CompositionConfig), used by
 # `difftraj sample --glideslope DEG --risk-map FILE --inpaint FILE --mcmc KIND`.
 # Negation (Du et al.): E = (1 + alpha) E_model - alpha E_term; alpha 0.3 is the paper's 1.3 / 0.3.
 # Analytic energies are in the paper's units (eps = grad E / sigma_t); time_scaling: constant or

@@ -1,4 +1,4 @@
-# Training-set distribution (difftraj_ros.sampling.ProblemDistribution): the paper's Table 2.
+# Training-set distribution (difftraj_ros.vehicle.distribution.ProblemDistribution): the paper's Table 2.
 # Uniform ranges [lo, hi]; degrees and degrees per unit time at this boundary.
 # Initial attitude = euler_to_q(yaw 0, pitch, roll); initial z rate 0; other fields as config/problem.yaml.
 r_x0: [-2.0, 2.0]

@@ -1,4 +1,5 @@
-# Problem defaults (difftraj_ros.problem.Problem): the paper's Table 1 and Szmuk & Acikmese 2018.
+# Problem defaults (difftraj_ros.vehicle.problem.Problem): the paper's Table 1 and Szmuk & Acikmese 2018.
+# test/test_config_files.py keeps this file equal to the defaults.
 # Non-dimensional units; inertial frame z up (REP-103); quaternions [w, x, y, z]; angles in degrees.
 r0: [2.0, 2.0, 4.0]            # initial position
 v0: [-0.5, -0.5, -1.0]         # initial velocity

@@ -1,4 +1,4 @@
-# Training of the trajectory diffusion model (difftraj_ros.training.TrainConfig).
+# Training of the trajectory diffusion model (difftraj_ros.diffusion.training.TrainConfig).
 architecture: unet1d          # unet1d (temporal Conv1d U-Net) or unet2d (the paper's Table 4 conv2d U-Net)
 parameterization: energy      # energy: eps = grad_x E (composable); eps: direct eps-prediction (faster)
 widths: [32, 64, 64]          # channels per U-Net level (unet1d: at most 3 levels for K = 20)

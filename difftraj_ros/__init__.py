@@ -13,8 +13,8 @@ import sys
 if "AMENT_PREFIX_PATH" not in os.environ and os.path.isdir(os.path.join(sys.prefix, "share", "ament_index")):
     os.environ["AMENT_PREFIX_PATH"] = sys.prefix
 
-from difftraj_ros.vehicle.problem import Problem  # noqa: E402
 from difftraj_ros.vehicle.distribution import ProblemDistribution  # noqa: E402
+from difftraj_ros.vehicle.problem import Problem  # noqa: E402
 
 _SOLVER_NAMES = ("ScvxSettings", "Solution", "solve")
 

@@ -4,12 +4,14 @@ A solve takes 0.3–2 s (the first of each sub-problem structure also compiles a
 so the solutions that several tests inspect are solved here, once, and shared.
 """
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from difftraj_ros.scvx import solver as scvx
-from difftraj_ros.vehicle.problem import Problem
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
+from difftraj_ros.vehicle.problem import Problem
 
 SAMPLE_SEED = 7
 SAMPLE_SCAN = range(40)        # indices scanned for well-posed problems
@@ -117,3 +119,15 @@ def obstacle_map():
     from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
 
     return RiskMap.from_obstacles(random_obstacle_field(np.random.default_rng(0)))
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark tests by folder: ``ros`` for test/ros/, ``process`` (and ``slow``) for test/process/."""
+    root = Path(__file__).resolve().parent
+    for item in items:
+        folder = Path(str(item.fspath)).resolve().relative_to(root).parts[0]
+        if folder == "ros":
+            item.add_marker(pytest.mark.ros)
+        elif folder == "process":
+            item.add_marker(pytest.mark.process)
+            item.add_marker(pytest.mark.slow)

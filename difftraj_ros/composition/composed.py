@@ -15,7 +15,7 @@ import torch
 from difftraj_ros.composition import energies
 from difftraj_ros.composition.mcmc import CORRECTORS, build_corrector
 from difftraj_ros.composition.terms import TIME_SCALINGS, ModelEnergy, Negation, TrajectoryEnergy, composed_eps
-from difftraj_ros.core.validation import (ConfigError, as_choice, as_int, as_scalar, from_mapping, read_mapping)
+from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar, from_mapping, read_mapping
 
 
 @dataclasses.dataclass(frozen=True)

@@ -21,7 +21,6 @@ composition (``composition.py``) turns them into log-density energies of the dif
 """
 
 import math
-
 import weakref
 
 import torch

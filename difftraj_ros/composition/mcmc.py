@@ -3,7 +3,7 @@
 A corrector is a callable ``corrector(x, t) -> x`` that the sampler calls after each reverse update,
 with the batch ``x`` of shape ``(B, ...)`` at the new step ``t``. It runs ``steps`` MCMC moves that
 leave ``p_t(x) ∝ exp(−E_t(x))`` invariant (exactly for MALA and adjusted HMC), where
-``energy_fn(x, t) -> (B,)`` is the log-density energy of ``diffusion_model.log_density_energy``.
+``energy_fn(x, t) -> (B,)`` is the log-density energy of :func:`difftraj_ros.diffusion.model.log_density_energy`.
 With ``g = ∇E_t(x)``, step size ``s`` and ``ξ, u`` drawn per sample::
 
     ULA    x' = x − s g + √(2s) ξ                                       (every move taken)

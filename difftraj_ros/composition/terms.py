@@ -25,7 +25,7 @@ import math
 
 import torch
 
-from difftraj_ros.core import layout as L
+from difftraj_ros.diffusion.model import log_density_energy
 
 TIME_SCALINGS = ("constant", "sine")
 
@@ -47,8 +47,7 @@ class ModelEnergy:
         self.model, self.schedule = pipeline.model, pipeline.schedule
 
     def __call__(self, x, t):
-        steps = torch.full((x.shape[0],), int(t), dtype=torch.long, device=x.device)
-        return self.model.energy(x, steps) / float(self.schedule.sigmas[int(t)])
+        return log_density_energy(self.model, x, t, self.schedule)
 
 
 class TrajectoryEnergy:

@@ -3,7 +3,8 @@
 Both take any ε-prediction function ``eps_fn(x, t) -> ε̂`` (``x``: ``(B, ...)`` tensor, ``t``: an
 int step of the schedule), so a composed score plugs in unchanged. Both walk a decreasing
 sequence of schedule steps ``t_0 = sampling_start > t_1 > ... > t_{S−1} = 0`` (see
-``schedule.py`` for why not ``T − 1``) and end at clean data (``ᾱ = 1``). Between consecutive steps ``t → p`` (``p = −1`` after the last)::
+``schedule.py`` for why not ``T − 1``) and end at clean data (``ᾱ = 1``). Between consecutive
+steps ``t → p`` (``p = −1`` after the last)::
 
     α = ᾱ_t / ᾱ_p,   β = 1 − α
 

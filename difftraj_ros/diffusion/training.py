@@ -17,12 +17,11 @@ import math
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 from tqdm import tqdm
 
-from difftraj_ros.diffusion.checkpoint import ModelFileError, read_checkpoint, save_model
 from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar, load_yaml
+from difftraj_ros.diffusion.checkpoint import ModelFileError, read_checkpoint, save_model
 from difftraj_ros.diffusion.model import PARAMETERIZATIONS, build_model
 from difftraj_ros.diffusion.networks import ARCHITECTURES
 from difftraj_ros.diffusion.scaler import RobustScaler
@@ -126,7 +125,8 @@ class Trainer:
 
     # --- state -----------------------------------------------------------------------------------
     def _fingerprint(self):
-        return {"config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self.config).items()},
+        config = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self.config).items()}
+        return {"config": config,
                 "n_train": int(len(self.train_data)), "scaler": self.scaler.to_dict()}
 
     def save_state(self):
@@ -159,7 +159,8 @@ class Trainer:
 
     def provenance(self):
         last = {key: values[-1] for key, values in self.history.items() if values}
-        return {"dataset": self.source, "dataset_seed": self.dataset_seed, "n_train": int(len(self.train_data)), "n_validation": int(len(self.val_data)),
+        return {"dataset": self.source, "dataset_seed": self.dataset_seed,
+                "n_train": int(len(self.train_data)), "n_validation": int(len(self.val_data)),
                 "steps": self.step, "config": self._fingerprint()["config"], "wall_s": round(self.wall_s, 1),
                 "last": last, "history": self.history}
 

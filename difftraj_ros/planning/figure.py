@@ -41,7 +41,8 @@ PLAN_COLOR = "tab:blue"
 
 
 def plot_plan(risk_map, plan, threshold, glideslope_deg, path):
-    """One plan (:class:`~difftraj_ros.planning.planner.Plan`): top view over the risk map and side view; returns ``path``.
+    """One plan (:class:`~difftraj_ros.planning.planner.Plan`): top view over the risk map and side
+    view; returns ``path``.
 
     Top: the candidates coloured by their landing-site risk (green 0 → red 1), the refined plan
     in blue from its start (circle) to its landing site (star). Side: altitude against the

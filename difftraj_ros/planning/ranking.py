@@ -93,7 +93,8 @@ STATE_QUANTITIES = ("r_x0", "r_y0", "r_z0", "v_x0", "v_y0", "v_z0", "pitch0_deg"
 
 def state_quantities(state):
     """The Table 2 quantities of ``state (14,)``: position, velocity, pitch/roll (deg),
-    body rates (deg per unit time) and mass, keyed as :class:`~difftraj_ros.vehicle.distribution.ProblemDistribution`."""
+    body rates (deg per unit time) and mass, keyed as
+    :class:`~difftraj_ros.vehicle.distribution.ProblemDistribution`."""
     roll, pitch, _ = to_euler_deg(state[L.Q])
     w_x, w_y = np.degrees(state[L.W_XY])
     values = dict(zip(STATE_QUANTITIES[:6], (float(s) for s in np.concatenate([state[L.R], state[L.V]]))))

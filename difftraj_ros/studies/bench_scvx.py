@@ -9,8 +9,8 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from difftraj_ros.vehicle.distribution import problem_rng
 from difftraj_ros.scvx.solver import solve
+from difftraj_ros.vehicle.distribution import problem_rng
 
 CAPABLE_THRUST_TO_WEIGHT = 1.5
 

@@ -35,12 +35,11 @@ import numpy as np
 import torch
 
 from difftraj_ros.composition import energies
-
-from difftraj_ros.studies import figures
 from difftraj_ros.composition.composed import ComposedSampler, CompositionConfig
 from difftraj_ros.composition.inpainting import Inpainting
-from difftraj_ros.studies.evaluation import json_safe
 from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
+from difftraj_ros.studies import figures
+from difftraj_ros.studies.evaluation import json_safe
 
 GLIDESLOPE_DEG = 30.0
 GLIDESLOPE_GOAL = 0.01      # composed share of violating segments
@@ -127,6 +126,11 @@ def high_risk(risk, threshold=RISK_THRESHOLD):
     return ~(np.asarray(risk, float) <= threshold)
 
 
+def _share(row, variant):
+    """The high-risk landing share of ``variant`` (plain or composed) in one per-map row."""
+    return row[variant]["high_risk_share"]
+
+
 def risk_summary(risk, threshold, seconds):
     """High-risk count and share and mean finite landing risk of ``risk (N,)``, sampled in ``seconds``."""
     risk = np.asarray(risk, float)
@@ -174,8 +178,8 @@ def evaluate_risk(pipeline, config=None, maps=20, n_per_map=50, seed=0, threshol
     report = {"evaluation": "risk", "maps": int(maps), "n_per_map": int(n_per_map), "seed": int(seed),
               "threshold": float(threshold), "sampler": sampler, "steps": steps, "mcmc": composed_sampler.kind,
               **{name: risk_summary(np.concatenate(risks[name]), threshold, seconds[name]) for name in risks},
-              "maps_composed_better": sum(r["composed"]["high_risk_share"] < r["plain"]["high_risk_share"] for r in rows),
-              "maps_composed_worse": sum(r["composed"]["high_risk_share"] > r["plain"]["high_risk_share"] for r in rows),
+              "maps_composed_better": sum(_share(r, "composed") < _share(r, "plain") for r in rows),
+              "maps_composed_worse": sum(_share(r, "composed") > _share(r, "plain") for r in rows),
               "per_map": rows}
     report["goal"] = _goal(report, "high_risk_share", RISK_GOAL)
     report["paper"] = PAPER_RISK
@@ -370,12 +374,14 @@ def format_risk_report(report):
              f"{'plain mean R':>13} {'composed mean R':>16}"]
     for row in report["per_map"]:
         lines.append(f"{row['map']:>4} {row['seed']:>5} {row['obstacles']:>5} "
-                     f"{_percent(row['plain']['high_risk_share']):>11} {_percent(row['composed']['high_risk_share']):>14} "
-                     f"{_number(row['plain']['mean_risk'], '.3f'):>13} {_number(row['composed']['mean_risk'], '.3f'):>16}")
+                     f"{_percent(_share(row, 'plain')):>11} {_percent(_share(row, 'composed')):>14} "
+                     f"{_number(row['plain']['mean_risk'], '.3f'):>13} "
+                     f"{_number(row['composed']['mean_risk'], '.3f'):>16}")
     plain, composed, paper = report["plain"], report["composed"], report["paper"]
     lines += ["",
               f"{'':<34} {'plain':>10} {'composed':>10}",
-              f"{'high-risk landings':<34} {_count(plain, 'high_risk', 'n'):>10} {_count(composed, 'high_risk', 'n'):>10}",
+              f"{'high-risk landings':<34} {_count(plain, 'high_risk', 'n'):>10} "
+              f"{_count(composed, 'high_risk', 'n'):>10}",
               _row("share of trajectories", plain["high_risk_share"], composed["high_risk_share"], _percent),
               _row("mean landing risk", plain["mean_risk"], composed["mean_risk"], lambda v: _number(v, ".3f")),
               _row("time per sample", plain["time_per_sample_s"], composed["time_per_sample_s"], _seconds),

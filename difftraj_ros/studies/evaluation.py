@@ -25,12 +25,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from difftraj_ros.studies import figures
 from difftraj_ros.core import layout as L
 from difftraj_ros.scvx.discretization import discretize
+from difftraj_ros.scvx.solver import estimate_t_f
+from difftraj_ros.studies import figures
 from difftraj_ros.vehicle.dynamics import LanderDynamics
 from difftraj_ros.vehicle.problem import Problem
-from difftraj_ros.scvx.solver import estimate_t_f
 
 MEAN_DIFF_GOAL_IQR = 0.1
 STD_RATIO_GOAL = (0.75, 1.33)

@@ -6,7 +6,8 @@ On held-out Table 2 problems (landing site given), SCvx is solved from four init
 - ``diffusion``: one sample of the bundled model inpainted to the problem's initial state (node 0)
   and touchdown state (node K−1, all but the mass);
 - ``best_of_n``: the best of N such samples by ``rank_samples`` (lowest model energy Ê_θ(x, 0),
-  i.e. the most likely sample; the ranking the planner uses);
+  i.e. the most likely sample; the planner ranks by risk, fuel and defect instead,
+  :mod:`difftraj_ros.planning.ranking`);
 - ``regression``: a feed-forward network trained on the same dataset to map the problem's
   parameters to its solution (``RegressionBaseline``, the mapping the paper argues against).
 
@@ -23,14 +24,14 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from difftraj_ros.studies import figures
 from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.composition.inpainting import Inpainting
-from difftraj_ros.studies.evaluation import json_safe
-from difftraj_ros.vehicle.problem import Problem
-from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 from difftraj_ros.diffusion.scaler import RobustScaler
 from difftraj_ros.scvx.solver import solve
+from difftraj_ros.studies import figures
+from difftraj_ros.studies.evaluation import json_safe
+from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
+from difftraj_ros.vehicle.problem import Problem
 
 METHODS = ("cold", "diffusion", "best_of_n", "regression")
 SAME_COST_TOL = 0.01
@@ -189,7 +190,8 @@ def format_warmstart_report(report):
         speed = "–" if s["speedup_median"] is None else \
             f"{s['speedup_median']:.2f} [{s['speedup_p10_p90'][0]:.2f}, {s['speedup_p10_p90'][1]:.2f}]"
         its = "–" if s["iteration_ratio_median"] is None else f"{s['iteration_ratio_median']:.2f}"
-        lines.append(f"{method:<11} {100 * s['converged']:>4.0f}% {s['iterations_median']:>5.0f}/{s['iterations_p90']:<6.0f} "
+        lines.append(f"{method:<11} {100 * s['converged']:>4.0f}% "
+                     f"{s['iterations_median']:>5.0f}/{s['iterations_p90']:<6.0f} "
                      f"{s['time_median_s']:>8.3f}/{s['time_p90_s']:<8.3f} {s['guess_median_s']:>9.3f} {cost:>32} "
                      f"{speed:>24} {its:>8}")
     return "\n".join(lines)

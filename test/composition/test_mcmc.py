@@ -7,8 +7,17 @@ states the step ``s`` it means. Far starts are 10 standard deviations away.
 import pytest
 import torch
 
-from difftraj_ros.composition.mcmc import (CORRECTORS, HMC, MALA, Langevin, build_corrector, energy_and_grad, kinetic_energy,
-                               leapfrog, mala_log_acceptance)
+from difftraj_ros.composition.mcmc import (
+    CORRECTORS,
+    HMC,
+    MALA,
+    Langevin,
+    build_corrector,
+    energy_and_grad,
+    kinetic_energy,
+    leapfrog,
+    mala_log_acceptance,
+)
 from difftraj_ros.diffusion.schedule import NoiseSchedule
 
 SCHEDULE = NoiseSchedule(100)

@@ -5,11 +5,10 @@ import pytest
 import torch
 
 from difftraj_ros.composition import energies
-from difftraj_ros.core import layout as L
 from difftraj_ros.composition.composed import ComposedSampler, CompositionConfig
 from difftraj_ros.composition.inpainting import Inpainting
-from difftraj_ros.composition.terms import (Mixture, ModelEnergy, Negation, Product, TrajectoryEnergy,
-                                      composed_eps)
+from difftraj_ros.composition.terms import Mixture, ModelEnergy, Negation, Product, TrajectoryEnergy, composed_eps
+from difftraj_ros.core import layout as L
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 
@@ -97,7 +96,8 @@ def test_composition_yaml_matches_the_defaults():
 def test_inpainted_entries_are_exact_at_every_step(pipeline):
     x0 = np.array([1.5, -1.0, 3.0, -0.3, -0.4, -0.8, 1, 0, 0, 0, 0.1, -0.1, 0, 4.0])
     constraints = Inpainting.initial_state(x0, K).merged(
-        Inpainting.from_entries([{"node": 10, "channel": "r_x", "value": 0.5}, {"node": -1, "channel": 2, "value": 0}], K))
+        Inpainting.from_entries([{"node": 10, "channel": "r_x", "value": 0.5},
+                                 {"node": -1, "channel": 2, "value": 0}], K))
     scaled = (np.asarray(constraints.values) - pipeline.scaler.center[list(constraints.channels)]) \
         / pipeline.scaler.scale[list(constraints.channels)]
     seen = []

@@ -8,8 +8,6 @@ import pytest
 import torch
 
 from difftraj_ros.composition.energies import risk_lookup
-
-from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.core.risk_map import (
     Ellipse,
     RiskMap,
@@ -18,6 +16,7 @@ from difftraj_ros.core.risk_map import (
     random_obstacle_field,
     save_obstacles,
 )
+from difftraj_ros.core.validation import ConfigError
 
 
 def hand_risk(x, y, a, b, h, k, alpha, sigma):

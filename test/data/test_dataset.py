@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from difftraj_ros.data import dataset
 from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.data import dataset
 from difftraj_ros.data.executors import DaskExecutor
 from difftraj_ros.vehicle.distribution import ProblemDistribution
 

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from difftraj_ros.cli import main
 from difftraj_ros.core import layout as L
 from difftraj_ros.diffusion.checkpoint import BUNDLED_MODEL
-from difftraj_ros.cli import main
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 
 

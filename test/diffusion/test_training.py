@@ -3,13 +3,12 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
+from conftest import TINY_TRAIN_CONFIG
 
-from difftraj_ros.diffusion.checkpoint import ModelFileError, load_model
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.data.dataset import load_training_trajectories
+from difftraj_ros.diffusion.checkpoint import ModelFileError, load_model
 from difftraj_ros.diffusion.training import TrainConfig, Trainer
-
-from conftest import TINY_TRAIN_CONFIG
 
 
 def tiny_config(**changes):
@@ -117,8 +116,9 @@ def test_training_data_is_validated(tmp_path):
 
 
 def test_train_command_trains_and_resumes(solved_trajectories, tmp_path, capsys):
-    from difftraj_ros.cli import main
     import yaml
+
+    from difftraj_ros.cli import main
 
     data, config, out = tmp_path / "data.npy", tmp_path / "train.yaml", tmp_path / "model.pt"
     np.save(data, solved_trajectories)

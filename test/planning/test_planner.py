@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 
 from difftraj_ros.core import layout as L
+from difftraj_ros.core.risk_map import RiskMap
 from difftraj_ros.core.validation import ConfigError
-from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
 from difftraj_ros.planning.config import PlannerConfig
 from difftraj_ros.planning.planner import Planner, PlanStatus
 from difftraj_ros.planning.ranking import candidate_scores, fallback_site, state_quantities, translational_defect
+from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
 from difftraj_ros.vehicle.problem import Problem
-from difftraj_ros.core.risk_map import RiskMap
 
 SMALL = dict(candidates=16, max_refinements=3, deadline_s=120.0)   # CI machines are slow and shared
 

@@ -5,10 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from difftraj_ros.studies import composition_evaluation as ce
 from difftraj_ros.core import layout as L
-from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 from difftraj_ros.core.risk_map import RiskMap
+from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
+from difftraj_ros.studies import composition_evaluation as ce
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 K = 20
@@ -107,7 +107,8 @@ def test_risk_report_and_figures(tiny_generator, tmp_path):
 def test_inpainting_meets_the_constraints_and_splits_every_sample(tiny_generator, tmp_path):
     report = ce.evaluate_inpainting(tiny_generator, n=4, steps=STEPS, out_dir=tmp_path)
 
-    largest = max(np.max(np.abs(report["initial_state"])), abs(report["waypoint"]["r_x"]), abs(report["waypoint"]["r_y"]))
+    waypoint = report["waypoint"]
+    largest = max(np.max(np.abs(report["initial_state"])), abs(waypoint["r_x"]), abs(waypoint["r_y"]))
     assert report["max_error"] == 0.0
     assert report["max_error_before_overwrite"] <= 1e-5 * largest     # float32 round-off through the scaler
     assert report["constrained_entries"] == L.STATE_DIM + 2

@@ -5,12 +5,12 @@ import json
 import numpy as np
 import pytest
 
-from difftraj_ros.studies import evaluation
 from difftraj_ros.core import layout as L
 from difftraj_ros.diffusion.model import build_model
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 from difftraj_ros.diffusion.scaler import RobustScaler
 from difftraj_ros.diffusion.schedule import NoiseSchedule
+from difftraj_ros.studies import evaluation
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 K = 20

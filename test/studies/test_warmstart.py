@@ -6,7 +6,6 @@ from conftest import SAMPLED_INDICES, sampled_problem
 
 from difftraj_ros.core import layout as L
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
-from difftraj_ros.vehicle.problem import Problem
 from difftraj_ros.studies.warmstart import (
     METHODS,
     RegressionBaseline,
@@ -16,6 +15,7 @@ from difftraj_ros.studies.warmstart import (
     problem_features,
     rank_samples,
 )
+from difftraj_ros.vehicle.problem import Problem
 
 
 def training_set(sampled_solutions):
