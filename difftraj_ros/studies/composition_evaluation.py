@@ -24,7 +24,8 @@ noise and differ only by the composition.
 Goals (reported, not asserted): composed glideslope violations ``≤ 1 %`` of segments, composed
 high-risk landings ``≤ 2 %`` of trajectories, both strictly below the plain model's.
 A non-finite (diverged) sample counts as violating and as a high-risk landing.
-Plots live in :mod:`difftraj_ros.studies.figures`; nothing here needs ROS.
+Plots live in :mod:`difftraj_ros.studies.figures`; nothing here needs ROS. The four evaluations
+share one module (~450 lines) because they share the risk fields, timing and report helpers.
 """
 
 import json
@@ -39,7 +40,7 @@ from difftraj_ros.composition.composed import ComposedSampler, CompositionConfig
 from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
 from difftraj_ros.studies import figures
-from difftraj_ros.studies.evaluation import json_safe
+from difftraj_ros.studies.evaluation import format_number, json_safe
 
 GLIDESLOPE_DEG = 30.0
 GLIDESLOPE_GOAL = 0.01      # composed share of violating segments
@@ -375,15 +376,15 @@ def format_risk_report(report):
     for row in report["per_map"]:
         lines.append(f"{row['map']:>4} {row['seed']:>5} {row['obstacles']:>5} "
                      f"{_percent(_share(row, 'plain')):>11} {_percent(_share(row, 'composed')):>14} "
-                     f"{_number(row['plain']['mean_risk'], '.3f'):>13} "
-                     f"{_number(row['composed']['mean_risk'], '.3f'):>16}")
+                     f"{format_number(row['plain']['mean_risk'], '.3f'):>13} "
+                     f"{format_number(row['composed']['mean_risk'], '.3f'):>16}")
     plain, composed, paper = report["plain"], report["composed"], report["paper"]
     lines += ["",
               f"{'':<34} {'plain':>10} {'composed':>10}",
               f"{'high-risk landings':<34} {_count(plain, 'high_risk', 'n'):>10} "
               f"{_count(composed, 'high_risk', 'n'):>10}",
               _row("share of trajectories", plain["high_risk_share"], composed["high_risk_share"], _percent),
-              _row("mean landing risk", plain["mean_risk"], composed["mean_risk"], lambda v: _number(v, ".3f")),
+              _row("mean landing risk", plain["mean_risk"], composed["mean_risk"], lambda v: format_number(v, ".3f")),
               _row("time per sample", plain["time_per_sample_s"], composed["time_per_sample_s"], _seconds),
               _row("paper (composed: under)", paper["plain"], paper["composed"], _percent),
               f"maps where composed is better / worse: {report['maps_composed_better']} / "
@@ -403,8 +404,8 @@ def format_inpainting_report(report):
         f"initial state (node 0): {', '.join(f'{v:g}' for v in report['initial_state'])}",
         f"waypoint: node {waypoint['node']}, (r_x, r_y) = ({waypoint['r_x']:.3f}, {waypoint['r_y']:.3f}) "
         f"({waypoint['source']})",
-        f"worst error on constrained entries: {_number(report['max_error'], '.3g')} "
-        f"(sampler's x_0 before the overwrite: {_number(report['max_error_before_overwrite'], '.3g')})",
+        f"worst error on constrained entries: {format_number(report['max_error'], '.3g')} "
+        f"(sampler's x_0 before the overwrite: {format_number(report['max_error_before_overwrite'], '.3g')})",
         f"side of the start → waypoint line at node {report['after_node']}: "
         f"left {split['left']}, right {split['right']} ({_percent(split['left_share'])} left); "
         f"initial state only: left {reference['left']}, right {reference['right']}",
@@ -422,7 +423,7 @@ def format_cost_report(report):
              f"{'variant':<20} {'per sample':>12} {'total':>10} {'x plain':>8}"]
     for row in report["rows"]:
         lines.append(f"{row['variant']:<20} {_seconds(row['time_per_sample_s']):>12} {_seconds(row['seconds']):>10} "
-                     f"{_number(row['relative_to_plain'], '.2f'):>8}")
+                     f"{format_number(row['relative_to_plain'], '.2f'):>8}")
     return "\n".join(lines)
 
 
@@ -453,7 +454,3 @@ def _percent(value):
 
 def _seconds(value):
     return "n/a" if value is None else f"{value:.3g} s"
-
-
-def _number(value, spec):
-    return "n/a" if value is None else format(value, spec)

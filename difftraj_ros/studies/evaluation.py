@@ -319,7 +319,7 @@ def format_distribution_report(report):
              "",
              f"{'channel':<8} {'|Δmean|/IQR':>11} {'node':>4} {'std ratio':>13} {'pinned':>6}  pass"]
     for row in report["channels"]:
-        lines.append(f"{row['channel']:<8} {_number(row['mean_diff_iqr'], '.3f'):>11} {row['worst_node']:>4} "
+        lines.append(f"{row['channel']:<8} {format_number(row['mean_diff_iqr'], '.3f'):>11} {row['worst_node']:>4} "
                      f"{_ratio_range(row):>13} {row['pinned_nodes']:>6}  {_verdict(row['passes'])}")
     failing = ", ".join(report["failing_channels"]) or "none"
     lines += [f"overall: {'PASS' if report['passes'] else 'FAIL'} (failing: {failing})", "",
@@ -337,18 +337,18 @@ def format_distribution_report(report):
     for record in report["energy"]:
         energy = record["node_negative_energy"]
         lines.append(f"negative energy per point, {record['role']:<6} t = {record['step']:<4}: "
-                     f"mean {_number(energy['mean'], '.3g')}, range [{_number(energy['min'], '.3g')}, "
-                     f"{_number(energy['max'], '.3g')}] ({record['n']} samples)")
+                     f"mean {format_number(energy['mean'], '.3g')}, range [{format_number(energy['min'], '.3g')}, "
+                     f"{format_number(energy['max'], '.3g')}] ({record['n']} samples)")
     return "\n".join(lines)
 
 
 def _ratio_range(row):
     if row["std_ratio_min"] is None:
         return "n/a"
-    return f"{_number(row['std_ratio_min'], '.2f')}–{_number(row['std_ratio_max'], '.2f')}"
+    return f"{format_number(row['std_ratio_min'], '.2f')}–{format_number(row['std_ratio_max'], '.2f')}"
 
 
-def _number(value, spec):
+def format_number(value, spec):
     """``value`` formatted with ``spec``, or "n/a" for None (a non-finite value in the report)."""
     return "n/a" if value is None else format(value, spec)
 

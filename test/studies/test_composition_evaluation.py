@@ -16,7 +16,7 @@ STEPS = 3
 
 
 @pytest.fixture(scope="module")
-def tiny_generator(tiny_model_file):
+def tiny_pipeline(tiny_model_file):
     return TrajectoryPipeline.from_file(tiny_model_file, device="cpu")
 
 
@@ -82,8 +82,8 @@ def test_side_of_the_waypoint_on_constructed_trajectories():
     assert ce.side_split(z, (1.0, 0.0)) == {"left": 2, "right": 2, "left_share": 0.5}
 
 
-def test_glideslope_report_and_figures(tiny_generator, tmp_path):
-    report = ce.evaluate_glideslope(tiny_generator, n=4, steps=STEPS, out_dir=tmp_path)
+def test_glideslope_report_and_figures(tiny_pipeline, tmp_path):
+    report = ce.evaluate_glideslope(tiny_pipeline, n=4, steps=STEPS, out_dir=tmp_path)
 
     for name in ("plain", "composed"):
         assert report[name]["segments"] == 4 * (K - 1)
@@ -93,8 +93,8 @@ def test_glideslope_report_and_figures(tiny_generator, tmp_path):
     assert "glideslope 30°" in ce.format_glideslope_report(report)
 
 
-def test_risk_report_and_figures(tiny_generator, tmp_path):
-    report = ce.evaluate_risk(tiny_generator, maps=2, n_per_map=4, steps=STEPS, out_dir=tmp_path)
+def test_risk_report_and_figures(tiny_pipeline, tmp_path):
+    report = ce.evaluate_risk(tiny_pipeline, maps=2, n_per_map=4, steps=STEPS, out_dir=tmp_path)
 
     assert [row["seed"] for row in report["per_map"]] == [0, 1]
     for name in ("plain", "composed"):
@@ -104,8 +104,8 @@ def test_risk_report_and_figures(tiny_generator, tmp_path):
     assert "map" in ce.format_risk_report(report)
 
 
-def test_inpainting_meets_the_constraints_and_splits_every_sample(tiny_generator, tmp_path):
-    report = ce.evaluate_inpainting(tiny_generator, n=4, steps=STEPS, out_dir=tmp_path)
+def test_inpainting_meets_the_constraints_and_splits_every_sample(tiny_pipeline, tmp_path):
+    report = ce.evaluate_inpainting(tiny_pipeline, n=4, steps=STEPS, out_dir=tmp_path)
 
     waypoint = report["waypoint"]
     largest = max(np.max(np.abs(report["initial_state"])), abs(waypoint["r_x"]), abs(waypoint["r_y"]))
@@ -118,8 +118,8 @@ def test_inpainting_meets_the_constraints_and_splits_every_sample(tiny_generator
     assert "waypoint" in ce.format_inpainting_report(report)
 
 
-def test_cost_has_a_positive_time_for_every_variant(tiny_generator):
-    report = ce.evaluate_cost(tiny_generator, n=2, steps=2)
+def test_cost_has_a_positive_time_for_every_variant(tiny_pipeline):
+    report = ce.evaluate_cost(tiny_pipeline, n=2, steps=2)
 
     names = [row["variant"] for row in report["rows"]]
     assert names == ["plain", "glideslope", "risk", "inpainting", "glideslope + ula", "glideslope + mala",

@@ -17,7 +17,7 @@ K = 20
 
 
 @pytest.fixture(scope="module")
-def tiny_generator(tiny_model_file):
+def tiny_pipeline(tiny_model_file):
     return TrajectoryPipeline.from_file(tiny_model_file, device="cpu")
 
 
@@ -92,26 +92,26 @@ def test_quaternion_norm_error_and_mass_monotonicity():
     assert evaluation.mass_nonincreasing(z).tolist() == [True, False, True]
 
 
-def test_record_energies_at_three_steps(tiny_generator):
-    records = evaluation.record_energies(tiny_generator, n=4, seed=1, steps=5)
+def test_record_energies_at_three_steps(tiny_pipeline):
+    records = evaluation.record_energies(tiny_pipeline, n=4, seed=1, steps=5)
     assert [r.role for r in records] == ["noise", "middle", "sample"]
-    visited = tiny_generator.schedule.timesteps(5)
-    middle = min(visited, key=lambda t: abs(t - (tiny_generator.schedule.steps - 1) / 2))
+    visited = tiny_pipeline.schedule.timesteps(5)
+    middle = min(visited, key=lambda t: abs(t - (tiny_pipeline.schedule.steps - 1) / 2))
     assert [r.step for r in records] == [visited[0], middle, 0]
     for record in records:
         assert record.trajectories.shape == record.negative_energy.shape == (4, K, L.CHANNELS)
         assert np.all(np.isfinite(record.negative_energy)) and np.all(record.negative_energy <= 0)
 
 
-def test_record_energies_needs_an_energy_model(tiny_generator):
+def test_record_energies_needs_an_energy_model(tiny_pipeline):
     eps_model = build_model(parameterization="eps", widths=(8, 16), time_dim=16)
-    pipeline = TrajectoryPipeline(eps_model, tiny_generator.scaler, NoiseSchedule(50))
+    pipeline = TrajectoryPipeline(eps_model, tiny_pipeline.scaler, NoiseSchedule(50))
     with pytest.raises(TypeError, match="no energy"):
         evaluation.record_energies(pipeline, n=2, steps=2)
 
 
-def test_evaluate_distribution_writes_report_and_figures(tiny_generator, solved_trajectories, tmp_path):
-    report = evaluation.evaluate_distribution(tiny_generator, solved_trajectories, n=16, steps=5, out_dir=tmp_path,
+def test_evaluate_distribution_writes_report_and_figures(tiny_pipeline, solved_trajectories, tmp_path):
+    report = evaluation.evaluate_distribution(tiny_pipeline, solved_trajectories, n=16, steps=5, out_dir=tmp_path,
                                               energy_samples=4)
 
     assert report["n_samples"] == 16 and report["n_reference"] == len(solved_trajectories) and report["steps"] == 5
