@@ -118,7 +118,7 @@ class MCMCCorrector:
 
     def is_active(self, t):
         """True for the noisier steps ``t ≥ t_min_fraction · T`` where the corrector runs."""
-        return t >= self.t_min_fraction * self.schedule.steps
+        return t >= self.t_min_fraction * self.schedule.train_steps
 
     def step_size(self, t):
         """Langevin step ``s_t = step_scale · σ_t²`` at int step ``t``."""

@@ -66,7 +66,7 @@ class TrajectoryEnergy:
 
     def time_scale(self, t):
         if self.time_scaling == "sine":
-            return math.sin(math.pi * t / self.schedule.steps)
+            return math.sin(math.pi * t / self.schedule.train_steps)
         return 1.0
 
     def __call__(self, x, t):

@@ -30,11 +30,11 @@ MIN_SAMPLING_ALPHA_BAR = 1e-4
 class NoiseSchedule:
     """The cosine β schedule; every array is a float64 tensor of shape ``(T,)``."""
 
-    def __init__(self, steps=1000, offset=COSINE_OFFSET, max_beta=0.999):
-        steps = int(steps)
+    def __init__(self, train_steps=1000, offset=COSINE_OFFSET, max_beta=0.999):
+        steps = int(train_steps)
         if steps < 2:
             raise ValueError(f"diffusion steps must be >= 2, got {steps}")
-        self.steps = steps
+        self.train_steps = steps   # T; sampling uses a subset of these (the samplers' ``steps``)
         u = torch.arange(steps + 1, dtype=torch.float64)
         f = torch.cos((u / steps + offset) / (1 + offset) * math.pi / 2) ** 2
         alpha_bar = f[1:] / f[0]

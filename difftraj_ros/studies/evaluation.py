@@ -195,7 +195,7 @@ def record_energies(pipeline, n=ENERGY_SAMPLES, seed=0, sampler="ddim", steps=No
     if not pipeline.model.has_energy:
         raise TypeError("the model is ε-parameterized: it has no energy to record "
                         "(train it with parameterization 'energy')")
-    middle_target = (pipeline.schedule.steps - 1) / 2
+    middle_target = (pipeline.schedule.train_steps - 1) / 2
     captured = {}
 
     def capture(t, x):

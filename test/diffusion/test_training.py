@@ -69,7 +69,7 @@ def test_resume_refuses_a_state_from_another_config(solved_trajectories, tmp_pat
 
 def test_checkpoint_round_trip(tiny_model_file, solved_trajectories):
     model, scaler, schedule, info = load_model(tiny_model_file)
-    assert schedule.steps == TINY_TRAIN_CONFIG["diffusion_steps"]
+    assert schedule.train_steps == TINY_TRAIN_CONFIG["diffusion_steps"]
     assert info["model"]["widths"] == list(TINY_TRAIN_CONFIG["widths"])
     assert info["training"]["steps"] == TINY_TRAIN_CONFIG["steps"]
     np.testing.assert_allclose(scaler.center, np.median(solved_trajectories.reshape(-1, 17), axis=0))

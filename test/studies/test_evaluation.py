@@ -96,7 +96,7 @@ def test_record_energies_at_three_steps(tiny_pipeline):
     records = evaluation.record_energies(tiny_pipeline, n=4, seed=1, steps=5)
     assert [r.role for r in records] == ["noise", "middle", "sample"]
     visited = tiny_pipeline.schedule.timesteps(5)
-    middle = min(visited, key=lambda t: abs(t - (tiny_pipeline.schedule.steps - 1) / 2))
+    middle = min(visited, key=lambda t: abs(t - (tiny_pipeline.schedule.train_steps - 1) / 2))
     assert [r.step for r in records] == [visited[0], middle, 0]
     for record in records:
         assert record.trajectories.shape == record.negative_energy.shape == (4, K, L.CHANNELS)
