@@ -6,13 +6,15 @@ find_package(rosidl_default_generators REQUIRED)
 find_package(builtin_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(geometry_msgs REQUIRED)
+find_package(action_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/LanderState.msg"
   "msg/Trajectory.msg"
   "msg/PlanStatus.msg"
   "msg/PlanCandidates.msg"
-  DEPENDENCIES builtin_interfaces std_msgs geometry_msgs
+  "action/PlanLanding.action"
+  DEPENDENCIES builtin_interfaces std_msgs geometry_msgs action_msgs
 )
 
 # The ROS 2 PyPI wheels export CMake targets whose include directories name paths of the machine

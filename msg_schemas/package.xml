@@ -3,7 +3,7 @@
 <package format="3">
   <name>difftraj_msgs</name>
   <version>0.1.0</version>
-  <description>Messages of the difftraj_ros landing planner: lander state, planned trajectory, plan status and candidates.</description>
+  <description>Messages of the difftraj_ros landing planner: lander state, planned trajectory, plan status and candidates; the PlanLanding action.</description>
   <maintainer email="maintainer@difftraj.invalid">difftraj_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -13,6 +13,7 @@
   <depend>builtin_interfaces</depend>
   <depend>std_msgs</depend>
   <depend>geometry_msgs</depend>
+  <depend>action_msgs</depend>
 
   <exec_depend>rosidl_default_runtime</exec_depend>
   <member_of_group>rosidl_interface_packages</member_of_group>

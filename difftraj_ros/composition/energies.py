@@ -97,7 +97,7 @@ def risk_lookup(risk_map, xy):
     """Differentiable bilinear ``R(x, y)`` at ``xy (..., 2)`` (floating tensor) → ``(...)``.
 
     Same values as :meth:`RiskMap.lookup <difftraj_ros.core.risk_map.RiskMap.lookup>`, in ``xy``'s
-    dtype and on its device. Points outside the map clamp to the border (zero gradient across it);
+    dtype and on its device. Points outside the map get its ``unknown_risk`` (zero gradient there);
     NaN gives NaN, without a device sync.
     """
     if not torch.is_floating_point(xy):
@@ -115,4 +115,8 @@ def risk_lookup(risk_map, xy):
     i0 = v.detach().floor().long().clamp(0, height - 1)
     j1, i1 = (j0 + 1).clamp(max=width - 1), (i0 + 1).clamp(max=height - 1)
     fu, fv = u - j0.to(u.dtype), v - i0.to(v.dtype)
-    return (1 - fv) * ((1 - fu) * r[i0, j0] + fu * r[i0, j1]) + fv * ((1 - fu) * r[i1, j0] + fu * r[i1, j1])
+    inside = (1 - fv) * ((1 - fu) * r[i0, j0] + fu * r[i0, j1]) + fv * ((1 - fu) * r[i1, j0] + fu * r[i1, j1])
+    x_min, x_max, y_min, y_max = risk_map.extent
+    x, y = xy[..., 0], xy[..., 1]
+    outside = (x < x_min) | (x > x_max) | (y < y_min) | (y > y_max)   # False for NaN: NaN carries through
+    return torch.where(outside, torch.full_like(inside, risk_map.unknown_risk), inside)

@@ -13,8 +13,11 @@ Grid convention
 
 Lookup
     ``R(x, y) = Σ_{i,j∈{0,1}} R(x_i, y_j)·(1 − |x − x_i|)·(1 − |y − y_j|)`` over the four
-    nearest cell centers, distances in cells. A point beyond the outermost cell centers takes
-    the value of the nearest point on that border (so the gradient across the border is zero).
+    nearest cell centers, distances in cells. A point in the outer half of a border cell takes
+    the value of the nearest point on the line through the outermost cell centers (zero gradient
+    across it). A point outside the map (beyond its outer cell edges) is unmapped terrain: it
+    gets the map's ``unknown_risk`` (default :data:`UNKNOWN_RISK`, as risky as an obstacle),
+    never the value of the nearest edge cell.
 
 Files
     A risk map is an ``.npz`` with ``risk`` (H, W) in [0, 1], ``origin`` (2,) and
@@ -185,18 +188,36 @@ class RiskMap:
     """A landing-site risk grid (grid convention in the module docstring).
 
     ``risk (H, W)``: float64 in [0, 1], read-only; ``origin (2,)``: [x, y] (m) of the lower-left
-    corner of cell (0, 0); ``resolution``: cell size (m). Invalid values raise ConfigError.
+    corner of cell (0, 0); ``resolution``: cell size (m); ``unknown_risk`` in [0, 1]: the risk of
+    terrain outside the map (and of unknown OccupancyGrid cells, see :meth:`from_occupancy_grid`).
+    Invalid values raise ConfigError.
     """
 
-    def __init__(self, risk, origin, resolution):
+    def __init__(self, risk, origin, resolution, unknown_risk=UNKNOWN_RISK):
         self.risk = _checked_risk(risk)
         self.origin = np.array(as_vector("origin", origin, 2))
         self.origin.flags.writeable = False
         self.resolution = as_scalar("resolution", resolution, low=0.0, low_open=True)
+        self.unknown_risk = as_scalar("unknown_risk", unknown_risk, 0.0, 1.0)
 
     def __repr__(self):
         return (f"RiskMap(shape={self.risk.shape}, origin={self.origin.tolist()}, "
-                f"resolution={self.resolution})")
+                f"resolution={self.resolution}, unknown_risk={self.unknown_risk})")
+
+    @property
+    def extent(self):
+        """``(x_min, x_max, y_min, y_max)`` (m): the outer cell edges."""
+        height, width = self.risk.shape
+        x0, y0 = (float(c) for c in self.origin)
+        return x0, x0 + width * self.resolution, y0, y0 + height * self.resolution
+
+    def contains(self, xy):
+        """``(...)`` bool: points ``xy (..., 2)`` (m) lie on the map (edges included); NaN is outside."""
+        xy = np.asarray(xy, dtype=np.float64)
+        _check_points_shape(xy.shape)
+        x_min, x_max, y_min, y_max = self.extent
+        x, y = xy[..., 0], xy[..., 1]
+        return (x >= x_min) & (x <= x_max) & (y >= y_min) & (y <= y_max)
 
     @classmethod
     def from_obstacles(cls, obstacles, x_range=X_RANGE, y_range=Y_RANGE, resolution=GRID_RESOLUTION, sigma=SIGMA):
@@ -227,7 +248,7 @@ class RiskMap:
     def lookup(self, xy):
         """Bilinear ``R(x, y)`` at points ``xy (..., 2)`` (m) → ``(...)`` float64.
 
-        Points outside the map clamp to the border; NaN raises ValueError.
+        Points outside the map get ``unknown_risk`` (module docstring); NaN raises ValueError.
         """
         xy = np.asarray(xy, dtype=np.float64)
         _check_points_shape(xy.shape)
@@ -240,7 +261,8 @@ class RiskMap:
         j1, i1 = np.minimum(j0 + 1, width - 1), np.minimum(i0 + 1, height - 1)
         fu, fv = u - j0, v - i0
         r = self.risk
-        return (1 - fv) * ((1 - fu) * r[i0, j0] + fu * r[i0, j1]) + fv * ((1 - fu) * r[i1, j0] + fu * r[i1, j1])
+        inside = (1 - fv) * ((1 - fu) * r[i0, j0] + fu * r[i0, j1]) + fv * ((1 - fu) * r[i1, j0] + fu * r[i1, j1])
+        return np.where(self.contains(xy), inside, self.unknown_risk)
 
     def save(self, path):
         """Write the ``.npz`` file (``risk``, ``origin``, ``resolution``) to exactly ``path``."""
@@ -272,16 +294,17 @@ class RiskMap:
                 "data": np.rint(self.risk * OCCUPANCY_MAX).astype(int).reshape(-1).tolist()}
 
     @classmethod
-    def from_occupancy_grid(cls, width, height, resolution, origin_x, origin_y, data):
+    def from_occupancy_grid(cls, width, height, resolution, origin_x, origin_y, data, unknown_risk=UNKNOWN_RISK):
         """A RiskMap from OccupancyGrid fields (see :meth:`to_occupancy_grid`).
 
         ``data``: ``width·height`` integers in −1..100; ``risk = value / 100`` and unknown (−1)
-        becomes ``UNKNOWN_RISK`` (1.0, as risky as an obstacle).
+        becomes ``unknown_risk`` (default 1.0, as risky as an obstacle), as does terrain outside the map.
         """
         width, height = _grid_size("width", width), _grid_size("height", height)
         values = _occupancy_values(data, width * height)
-        risk = np.where(values == OCCUPANCY_UNKNOWN, UNKNOWN_RISK, values / OCCUPANCY_MAX)
-        return cls(risk.reshape(height, width), (origin_x, origin_y), resolution)
+        unknown_risk = as_scalar("unknown_risk", unknown_risk, 0.0, 1.0)
+        risk = np.where(values == OCCUPANCY_UNKNOWN, unknown_risk, values / OCCUPANCY_MAX)
+        return cls(risk.reshape(height, width), (origin_x, origin_y), resolution, unknown_risk)
 
 
 def _read_npz(path):

@@ -16,9 +16,13 @@ One call of :meth:`Planner.plan` turns a lander state ``(14,)`` (layout of :mod:
    ``propagation_tolerance`` and the site's risk is at most the threshold.
 4. If none is accepted, a **cold start** to the nearest admissible low-risk cell, then failure.
 
-A deadline bounds the whole call: sampling is cut off with ``TIMEOUT``; before each refinement
-the planner checks that the previous refinement's duration, plus a reserve for the cold start,
-still fits, and otherwise goes on to the cold start; ``TIMEOUT`` if even that cannot start.
+A deadline bounds the whole call: it is checked at every sampling step and before every SCvx
+iteration, so a plan ends at most one step or one iteration after it (``TIMEOUT``); before each
+refinement the planner also checks that the previous refinement's duration, plus a reserve for
+the cold start, still fits, and otherwise goes on to the cold start. A caller's ``should_stop()``
+is checked at the same points and ends the plan with ``CANCELED``; ``progress(Progress)`` reports
+each stage. Terrain off the risk map is unknown (``RiskMap.unknown_risk``) and never a landing
+site; a map with no cell in the reachable landing area ends the plan ``FAILED`` at once.
 No ROS import: the node in :mod:`difftraj_ros.ros.planner_node` adapts messages.
 """
 
@@ -35,8 +39,8 @@ from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.core import layout as L
 from difftraj_ros.planning.config import COLD_START_RESERVE_S, PlannerConfig
-from difftraj_ros.planning.ranking import (INADMISSIBLE, candidate_scores, fallback_site, touchdown_inpainting,
-                                           training_ranges, state_quantities)
+from difftraj_ros.planning.ranking import (INADMISSIBLE, candidate_scores, fallback_site, reachable_cells,
+                                           touchdown_inpainting, training_ranges, state_quantities)
 from difftraj_ros.scvx.solver import estimate_t_f, solve
 from difftraj_ros.vehicle.distribution import ProblemDistribution
 from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
@@ -54,6 +58,7 @@ class PlanStatus(enum.IntEnum):
     INVALID_INPUT = 12
     STALE_INPUT = 13
     NO_INPUT = 14
+    CANCELED = 15
 
     @property
     def accepted(self):
@@ -97,6 +102,52 @@ class PlanningTimeout(Exception):
     """Raised inside the sampler's callback when the deadline passes."""
 
 
+class PlanningCanceled(Exception):
+    """Raised inside the sampler's callback when the caller's ``should_stop()`` is true."""
+
+
+@dataclass(frozen=True)
+class Progress:
+    """What :meth:`Planner.plan` reports to its ``progress`` callback.
+
+    ``stage``: ``sampling``, ``ranking``, ``refining`` or ``cold start``; ``step``/``steps``: the
+    sampling step or refinement (1-based) and how many there are at most; ``elapsed_s``: wall
+    seconds since the plan started; ``best_candidate``/``best_score``: the best-ranked admissible
+    candidate so far (−1 / NaN: none yet).
+    """
+
+    stage: str
+    step: int
+    steps: int
+    elapsed_s: float
+    best_candidate: int = -1
+    best_score: float = math.nan
+
+
+class _Stop:
+    """The deadline and the caller's stop request of one plan, checked together."""
+
+    def __init__(self, deadline, should_stop):
+        self.deadline, self.should_stop = deadline, should_stop
+
+    def canceled(self):
+        return self.should_stop is not None and bool(self.should_stop())
+
+    def expired(self):
+        return time.perf_counter() > self.deadline
+
+    def __call__(self):
+        """True when the plan must end now (SCvx's ``should_stop``)."""
+        return self.expired() or self.canceled()
+
+    def check(self):
+        """Raise :class:`PlanningCanceled` or :class:`PlanningTimeout` when the plan must end."""
+        if self.canceled():
+            raise PlanningCanceled
+        if self.expired():
+            raise PlanningTimeout
+
+
 @dataclass
 class _Attempt:
     """One SCvx refinement: its solution, checks and the reason it was rejected (None: accepted)."""
@@ -106,6 +157,22 @@ class _Attempt:
     risk: float
     propagation_error: float
     rejection: Optional[str]
+    stopped: bool = False   # ended by the deadline or a stop request, not judged
+
+
+_FINAL = (PlanStatus.TIMEOUT, PlanStatus.CANCELED)   # no cold start after these
+
+
+class _Reporter:
+    """Sends :class:`Progress` to a plan's ``progress`` callback (None: nowhere)."""
+
+    def __init__(self, start, progress):
+        self.start, self.progress = start, progress
+        self.best = (-1, math.nan)
+
+    def __call__(self, stage, step, steps):
+        if self.progress is not None:
+            self.progress(Progress(stage, step, steps, time.perf_counter() - self.start, *self.best))
 
 
 class Planner:
@@ -148,14 +215,36 @@ class Planner:
         return [f"{name} = {values[name]:.3g} not in [{low:.3g}, {high:.3g}]"
                 for name, (low, high) in self.training_ranges.items() if not low <= values[name] <= high]
 
-    def plan(self, state, risk_map, seed=None):
-        """A :class:`Plan` from ``state (14,)`` over ``risk_map``; never raises on bad input."""
+    def uncovered(self, state, risk_map):
+        """Why ``risk_map`` holds no landing site reachable from ``state (14,)`` (None: it does):
+        no mapped cell lies in the landing box and, with a glideslope, under the start's cone."""
+        problem = self.config.problem_for(state, (0.0, 0.0), self.horizon)
+        if reachable_cells(risk_map, problem)[1].any():
+            return None
+        x_min, x_max, y_min, y_max = risk_map.extent
+        box = self.config.landing_box
+        cone = f" under the {self.config.glideslope_deg:g} deg glideslope" if self.config.glideslope_deg else ""
+        return (f"risk map [{x_min:.4g}, {x_max:.4g}] x [{y_min:.4g}, {y_max:.4g}] m does not cover the reachable "
+                f"landing area (landing box [{box.x_min:g}, {box.x_max:g}] x [{box.y_min:g}, {box.y_max:g}]{cone})")
+
+    def plan(self, state, risk_map, seed=None, deadline_s=None, should_stop=None, progress=None):
+        """A :class:`Plan` from ``state (14,)`` over ``risk_map``; never raises on bad input.
+
+        ``deadline_s``: wall-clock budget (s; None: ``config.deadline_s``); ``should_stop()``: asked
+        at every sampling step and SCvx iteration, true ends the plan ``CANCELED``;
+        ``progress(Progress)``: called at each stage.
+        """
         start = time.perf_counter()
-        deadline = start + self.config.deadline_s
+        deadline_s = self.config.deadline_s if deadline_s is None else float(deadline_s)
+        stop = _Stop(start + deadline_s, should_stop)
+        report = _Reporter(start, progress)
         problems = self.check_state(state)
         if problems:
             return Plan(PlanStatus.INVALID_INPUT, "; ".join(problems))
         state = np.asarray(state, dtype=float)
+        uncovered = self.uncovered(state, risk_map)
+        if uncovered:
+            return Plan(PlanStatus.FAILED, uncovered)
         outside = self.out_of_range(state)
         note = ""
         if outside:
@@ -165,25 +254,28 @@ class Planner:
             plan = Plan(PlanStatus.FAILED, "")
         else:
             try:
-                plan = self._sample_and_rank(state, risk_map, deadline, self.config.seed if seed is None else seed)
+                plan = self._sample_and_rank(state, risk_map, stop, report, self.config.seed if seed is None else seed)
             except PlanningTimeout:
-                return Plan(PlanStatus.TIMEOUT, f"deadline {self.config.deadline_s:g} s passed while sampling",
+                return Plan(PlanStatus.TIMEOUT, f"deadline {deadline_s:g} s passed while sampling",
                             time_sampling=time.perf_counter() - start)
-            self._refine(plan, state, risk_map, deadline)
-        if not plan.status.accepted and plan.status != PlanStatus.TIMEOUT and self.config.cold_start:
-            self._cold_start(plan, state, risk_map, deadline)
+            except PlanningCanceled:
+                return Plan(PlanStatus.CANCELED, "canceled while sampling", time_sampling=time.perf_counter() - start)
+            self._refine(plan, state, risk_map, stop, report, deadline_s)
+        if not plan.status.accepted and plan.status not in _FINAL and self.config.cold_start:
+            self._cold_start(plan, state, risk_map, stop, report, deadline_s)
         if note:
             plan.message = f"{plan.message}; {note}" if plan.message else note
         return plan
 
     # --- steps --------------------------------------------------------------------------------
 
-    def _sample_and_rank(self, state, risk_map, deadline, seed):
+    def _sample_and_rank(self, state, risk_map, stop, report, seed):
         config = self.config
+        visited = iter(range(1, config.steps + 2))
 
-        def check_deadline(t, x):
-            if time.perf_counter() > deadline:
-                raise PlanningTimeout
+        def each_step(t, x):
+            stop.check()
+            report("sampling", min(next(visited), config.steps), config.steps)
 
         t0 = time.perf_counter()
         touchdown = touchdown_inpainting(config.problem_for(state, (0, 0), self.horizon), self.horizon)
@@ -191,74 +283,97 @@ class Planner:
         sampler = ComposedSampler(self.pipeline, config.composition, glideslope_deg=config.glideslope_deg,
                                   risk_map=risk_map, inpainting=inpainting)
         candidates = sampler.sample(config.candidates, sampler=config.sampler, steps=config.steps, seed=seed,
-                                    callback=check_deadline)
+                                    callback=each_step)
         t1 = time.perf_counter()
+        report("ranking", 1, 1)
         sites = candidates[:, -1, L.R_XY]
         finite = np.all(np.isfinite(sites), axis=1)
         risks = np.ones(len(candidates))   # a diverged sample's site counts as an obstacle
         risks[finite] = risk_map.lookup(sites[finite])
-        scores = candidate_scores(candidates, risks, config, self.gravity)
+        mapped = np.zeros(len(candidates), dtype=bool)
+        mapped[finite] = risk_map.contains(sites[finite])
+        scores = candidate_scores(candidates, risks, config, self.gravity, mapped=mapped)
         t2 = time.perf_counter()
+        best = int(np.argmin(scores))
+        if scores[best] < INADMISSIBLE:
+            report.best = (best, float(scores[best]))
         return Plan(PlanStatus.FAILED, "", candidates=candidates, candidate_risks=risks, scores=scores,
                     time_sampling=t1 - t0, time_ranking=t2 - t1)
 
-    def _refine(self, plan, state, risk_map, deadline):
+    def _refine(self, plan, state, risk_map, stop, report, deadline_s):
         """Refine candidates in score order until one is accepted, the budget or the deadline ends."""
         t0 = time.perf_counter()
         last_duration = 0.0
         rejections = []
-        for index in np.argsort(plan.scores, kind="stable")[:self.config.max_refinements]:
+        order = np.argsort(plan.scores, kind="stable")[:self.config.max_refinements]
+        for k, index in enumerate(order, start=1):
             if plan.scores[index] >= INADMISSIBLE:
                 rejections.append("no remaining candidate has an admissible landing site")
                 break
             reserve = COLD_START_RESERVE_S if self.config.cold_start else 0.0
-            if time.perf_counter() + last_duration + reserve > deadline:
+            if time.perf_counter() + last_duration + reserve > stop.deadline:
                 if not self.config.cold_start:
                     plan.status = PlanStatus.TIMEOUT
-                rejections.insert(0, f"deadline {self.config.deadline_s:g} s: no refinement accepted in time")
+                rejections.insert(0, f"deadline {deadline_s:g} s: no refinement accepted in time")
                 break
+            report("refining", k, len(order))
             begin = time.perf_counter()
             candidate = plan.candidates[index]
-            attempt = self._attempt(state, candidate[-1, L.R_XY], risk_map, candidate)
+            attempt = self._attempt(state, candidate[-1, L.R_XY], risk_map, candidate, stop)
             last_duration = time.perf_counter() - begin
             plan.refinements += 1
             if attempt.rejection is None:
                 self._accept(plan, attempt, PlanStatus.OK, int(index))
+                break
+            if attempt.stopped:
+                plan.status = PlanStatus.CANCELED if stop.canceled() else PlanStatus.TIMEOUT
+                rejections.insert(0, "canceled while refining" if plan.status == PlanStatus.CANCELED
+                                  else f"deadline {deadline_s:g} s passed while refining candidate {index}")
                 break
             rejections.append(f"candidate {index}: {attempt.rejection}")
         if not plan.status.accepted:
             plan.message = "; ".join(rejections) or "no candidates"
         plan.time_refining += time.perf_counter() - t0
 
-    def _cold_start(self, plan, state, risk_map, deadline):
+    def _cold_start(self, plan, state, risk_map, stop, report, deadline_s):
         t0 = time.perf_counter()
         problem = self.config.problem_for(state, (0.0, 0.0), self.horizon)
         site = fallback_site(risk_map, problem, self.config.risk_threshold)
         if site is None:
-            reason = f"no cell with risk <= {self.config.risk_threshold:g} inside the glideslope cone"
-        elif time.perf_counter() > deadline:
-            plan.status, reason = PlanStatus.TIMEOUT, f"deadline {self.config.deadline_s:g} s passed before cold start"
+            reason = f"no mapped cell with risk <= {self.config.risk_threshold:g} inside the glideslope cone"
+        elif stop.canceled():
+            plan.status, reason = PlanStatus.CANCELED, "canceled before cold start"
+        elif stop.expired():
+            plan.status, reason = PlanStatus.TIMEOUT, f"deadline {deadline_s:g} s passed before cold start"
         else:
-            attempt = self._attempt(state, site, risk_map, None)
+            report("cold start", 1, 1)
+            attempt = self._attempt(state, site, risk_map, None, stop)
             plan.refinements += 1
             reason = attempt.rejection
             if reason is None:
                 self._accept(plan, attempt, PlanStatus.OK_COLD_START, -1, keep_message=True)
+            elif attempt.stopped:
+                plan.status = PlanStatus.CANCELED if stop.canceled() else PlanStatus.TIMEOUT
+                reason = "canceled" if plan.status == PlanStatus.CANCELED else f"deadline {deadline_s:g} s passed"
         if reason is not None:
             plan.message = f"{plan.message}; cold start: {reason}" if plan.message else f"cold start: {reason}"
         plan.time_refining += time.perf_counter() - t0
 
-    def _attempt(self, state, site, risk_map, guess):
+    def _attempt(self, state, site, risk_map, guess, stop):
         """SCvx from ``guess`` (None: cold) to ``site``, then the acceptance checks."""
         config = self.config
         site = config.landing_box.clip(site)
         problem = config.problem_for(state, site, self.horizon)
         risk = float(risk_map.lookup(site))
+        if not risk_map.contains(site):
+            return _Attempt(None, site, risk, math.nan, "landing site off the risk map")
         t_f_guess = None if guess is None else estimate_t_f(guess)
         try:
-            solution = solve(problem, initial_guess=guess, t_f_guess=t_f_guess, settings=config.scvx)
+            solution = solve(problem, initial_guess=guess, t_f_guess=t_f_guess, settings=config.scvx, should_stop=stop)
         except (ValueError, ArithmeticError) as exc:
             return _Attempt(None, site, risk, math.nan, f"SCvx failed: {exc}")
+        if solution.reason == "stopped":
+            return _Attempt(solution, site, risk, math.nan, "stopped", stopped=True)
         if not solution.converged:
             return _Attempt(solution, site, risk, math.nan, f"SCvx did not converge ({solution.reason})")
         violations = constraint_violations(problem, solution.trajectory)

@@ -17,19 +17,22 @@ from difftraj_ros.scvx.solver import estimate_t_f
 INADMISSIBLE = 1e6   # added to the score of a candidate that must not be refined
 
 
-def candidate_scores(candidates, risks, config, gravity=(0.0, 0.0, -1.0)):
+def candidate_scores(candidates, risks, config, gravity=(0.0, 0.0, -1.0), mapped=None):
     """Ranking score ``(N,)`` of ``candidates (N, K, 17)`` with site risks ``(N,)``: lower is better.
 
     ``score = w_risk·R(site) + w_fuel·(m_0 − m_K) + w_defect·d`` with ``d`` the translational
     defect (:func:`translational_defect`). Inadmissible sites add :data:`INADMISSIBLE`: risk above
-    ``config.risk_threshold``, outside the landing box, non-finite, or (with a glideslope) so far
-    that the start is outside the site's cone — SCvx would be infeasible at node 0.
+    ``config.risk_threshold``, outside the landing box, off the risk map (``mapped (N,)`` bool,
+    None: all mapped), non-finite, or (with a glideslope) so far that the start is outside the
+    site's cone — SCvx would be infeasible at node 0.
     """
     fuel = candidates[:, 0, L.M] - candidates[:, -1, L.M]
     defect = translational_defect(candidates, gravity)
     score = config.risk_weight * risks + config.fuel_weight * fuel + config.defect_weight * defect
     site = candidates[:, -1, L.R_XY]
     admissible = config.landing_box.contains(site) & (risks <= config.risk_threshold) & np.isfinite(score)
+    if mapped is not None:
+        admissible &= mapped
     if config.glideslope_deg is not None:
         admissible &= reachable(candidates[:, 0, L.R], site, config.glideslope_deg)
     return np.where(admissible, score, INADMISSIBLE + np.nan_to_num(score, nan=INADMISSIBLE, posinf=INADMISSIBLE))
@@ -71,20 +74,28 @@ def translational_defect(trajectories, gravity=(0.0, 0.0, -1.0)):
     return np.where(dt > 0, defect, np.nan)
 
 
-def fallback_site(risk_map, problem, threshold):
-    """The cell center with risk ≤ ``threshold`` nearest to the ground point below the lander, inside
-    the landing box and (if the problem has one) reachable under its glideslope; ``(2,)`` or None."""
+def reachable_cells(risk_map, problem):
+    """``(cells (H, W, 2), ok (H, W) bool)``: the map's cell centers (m) and which of them lie in the
+    landing box and (if the problem has a glideslope) are reachable under it from ``problem.r0``."""
     xs, ys = risk_map.cell_centers()
-    x, y = np.meshgrid(xs, ys)
-    cells = np.stack([x, y], axis=-1)
-    ok = (risk_map.risk <= threshold) & problem.box.contains(cells)
-    distance = np.hypot(x - problem.r0[0], y - problem.r0[1])
+    cells = np.stack(np.meshgrid(xs, ys), axis=-1)
+    ok = problem.box.contains(cells)
     if problem.glideslope_deg is not None:
         ok &= reachable(np.broadcast_to(problem.r0, cells.shape[:-1] + (3,)), cells, problem.glideslope_deg)
+    return cells, ok
+
+
+def fallback_site(risk_map, problem, threshold):
+    """The cell center with risk ≤ ``threshold`` nearest to the ground point below the lander, inside
+    the landing box and (if the problem has one) reachable under its glideslope; ``(2,)`` or None.
+    Only mapped cells are candidates: terrain off the map is never a fallback."""
+    cells, ok = reachable_cells(risk_map, problem)
+    ok &= risk_map.risk <= threshold
     if not ok.any():
         return None
-    index = np.argmin(np.where(ok, distance, np.inf))
-    return np.array([x.flat[index], y.flat[index]])
+    distance = np.hypot(cells[..., 0] - problem.r0[0], cells[..., 1] - problem.r0[1])
+    index = np.unravel_index(np.argmin(np.where(ok, distance, np.inf)), ok.shape)
+    return cells[index].copy()
 
 
 STATE_QUANTITIES = ("r_x0", "r_y0", "r_z0", "v_x0", "v_y0", "v_z0", "pitch0_deg", "roll0_deg", "w_x0_deg_s",

@@ -167,11 +167,13 @@ def project_guess(problem, trajectory):
     return z
 
 
-def solve(problem, initial_guess=None, t_f_guess=None, settings=None, **solver_options):
+def solve(problem, initial_guess=None, t_f_guess=None, settings=None, should_stop=None, **solver_options):
     """Solve ``problem`` by SCvx; ``initial_guess`` is a ``(K, 17)`` trajectory (physical units).
 
     Without a guess, :func:`straight_line_guess`. ``t_f_guess`` defaults to the value implied by
-    the guess (:func:`estimate_t_f`), or ``problem.t_f_guess``.
+    the guess (:func:`estimate_t_f`), or ``problem.t_f_guess``. ``should_stop()`` (optional) is
+    asked before every iteration; when it returns true the solve ends unconverged with reason
+    ``"stopped"`` (a caller's deadline or cancel request).
     """
     settings = settings or ScvxSettings()
     start = time.perf_counter()
@@ -213,6 +215,9 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None, **solver_o
     history, converged, reason = [], False, "iteration limit reached"
     iteration = 0
     for iteration in range(1, settings.max_iterations + 1):
+        if should_stop is not None and should_stop():
+            reason = "stopped"
+            break
         sub.set_reference(X, U, sigma, disc, eta, w_delta)
         t0 = time.perf_counter()
         result = sub.solve(**solver_options)

@@ -10,6 +10,7 @@ uint8 STATUS_TIMEOUT = 11        # the deadline passed before any plan was accep
 uint8 STATUS_INVALID_INPUT = 12  # the lander state or risk map was rejected (see status_message)
 uint8 STATUS_STALE_INPUT = 13    # an input is older than its staleness limit
 uint8 STATUS_NO_INPUT = 14       # a lander state or risk map has not been received yet
+uint8 STATUS_CANCELED = 15       # the caller canceled the plan (action planner/plan_landing)
 
 std_msgs/Header header           # stamp: when the plan was published; frame as LanderState
 uint64 plan_id                   # increases by one per planning attempt of a node

@@ -116,10 +116,29 @@ def test_lookup_is_linear_between_neighbouring_centers(random_map):
     assert middle == pytest.approx(r[2:4, 3:5].mean(), abs=1e-14)
 
 
-def test_lookup_clamps_outside_points_to_the_border(random_map):
+def test_lookup_clamps_only_within_the_border_cells(random_map):
     xs, ys = random_map.cell_centers()
-    assert random_map.lookup([xs[0] - 10.0, ys[1]]) == pytest.approx(random_map.risk[1, 0])
-    assert random_map.lookup([xs[-1] + 0.1, ys[-1] + np.inf]) == pytest.approx(random_map.risk[-1, -1])
+    half = 0.49 * random_map.resolution   # the outer half of a border cell: still mapped
+    assert random_map.lookup([xs[0] - half, ys[1]]) == pytest.approx(random_map.risk[1, 0])
+    assert random_map.lookup([xs[-1] + half, ys[-1] + half]) == pytest.approx(random_map.risk[-1, -1])
+
+
+def test_terrain_outside_the_map_is_unknown_never_the_edge_value(random_map):
+    xs, ys = random_map.cell_centers()
+    outside = [[xs[0] - 10.0, ys[1]], [xs[-1] + 1000.0, ys[0]], [xs[3], ys[-1] + np.inf], [1e300, -1e300]]
+    assert not random_map.contains(outside).any()
+    np.testing.assert_array_equal(random_map.lookup(outside), 1.0)
+    lenient = RiskMap(random_map.risk, random_map.origin, random_map.resolution, unknown_risk=0.3)
+    np.testing.assert_array_equal(lenient.lookup(outside), 0.3)
+    np.testing.assert_array_equal(risk_lookup(lenient, torch.tensor(outside[:2], dtype=torch.float64)), 0.3)
+    with pytest.raises(ConfigError, match="unknown_risk"):
+        RiskMap(random_map.risk, random_map.origin, random_map.resolution, unknown_risk=1.5)
+
+
+def test_unknown_occupancy_cells_take_the_unknown_risk():
+    grid = RiskMap.from_occupancy_grid(2, 1, 1.0, 0.0, 0.0, [-1, 40], unknown_risk=0.7)
+    np.testing.assert_allclose(grid.risk, [[0.7, 0.4]])
+    assert grid.unknown_risk == 0.7 and grid.lookup([5.0, 0.5]) == 0.7
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])

@@ -17,7 +17,9 @@ SMALL = dict(candidates=16, max_refinements=3, deadline_s=120.0)   # CI machines
 
 @pytest.fixture(scope="module")
 def planner(bundled_pipeline):
-    return Planner(bundled_pipeline, PlannerConfig(**SMALL))
+    planner = Planner(bundled_pipeline, PlannerConfig(**SMALL))
+    planner.warm_up()   # as the node does: the first SCvx solve compiles and may round differently
+    return planner
 
 
 @pytest.fixture(scope="module")
@@ -112,7 +114,7 @@ def test_no_admissible_site_fails_with_the_reason(planner):
     everywhere_risky = RiskMap(np.ones((80, 80)), (-4.0, -4.0), 0.1)
     plan = planner.plan(Problem().x0, everywhere_risky)
     assert plan.status == PlanStatus.FAILED
-    assert "admissible landing site" in plan.message and "cold start: no cell" in plan.message
+    assert "admissible landing site" in plan.message and "cold start: no mapped cell" in plan.message
 
 
 def test_inadmissible_candidates_rank_last(planner, default_plan):
@@ -149,3 +151,44 @@ def test_state_quantities_read_back_a_table_2_draw():
 def test_config_rejects_bad_values_by_name(changes, field):
     with pytest.raises(ConfigError, match=field):
         PlannerConfig(**changes)
+
+
+# --- unmapped terrain, deadline, cancel, progress ----------------------------------------------
+
+def test_a_map_that_does_not_cover_the_reachable_area_fails_with_the_reason(planner, obstacle_map):
+    far = RiskMap(np.zeros((80, 80)), (1000.0, 1000.0), 0.1)   # all-safe, but 1000 units away
+    plan = planner.plan(Problem().x0, far)
+    assert plan.status == PlanStatus.FAILED and "does not cover the reachable landing area" in plan.message
+    assert len(plan.candidates) == 0 and plan.trajectory is None
+
+
+def test_candidates_off_the_map_are_inadmissible_even_if_unknown_terrain_is_cheap(planner, default_plan,
+                                                                                   obstacle_map):
+    half = RiskMap(obstacle_map.risk[:, :40], obstacle_map.origin, obstacle_map.resolution, unknown_risk=0.0)
+    sites = default_plan.candidates[:, -1, 0:2]
+    mapped = half.contains(sites)
+    assert (~mapped).any()   # some candidates of the full map land at x > 0
+    scores = candidate_scores(default_plan.candidates, half.lookup(sites), planner.config, mapped=mapped)
+    assert np.all(scores[~mapped] >= 1e6)
+    plan = planner.plan(Problem().x0, half)
+    assert plan.status.accepted, plan.message
+    assert half.contains(plan.landing_site) and plan.landing_site[0] <= 0.0
+
+
+def test_a_stop_request_ends_sampling_and_scvx_within_one_step(planner, obstacle_map):
+    seen = []
+    plan = planner.plan(Problem().x0, obstacle_map, should_stop=lambda: len(seen) >= 3, progress=seen.append)
+    assert plan.status == PlanStatus.CANCELED and "sampling" in plan.message
+    assert [p.stage for p in seen] == ["sampling"] * 3
+
+    def stop_when_refining():
+        return any(p.stage == "refining" for p in seen)
+
+    seen.clear()
+    plan = planner.plan(Problem().x0, obstacle_map, should_stop=stop_when_refining, progress=seen.append)
+    assert plan.status == PlanStatus.CANCELED and "refining" in plan.message, plan.message
+    assert plan.scvx_iterations == 0 and plan.refinements == 1 and plan.trajectory is None
+    stages = [p.stage for p in seen]
+    assert stages[-2:] == ["ranking", "refining"] and seen[-1].best_candidate >= 0
+    assert seen[-1].elapsed_s >= seen[0].elapsed_s
+
