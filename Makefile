@@ -35,7 +35,8 @@ $(STAMP): setup.py setup.cfg package.xml $(wildcard difftraj_ros/__init__.py) | 
 
 # The package's own messages (msg_schemas/, an ament_cmake package) compiled by rosidl from the
 # pip wheels and installed into the venv prefix, where rclpy finds them with no extra variables.
-$(MSGS): $(STAMP) msg_schemas/CMakeLists.txt msg_schemas/package.xml $(wildcard msg_schemas/msg/*.msg)
+$(MSGS): $(STAMP) msg_schemas/CMakeLists.txt msg_schemas/package.xml $(wildcard msg_schemas/msg/*.msg) \
+  $(wildcard msg_schemas/action/*.action)
 	cmake -S msg_schemas -B $(MSG_BUILD) -DCMAKE_INSTALL_PREFIX=$(abspath $(VENV)) \
 	  -DPython3_EXECUTABLE=$(abspath $(VENV))/bin/python -DBUILD_TESTING=OFF -DCMAKE_BUILD_TYPE=Release
 	cmake --build $(MSG_BUILD) -j 2

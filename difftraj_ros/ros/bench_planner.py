@@ -21,7 +21,8 @@ from tqdm import tqdm
 from difftraj_ros.core import layout as L
 from difftraj_ros.ros import conversions as messages
 from difftraj_ros.ros.runner import in_process_graph
-from difftraj_ros.ros.planner_node import MAP_QOS, PlannerNode
+from difftraj_ros.ros.interfaces import LANDER_STATE, MAP_QOS, RISK_MAP
+from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.vehicle.problem import Problem
 from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
@@ -38,8 +39,8 @@ def bench_planner(n=50, seed=0, out_dir="out/bench_planner", parameters=None):
         executor.add_node(planner)
         feeder = Node("bench_feeder", context=context)
         executor.add_node(feeder)
-        state_pub = feeder.create_publisher(LanderState, "lander/state", 10)
-        map_pub = feeder.create_publisher(OccupancyGrid, "landing/risk_map", MAP_QOS)
+        state_pub = feeder.create_publisher(LanderState, LANDER_STATE, 10)
+        map_pub = feeder.create_publisher(OccupancyGrid, RISK_MAP, MAP_QOS)
         for index in tqdm(range(n), desc="bench planner", unit="plan"):
             problem = distribution.sample(problem_rng(seed, index))
             state = problem.x0

@@ -24,7 +24,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from difftraj_ros.core import layout
 from difftraj_ros.core.validation import ConfigError
-from difftraj_ros.core.risk_map import OCCUPANCY_MAX, OCCUPANCY_UNKNOWN, RiskMap
+from difftraj_ros.core.risk_map import OCCUPANCY_MAX, OCCUPANCY_UNKNOWN, UNKNOWN_RISK, RiskMap
 
 QUATERNION_NORM_TOL = 1e-3   # |‖q‖ − 1| accepted (and normalised away) in a LanderState
 ORIGIN_ROTATION_TOL = 1e-6   # an OccupancyGrid origin orientation within this of identity is unrotated
@@ -109,8 +109,9 @@ def state_to_msg(state, stamp, frame_id):
 
 # --- risk map -----------------------------------------------------------------------------------
 
-def risk_map_from_msg(msg):
-    """``nav_msgs/OccupancyGrid`` → :class:`RiskMap` (value/100; unknown −1 → risk 1).
+def risk_map_from_msg(msg, unknown_risk=UNKNOWN_RISK):
+    """``nav_msgs/OccupancyGrid`` → :class:`RiskMap` (value/100; unknown −1 cells and terrain off the
+    map → ``unknown_risk``, default 1).
 
     Rejects an empty map, ``data`` of the wrong size or with values outside −1..100, a
     non-finite or non-positive resolution, a non-finite origin, and a rotated origin (the risk
@@ -139,7 +140,8 @@ def risk_map_from_msg(msg):
                              "rotated maps are unsupported: expected the identity quaternion, got "
                              f"{[orientation.x, orientation.y, orientation.z, orientation.w]} (x, y, z, w)")
     try:
-        return RiskMap.from_occupancy_grid(info.width, info.height, info.resolution, position.x, position.y, data)
+        return RiskMap.from_occupancy_grid(info.width, info.height, info.resolution, position.x, position.y, data,
+                                           unknown_risk=unknown_risk)
     except ConfigError as exc:
         raise InvalidMessage(f"OccupancyGrid.{exc.field}", str(exc)) from exc
 

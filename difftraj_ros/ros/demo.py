@@ -19,6 +19,7 @@ from std_srvs.srv import Trigger
 
 from difftraj_ros.planning.figure import plot_plan
 from difftraj_ros.ros.lander_state_publisher import LanderStatePublisher
+from difftraj_ros.ros.interfaces import LANDER_STATE, PLAN_SERVICE, RISK_MAP, TRAJECTORY
 from difftraj_ros.ros.runner import in_process_graph
 from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.ros.replay import BagReplayer
@@ -26,7 +27,7 @@ from difftraj_ros.ros.risk_map_publisher import RiskMapPublisher
 
 DEFAULT_OBSTACLES = Path("config/obstacles.json")
 BUNDLED_BAG = Path(__file__).resolve().parents[1] / "bags" / "example.mcap"
-INPUT_TOPICS = ("/lander/state", "/landing/risk_map")
+INPUT_TOPICS = ("/" + LANDER_STATE, "/" + RISK_MAP)
 
 
 @dataclass
@@ -53,7 +54,7 @@ def run_demo(out_dir="out/demo", bag=None, planner_parameters=None, timeout_s=30
         client_node = Node("difftraj_demo", context=context)
         executor.add_node(client_node)
         received = []
-        client_node.create_subscription(Trajectory, "planner/trajectory", received.append, 10)
+        client_node.create_subscription(Trajectory, TRAJECTORY, received.append, 10)
         if bag is None:
             obstacles = [Parameter("obstacles_file", value=str(DEFAULT_OBSTACLES))] if DEFAULT_OBSTACLES.is_file() else []
             executor.add_node(RiskMapPublisher(context=context, parameter_overrides=obstacles))
@@ -63,7 +64,7 @@ def run_demo(out_dir="out/demo", bag=None, planner_parameters=None, timeout_s=30
         deadline = time.monotonic() + timeout_s
         while planner.state is None or planner.risk_map is None:
             _spin_until(executor, deadline, "the lander state and the risk map")
-        client = client_node.create_client(Trigger, "planner/plan")
+        client = client_node.create_client(Trigger, PLAN_SERVICE)
         future = client.call_async(Trigger.Request())
         while not future.done():
             _spin_until(executor, deadline, "the plan")

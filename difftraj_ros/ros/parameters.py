@@ -27,7 +27,10 @@ class NodeSettings:
     ``planner/plan`` service). ``state_timeout_s`` / ``risk_map_timeout_s``: an input whose
     header stamp is older than this is stale (0: never). ``mcap_dir``: where each run's MCAP log
     goes ('' = no log); ``log_candidates``: also log every candidate (PlanCandidates, ~190 KiB of
-    the ~205 KiB a plan takes). ``model_path``: '' = the bundled model.
+    the ~205 KiB a plan takes). ``model_path``: '' = the bundled model. ``unknown_risk`` in
+    [0, 1]: the risk of unmapped terrain (off the map, or OccupancyGrid −1 cells); a site off the
+    map is never admissible whatever this value. ``autostart``: configure and activate the
+    lifecycle node at construction (false: wait for ``planner/change_state``).
     """
 
     model_path: str = ""
@@ -38,10 +41,13 @@ class NodeSettings:
     log_candidates: bool = True
     frame_id: str = "map"
     torch_threads: int = 2
+    unknown_risk: float = 1.0
+    autostart: bool = True
 
     def __post_init__(self):
         for name in ("replan_rate_hz", "state_timeout_s", "risk_map_timeout_s"):
             as_scalar(name, getattr(self, name), 0.0)
+        as_scalar("unknown_risk", self.unknown_risk, 0.0, 1.0)
         as_int("torch_threads", self.torch_threads, 1)
         if not self.frame_id:
             raise ConfigError("frame_id", "must not be empty")

@@ -1,112 +1,216 @@
-"""The ``planner`` ROS 2 node: a thin adapter around :class:`planner.Planner`.
+"""The ``planner`` ROS 2 lifecycle node: a planner server around :class:`planner.Planner`.
 
-Subscribes ``lander/state`` (difftraj_msgs/LanderState) and ``landing/risk_map``
-(nav_msgs/OccupancyGrid, transient local); plans at ``replan_rate_hz`` while both are fresh and
-on the ``planner/plan`` service (std_srvs/Trigger); publishes
+Lifecycle (``planner/get_state``, ``planner/change_state``; ``autostart`` (default true) runs
+configure and activate at construction, so the console script just works):
 
-- ``planner/trajectory`` (difftraj_msgs/Trajectory): accepted plans only,
-- ``planner/status`` (difftraj_msgs/PlanStatus): every attempt, with the reason when rejected,
-- ``planner/path`` (nav_msgs/Path) and ``planner/candidates`` (visualization_msgs/MarkerArray),
-- ``planner/plan_candidates`` (difftraj_msgs/PlanCandidates): every sample with its score,
-- ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): input rejections and plan outcomes,
+- **configure** validates every parameter, loads the model (refusing non-finite weights or a
+  horizon the composition does not fit), builds and warms up the planner, opens the MCAP log;
+- **activate** creates the subscriptions, publishers, ``planner/plan`` service (std_srvs/Trigger),
+  ``planner/plan_landing`` action (:mod:`planner_action`) and the replan timer;
+- **deactivate** and **cleanup** undo them in reverse order; cleanup closes the log.
 
-and logs every attempt (its inputs and outputs) to one MCAP file per run in ``mcap_dir``.
-A bad message or a failing plan never stops the node: it publishes a status instead.
+Interfaces (:mod:`interfaces`): subscribes ``lander/state`` and ``landing/risk_map``;
+publishes ``planner/trajectory`` (accepted plans), ``planner/status`` (every attempt and input
+rejection), ``planner/path``, ``planner/candidates``, ``planner/plan_candidates`` and
+``/diagnostics``. Every attempt is logged (inputs and outputs, under their resolved names) to
+one MCAP file per run (:mod:`plan_log`). A bad message, a failing plan or a failing log never
+stops the node: it publishes a status instead. Rejected inputs are rate-limited (:mod:`rejections`).
+
+Time: everything (replan timer, staleness, stamps, log times) uses the node clock, so with
+``use_sim_time:=true`` the node follows ``/clock`` (``replay --clock``); while no ``/clock`` has
+arrived, plans report ``NO_INPUT`` and ``/diagnostics`` says so. Before judging freshness a plan
+takes every queued input message, so a long plan never makes the next one see an old state.
 """
 
 import math
+import threading
 import time
-from datetime import datetime, timezone
-from pathlib import Path
 
 import numpy as np
 import torch
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from difftraj_msgs.msg import LanderState, PlanCandidates, PlanStatus as PlanStatusMsg, Trajectory
 from nav_msgs.msg import OccupancyGrid, Path as PathMsg
-from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from difftraj_ros.ros import conversions as messages
-from difftraj_ros.diffusion.checkpoint import ModelFileError
 from difftraj_ros.core.validation import ConfigError
-from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
-from difftraj_ros.ros.mcap_log import McapLog
-from difftraj_ros.ros.runner import run_node
+from difftraj_ros.diffusion.checkpoint import ModelFileError
 from difftraj_ros.planning.planner import Plan, Planner, PlanStatus
-from difftraj_ros.ros.parameters import default_parameters, from_parameters
+from difftraj_ros.ros import conversions as messages
+from difftraj_ros.ros import interfaces as names
+from difftraj_ros.ros.parameter_handler import ParameterHandler, check_arguments
+from difftraj_ros.ros.parameters import default_parameters
+from difftraj_ros.ros.plan_log import PlanLog
+from difftraj_ros.ros.planner_action import PlanLandingServer
+from difftraj_ros.ros.rejections import RejectionCounter
+from difftraj_ros.ros.runner import run_node
 from difftraj_ros.scvx.solver import estimate_t_f
 
-NODE_NAME = "planner"
-MAP_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
+NODE_NAME = names.PLANNER_NODE
+HOUSEKEEPING_PERIOD_S = 1.0   # steady timer: due rejection reports, the /clock watchdog
+CONFIGURE_ERRORS = (ConfigError, ModelFileError, ValueError, TypeError, OSError)
 
 
-class PlannerNode(Node):
-    """The planner node. ``pipeline`` overrides ``model_path`` (tests share one loaded model)."""
+class PlannerNode(LifecycleNode):
+    """The planner node. ``pipeline`` is used while ``model_path`` is '' (tests share one loaded model).
+
+    With ``autostart`` a configuration error raises at construction (ConfigError / ModelFileError).
+    """
 
     def __init__(self, pipeline=None, **node_options):
         super().__init__(NODE_NAME, **node_options)
-        for name, value in default_parameters().items():
-            self.declare_parameter(name, value)
-        self.settings, config = from_parameters(self._parameter_values())
-        torch.set_num_threads(self.settings.torch_threads)
-        self.pipeline = pipeline or TrajectoryPipeline.from_file(self.settings.model_path or None)
-        self.planner = Planner(self.pipeline, config)
-        self.planner.warm_up()
-
-        self.state_msg = self.risk_map_msg = None
-        self.state = self.risk_map = None
-        self.state_received = None   # time.perf_counter() at arrival
+        self.configuration = None     # parameter_handler.Configuration in force (None: unconfigured)
+        self.planner = self.log = None
+        self.configure_error = None
+        self.plan_lock = threading.Lock()   # one plan at a time (timer, service, action)
+        self._inputs = {}                   # what -> (msg, converted value, arrival ns on the node clock)
         self.plan_id = 0
         self.last_plan = None
-        self._logged_map = None
+        self.rejections = RejectionCounter(period_s=1.0)
+        self._subs, self._pubs = {}, {}     # what activate creates (by role)
+        self._service = self._action = self._housekeeping_timer = self.timer = None
+        self._logged_map = None             # (log path, map msg) last written to the log
+        self._log_fault_note = ""
+        try:
+            self.parameters = ParameterHandler(self, lambda: self.configuration, self._apply_configuration, pipeline)
+        except ConfigError:
+            self.destroy_node()
+            raise
+        if self.get_parameter("autostart").value:
+            self.trigger_configure()
+            if self.configuration is None:
+                error = self.configure_error
+                self.destroy_node()
+                raise error
+            self.trigger_activate()
 
-        self.create_subscription(LanderState, "lander/state", self._on_state, 10)
-        self.create_subscription(OccupancyGrid, "landing/risk_map", self._on_risk_map, MAP_QOS)
-        self.trajectory_pub = self.create_publisher(Trajectory, "planner/trajectory", 10)
-        self.status_pub = self.create_publisher(PlanStatusMsg, "planner/status", 10)
-        self.path_pub = self.create_publisher(PathMsg, "planner/path", 10)
-        self.markers_pub = self.create_publisher(MarkerArray, "planner/candidates", 10)
-        self.candidates_pub = self.create_publisher(PlanCandidates, "planner/plan_candidates", 10)
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_service(Trigger, "planner/plan", self._on_plan_request)
-        self.timer = None
-        self._start_timer()
-        self.log = self._open_log(self.settings.mcap_dir)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+    # --- convenience views ----------------------------------------------------------------
+
+    @property
+    def settings(self):
+        return self.configuration.settings
+
+    @property
+    def state_msg(self):
+        return self._inputs.get("lander state", (None,))[0]
+
+    @property
+    def state(self):
+        return self._inputs.get("lander state", (None, None))[1]
+
+    @property
+    def risk_map_msg(self):
+        return self._inputs.get("risk map", (None,))[0]
+
+    @property
+    def risk_map(self):
+        return self._inputs.get("risk map", (None, None))[1]
+
+    # --- lifecycle --------------------------------------------------------------------------
+
+    def on_configure(self, state):
+        try:
+            configuration = self.parameters.configuration(self.parameters.values())
+        except CONFIGURE_ERRORS as exc:
+            self.configure_error = exc
+            self.get_logger().error(f"configure failed: {exc}")
+            return TransitionCallbackReturn.FAILURE
+        self.configure_error = None
+        self.log = PlanLog(configuration.settings.mcap_dir, self._on_log_event)
+        self._apply_configuration(configuration, ())
+        config = configuration.config
         self.get_logger().info(
             f"planning with {config.candidates} candidates, {config.sampler} {config.steps} steps, "
-            f"replan {self.settings.replan_rate_hz:g} Hz; log: {self.log.path if self.log else 'off'}")
+            f"replan {configuration.settings.replan_rate_hz:g} Hz; log: {self.log.path or self.log.fault or 'off'}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state):
+        group = MutuallyExclusiveCallbackGroup()   # inputs are taken while a timer plan runs
+        self._subs = {
+            "lander state": self.create_subscription(LanderState, names.LANDER_STATE, self._on_state,
+                                                     names.DEPTH, callback_group=group),
+            "risk map": self.create_subscription(OccupancyGrid, names.RISK_MAP, self._on_risk_map, names.MAP_QOS,
+                                                 callback_group=group)}
+        for key, msg_type, topic in (("trajectory", Trajectory, names.TRAJECTORY),
+                                     ("status", PlanStatusMsg, names.PLAN_STATUS), ("path", PathMsg, names.PATH),
+                                     ("markers", MarkerArray, names.CANDIDATE_MARKERS),
+                                     ("candidates", PlanCandidates, names.PLAN_CANDIDATES),
+                                     ("diagnostics", DiagnosticArray, names.DIAGNOSTICS)):
+            self._pubs[key] = self.create_publisher(msg_type, topic, names.DEPTH)
+        self._service = self.create_service(Trigger, names.PLAN_SERVICE, self._on_plan_request)
+        self._action = PlanLandingServer(self)
+        self._housekeeping_timer = self.create_timer(HOUSEKEEPING_PERIOD_S, self._housekeeping,
+                                                     clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._start_timer()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state):
+        self._deactivate()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state):
+        self._cleanup()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state):
+        self._deactivate()
+        self._cleanup()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _deactivate(self):
+        with self.plan_lock:   # a plan in flight finishes (and is logged) first
+            for timer in (self.timer, self._housekeeping_timer):
+                if timer is not None:
+                    self.destroy_timer(timer)
+            if self._action is not None:
+                self._action.destroy()
+            if self._service is not None:
+                self.destroy_service(self._service)
+            for publisher in self._pubs.values():
+                self.destroy_publisher(publisher)
+            for subscription in self._subs.values():
+                self.destroy_subscription(subscription)
+            self._subs, self._pubs = {}, {}
+            self._service = self._action = self._housekeeping_timer = self.timer = None
+
+    def _cleanup(self):
+        self.close_log()
+        self.configuration = self.planner = None
+        self._inputs = {}
+
+    @property
+    def activated(self):
+        """Whether the node is active (its interfaces exist)."""
+        return bool(self._pubs)
 
     # --- parameters -------------------------------------------------------------------------
 
-    def _parameter_values(self, changes=()):
-        values = {name: self.get_parameter(name).value for name in default_parameters()}
-        values.update({p.name: p.value for p in changes})
-        return values
-
-    def _on_set_parameters(self, changes):
-        try:
-            settings, config = from_parameters(self._parameter_values(changes))
-            pipeline = self.pipeline
-            if settings.model_path != self.settings.model_path:
-                pipeline = TrajectoryPipeline.from_file(settings.model_path or None)
-            new_log = self._open_log(settings.mcap_dir) if settings.mcap_dir != self.settings.mcap_dir else None
-        except (ConfigError, ModelFileError, ValueError, TypeError, OSError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        old = self.settings
-        self.settings, self.pipeline = settings, pipeline
-        self.planner = Planner(pipeline, config)
-        torch.set_num_threads(settings.torch_threads)
-        if settings.replan_rate_hz != old.replan_rate_hz:
-            self._start_timer()
-        if settings.mcap_dir != old.mcap_dir:
+    def _apply_configuration(self, configuration, changed):
+        """Put a validated configuration in force (post-set, or configure): no-op when unconfigured."""
+        if self.configuration is None and changed:
+            return   # configure reads the parameters
+        old = self.configuration
+        torch.set_num_threads(configuration.settings.torch_threads)
+        planner = self.planner
+        if old is None or (configuration.config, configuration.pipeline) != (old.config, old.pipeline):
+            planner = Planner(configuration.pipeline, configuration.config)
+            planner.warm_up()   # a changed cvxpy structure compiles now, not inside a plan's deadline
+        with self.plan_lock:
+            self.configuration, self.planner = configuration, planner
+        if old is None:
+            return
+        if configuration.settings.mcap_dir != old.settings.mcap_dir:
             self.close_log()
-            self.log = new_log
-        return SetParametersResult(successful=True)
+            self.log = PlanLog(configuration.settings.mcap_dir, self._on_log_event)
+        if configuration.settings.unknown_risk != old.settings.unknown_risk and self.risk_map_msg is not None:
+            self._on_risk_map(self.risk_map_msg)
+        if configuration.settings.replan_rate_hz != old.settings.replan_rate_hz and self.activated:
+            self._start_timer()
 
     def _start_timer(self):
         if self.timer is not None:
@@ -118,45 +222,69 @@ class PlannerNode(Node):
     # --- inputs -----------------------------------------------------------------------------
 
     def _on_state(self, msg):
-        try:
-            self._check_frame("lander state", msg.header.frame_id)
-            self.state = messages.state_from_msg(msg)
-        except messages.InvalidMessage as exc:
-            self._reject_input("lander state", exc)
-            return
-        self.state_msg, self.state_received = msg, time.perf_counter()
+        self._take_input("lander state", msg, messages.state_from_msg)
 
     def _on_risk_map(self, msg):
+        unknown_risk = self.settings.unknown_risk
+        self._take_input("risk map", msg, lambda m: messages.risk_map_from_msg(m, unknown_risk=unknown_risk))
+
+    def _take_input(self, what, msg, convert):
         try:
-            self._check_frame("risk map", msg.header.frame_id)
-            self.risk_map = messages.risk_map_from_msg(msg)
+            if msg.header.frame_id != self.settings.frame_id:
+                raise messages.InvalidMessage("header.frame_id", f"{what} is in frame {msg.header.frame_id!r}, "
+                                                                 f"expected {self.settings.frame_id!r}")
+            value = convert(msg)
         except messages.InvalidMessage as exc:
-            self._reject_input("risk map", exc)
+            report = self.rejections.reject(what, str(exc))
+            if report is not None:
+                self._report_rejections(report)
             return
-        self.risk_map_msg = msg
+        self._inputs[what] = (msg, value, self.get_clock().now().nanoseconds)
 
-    def _check_frame(self, what, frame_id):
-        if frame_id != self.settings.frame_id:
-            raise messages.InvalidMessage("header.frame_id", f"{what} is in frame {frame_id!r}, "
-                                                             f"expected {self.settings.frame_id!r}")
+    def _take_queued_inputs(self):
+        """Run the callbacks of every input message already queued, so a plan sees the newest."""
+        for what, sub in list(self._subs.items()):
+            callback = self._on_state if what == "lander state" else self._on_risk_map
+            for _ in range(names.DEPTH + 1):
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is None:
+                    break
+                callback(taken[0])
 
-    def _reject_input(self, what, exc):
-        reason = f"{what} rejected: {exc}"
-        self.get_logger().warning(reason, throttle_duration_sec=1.0)
-        self._publish_diagnostics(DiagnosticStatus.WARN, reason, {})
-        status = self._status_msg(Plan(PlanStatus.INVALID_INPUT, reason), 0.0)
-        self.status_pub.publish(status)
-        self._log([("/planner/status", status, False)])
+    def _report_rejections(self, report):
+        self.get_logger().warning(report.message)
+        self._publish_diagnostics(DiagnosticStatus.WARN, report.message, {"rejected": report.count,
+                                                                           "rejected_total": report.total})
+        # plan_id 0: an input rejection is not a planning attempt
+        status = self._status_msg(Plan(PlanStatus.INVALID_INPUT, report.message), 0.0, plan_id=0)
+        self._pubs["status"].publish(status)
+        self._log([(self._pubs["status"].topic_name, status, False, None)])
 
-    def _staleness(self):
-        """Why the inputs cannot be planned from now, or None."""
-        if self.state is None or self.risk_map is None:
-            missing = [name for name, value in (("lander state", self.state), ("risk map", self.risk_map))
-                       if value is None]
+    def _housekeeping(self):
+        for report in self.rejections.due():
+            self._report_rejections(report)
+        if self._waiting_for_clock():
+            self._publish_diagnostics(DiagnosticStatus.WARN, "use_sim_time is true and no /clock has arrived: "
+                                      "the replan timer and staleness wait for it (replay --clock)", {})
+
+    def _waiting_for_clock(self):
+        return self.get_clock().ros_time_is_active and self.get_clock().now().nanoseconds == 0
+
+    def _blocked(self, state_msg):
+        """Why the inputs cannot be planned from now (``(status, reason)``), or None."""
+        if self._waiting_for_clock():
+            return PlanStatus.NO_INPUT, "use_sim_time is true and no /clock has arrived yet"
+        missing = [what for what in ("lander state", "risk map") if what not in self._inputs]
+        if state_msg is not None and "lander state" in missing:
+            missing.remove("lander state")
+        if missing:
             return PlanStatus.NO_INPUT, "no " + " and no ".join(missing) + " received yet"
         now = self.get_clock().now().nanoseconds * 1e-9
-        for what, msg, limit in (("lander state", self.state_msg, self.settings.state_timeout_s),
-                                 ("risk map", self.risk_map_msg, self.settings.risk_map_timeout_s)):
+        judged = [("risk map", self.risk_map_msg, self.settings.risk_map_timeout_s)]
+        if state_msg is None:   # a goal's own state is planned from as given
+            judged.insert(0, ("lander state", self.state_msg, self.settings.state_timeout_s))
+        for what, msg, limit in judged:
             age = now - messages.stamp_to_seconds(msg.header.stamp)
             if limit > 0 and not -limit <= age <= limit:
                 return PlanStatus.STALE_INPUT, f"{what} stamp is {age:.3g} s old (limit {limit:g} s)"
@@ -165,33 +293,64 @@ class PlannerNode(Node):
     # --- triggers ---------------------------------------------------------------------------
 
     def _on_timer(self):
-        self.plan_now()
+        if self.plan_lock.acquire(blocking=False):   # busy: an action plan runs; this tick is skipped
+            try:
+                self.plan_locked()
+            finally:
+                self.plan_lock.release()
 
     def _on_plan_request(self, request, response):
-        plan = self.plan_now()
+        if not self.plan_lock.acquire(blocking=False):
+            response.success, response.message = False, "busy: a plan is in progress"
+            return response
+        try:
+            plan, _ = self.plan_locked()
+        finally:
+            self.plan_lock.release()
         response.success = plan.status.accepted
         response.message = f"plan {self.plan_id}: {plan.status.name}" + (f": {plan.message}" if plan.message else "")
         return response
 
-    def plan_now(self):
-        """One planning attempt on the latest inputs; publishes and logs it; returns the Plan."""
+    def plan_now(self, **options):
+        """One planning attempt on the latest inputs (waits for a plan in progress); returns the Plan."""
+        with self.plan_lock:
+            return self.plan_locked(**options)[0]
+
+    def plan_locked(self, state_msg=None, deadline_s=None, should_stop=None, progress=None):
+        """One attempt, with :attr:`plan_lock` held by the caller; publishes and logs it.
+
+        ``state_msg``: plan from this LanderState instead of the latest. Returns ``(Plan,
+        Trajectory msg)`` (the message carries the status; nodes only when accepted).
+        """
         self.plan_id += 1
         start = time.perf_counter()
-        blocked = self._staleness()
+        self._take_queued_inputs()
+        blocked = self._blocked(state_msg)
+        state_arrival = None
+        if blocked is None and state_msg is not None:
+            try:
+                state = messages.state_from_msg(state_msg)
+                state_arrival = self.get_clock().now().nanoseconds
+            except messages.InvalidMessage as exc:
+                blocked = PlanStatus.INVALID_INPUT, f"goal state rejected: {exc}"
+        elif blocked is None:
+            state_msg, state, state_arrival = self._inputs["lander state"]
         if blocked is not None:
             plan = Plan(*blocked)
         else:
             try:
-                plan = self.planner.plan(self.state, self.risk_map)
+                plan = self.planner.plan(state, self.risk_map, deadline_s=deadline_s, should_stop=should_stop,
+                                         progress=progress)
             except Exception as exc:  # noqa: BLE001 -- the node keeps serving; the reason goes out
                 plan = self._internal_error(exc)
+        inputs = (state_msg, state_arrival) if blocked is None else (None, None)
         try:
-            self._publish(plan, start)
+            trajectory = self._publish(plan, start, inputs)
         except Exception as exc:  # noqa: BLE001
             plan = self._internal_error(exc)
-            self._publish(plan, start)
+            trajectory = self._publish(plan, start, (None, None))
         self.last_plan = plan
-        return plan
+        return plan, trajectory
 
     def _internal_error(self, exc):
         self.get_logger().error(f"plan {self.plan_id} failed: {exc!r}")
@@ -199,34 +358,38 @@ class PlannerNode(Node):
 
     # --- outputs ----------------------------------------------------------------------------
 
-    def _publish(self, plan, start):
+    def _publish(self, plan, start, inputs):
         stamp = self.get_clock().now().to_msg()
         frame = self.settings.frame_id
+        state_msg, state_arrival = inputs
         records = []
-        if self.state_msg is not None and plan.status not in (PlanStatus.NO_INPUT, PlanStatus.STALE_INPUT):
-            records.append(("/lander/state", self.state_msg, False))
-            if self.risk_map_msg is not self._logged_map:
-                records.append(("/landing/risk_map", self.risk_map_msg, True))
-                self._logged_map = self.risk_map_msg
+        if state_msg is not None:
+            records.append((self._subs["lander state"].topic_name, state_msg, False, state_arrival))
+            map_msg, _, map_arrival = self._inputs["risk map"]
+            log_path = self.log.path if self.log is not None else None
+            if self._logged_map != (log_path, map_msg):   # once per map and file
+                records.append((self._subs["risk map"].topic_name, map_msg, True, map_arrival))
+                self._logged_map = (log_path, map_msg)
         if len(plan.candidates):
             candidates = self._candidates_msg(plan, stamp)
-            self.candidates_pub.publish(candidates)
-            self.markers_pub.publish(messages.candidate_markers(
+            self._pubs["candidates"].publish(candidates)
+            self._pubs["markers"].publish(messages.candidate_markers(
                 np.nan_to_num(plan.candidates), plan.candidate_risks, stamp, frame, selected=plan.selected))
             if self.settings.log_candidates:
-                records.append(("/planner/plan_candidates", candidates, False))
+                records.append((self._pubs["candidates"].topic_name, candidates, False, None))
+        trajectory = self.trajectory_msg(plan, stamp, state_msg)
         if plan.status.accepted:
-            trajectory = self._trajectory_msg(plan, stamp)
             path = messages.path_msg(plan.trajectory, stamp, frame)
-            self.trajectory_pub.publish(trajectory)
-            self.path_pub.publish(path)
-            records += [("/planner/trajectory", trajectory, False), ("/planner/path", path, False)]
+            self._pubs["trajectory"].publish(trajectory)
+            self._pubs["path"].publish(path)
+            records += [(self._pubs["trajectory"].topic_name, trajectory, False, None),
+                        (self._pubs["path"].topic_name, path, False, None)]
         total = time.perf_counter() - start
         status = self._status_msg(plan, total)
-        self.status_pub.publish(status)
-        records.append(("/planner/status", status, False))
+        self._pubs["status"].publish(status)
+        records.append((self._pubs["status"].topic_name, status, False, None))
         level = DiagnosticStatus.OK if plan.status.accepted else (
-            DiagnosticStatus.WARN if plan.status in (PlanStatus.NO_INPUT, PlanStatus.STALE_INPUT)
+            DiagnosticStatus.WARN if plan.status in (PlanStatus.NO_INPUT, PlanStatus.STALE_INPUT, PlanStatus.CANCELED)
             else DiagnosticStatus.ERROR)
         self._publish_diagnostics(level, f"plan {self.plan_id}: {plan.status.name}"
                                   + (f": {plan.message}" if plan.message else ""),
@@ -235,15 +398,29 @@ class PlannerNode(Node):
                                    "time_ranking": plan.time_ranking, "time_refining": plan.time_refining,
                                    "time_total": total})
         self._log(records)
+        return trajectory
 
-    def _trajectory_msg(self, plan, stamp):
+    def trajectory_msg(self, plan, stamp, state_msg):
+        """The Trajectory of ``plan``: nodes only when accepted; status and reason always."""
+        input_stamp = state_msg.header.stamp if state_msg is not None else None
+        quality = dict(status=int(plan.status), status_message=plan.message, candidates_sampled=len(plan.candidates),
+                       time_sampling=plan.time_sampling, time_ranking=plan.time_ranking,
+                       time_refining=plan.time_refining)
+        if not plan.status.accepted:
+            msg = Trajectory(plan_id=self.plan_id, scvx_iterations=plan.scvx_iterations, **quality)
+            msg.header.stamp, msg.header.frame_id = stamp, self.settings.frame_id
+            if input_stamp is not None:
+                msg.input_stamp = input_stamp
+            return msg
         return messages.trajectory_to_msg(
             plan.trajectory, plan.t_f, stamp=stamp, frame_id=self.settings.frame_id, plan_id=self.plan_id,
-            status=int(plan.status), status_message=plan.message, input_stamp=self.state_msg.header.stamp,
-            landing_risk=_finite(plan.landing_risk), scvx_iterations=plan.scvx_iterations,
+            input_stamp=input_stamp, landing_risk=_finite(plan.landing_risk), scvx_iterations=plan.scvx_iterations,
             virtual_control_norm=_finite(plan.virtual_control_norm), propagation_error=_finite(plan.propagation_error),
-            candidates_sampled=len(plan.candidates), time_sampling=plan.time_sampling,
-            time_ranking=plan.time_ranking, time_refining=plan.time_refining)
+            **quality)
+
+    def unplanned_trajectory_msg(self, status, message):
+        """A Trajectory for an attempt that never planned (``status``, ``message``)."""
+        return self.trajectory_msg(Plan(status, message), self.get_clock().now().to_msg(), None)
 
     def _candidates_msg(self, plan, stamp):
         msg = PlanCandidates()
@@ -259,41 +436,41 @@ class PlannerNode(Node):
         msg.selected = int(plan.selected)
         return msg
 
-    def _status_msg(self, plan, total):
+    def _status_msg(self, plan, total, plan_id=None):
         msg = PlanStatusMsg()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = self.settings.frame_id
-        msg.plan_id, msg.status, msg.status_message = self.plan_id, int(plan.status), plan.message
+        msg.plan_id = self.plan_id if plan_id is None else plan_id
+        msg.status, msg.status_message = int(plan.status), plan.message + self._log_fault_note
         msg.accepted = plan.status.accepted
         msg.candidates_sampled, msg.candidates_refined = len(plan.candidates), plan.refinements
         msg.time_sampling, msg.time_ranking = plan.time_sampling, plan.time_ranking
         msg.time_refining, msg.time_total = plan.time_refining, total
         return msg
 
-    def _publish_diagnostics(self, level, message, values):
-        stamp = self.get_clock().now().to_msg()
-        self.diagnostics_pub.publish(messages.plan_diagnostics(f"{NODE_NAME}: planning", level, message, values, stamp))
+    def _publish_diagnostics(self, level, message, values, name="planning"):
+        publisher = self._pubs.get("diagnostics")
+        if publisher is not None:
+            stamp = self.get_clock().now().to_msg()
+            publisher.publish(messages.plan_diagnostics(f"{NODE_NAME}: {name}", level, message, values, stamp))
 
     # --- MCAP log -----------------------------------------------------------------------------
 
-    def _open_log(self, directory):
-        if not directory:
-            return None
-        name = datetime.now(timezone.utc).strftime("planner_%Y%m%dT%H%M%S_%fZ.mcap")
-        return McapLog(Path(directory) / name)
-
     def _log(self, records):
-        """Write one attempt's messages, then flush: a crash loses at most the attempt in flight."""
-        if self.log is None:
-            return
-        now = time.time_ns()
-        try:
-            for topic, msg, transient_local in records:
-                self.log.write(topic, msg, log_time_ns=now, transient_local=transient_local)
-            self.log.flush()
-        except OSError as exc:
-            self.get_logger().error(f"MCAP log {self.log.path}: {exc}; logging stops", throttle_duration_sec=5.0)
-            self.log = None
+        """Write one attempt's ``(topic, msg, transient_local, log time ns or None: now)`` records."""
+        if self.log is not None:
+            now = self.get_clock().now().nanoseconds
+            self.log.write([(topic, msg, latched, now if t is None else t) for topic, msg, latched, t in records])
+
+    def _on_log_event(self, kind, message):
+        if kind == "error":
+            self.get_logger().error(f"MCAP log: {message}", throttle_duration_sec=5.0)
+            self._log_fault_note = f" [MCAP log: {message}]"
+            self._publish_diagnostics(DiagnosticStatus.ERROR, message, {}, name="log")
+        else:
+            self.get_logger().info(f"MCAP log: {message}")
+            self._log_fault_note = ""
+            self._publish_diagnostics(DiagnosticStatus.OK, message, {}, name="log")
 
     def close_log(self):
         if self.log is not None:
@@ -301,6 +478,8 @@ class PlannerNode(Node):
             self.log = None
 
     def destroy_node(self):
+        if self.activated:
+            self._deactivate()
         self.close_log()
         return super().destroy_node()
 
@@ -311,8 +490,9 @@ def _finite(value):
 
 
 def main(argv=None):
-    """Console script ``planner``: ``planner [--ros-args -p name:=value --params-file FILE]``."""
-    return run_node(PlannerNode, argv)
+    """Console script ``planner [--ros-args -p name:=value --params-file FILE]``; exit 2 on a bad start."""
+    return run_node(PlannerNode, argv, check=lambda args: check_arguments(args, NODE_NAME, default_parameters()),
+                    executor_factory=lambda context: MultiThreadedExecutor(num_threads=3, context=context))
 
 
 if __name__ == "__main__":

@@ -8,6 +8,17 @@ Timing
     again at the last message's due time (so a bag whose messages share one log time is
     republished every MIN_WAKE_NS).
 
+Clock
+    With ``clock`` (``--clock``) the replayer also publishes ``/clock`` (rosgraph_msgs/Clock): the
+    bag's log time of the playback position, at every wake-up and at least every
+    :data:`CLOCK_PERIOD_NS`, so nodes with ``use_sim_time:=true`` see the recorded time and judge
+    recorded stamps as fresh as they were. With ``loop`` the clock jumps back at each pass.
+
+Topics
+    By default the planner's own outputs (``planner/*`` and ``/diagnostics``, whatever the
+    namespace) are not replayed: a live planner publishes those, and two sources of
+    ``planner/trajectory`` would mislead its users. ``outputs=True`` (``--all-topics``) replays them.
+
 QoS
     One publisher per (topic, type), reliable. Channels whose recorded QoS is transient local, and
     every ``nav_msgs/msg/OccupancyGrid`` (a map), get transient-local durability with depth 1, so
@@ -27,14 +38,18 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.time import Time
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
+from rosgraph_msgs.msg import Clock as ClockMsg
 
+from difftraj_ros.ros.interfaces import DEPTH, MAP_QOS, is_planner_output
 from difftraj_ros.ros.mcap_log import message_class, read_messages
 
 NODE_NAME = "difftraj_replay"
 MAP_TYPE = "nav_msgs/msg/OccupancyGrid"
-DEPTH = 10
+CLOCK_TOPIC = "/clock"
+CLOCK_PERIOD_NS = 20_000_000   # /clock at 50 Hz at least (rosbag2 play --clock: 40 Hz)
 MIN_WAKE_NS = 1_000_000   # shortest timer period (1 ms): messages closer than this go out together
 ACK_TIMEOUT = Duration(seconds=1.0)   # main: wait this long for subscribers to acknowledge the end
 
@@ -42,8 +57,7 @@ ACK_TIMEOUT = Duration(seconds=1.0)   # main: wait this long for subscribers to 
 def replay_qos(logged):
     """The publisher QoS for a :class:`~difftraj_ros.ros.mcap_log.LoggedMessage`'s channel."""
     if logged.transient_local or logged.type_name == MAP_TYPE:
-        return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        return MAP_QOS
     return QoSProfile(depth=DEPTH, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 
@@ -51,12 +65,13 @@ class BagReplayer:
     """Publishes the messages of MCAP bag ``path`` from ``node`` with their recorded spacing / ``rate``.
 
     ``rate``: playback speed factor (> 0; 2 plays twice as fast); ``loop``: start again at the
-    end, forever; ``topics``: the topics to replay (None: all). Playback starts when the node
-    is first spun. Raises FileNotFoundError for a missing bag and ValueError for a bad rate, an
-    empty bag or a topic filter that matches nothing (the message lists the bag's topics).
+    end, forever; ``topics``: the topics to replay (None: all but the planner's outputs, unless
+    ``outputs``); ``clock``: also publish ``/clock`` (module docstring). Playback starts when the
+    node is first spun. Raises FileNotFoundError for a missing bag and ValueError for a bad rate,
+    an empty bag or a topic filter that matches nothing (the message lists the bag's topics).
     """
 
-    def __init__(self, node, path, rate=1.0, loop=False, topics=None):
+    def __init__(self, node, path, rate=1.0, loop=False, topics=None, outputs=False, clock=False):
         self._context = node.context
         path = Path(path)
         if not path.is_file():
@@ -67,12 +82,16 @@ class BagReplayer:
         messages = list(read_messages(path))
         if not messages:
             raise ValueError(f"bag {path} holds no messages")
+        available = sorted({m.topic for m in messages})
         if topics is not None:
             wanted = set(topics)
-            available = sorted({m.topic for m in messages})
             messages = [m for m in messages if m.topic in wanted]
             if not messages:
                 raise ValueError(f"no messages on {sorted(wanted)} in {path}; its topics: {available}")
+        elif not outputs:
+            messages = [m for m in messages if not is_planner_output(m.topic)]
+            if not messages:
+                raise ValueError(f"{path} holds only planner outputs ({available}); replay them with --all-topics")
 
         self.path = path
         self.rate = rate
@@ -82,7 +101,8 @@ class BagReplayer:
             if (m.topic, m.type_name) not in self._publishers:
                 publisher = node.create_publisher(message_class(m.type_name), m.topic, replay_qos(m))
                 self._publishers[(m.topic, m.type_name)] = publisher
-        start = messages[0].log_time_ns
+        start = self._bag_start_ns = messages[0].log_time_ns
+        self._clock_pub = node.create_publisher(ClockMsg, CLOCK_TOPIC, DEPTH) if clock else None
         # (due offset from the playback start in ns, publisher, CDR bytes), in log-time order
         self._schedule = [(round((m.log_time_ns - start) / rate), self._publishers[(m.topic, m.type_name)], m.data)
                           for m in messages]
@@ -108,6 +128,10 @@ class BagReplayer:
         """The publishers, one per (topic, type) of the replayed messages."""
         return list(self._publishers.values())
 
+    def unmatched(self):
+        """Resolved names of the replayed topics that have no subscriber now."""
+        return sorted(p.topic_name for p in self.publishers if p.get_subscription_count() == 0)
+
     def wait_for_subscribers(self, timeout_s):
         """Block until every publisher has a subscriber or ``timeout_s`` passes; returns whether all do.
 
@@ -115,17 +139,24 @@ class BagReplayer:
         spin, which starts playback, so a volatile message does not go out to no one.
         """
         deadline = time.monotonic() + timeout_s
-        while self._context.ok() and any(p.get_subscription_count() == 0 for p in self.publishers):
+        while self._context.ok() and self.unmatched():
             if time.monotonic() > deadline:
                 return False
             time.sleep(0.01)
         return self._context.ok()
+
+    def _publish_clock(self, now):
+        """``/clock`` = the bag time of the playback position at monotonic ``now`` (ns)."""
+        bag_ns = self._bag_start_ns + round((now - self._start_ns) * self.rate)
+        self._clock_pub.publish(ClockMsg(clock=Time(nanoseconds=bag_ns).to_msg()))
 
     def _on_timer(self):
         """Publish every message that is due, then sleep until the next one."""
         now = time.monotonic_ns()
         if self._start_ns is None:
             self._start_ns = now
+        if self._clock_pub is not None:
+            self._publish_clock(now)
         while self._next < len(self._schedule) and self._start_ns + self._schedule[self._next][0] <= now:
             _, publisher, data = self._schedule[self._next]
             publisher.publish(data)
@@ -137,8 +168,11 @@ class BagReplayer:
                 self._finished = True
                 return
             self._start_ns += self._schedule[-1][0]   # the next pass starts at the last message's due time
+            # (with clock: /clock jumps back to the bag's start)
             self._next = 0
         wake = self._start_ns + self._schedule[self._next][0] - time.monotonic_ns()
+        if self._clock_pub is not None:
+            wake = min(wake, CLOCK_PERIOD_NS)
         self._timer.timer_period_ns = max(wake, MIN_WAKE_NS)
         self._timer.reset()
 
@@ -150,9 +184,13 @@ def build_parser():
     parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor, > 0 (default 1)")
     parser.add_argument("--loop", action="store_true", help="start again at the end, until interrupted")
     parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="replay only these topics")
+    parser.add_argument("--all-topics", action="store_true",
+                        help="also replay the planner's own outputs (planner/*, /diagnostics); default: inputs only")
+    parser.add_argument("--clock", action="store_true",
+                        help="publish /clock from the bag's log times (for nodes with use_sim_time:=true)")
     parser.add_argument("--wait-for-subscribers", type=float, default=2.0, metavar="SECONDS",
-                        help="before playing, wait up to this long for every topic to have a subscriber "
-                             "(default 2; 0: start at once)")
+                        help="before playing, wait up to this long for every topic to have a subscriber; "
+                             "exit 1 if some has none (default 2; 0: start at once, no check)")
     return parser
 
 
@@ -161,7 +199,8 @@ def main(argv=None):
 
     Spins node ``difftraj_replay`` until the bag has been published (with ``--loop``: until
     SIGINT or SIGTERM, which also end a normal run early, cleanly, with exit code 0), then
-    prints one summary line. A bad bag or argument prints an error and returns 1.
+    prints one summary line. A bad bag or argument, or topics without a subscriber after
+    ``--wait-for-subscribers`` seconds, print an error and return 1.
     """
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(remove_ros_args(argv))
@@ -173,8 +212,14 @@ def main(argv=None):
     replayer = None
     outcome = ""
     try:
-        replayer = BagReplayer(node, args.bag, rate=args.rate, loop=args.loop, topics=args.topics)
-        replayer.wait_for_subscribers(args.wait_for_subscribers)
+        replayer = BagReplayer(node, args.bag, rate=args.rate, loop=args.loop, topics=args.topics,
+                               outputs=args.all_topics, clock=args.clock)
+        if args.wait_for_subscribers > 0 and not replayer.wait_for_subscribers(args.wait_for_subscribers):
+            if not rclpy.ok():
+                raise ExternalShutdownException
+            raise ValueError(f"no subscriber on {', '.join(replayer.unmatched())} after "
+                             f"{args.wait_for_subscribers:g} s; nothing published (--wait-for-subscribers 0 plays "
+                             f"regardless)")
         while not replayer.finished and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
         if not rclpy.ok():

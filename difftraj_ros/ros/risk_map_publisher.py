@@ -22,15 +22,13 @@ import numpy as np
 from nav_msgs.msg import OccupancyGrid
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from difftraj_ros.core.validation import ConfigError, as_scalar
 from difftraj_ros.ros.runner import run_node
 from difftraj_ros.ros.conversions import risk_map_to_msg
+from difftraj_ros.ros.interfaces import MAP_QOS, RISK_MAP
 from difftraj_ros.core.risk_map import RiskMap, load_obstacles, load_risk_map, random_obstacle_field
 
-TOPIC = "landing/risk_map"
-MAP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class RiskMapPublisher(Node):
@@ -50,13 +48,13 @@ class RiskMapPublisher(Node):
             self.destroy_node()
             raise
         self._msg = risk_map_to_msg(self.risk_map, self.get_clock().now().to_msg(), frame_id)
-        self._publisher = self.create_publisher(OccupancyGrid, TOPIC, MAP_QOS)
+        self._publisher = self.create_publisher(OccupancyGrid, RISK_MAP, MAP_QOS)
         self.publish_map()
         if period > 0.0:
             self.create_timer(period, self.publish_map)
         height, width = self.risk_map.risk.shape
         self.get_logger().info(
-            f"publishing {TOPIC}: {width} x {height} cells of {self.risk_map.resolution} m from "
+            f"publishing {self._publisher.topic_name}: {width} x {height} cells of {self.risk_map.resolution} m from "
             f"{self.risk_map.origin.tolist()} in frame '{frame_id}' ({source}), "
             + (f"every {period} s" if period > 0.0 else "once (transient local)"))
 

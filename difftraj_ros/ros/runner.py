@@ -22,13 +22,15 @@ from difftraj_ros.core.validation import ConfigError
 STARTUP_ERRORS = (ConfigError, ModelFileError, ParameterException, ValueError, OSError)
 
 
-def run_node(factory, argv=None, parse_args=None):
+def run_node(factory, argv=None, parse_args=None, check=None, executor_factory=SingleThreadedExecutor):
     """Create ``factory(context=..., [options])`` and spin it until a signal or ``node.finished``.
 
     ``argv``: the arguments after the program name (default ``sys.argv[1:]``); ROS arguments
     (``--ros-args ...``) go to rclpy, the rest to ``parse_args`` (a callable returning options
-    passed as ``options=``), if given. Returns the exit code: 0, or 2 when the node refuses its
-    parameters or files at startup (the reason is printed).
+    passed as ``options=``), if given. ``check(argv)`` (optional) may raise ConfigError before
+    rclpy reads the arguments (bad parameter files). ``executor_factory(context)`` makes the
+    executor. Returns the exit code: 0, or 2 when the node refuses its parameters or files at
+    startup (the reason is printed on one line).
     """
     argv = sys.argv[1:] if argv is None else list(argv)
     user_args = remove_ros_args(["_"] + argv)[1:]
@@ -39,6 +41,12 @@ def run_node(factory, argv=None, parse_args=None):
         print(f"error: unexpected arguments {user_args}; set parameters with --ros-args -p name:=value",
               file=sys.stderr)
         return 2
+    if check is not None:
+        try:
+            check(argv)
+        except ConfigError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     context = rclpy.Context()
     rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
@@ -48,9 +56,9 @@ def run_node(factory, argv=None, parse_args=None):
         try:
             node = factory(context=context, **extra)
         except STARTUP_ERRORS as exc:
-            print(f"error: {exc}", file=sys.stderr)
+            print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
             return 2
-        executor = SingleThreadedExecutor(context=context)
+        executor = executor_factory(context=context)
         executor.add_node(node)
         while not stop.is_set() and context.ok() and not getattr(node, "finished", False):
             executor.spin_once(timeout_sec=0.1)

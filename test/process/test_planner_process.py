@@ -26,7 +26,8 @@ from rclpy.parameter import Parameter
 from difftraj_ros.ros import conversions as messages
 from difftraj_ros.ros.demo import BUNDLED_BAG
 from difftraj_ros.ros.mcap_log import TruncatedLogError, decode, has_footer, read_messages
-from difftraj_ros.ros.planner_node import MAP_QOS, PlannerNode
+from difftraj_ros.ros.interfaces import LANDER_STATE, MAP_QOS, RISK_MAP
+from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.vehicle.problem import Problem
 from difftraj_ros.ros.replay import BagReplayer
 from ros_support import spin_until
@@ -128,8 +129,8 @@ def test_replaying_a_planners_log_reproduces_its_plan(executor, ros_context, bun
                                                       tmp_path, torch_threads_restored):
     planner_a = make_planner(ros_context, bundled_pipeline, tmp_path / "a")
     feeder = Node("feeder", context=ros_context)
-    state_pub = feeder.create_publisher(LanderState, "lander/state", 10)
-    map_pub = feeder.create_publisher(OccupancyGrid, "landing/risk_map", MAP_QOS)
+    state_pub = feeder.create_publisher(LanderState, LANDER_STATE, 10)
+    map_pub = feeder.create_publisher(OccupancyGrid, RISK_MAP, MAP_QOS)
     executor.add_node(planner_a)
     executor.add_node(feeder)
     assert wait_for(lambda: state_pub.get_subscription_count() and map_pub.get_subscription_count(), 10.0)
@@ -223,7 +224,8 @@ KILLED_PLANNER = textwrap.dedent("""
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from difftraj_ros.ros import conversions as messages
-    from difftraj_ros.ros.planner_node import MAP_QOS, PlannerNode
+    from difftraj_ros.ros.interfaces import LANDER_STATE, MAP_QOS, RISK_MAP
+    from difftraj_ros.ros.planner_node import PlannerNode
     from difftraj_ros.vehicle.problem import Problem
     from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
 
@@ -232,8 +234,8 @@ KILLED_PLANNER = textwrap.dedent("""
     rclpy.init(context=context)
     planner = PlannerNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
     node = Node("feeder", context=context)
-    state_pub = node.create_publisher(LanderState, "lander/state", 10)
-    map_pub = node.create_publisher(OccupancyGrid, "landing/risk_map", MAP_QOS)
+    state_pub = node.create_publisher(LanderState, LANDER_STATE, 10)
+    map_pub = node.create_publisher(OccupancyGrid, RISK_MAP, MAP_QOS)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(planner)
     executor.add_node(node)

@@ -21,7 +21,8 @@ from difftraj_ros.ros.lander_state_publisher import LanderStatePublisher
 from difftraj_ros.ros.conversions import risk_map_from_msg, state_from_msg
 from difftraj_ros.vehicle.problem import Problem
 from difftraj_ros.core.risk_map import RiskMap, load_obstacles, random_obstacle_field
-from difftraj_ros.ros.risk_map_publisher import MAP_QOS, RiskMapPublisher
+from difftraj_ros.ros.interfaces import MAP_QOS, RISK_MAP
+from difftraj_ros.ros.risk_map_publisher import RiskMapPublisher
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -55,9 +56,9 @@ def test_risk_map_reaches_a_late_subscriber(ros_context, executor):
                                  parameter_overrides=parameters(obstacles_file=str(OBSTACLES)))
     executor.add_node(publisher)
     expected = RiskMap.from_obstacles(load_obstacles(OBSTACLES))
-    early = subscribe(executor, OccupancyGrid, "landing/risk_map", MAP_QOS)
+    early = subscribe(executor, OccupancyGrid, RISK_MAP, MAP_QOS)
     assert spin_until(executor, lambda: early)
-    late = subscribe(executor, OccupancyGrid, "landing/risk_map", MAP_QOS)
+    late = subscribe(executor, OccupancyGrid, RISK_MAP, MAP_QOS)
     assert spin_until(executor, lambda: late)
     for msg in (early[0], late[0]):
         assert msg.header.frame_id == "map"
@@ -73,7 +74,7 @@ def test_risk_map_built_in_field_and_period(ros_context, executor):
     executor.add_node(publisher)
     expected = RiskMap.from_obstacles(random_obstacle_field(np.random.default_rng(3)))
     np.testing.assert_array_equal(publisher.risk_map.risk, expected.risk)
-    received = subscribe(executor, OccupancyGrid, "landing/risk_map", MAP_QOS)
+    received = subscribe(executor, OccupancyGrid, RISK_MAP, MAP_QOS)
     assert spin_until(executor, lambda: len(received) >= 3)
     assert received[-1].header.frame_id == "world"
 

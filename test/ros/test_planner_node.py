@@ -1,10 +1,12 @@
 """The planner node in-process (rclpy, no launch): inputs in, trajectory out, service, parameters,
 bad input, MCAP log. One Context per test on a reserved domain with discovery off (ros_support)."""
 
+import re
 import time
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from difftraj_msgs.msg import LanderState, PlanStatus as PlanStatusMsg, Trajectory
 from mcap_ros2.reader import read_ros2_messages
 from nav_msgs.msg import OccupancyGrid, Path as PathMsg
@@ -17,7 +19,9 @@ from difftraj_ros.ros import conversions as messages
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
 from difftraj_ros.planning.planner import PlanStatus
-from difftraj_ros.ros.planner_node import MAP_QOS, PlannerNode
+from difftraj_ros.ros.interfaces import (CANDIDATE_MARKERS, DIAGNOSTICS, LANDER_STATE, MAP_QOS, PATH, PLAN_SERVICE,
+                                         PLAN_STATUS, RISK_MAP, TRAJECTORY)
+from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.vehicle.problem import Problem
 from ros_support import spin_until
 
@@ -32,14 +36,14 @@ class Harness:
         self.executor = executor
         self.planner = PlannerNode(pipeline=pipeline, context=context, parameter_overrides=overrides)
         self.node = Node("planner_test", context=context)
-        self.received = {name: [] for name in ("trajectory", "status", "path", "markers")}
-        for name, msg_type, topic in (("trajectory", Trajectory, "planner/trajectory"),
-                                      ("status", PlanStatusMsg, "planner/status"),
-                                      ("path", PathMsg, "planner/path"), ("markers", MarkerArray, "planner/candidates")):
+        self.received = {name: [] for name in ("trajectory", "status", "path", "markers", "diagnostics")}
+        for name, msg_type, topic in (("trajectory", Trajectory, TRAJECTORY), ("status", PlanStatusMsg, PLAN_STATUS),
+                                      ("path", PathMsg, PATH), ("markers", MarkerArray, CANDIDATE_MARKERS),
+                                      ("diagnostics", DiagnosticArray, DIAGNOSTICS)):
             self.node.create_subscription(msg_type, topic, self.received[name].append, 10)
-        self.state_pub = self.node.create_publisher(LanderState, "lander/state", 10)
-        self.map_pub = self.node.create_publisher(OccupancyGrid, "landing/risk_map", MAP_QOS)
-        self.client = self.node.create_client(Trigger, "planner/plan")
+        self.state_pub = self.node.create_publisher(LanderState, LANDER_STATE, 10)
+        self.map_pub = self.node.create_publisher(OccupancyGrid, RISK_MAP, MAP_QOS)
+        self.client = self.node.create_client(Trigger, PLAN_SERVICE)
         executor.add_node(self.planner)
         executor.add_node(self.node)
 
@@ -212,7 +216,13 @@ def test_parameters_are_validated_at_startup_and_on_set(executor, ros_context, b
     assert harness.planner.planner.config.candidates == 8 and harness.planner.planner.config.glideslope_deg is None
 
 
-def test_a_thousand_malformed_messages_do_not_stop_the_node(harness, obstacle_map):
+def _reported(statuses):
+    """Rejections the INVALID_INPUT statuses account for (a report counts the ones it summarises)."""
+    counts = [re.search(r"\((\d+) rejected since", message) for _, message in statuses]
+    return sum(int(c.group(1)) if c else 1 for c in counts)
+
+
+def test_a_burst_of_malformed_messages_is_counted_rate_limited_and_the_node_plans_on(harness, obstacle_map):
     rng = np.random.default_rng(0)
     specials = [float("nan"), float("inf"), -float("inf"), 0.0, -1e300, 1e300]
 
@@ -234,15 +244,22 @@ def test_a_thousand_malformed_messages_do_not_stop_the_node(harness, obstacle_ma
         grid.data = [int(v) for v in rng.integers(-128, 128, max(size, 0))]
         return grid
 
-    for i in range(1000):
-        before = len(harness.received["status"])
-        if i % 2:
-            harness.send_state(malformed_state())
-        else:
-            harness.send_map(malformed_map())
-        assert spin_until(harness.executor, lambda: len(harness.received["status"]) > before, timeout=5.0)
-    assert all(s == PlanStatus.INVALID_INPUT for s, _ in harness.statuses())
-    assert len(harness.statuses()) == 1000
+    def rejected():
+        return sum(harness.planner.rejections.totals().values())
+
+    for i in range(1000):   # as fast as the queues allow (a map queue holds one message)
+        harness.send_state(malformed_state()) if i % 2 else harness.send_map(malformed_map())
+        assert spin_until(harness.executor, lambda: rejected() == i + 1, timeout=5.0)
+    assert harness.planner.rejections.totals() == {"lander state": 500, "risk map": 500}
+    # every rejection is accounted for once the last period has passed (the housekeeping timer)
+    assert spin_until(harness.executor, lambda: _reported(harness.statuses()) == 1000, timeout=10.0)
+    statuses = harness.statuses()
+    assert all(s == PlanStatus.INVALID_INPUT for s, _ in statuses)
+    assert len(statuses) <= 20, len(statuses)   # rate-limited: not one per message
+    assert all(s.plan_id == 0 for s in harness.received["status"])   # not a planning attempt
+    assert "500 in all" in statuses[-1][1] or "500 in all" in statuses[-2][1]
+    warnings = [s for d in harness.received["diagnostics"] for s in d.status if "rejected" in s.message]
+    assert 2 <= len(warnings) <= 20
     assert harness.planner.state is None and harness.planner.risk_map is None
 
     harness.send_map(obstacle_map)

@@ -150,7 +150,8 @@ def replay_process(*args):
 
 
 def test_main_plays_a_bag_to_the_end(bag):
-    process = replay_process(bag, "--rate", "4", "--topics", "/a", "/map", "--ros-args", "-r", "__node:=renamed")
+    process = replay_process(bag, "--rate", "4", "--topics", "/a", "/map", "--wait-for-subscribers", "0",
+                             "--ros-args", "-r", "__node:=renamed")
     out, err = process.communicate(timeout=60)
     assert process.returncode == 0, err
     assert re.fullmatch(r"replay: published 4 messages from \S+bag\.mcap in \d+\.\d\d s\n", out), out
@@ -158,7 +159,7 @@ def test_main_plays_a_bag_to_the_end(bag):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_main_stops_cleanly_on_a_signal(bag, sig):
-    process = replay_process(bag, "--loop", "--rate", "5")
+    process = replay_process(bag, "--loop", "--rate", "5", "--wait-for-subscribers", "0")
     time.sleep(2.0)   # past start-up, so rclpy's signal handlers are installed
     process.send_signal(sig)
     out, err = process.communicate(timeout=30)
@@ -170,3 +171,44 @@ def test_main_reports_a_missing_bag(tmp_path):
     process = replay_process(tmp_path / "missing.mcap")
     _, err = process.communicate(timeout=60)
     assert process.returncode == 1 and "missing.mcap does not exist" in err
+
+
+def test_main_fails_when_no_subscriber_matches(bag):
+    process = replay_process(bag, "--wait-for-subscribers", "0.3")
+    out, err = process.communicate(timeout=60)
+    assert process.returncode == 1 and out == "", out
+    assert re.fullmatch(r"replay: error: no subscriber on /a, /b, /map after 0\.3 s; nothing published .*\n", err), err
+
+
+def test_the_planners_outputs_are_not_replayed_unless_asked(executor, tmp_path):
+    path = tmp_path / "planner_log.mcap"
+    with McapLog(path) as log:
+        for i, topic in enumerate(["/ns/lander/state", "/ns/planner/status", "/ns/planner/trajectory",
+                                   "/diagnostics", "/ns/planner_extra"]):
+            log.write(topic, String(data=topic), log_time_ns=(i + 1) * TENTH)
+    node = replay_node(executor)
+    inputs = BagReplayer(node, path)
+    assert sorted(p.topic_name for p in inputs.publishers) == ["/ns/lander/state", "/ns/planner_extra"]
+    everything = BagReplayer(node, path, outputs=True)
+    assert len(everything.publishers) == 5
+    with McapLog(tmp_path / "outputs_only.mcap") as log:
+        log.write("/planner/status", String(data="x"), log_time_ns=1)
+    with pytest.raises(ValueError, match="only planner outputs"):
+        BagReplayer(node, tmp_path / "outputs_only.mcap")
+
+
+def test_clock_follows_the_bag_time(executor, bag):
+    from rosgraph_msgs.msg import Clock as ClockMsg
+
+    clocks = []
+    listener = rclpy.create_node("clock_listener", context=executor.context)
+    listener.create_subscription(ClockMsg, "/clock", lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec),
+                                 10)
+    executor.add_node(listener)
+    recorder = Recorder(executor)
+    replayer = BagReplayer(replay_node(executor), bag, rate=2.0, clock=True)
+    assert spin_until(executor, lambda: replayer.finished and len(recorder.received) == 6)
+    spin_until(executor, lambda: False, timeout=0.1)
+    start, end = 1000 * 10 * TENTH + MAP_TIME, 1000 * 10 * TENTH + STRINGS[-1][2]
+    assert len(clocks) >= 5 and clocks == sorted(clocks)          # at least every 20 ms of 0.225 s
+    assert start <= clocks[0] < start + TENTH and end - TENTH < clocks[-1] <= end + TENTH

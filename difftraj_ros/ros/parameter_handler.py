@@ -1,0 +1,274 @@
+"""The planner node's ROS parameters: descriptors, validation on set, application after it, and
+the startup check of ``--params-file`` / ``-p`` arguments.
+
+The three rclpy stages (rclpy ≥ Jazzy, as ``demo_nodes_py/parameters/set_parameters_callback.py``
+and nav2's ``parameter_handler.hpp``):
+
+- **on-set** (:meth:`ParameterHandler._validate`): only the names this node owns are looked at
+  (``use_sim_time`` and the other names rclpy declares pass through untouched); the complete new
+  configuration is built and checked (values, ranges, the model file, the model's weights and
+  horizon) with no side effect on the node; a failure refuses the change with the reason.
+- **post-set** (:meth:`ParameterHandler._apply`): hands the validated :class:`Configuration`
+  to the node, which applies it (new planner, warm-up, log directory, timer).
+
+At startup, :func:`check_arguments` reads the parameter files and ``-p`` names of the command
+line before rclpy does, so a misspelt name, a file without a section for this node, or an
+unreadable or malformed file ends startup with one line naming it instead of being ignored (or
+a traceback from rcl).
+"""
+
+import fnmatch
+from dataclasses import dataclass
+
+import torch
+import yaml
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterException
+
+from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.diffusion.checkpoint import ModelFileError
+from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
+from difftraj_ros.ros.parameters import NodeSettings, default_parameters, from_parameters
+
+# Names rclpy (not this node) declares or interprets; they may appear in this node's section.
+ROS_NAMES = ("use_sim_time", "start_type_description_service")
+ROS_PREFIXES = ("qos_overrides.",)
+
+# name: (description with units, (low, high) range or None)
+DESCRIPTIONS = {
+    "model_path": ("diffusion model checkpoint (.pt); '' = the bundled model", None),
+    "replan_rate_hz": ("plans per second while both inputs are fresh (node clock); 0 = only on request", (0.0, 100.0)),
+    "state_timeout_s": ("a lander state whose stamp is older than this (node clock, s) is stale; 0 = never",
+                        (0.0, 1e6)),
+    "risk_map_timeout_s": ("same for the risk map, s; 0 = never (maps are latched)", (0.0, 1e6)),
+    "mcap_dir": ("one MCAP log per run in this directory; '' = no log", None),
+    "log_candidates": ("also log every candidate (PlanCandidates, ~190 of the ~205 KiB per plan)", None),
+    "frame_id": ("inertial frame (z up) expected on inputs and used on outputs", None),
+    "torch_threads": ("torch intra-op threads for sampling", (1, 256)),
+    "unknown_risk": ("risk of unmapped terrain (off the map, OccupancyGrid -1 cells), 0..1", (0.0, 1.0)),
+    "autostart": ("configure and activate at startup; false: wait for planner/change_state (read only at startup)",
+                  None),
+    "candidates": ("diffusion samples per plan", (1, 100000)),
+    "sampler": ("reverse sampler: ddim or ddpm", None),
+    "steps": ("reverse diffusion steps", (1, 10000)),
+    "seed": ("sampling seed: the same inputs give the same plan", (0, 2**31 - 1)),
+    "max_refinements": ("candidates refined with SCvx before the cold start", (1, 1000)),
+    "glideslope_deg": ("glideslope cone angle above the ground, deg, composed into sampling and imposed on SCvx; "
+                       "0 = off", (0.0, 89.999)),
+    "risk_threshold": ("highest acceptable landing-site risk, 0..1", (0.0, 1.0)),
+    "risk_weight": ("ranking weight of the site risk", (0.0, 1e9)),
+    "fuel_weight": ("ranking weight of the fuel", (0.0, 1e9)),
+    "defect_weight": ("ranking weight of the translational dynamics defect", (0.0, 1e9)),
+    "propagation_tolerance": ("max miss of the nonlinear propagation at touchdown (non-dimensional)", None),
+    "constraint_tolerance": ("max violation of any node constraint (non-dimensional)", None),
+    "deadline_s": ("wall-clock budget of one plan, s (checked at every sampling step and SCvx iteration)",
+                   (1e-6, 3600.0)),
+    "cold_start": ("try a cold-start SCvx solve when every candidate fails", None),
+    "out_of_range": ("state outside the model's training range: cold_start or reject", None),
+    "range_margin": ("training range widened by this fraction of its width on both sides", (0.0, 1e3)),
+}
+SECTIONS = {"vehicle.": "vehicle (Problem field, non-dimensional units, angles in deg)",
+            "composition.": "inference-time composition (as config/composition.yaml)",
+            "scvx.": "SCvx refinement setting (as config/scvx.yaml)"}
+
+
+def describe(name):
+    """The :class:`ParameterDescriptor` of parameter ``name``: description and, where bounded, range."""
+    text, bounds = DESCRIPTIONS.get(name, (None, None))
+    if text is None:
+        section = next(label for prefix, label in SECTIONS.items() if name.startswith(prefix))
+        text = f"{section}: {name.split('.', 1)[1]}"
+    descriptor = ParameterDescriptor(name=name, description=text)
+    if bounds is not None:
+        low, high = bounds
+        if isinstance(low, int):
+            descriptor.integer_range = [IntegerRange(from_value=low, to_value=high, step=0)]
+        else:
+            descriptor.floating_point_range = [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+    return descriptor
+
+
+@dataclass(frozen=True)
+class Configuration:
+    """A validated parameter set: node settings, planner config and the model they run with."""
+
+    settings: NodeSettings
+    config: object      # planning.config.PlannerConfig
+    pipeline: TrajectoryPipeline
+
+
+def check_model(pipeline, config, where="model_path"):
+    """Refuse a model with non-finite weights, or one whose horizon the composition does not fit."""
+    for name, tensor in pipeline.model.state_dict().items():
+        if torch.is_floating_point(tensor) and not bool(torch.isfinite(tensor).all()):
+            raise ConfigError(where, f"the model has non-finite weights ({name})")
+    config.composition.risk.check_horizon(pipeline.horizon)
+
+
+class ParameterHandler:
+    """Declares the planner parameters on ``node`` and validates and applies changes.
+
+    ``current()`` returns the node's :class:`Configuration` in force (None before the first);
+    ``apply(configuration, names)`` is called after a validated change of ``names``.
+    ``pipeline`` (optional) is a model loaded by the caller, used while ``model_path`` is unchanged.
+    """
+
+    def __init__(self, node, current, apply, pipeline=None):
+        self.node, self._current, self._apply_to_node = node, current, apply
+        self._injected = pipeline
+        self._pending = None
+        self.owned = tuple(default_parameters())
+        for name, value in default_parameters().items():
+            try:
+                node.declare_parameter(name, value, describe(name))
+            except ParameterException as exc:   # an override of the wrong type or out of its range
+                raise ConfigError(name, " ".join(str(exc.args[0]).split())) from exc
+        node.add_on_set_parameters_callback(self._validate)
+        node.add_post_set_parameters_callback(self._apply)
+
+    def values(self, changes=()):
+        """``{name: value}`` of every owned parameter, with ``changes`` (rclpy Parameters) applied."""
+        values = {name: self.node.get_parameter(name).value for name in self.owned}
+        values.update({p.name: p.value for p in changes if p.name in values})
+        return values
+
+    def configuration(self, values):
+        """A :class:`Configuration` from flat values; raises ConfigError/ModelFileError naming the cause."""
+        settings, config = from_parameters(values)
+        current = self._current()
+        if current is not None and settings.model_path == current.settings.model_path:
+            pipeline = current.pipeline
+        elif self._injected is not None and settings.model_path == NodeSettings.model_path:
+            pipeline = self._injected
+        else:
+            pipeline = TrajectoryPipeline.from_file(settings.model_path or None)
+        check_model(pipeline, config)
+        return Configuration(settings, config, pipeline)
+
+    def _validate(self, changes):
+        mine = [p for p in changes if p.name in self.owned]
+        self._pending = None
+        if not mine:
+            return SetParametersResult(successful=True)
+        if any(p.name == "autostart" for p in mine) and self._current() is not None:
+            return SetParametersResult(successful=False, reason="autostart: read only at startup")
+        try:
+            self._pending = self.configuration(self.values(mine))
+        except (ConfigError, ModelFileError, ValueError, TypeError, OSError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _apply(self, changes):
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            self._apply_to_node(pending, [p.name for p in changes if p.name in self.owned])
+
+
+# --- the command line ---------------------------------------------------------------------------
+
+def check_arguments(argv, node_name, owned):
+    """Check the ``--params-file`` and ``-p`` arguments in ``argv`` for node ``node_name``.
+
+    Raises :class:`ConfigError` (one line) for an unreadable or malformed parameter file, a file
+    with no section that applies to the node (``/ns/name``, ``name``, ``/**``, wildcards), a name
+    in a section for exactly this node that the node does not own, or an unknown ``-p`` name.
+    ``__node``/``__ns`` remappings are honoured.
+    """
+    ros_args = _ros_arguments(argv)
+    name, namespace = node_name, "/"
+    for rule in ros_args["remap"]:
+        target, _, value = rule.partition(":=")
+        if target.rsplit(":", 1)[-1] == "__node":
+            name = value
+        elif target.rsplit(":", 1)[-1] == "__ns":
+            namespace = value if value.startswith("/") else "/" + value
+    fqn = namespace.rstrip("/") + "/" + name
+    known = set(owned)
+    for path in ros_args["params_file"]:
+        _check_parameter_file(path, fqn, known)
+    for rule in ros_args["param"]:
+        target, _, _value = rule.partition(":=")
+        node, _, param = target.rpartition(":")
+        if node and not _applies(node, fqn):
+            continue
+        if not _is_known(param, known):
+            raise ConfigError(param, f"-p {rule}: unknown parameter of node {fqn}; {_hint(param, known)}")
+
+
+def _ros_arguments(argv):
+    """``{"remap": [...], "params_file": [...], "param": [...]}`` from the ``--ros-args`` parts of argv."""
+    found = {"remap": [], "params_file": [], "param": []}
+    options = {"-r": "remap", "--remap": "remap", "--params-file": "params_file", "-p": "param", "--param": "param"}
+    inside, argv = False, list(argv)
+    for index, arg in enumerate(argv):
+        if arg == "--ros-args":
+            inside = True
+        elif arg == "--":
+            inside = False
+        elif inside and arg in options and index + 1 < len(argv):
+            found[options[arg]].append(argv[index + 1])
+    return found
+
+
+def _check_parameter_file(path, fqn, known):
+    try:
+        with open(path) as file:
+            data = yaml.safe_load(file)
+    except (OSError, yaml.YAMLError) as exc:
+        reason = str(exc).splitlines()[0] if isinstance(exc, OSError) else " ".join(str(exc).split())
+        raise ConfigError(str(path), f"cannot read parameter file: {reason}") from exc
+    if not isinstance(data, dict):
+        raise ConfigError(str(path), "not a ROS parameter file: expected a mapping of node names")
+    applying = []
+    for key, section in data.items():
+        if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
+            raise ConfigError(str(path), f"section {key!r}: expected '{key}: ros__parameters: {{...}}'")
+        if _applies(str(key), fqn):
+            applying.append((str(key), section["ros__parameters"]))
+    if not applying:
+        raise ConfigError(str(path), f"no section for node {fqn} (sections: {', '.join(map(str, data))})")
+    for key, parameters in applying:
+        if "*" in key:
+            continue   # a wildcard section may carry other nodes' parameters
+        for name in _flatten(parameters):
+            if not _is_known(name, known):
+                raise ConfigError(str(path), f"{key}: unknown parameter {name!r} of node {fqn}; {_hint(name, known)}")
+
+
+def _applies(key, fqn):
+    """Whether parameter-file node key ``key`` (``/ns/name``, ``name``, ``/**``, ``/**/name``) names ``fqn``."""
+    if "*" in key:
+        pattern = key if key.startswith("/") else "/" + key
+        return fnmatch.fnmatchcase(fqn, pattern.replace("/**", "*")) or fnmatch.fnmatchcase(fqn, pattern)
+    return key in (fqn, fqn.lstrip("/")) or (key == fqn.rsplit("/", 1)[-1] and fqn.count("/") == 1)
+
+
+def _flatten(mapping, prefix=""):
+    for key, value in mapping.items():
+        if isinstance(value, dict):
+            yield from _flatten(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}"
+
+
+def _is_known(name, known):
+    return name in known or name in ROS_NAMES or name.startswith(ROS_PREFIXES)
+
+
+def _hint(name, known):
+    close = [k for k in sorted(known) if _similar(name, k)]
+    return f"did you mean {close[0]!r}?" if close else "see config/planner.yaml"
+
+
+def _similar(a, b):
+    """Edit distance ≤ 2 (a misspelling)."""
+    if abs(len(a) - len(b)) > 2:
+        return False
+    previous = list(range(len(b) + 1))
+    for i, ca in enumerate(a, 1):
+        current = [i]
+        for j, cb in enumerate(b, 1):
+            current.append(min(previous[j] + 1, current[j - 1] + 1, previous[j - 1] + (ca != cb)))
+        previous = current
+    return previous[-1] <= 2
+

@@ -1,0 +1,86 @@
+"""The ``planner/plan_landing`` action (difftraj_msgs/action/PlanLanding) of the planner node.
+
+A goal plans once, from the goal's state (``use_state``) or the latest ``lander/state``, within
+the goal's ``deadline_s`` (0: the node's parameter). Feedback follows the planner's stages
+(sampling step k of n, ranking, refining k of n, cold start) with the elapsed time and the best
+admissible candidate so far. The result is the plan's Trajectory (status and reason always set;
+nodes only when accepted) and the planning time.
+
+Cancel is honoured within one sampling step or one SCvx iteration (the planner's
+``should_stop``). The cancel request itself must be processed while the goal executes, so the
+action server has its own callback group and the node runs on a multi-threaded executor (the
+``planner`` console script does); on a single-threaded executor a cancel is seen only after the
+plan. One plan runs at a time: a goal waits for a timer or service plan in progress.
+"""
+
+import math
+import time
+
+from builtin_interfaces.msg import Duration
+from difftraj_msgs.action import PlanLanding
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+
+from difftraj_ros.planning.planner import PlanStatus
+from difftraj_ros.ros.interfaces import PLAN_ACTION
+
+LOCK_POLL_S = 0.02   # how often a waiting goal checks for a cancel request (s)
+
+
+def duration_msg(seconds):
+    """``builtin_interfaces/Duration`` of ``seconds`` (≥ 0)."""
+    nanoseconds = max(int(round(seconds * 1e9)), 0)
+    return Duration(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+class PlanLandingServer:
+    """The action server; ``node`` is the :class:`~difftraj_ros.ros.planner_node.PlannerNode`."""
+
+    def __init__(self, node):
+        self.node = node
+        self.server = ActionServer(node, PlanLanding, PLAN_ACTION, execute_callback=self._execute,
+                                   goal_callback=self._on_goal, cancel_callback=lambda _: CancelResponse.ACCEPT,
+                                   callback_group=MutuallyExclusiveCallbackGroup())
+
+    def destroy(self):
+        self.server.destroy()
+
+    def _on_goal(self, goal):
+        if not (math.isfinite(goal.deadline_s) and goal.deadline_s >= 0.0):
+            self.node.get_logger().warning(f"plan_landing goal refused: deadline_s {goal.deadline_s} is not >= 0")
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    def _execute(self, goal_handle):
+        goal = goal_handle.request
+        start = time.perf_counter()
+        lock = self.node.plan_lock
+        while not lock.acquire(timeout=LOCK_POLL_S):
+            if goal_handle.is_cancel_requested:
+                goal_handle.canceled()
+                return self._result(self.node.unplanned_trajectory_msg(PlanStatus.CANCELED, "canceled while waiting "
+                                                                       "for the plan in progress"), start)
+        try:
+            def feedback(progress):
+                goal_handle.publish_feedback(PlanLanding.Feedback(
+                    stage=progress.stage, step=progress.step, steps=progress.steps,
+                    elapsed=duration_msg(progress.elapsed_s), best_candidate=progress.best_candidate,
+                    best_score=progress.best_score))
+
+            plan, trajectory = self.node.plan_locked(
+                state_msg=goal.state if goal.use_state else None, deadline_s=goal.deadline_s or None,
+                should_stop=lambda: goal_handle.is_cancel_requested, progress=feedback)
+        finally:
+            lock.release()
+        if plan.status == PlanStatus.CANCELED and goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        elif plan.status.accepted:
+            goal_handle.succeed()
+        else:
+            goal_handle.abort()
+        return self._result(trajectory, start)
+
+    @staticmethod
+    def _result(trajectory, start):
+        return PlanLanding.Result(trajectory=trajectory, planning_time=duration_msg(time.perf_counter() - start))
+
