@@ -2,84 +2,22 @@
 bad input, MCAP log. One Context per test on a reserved domain with discovery off (ros_support)."""
 
 import re
-import time
 
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray
-from difftraj_msgs.msg import LanderState, PlanStatus as PlanStatusMsg, Trajectory
+from difftraj_msgs.msg import Trajectory
 from mcap_ros2.reader import read_ros2_messages
-from nav_msgs.msg import OccupancyGrid, Path as PathMsg
-from rclpy.node import Node
 from rclpy.parameter import Parameter
-from std_srvs.srv import Trigger
-from visualization_msgs.msg import MarkerArray
 
 from difftraj_ros.ros import conversions as messages
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
 from difftraj_ros.planning.planner import PlanStatus
-from difftraj_ros.ros.interfaces import (CANDIDATE_MARKERS, DIAGNOSTICS, LANDER_STATE, MAP_QOS, PATH, PLAN_SERVICE,
-                                         PLAN_STATUS, RISK_MAP, TRAJECTORY)
 from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.vehicle.problem import Problem
 from ros_support import spin_until
 
-FAST = {"candidates": 16, "max_refinements": 3, "deadline_s": 120.0, "replan_rate_hz": 0.0}
-
-
-class Harness:
-    """A PlannerNode plus a test node that feeds it and records what it publishes."""
-
-    def __init__(self, executor, context, pipeline, tmp_path, **parameters):
-        overrides = [Parameter(k, value=v) for k, v in {**FAST, "mcap_dir": str(tmp_path), **parameters}.items()]
-        self.executor = executor
-        self.planner = PlannerNode(pipeline=pipeline, context=context, parameter_overrides=overrides)
-        self.node = Node("planner_test", context=context)
-        self.received = {name: [] for name in ("trajectory", "status", "path", "markers", "diagnostics")}
-        for name, msg_type, topic in (("trajectory", Trajectory, TRAJECTORY), ("status", PlanStatusMsg, PLAN_STATUS),
-                                      ("path", PathMsg, PATH), ("markers", MarkerArray, CANDIDATE_MARKERS),
-                                      ("diagnostics", DiagnosticArray, DIAGNOSTICS)):
-            self.node.create_subscription(msg_type, topic, self.received[name].append, 10)
-        self.state_pub = self.node.create_publisher(LanderState, LANDER_STATE, 10)
-        self.map_pub = self.node.create_publisher(OccupancyGrid, RISK_MAP, MAP_QOS)
-        self.client = self.node.create_client(Trigger, PLAN_SERVICE)
-        executor.add_node(self.planner)
-        executor.add_node(self.node)
-
-    def now(self):
-        return self.node.get_clock().now().to_msg()
-
-    def send_state(self, state=None, frame_id="map", stamp=None):
-        msg = state if isinstance(state, LanderState) else messages.state_to_msg(
-            Problem().x0 if state is None else state, stamp or self.now(), frame_id)
-        self.state_pub.publish(msg)
-        return msg
-
-    def send_map(self, risk_map_or_msg):
-        msg = risk_map_or_msg if isinstance(risk_map_or_msg, OccupancyGrid) else messages.risk_map_to_msg(
-            risk_map_or_msg, self.now(), "map")
-        self.map_pub.publish(msg)
-
-    def settle(self, seconds=0.3):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.02)
-
-    def request_plan(self):
-        assert self.client.wait_for_service(timeout_sec=5.0)
-        future = self.client.call_async(Trigger.Request())
-        assert spin_until(self.executor, future.done, timeout=300.0)
-        self.settle(0.2)
-        return future.result()
-
-    def statuses(self):
-        return [(PlanStatus(s.status), s.status_message) for s in self.received["status"]]
-
-
-@pytest.fixture
-def harness(executor, ros_context, bundled_pipeline, tmp_path):
-    return Harness(executor, ros_context, bundled_pipeline, tmp_path)
+from planner_harness import Harness
 
 
 def test_a_plan_from_state_and_map_is_feasible_low_risk_published_and_logged(harness, obstacle_map, tmp_path):

@@ -1,0 +1,272 @@
+"""The planner as a ROS planner server, in-process: lifecycle, parameters the ROS way, the
+``planner/plan_landing`` action (feedback, cancel), time (queued states, sim time), unmapped
+terrain and log faults. Real rclpy nodes, one Context per test (ros_support)."""
+
+import copy
+import math
+import resource
+import signal
+import time
+
+import pytest
+import torch
+from builtin_interfaces.msg import Time
+from difftraj_msgs.action import PlanLanding
+from lifecycle_msgs.msg import State, Transition
+from lifecycle_msgs.srv import ChangeState, GetState
+from rclpy.action import ActionClient
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from difftraj_ros.core.risk_map import RiskMap
+from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.planning.planner import PlanStatus
+from difftraj_ros.ros import conversions as messages
+from difftraj_ros.ros.interfaces import PLAN_ACTION, TRAJECTORY
+from difftraj_ros.ros.planner_node import PlannerNode
+from difftraj_ros.vehicle.problem import Problem
+from planner_harness import Harness
+from ros_support import spin_until
+
+
+def call(executor, client, request, timeout=30.0):
+    assert client.wait_for_service(timeout_sec=5.0)
+    future = client.call_async(request)
+    assert spin_until(executor, future.done, timeout=timeout)
+    return future.result()
+
+
+# --- lifecycle ------------------------------------------------------------------------------------
+
+def test_without_autostart_the_node_waits_unconfigured_and_follows_change_state(
+        executor, ros_context, bundled_pipeline, tmp_path):
+    harness = Harness(executor, ros_context, bundled_pipeline, tmp_path, autostart=False)
+    planner, node = harness.planner, harness.node
+    get_state = node.create_client(GetState, "planner/get_state")
+    change_state = node.create_client(ChangeState, "planner/change_state")
+
+    def state():
+        return call(executor, get_state, GetState.Request()).current_state.id
+
+    def change(transition):
+        return call(executor, change_state, ChangeState.Request(transition=Transition(id=transition)),
+                    timeout=120.0).success
+
+    assert state() == State.PRIMARY_STATE_UNCONFIGURED
+    assert planner.configuration is None and node.count_publishers(TRAJECTORY) == 0
+    assert not list(tmp_path.glob("*.mcap"))
+    assert change(Transition.TRANSITION_CONFIGURE) and state() == State.PRIMARY_STATE_INACTIVE
+    assert planner.planner is not None and len(list(tmp_path.glob("*.mcap"))) == 1
+    assert node.count_publishers(TRAJECTORY) == 0                         # nothing published while inactive
+    assert change(Transition.TRANSITION_ACTIVATE) and state() == State.PRIMARY_STATE_ACTIVE
+    assert node.count_publishers(TRAJECTORY) == 1
+    assert harness.request_plan().message.endswith("no lander state and no risk map received yet")
+    assert change(Transition.TRANSITION_DEACTIVATE) and state() == State.PRIMARY_STATE_INACTIVE
+    assert node.count_publishers(TRAJECTORY) == 0 and node.count_subscribers("lander/state") == 0
+    assert change(Transition.TRANSITION_CLEANUP) and state() == State.PRIMARY_STATE_UNCONFIGURED
+    [log] = tmp_path.glob("*.mcap")
+    assert log.read_bytes().endswith(b"\x89MCAP0\r\n") and planner.log is None   # closed, with its footer
+
+
+def test_a_failing_configure_is_reported_and_leaves_the_node_unconfigured(executor, ros_context, bundled_pipeline,
+                                                                         tmp_path):
+    harness = Harness(executor, ros_context, bundled_pipeline, tmp_path, autostart=False,
+                      model_path=str(tmp_path / "missing.pt"))
+    harness.planner.trigger_configure()
+    assert harness.planner.configuration is None and "missing.pt" in str(harness.planner.configure_error)
+    assert harness.planner._state_machine.current_state[1] == "unconfigured"
+
+
+# --- parameters ---------------------------------------------------------------------------------
+
+def test_parameters_have_descriptions_and_ranges(harness):
+    [candidates, threshold, use_sim_time] = harness.planner.describe_parameters(
+        ["candidates", "risk_threshold", "use_sim_time"])
+    assert "samples" in candidates.description and candidates.integer_range[0].from_value == 1
+    assert threshold.floating_point_range[0].to_value == 1.0
+    [result] = harness.planner.set_parameters([Parameter("risk_threshold", value=1.5)])
+    assert not result.successful and "risk_threshold" in result.reason
+
+
+def test_names_the_node_does_not_own_pass_through_and_changes_apply_after_validation(harness):
+    planner = harness.planner
+    before = planner.planner
+    [result] = planner.set_parameters([Parameter("use_sim_time", value=True)])
+    assert result.successful and planner.get_clock().ros_time_is_active          # defect D1
+    assert planner.planner is before                                              # nothing rebuilt
+    [result] = planner.set_parameters([Parameter("use_sim_time", value=False)])
+    assert result.successful
+    for name, value, reason in (("composition.risk.nodes", [-5, -4, -3, -2, 25], "outside the model's 20 nodes"),
+                                ("composition.mcmc.steps", 0, "mcmc.steps"),
+                                ("autostart", False, "read only")):
+        [result] = planner.set_parameters([Parameter(name, value=value)])
+        assert not result.successful and reason in result.reason, (name, result.reason)
+    assert planner.planner is before and planner.get_parameter("composition.mcmc.steps").value == 2
+    [result] = planner.set_parameters([Parameter("candidates", value=8)])
+    assert result.successful and planner.planner is not before and planner.planner.config.candidates == 8
+
+
+def test_a_model_with_non_finite_weights_is_refused(executor, ros_context, bundled_pipeline, tmp_path):
+    broken = copy.deepcopy(bundled_pipeline)
+    with torch.no_grad():
+        next(broken.model.parameters()).view(-1)[0] = math.nan
+    with pytest.raises(ConfigError, match="non-finite weights"):
+        PlannerNode(pipeline=broken, context=ros_context, parameter_overrides=[Parameter("mcap_dir", value="")])
+
+
+def test_a_wrong_type_or_out_of_range_override_raises_one_clear_error(ros_context, bundled_pipeline):
+    for override, match in ((Parameter("candidates", value=0), "candidates"),
+                            (Parameter("deadline_s", value=3), "deadline_s")):
+        with pytest.raises(ConfigError, match=match) as info:
+            PlannerNode(pipeline=bundled_pipeline, context=ros_context, parameter_overrides=[override])
+        assert "\n" not in str(info.value)
+
+
+# --- time ---------------------------------------------------------------------------------------
+
+def test_a_plan_judges_the_newest_queued_state_not_the_one_before_a_long_plan(harness, obstacle_map):
+    harness.send_map(obstacle_map)
+    harness.settle()
+    old = harness.node.get_clock().now().nanoseconds * 1e-9 - 30.0
+    harness.send_state(stamp=messages.seconds_to_stamp(old))
+    harness.settle()
+    fresh = harness.send_state()   # queued: not yet taken when the plan starts
+    plan = harness.planner.plan_now()
+    assert plan.status.accepted, plan.message
+    assert harness.planner.state_msg.header.stamp == fresh.header.stamp
+
+
+def test_with_sim_time_the_node_follows_clock(executor, ros_context, bundled_pipeline, tmp_path, obstacle_map):
+    harness = Harness(executor, ros_context, bundled_pipeline, tmp_path, use_sim_time=True)
+    clock_pub = harness.node.create_publisher(ClockMsg, "/clock", 10)
+    plan = harness.planner.plan_now()
+    assert plan.status == PlanStatus.NO_INPUT and "/clock" in plan.message
+    day_old = Time(sec=1_000, nanosec=0)   # far from the wall clock, as a replayed bag
+    clock_pub.publish(ClockMsg(clock=day_old))
+    assert spin_until(executor, lambda: harness.planner.get_clock().now().nanoseconds == 1_000 * 10**9)
+    harness.send_map(messages.risk_map_to_msg(obstacle_map, day_old, "map"))
+    harness.send_state(stamp=day_old)
+    harness.settle()
+    plan = harness.planner.plan_now()
+    assert plan.status.accepted, plan.message
+    assert spin_until(executor, lambda: harness.received["trajectory"])
+    assert harness.received["trajectory"][-1].header.stamp == day_old   # stamps from the node clock
+
+
+# --- terrain ------------------------------------------------------------------------------------
+
+def test_a_map_far_from_the_reachable_area_fails_with_the_reason(harness):
+    harness.send_map(RiskMap([[0.0] * 80] * 80, (1000.0, 1000.0), 0.1))
+    harness.send_state()
+    harness.settle()
+    response = harness.request_plan()
+    assert not response.success and "FAILED" in response.message
+    assert "does not cover the reachable landing area" in response.message
+
+
+# --- the action ---------------------------------------------------------------------------------
+
+@pytest.fixture
+def threaded(ros_context):
+    """A multi-threaded executor: the action's cancel is processed while a goal plans."""
+    executor = MultiThreadedExecutor(num_threads=3, context=ros_context)
+    yield executor
+    for node in executor.get_nodes():
+        executor.remove_node(node)
+        node.destroy_node()
+    executor.shutdown()
+
+
+def test_the_action_plans_from_the_goal_state_with_feedback(threaded, ros_context, bundled_pipeline, tmp_path,
+                                                          obstacle_map):
+    harness = Harness(threaded, ros_context, bundled_pipeline, tmp_path)
+    harness.send_map(obstacle_map)
+    assert spin_until(threaded, lambda: harness.planner.risk_map is not None)
+    client = ActionClient(harness.node, PlanLanding, PLAN_ACTION)
+    assert client.wait_for_server(timeout_sec=5.0)
+    feedback = []
+    goal = PlanLanding.Goal(state=messages.state_to_msg(Problem().x0, harness.now(), "map"), use_state=True,
+                            deadline_s=60.0)
+    sent = client.send_goal_async(goal, feedback_callback=lambda f: feedback.append(f.feedback))
+    assert spin_until(threaded, sent.done)
+    result_future = sent.result().get_result_async()
+    assert spin_until(threaded, result_future.done, timeout=120.0)
+    result = result_future.result()
+    assert result.status == 4, result.result.trajectory.status_message   # GoalStatus.STATUS_SUCCEEDED
+    trajectory = result.result.trajectory
+    assert trajectory.status == PlanStatus.OK and len(trajectory.positions) == 20
+    assert result.result.planning_time.sec + result.result.planning_time.nanosec > 0
+    stages = [f.stage for f in feedback]
+    assert stages[0] == "sampling" and "ranking" in stages and "refining" in stages
+    assert any(f.best_candidate >= 0 for f in feedback if f.stage == "refining")
+
+
+def test_a_canceled_goal_ends_within_a_sampling_step(threaded, ros_context, bundled_pipeline, tmp_path, obstacle_map):
+    # 400 candidates and 50 steps: several seconds of sampling on 2 cores, canceled at the 2nd step.
+    harness = Harness(threaded, ros_context, bundled_pipeline, tmp_path, candidates=400, steps=50)
+    harness.send_map(obstacle_map)
+    harness.send_state()
+    assert spin_until(threaded, lambda: harness.planner.state is not None and harness.planner.risk_map is not None)
+    client = ActionClient(harness.node, PlanLanding, PLAN_ACTION)
+    assert client.wait_for_server(timeout_sec=5.0)
+    feedback = []
+    sent = client.send_goal_async(PlanLanding.Goal(use_state=False),
+                                  feedback_callback=lambda f: feedback.append(f.feedback))
+    assert spin_until(threaded, sent.done)
+    handle = sent.result()
+    assert spin_until(threaded, lambda: len(feedback) >= 2, timeout=60.0)
+    canceled_at = time.monotonic()
+    cancel = handle.cancel_goal_async()
+    result_future = handle.get_result_async()
+    assert spin_until(threaded, lambda: cancel.done() and result_future.done(), timeout=30.0)
+    latency = time.monotonic() - canceled_at
+    result = result_future.result()
+    assert result.status == 5   # GoalStatus.STATUS_CANCELED
+    assert result.result.trajectory.status == PlanStatus.CANCELED and len(result.result.trajectory.positions) == 0
+    assert feedback[-1].stage == "sampling" and feedback[-1].step < 50
+    assert latency < 5.0, latency   # generous on a shared machine; measured figures: README
+    assert harness.planner.last_plan.status == PlanStatus.CANCELED
+
+
+# --- log faults ---------------------------------------------------------------------------------
+
+def test_a_log_that_cannot_be_opened_is_reported_and_the_node_plans_without_it(
+        executor, ros_context, bundled_pipeline, tmp_path, obstacle_map):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    harness = Harness(executor, ros_context, bundled_pipeline, tmp_path, mcap_dir=str(blocker / "log"))
+    assert harness.planner.log.path is None and "cannot open a log" in harness.planner.log.fault
+    harness.send_map(obstacle_map)
+    harness.send_state()
+    harness.settle()
+    response = harness.request_plan()
+    assert response.success
+    assert "MCAP log: cannot open a log" in harness.received["status"][-1].status_message
+
+
+def test_a_failing_log_write_is_reported_and_logging_resumes_in_a_new_file(
+        executor, ros_context, bundled_pipeline, tmp_path, obstacle_map, monkeypatch):
+    harness = Harness(executor, ros_context, bundled_pipeline, tmp_path, state_timeout_s=0.0)
+    monkeypatch.setattr("difftraj_ros.ros.plan_log.RETRY_S", 0.0)
+    harness.send_map(obstacle_map)
+    harness.send_state()
+    harness.settle()
+    assert harness.request_plan().success
+    first = harness.planner.log.path
+    previous = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    limits = resource.getrlimit(resource.RLIMIT_FSIZE)
+    # A real write failure: files of this process may not grow past the first plan's log (EFBIG).
+    resource.setrlimit(resource.RLIMIT_FSIZE, (first.stat().st_size + 1000, limits[1]))
+    try:
+        assert harness.request_plan().success
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, limits)
+        signal.signal(signal.SIGXFSZ, previous)
+    errors = [s for d in harness.received["diagnostics"] for s in d.status if s.name.endswith("log")]
+    assert errors and errors[0].level == b"\x02" and "cannot write" in errors[0].message
+    assert harness.planner.log.path is None and "cannot write" in harness.planner.log.fault
+    assert harness.request_plan().success                     # the next write opens a new file
+    second = harness.planner.log.path
+    assert second is not None and second != first and harness.planner.log.fault is None
+    assert any("logging resumed" in s.message for d in harness.received["diagnostics"] for s in d.status)
