@@ -33,6 +33,12 @@ def run_node(factory, argv=None, parse_args=None, check=None, executor_factory=S
     startup (the reason is printed on one line).
     """
     argv = sys.argv[1:] if argv is None else list(argv)
+    if check is not None:   # before rcl parses the arguments (it reads the parameter files)
+        try:
+            check(argv)
+        except ConfigError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     user_args = remove_ros_args(["_"] + argv)[1:]
     extra = {}
     if parse_args is not None:
@@ -41,12 +47,6 @@ def run_node(factory, argv=None, parse_args=None, check=None, executor_factory=S
         print(f"error: unexpected arguments {user_args}; set parameters with --ros-args -p name:=value",
               file=sys.stderr)
         return 2
-    if check is not None:
-        try:
-            check(argv)
-        except ConfigError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
     context = rclpy.Context()
     rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()

@@ -35,15 +35,14 @@ from ros_support import spin_until
 REPO = Path(__file__).resolve().parents[2]
 # One torch thread: on 2 shared cores a second thread mostly waits for the other developer's work.
 FAST = {"candidates": 16, "max_refinements": 3, "deadline_s": 120.0, "replan_rate_hz": 0.0, "torch_threads": 1}
-INPUT_TOPICS = ["/lander/state", "/landing/risk_map"]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 # --- helpers -------------------------------------------------------------------------------------
 
-def make_planner(context, pipeline, mcap_dir, **parameters):
+def make_planner(context, pipeline, mcap_dir, namespace="", **parameters):
     overrides = {**FAST, "mcap_dir": str(mcap_dir), **parameters}
-    return PlannerNode(pipeline=pipeline, context=context,
+    return PlannerNode(pipeline=pipeline, context=context, namespace=namespace,
                        parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
 
 
@@ -59,7 +58,7 @@ def topics_of(path):
 
 def logged_trajectory(path):
     """``(trajectory, t_f)`` of the one /planner/trajectory message of a closed log."""
-    [logged] = list(read_messages(path, topics=["/planner/trajectory"]))
+    [logged] = [m for m in read_messages(path) if m.topic.endswith("/planner/trajectory")]
     return messages.trajectory_from_msg(decode(logged))
 
 
@@ -125,10 +124,10 @@ def torch_threads_restored():
 
 # --- 1. replaying a planner's log reproduces its plan --------------------------------------------
 
-def test_replaying_a_planners_log_reproduces_its_plan(executor, ros_context, bundled_pipeline, obstacle_map,
-                                                      tmp_path, torch_threads_restored):
-    planner_a = make_planner(ros_context, bundled_pipeline, tmp_path / "a")
-    feeder = Node("feeder", context=ros_context)
+def test_a_namespaced_planner_replaying_its_own_log_on_sim_time_reproduces_its_plan(
+        executor, ros_context, bundled_pipeline, obstacle_map, tmp_path, torch_threads_restored):
+    planner_a = make_planner(ros_context, bundled_pipeline, tmp_path / "a", namespace="lander1")
+    feeder = Node("feeder", namespace="lander1", context=ros_context)
     state_pub = feeder.create_publisher(LanderState, LANDER_STATE, 10)
     map_pub = feeder.create_publisher(OccupancyGrid, RISK_MAP, MAP_QOS)
     executor.add_node(planner_a)
@@ -142,16 +141,21 @@ def test_replaying_a_planners_log_reproduces_its_plan(executor, ros_context, bun
     assert plan_a.status.accepted, plan_a.message
     planner_a.close_log()
     log_a = only_log(tmp_path / "a")
+    assert {"/lander1/lander/state", "/lander1/landing/risk_map", "/lander1/planner/trajectory"} <= set(
+        topics_of(log_a))   # the resolved names
     trajectory_a, t_f_a = logged_trajectory(log_a)
     assert np.array_equal(trajectory_a, plan_a.trajectory)
     for node in (planner_a, feeder):   # only B listens from now on
         executor.remove_node(node)
         node.destroy_node()
 
-    planner_b = make_planner(ros_context, bundled_pipeline, tmp_path / "b", state_timeout_s=0.0)
+    # B follows the bag's /clock: with the default 1 s state timeout the recorded stamps are fresh.
+    planner_b = make_planner(ros_context, bundled_pipeline, tmp_path / "b", namespace="lander1",
+                             use_sim_time=True, state_timeout_s=1.0)
     replay_node = Node("replayer", context=ros_context)
-    replayer = BagReplayer(replay_node, log_a, rate=5.0, topics=INPUT_TOPICS)
-    assert len(replayer.publishers) == 2
+    replayer = BagReplayer(replay_node, log_a, rate=5.0, clock=True)   # default: inputs only, not B's outputs
+    assert sorted(p.topic_name for p in replayer.publishers) == ["/lander1/lander/state",
+                                                                  "/lander1/landing/risk_map"]
     # The state is volatile: let the replayer's publishers match B before playback starts (first spin).
     assert wait_for(lambda: all(p.get_subscription_count() == 1 for p in replayer.publishers), 10.0)
     executor.add_node(planner_b)
@@ -166,7 +170,7 @@ def test_replaying_a_planners_log_reproduces_its_plan(executor, ros_context, bun
     planner_b.close_log()
 
     log_b = only_log(tmp_path / "b")
-    assert "/planner/trajectory" in topics_of(log_b)
+    assert "/lander1/planner/trajectory" in topics_of(log_b)
     trajectory_b, t_f_b = logged_trajectory(log_b)
     assert trajectory_b.shape == trajectory_a.shape
     np.testing.assert_allclose(trajectory_b, trajectory_a, rtol=0, atol=1e-6)
@@ -210,6 +214,38 @@ def test_the_planner_executable_refuses_bad_parameters(domain, tmp_path, paramet
     name = parameter.split(":=")[0]
     assert name in err, err
     assert not list(tmp_path.glob("log/*.mcap"))   # refused before opening a log
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("planner:\n  ros__parameters: {candidtes: 8}\n", "unknown parameter 'candidtes'"),
+    ("other_node:\n  ros__parameters: {candidates: 8}\n", "no section for node /planner"),
+    ("planner:\n  ros__parameters: {candidates: [8\n", "cannot read parameter file"),
+    (None, "cannot read parameter file"),
+], ids=["misspelt", "wrong-node", "malformed", "missing"])
+def test_a_bad_parameter_file_ends_startup_with_one_line(domain, tmp_path, text, expected):
+    params = tmp_path / "params.yaml"
+    if text is not None:
+        params.write_text(text)
+    process = start(["-m", "difftraj_ros.ros.planner_node", "--ros-args", "--params-file", params,
+                     "-p", f"mcap_dir:={tmp_path / 'log'}"], domain, tmp_path, "planner")
+    assert finish(process, 60.0) == 2, output(process)
+    _, err = output(process)
+    assert err.count("\n") == 1 and err.startswith("error: ") and expected in err and str(params) in err, err
+
+
+def test_the_planner_starts_without_a_log_when_it_cannot_open_one(domain, tmp_path):
+    (tmp_path / "a_file").write_text("")
+    process = start(["-m", "difftraj_ros.ros.planner_node", "--ros-args", "-p", f"mcap_dir:={tmp_path / 'a_file'}",
+                     "-p", "replan_rate_hz:=0.0", "-p", "candidates:=8"], domain, tmp_path, "planner")
+    try:
+        assert wait_for(lambda: "planning with" in "".join(output(process)), 90.0, process), output(process)
+        process.send_signal(signal.SIGTERM)
+        assert finish(process, 20.0) == 0, output(process)[1][-3000:]
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert "cannot open a log" in "".join(output(process)) and "without a log" in "".join(output(process))
 
 
 # --- 4. a SIGKILLed planner's log is recovered ---------------------------------------------------

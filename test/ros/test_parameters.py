@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 
 from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.ros.parameter_handler import check_arguments
 from difftraj_ros.ros.parameters import (NodeSettings, default_parameters, flatten_planner, from_parameters,
                                              load_parameter_file)
 
@@ -52,3 +53,39 @@ def test_a_parameter_file_without_the_node_section_is_rejected(tmp_path):
         load_parameter_file(path)
     path.write_text("/**:\n  ros__parameters:\n    scvx: {max_iterations: 5}\n")
     assert load_parameter_file(path) == {"scvx.max_iterations": 5}
+
+
+# --- the command line check (difftraj_ros.ros.parameter_handler.check_arguments) ----------------
+
+def check(tmp_path, text, *extra):
+    path = tmp_path / "params.yaml"
+    path.write_text(text)
+    check_arguments(["--ros-args", "--params-file", str(path), *extra], "planner", default_parameters())
+
+
+@pytest.mark.parametrize("text, extra, match", [
+    ("planner:\n  ros__parameters: {candidtes: 8}\n", (), "unknown parameter 'candidtes'.*did you mean 'candidates'"),
+    ("other_node:\n  ros__parameters: {candidates: 8}\n", (), "no section for node /planner"),
+    ("planner:\n  ros__parameters: {candidates: 8\n", (), "cannot read parameter file"),
+    ("planner: [1, 2]\n", (), "section 'planner'"),
+    ("- just a list\n", (), "not a ROS parameter file"),
+    ("/ns/planner:\n  ros__parameters: {candidates: 8}\n", (), "no section for node /planner"),
+    ("planner:\n  ros__parameters: {candidates: 8}\n", ("-p", "deadine_s:=1.0"), "deadine_s.*did you mean"),
+])
+def test_bad_parameter_files_and_names_are_refused_in_one_line(tmp_path, text, extra, match):
+    with pytest.raises(ConfigError, match=match) as info:
+        check(tmp_path, text, *extra)
+    assert "\n" not in str(info.value)
+
+
+def test_valid_parameter_files_pass(tmp_path):
+    check(tmp_path, "planner:\n  ros__parameters: {candidates: 8, use_sim_time: true, scvx: {max_iterations: 5}}\n")
+    check(tmp_path, "/**:\n  ros__parameters: {anything_for_other_nodes: 1}\n")
+    check(tmp_path, "/ns/planner:\n  ros__parameters: {candidates: 8}\n", "-r", "__ns:=/ns")
+    check(tmp_path, "lander:\n  ros__parameters: {candidates: 8}\n", "-r", "__node:=lander")
+    check(tmp_path, "/**/planner:\n  ros__parameters: {candidates: 8}\nother:\n  ros__parameters: {x: 1}\n",
+          "-r", "__ns:=/a/b", "-p", "other:x:=2")
+    check_arguments([str(PARAMETER_FILE)], "planner", default_parameters())   # not a ROS argument: ignored
+    with pytest.raises(ConfigError, match="missing.yaml"):
+        check_arguments(["--ros-args", "--params-file", str(tmp_path / "missing.yaml")], "planner",
+                        default_parameters())
