@@ -58,7 +58,7 @@ def bench_planner(n=50, seed=0, out_dir="out/bench_planner", parameters=None):
                 state_pub.publish(state_msg)   # volatile: repeated until the subscription has matched
                 executor.spin_once(timeout_sec=0.02)
             plan = planner.plan_now()
-            latency = time.perf_counter() - planner.state_received
+            latency = (planner.get_clock().now().nanoseconds - planner.state_received_ns) * 1e-9
             rows.append({"index": index, "status": plan.status.name, "accepted": plan.status.accepted,
                          "message": plan.message, "latency_s": latency, "time_sampling": plan.time_sampling,
                          "time_ranking": plan.time_ranking, "time_refining": plan.time_refining,
@@ -94,3 +94,37 @@ def format_report(report):
         f"{np.nanmedian(iterations):.0f}, refinements per plan mean {np.mean([r['refinements'] for r in rows]):.2f}",
         f"  MCAP log       {report['log_bytes'] / len(rows) / 1024:.0f} KiB per plan ({report['log']})",
     ])
+
+
+def bench_interruptions(n=10, seed=0, deadlines_s=(0.5, 1.0, 2.0), parameters=None):
+    """How promptly a plan stops: cancel latency and deadline overrun of :meth:`Planner.plan` (no ROS).
+
+    For each of ``n`` Table 2 states on random maps: one plan whose ``should_stop`` turns true at a
+    uniformly random moment of its first 3 s (latency: from then to the return, s; plans that ended
+    before that moment are not counted), and one plan per
+    deadline in ``deadlines_s`` (overrun: wall time minus the deadline, s; ≤ 0 when it finished in
+    time). Returns ``{"cancel_latency_s": [...], "overrun_s": {deadline: [...]}}``.
+    """
+    from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
+    from difftraj_ros.planning.planner import Planner, PlanStatus
+    from difftraj_ros.ros.parameters import from_parameters
+
+    _, config = from_parameters(parameters or {})
+    planner = Planner(TrajectoryPipeline.from_file(), config)
+    planner.warm_up()
+    rng = np.random.default_rng(seed)
+    distribution, mass = ProblemDistribution(), Problem().m_wet
+    latencies, overruns = [], {d: [] for d in deadlines_s}
+    for index in tqdm(range(n), desc="bench interruptions", unit="state"):
+        state = distribution.sample(problem_rng(seed, index)).x0
+        state[L.M] = mass
+        risk_map = RiskMap.from_obstacles(random_obstacle_field(np.random.default_rng([seed, index])))
+        stop_at = time.perf_counter() + rng.uniform(0.0, 3.0)
+        plan = planner.plan(state, risk_map, deadline_s=60.0, should_stop=lambda: time.perf_counter() >= stop_at)
+        if plan.status == PlanStatus.CANCELED:
+            latencies.append(time.perf_counter() - stop_at)
+        for deadline in deadlines_s:
+            start = time.perf_counter()
+            planner.plan(state, risk_map, deadline_s=deadline)
+            overruns[deadline].append(time.perf_counter() - start - deadline)
+    return {"cancel_latency_s": latencies, "overrun_s": overruns}

@@ -22,7 +22,6 @@ arrived, plans report ``NO_INPUT`` and ``/diagnostics`` says so. Before judging 
 takes every queued input message, so a long plan never makes the next one see an old state.
 """
 
-import math
 import threading
 import time
 
@@ -43,13 +42,13 @@ from difftraj_ros.diffusion.checkpoint import ModelFileError
 from difftraj_ros.planning.planner import Plan, Planner, PlanStatus
 from difftraj_ros.ros import conversions as messages
 from difftraj_ros.ros import interfaces as names
+from difftraj_ros.ros import plan_messages
 from difftraj_ros.ros.parameter_handler import ParameterHandler, check_arguments
 from difftraj_ros.ros.parameters import default_parameters
 from difftraj_ros.ros.plan_log import PlanLog
 from difftraj_ros.ros.planner_action import PlanLandingServer
 from difftraj_ros.ros.rejections import RejectionCounter
 from difftraj_ros.ros.runner import run_node
-from difftraj_ros.scvx.solver import estimate_t_f
 
 NODE_NAME = names.PLANNER_NODE
 HOUSEKEEPING_PERIOD_S = 1.0   # steady timer: due rejection reports, the /clock watchdog
@@ -102,6 +101,11 @@ class PlannerNode(LifecycleNode):
     @property
     def state(self):
         return self._inputs.get("lander state", (None, None))[1]
+
+    @property
+    def state_received_ns(self):
+        """Arrival time of the latest valid lander state, node clock ns (None: none yet)."""
+        return self._inputs.get("lander state", (None, None, None))[2]
 
     @property
     def risk_map_msg(self):
@@ -401,52 +405,20 @@ class PlannerNode(LifecycleNode):
         return trajectory
 
     def trajectory_msg(self, plan, stamp, state_msg):
-        """The Trajectory of ``plan``: nodes only when accepted; status and reason always."""
-        input_stamp = state_msg.header.stamp if state_msg is not None else None
-        quality = dict(status=int(plan.status), status_message=plan.message, candidates_sampled=len(plan.candidates),
-                       time_sampling=plan.time_sampling, time_ranking=plan.time_ranking,
-                       time_refining=plan.time_refining)
-        if not plan.status.accepted:
-            msg = Trajectory(plan_id=self.plan_id, scvx_iterations=plan.scvx_iterations, **quality)
-            msg.header.stamp, msg.header.frame_id = stamp, self.settings.frame_id
-            if input_stamp is not None:
-                msg.input_stamp = input_stamp
-            return msg
-        return messages.trajectory_to_msg(
-            plan.trajectory, plan.t_f, stamp=stamp, frame_id=self.settings.frame_id, plan_id=self.plan_id,
-            input_stamp=input_stamp, landing_risk=_finite(plan.landing_risk), scvx_iterations=plan.scvx_iterations,
-            virtual_control_norm=_finite(plan.virtual_control_norm), propagation_error=_finite(plan.propagation_error),
-            **quality)
+        """The Trajectory of ``plan`` (:func:`plan_messages.trajectory_msg`)."""
+        return plan_messages.trajectory_msg(plan, self.plan_id, stamp, self.settings.frame_id, state_msg)
 
     def unplanned_trajectory_msg(self, status, message):
         """A Trajectory for an attempt that never planned (``status``, ``message``)."""
         return self.trajectory_msg(Plan(status, message), self.get_clock().now().to_msg(), None)
 
     def _candidates_msg(self, plan, stamp):
-        msg = PlanCandidates()
-        msg.header.stamp, msg.header.frame_id, msg.plan_id = stamp, self.settings.frame_id, self.plan_id
-        # A diverged sample may hold NaN; messages carry it as 0 (its score marks it inadmissible).
-        for trajectory, risk in zip(np.nan_to_num(plan.candidates), plan.candidate_risks):
-            t_f = max(_finite(estimate_t_f(trajectory)), 0.0)   # a diverged sample can imply t_f < 0
-            msg.candidates.append(messages.trajectory_to_msg(
-                trajectory, t_f, stamp=stamp, frame_id=self.settings.frame_id, plan_id=self.plan_id,
-                status=int(PlanStatus.CANDIDATE), landing_risk=_finite(float(risk)),
-                candidates_sampled=len(plan.candidates)))
-        msg.scores = [float(s) for s in plan.scores]
-        msg.selected = int(plan.selected)
-        return msg
+        return plan_messages.candidates_msg(plan, self.plan_id, stamp, self.settings.frame_id)
 
     def _status_msg(self, plan, total, plan_id=None):
-        msg = PlanStatusMsg()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = self.settings.frame_id
-        msg.plan_id = self.plan_id if plan_id is None else plan_id
-        msg.status, msg.status_message = int(plan.status), plan.message + self._log_fault_note
-        msg.accepted = plan.status.accepted
-        msg.candidates_sampled, msg.candidates_refined = len(plan.candidates), plan.refinements
-        msg.time_sampling, msg.time_ranking = plan.time_sampling, plan.time_ranking
-        msg.time_refining, msg.time_total = plan.time_refining, total
-        return msg
+        return plan_messages.status_msg(plan, self.plan_id if plan_id is None else plan_id,
+                                        self.get_clock().now().to_msg(), self.settings.frame_id, total,
+                                        note=self._log_fault_note)
 
     def _publish_diagnostics(self, level, message, values, name="planning"):
         publisher = self._pubs.get("diagnostics")
@@ -482,11 +454,6 @@ class PlannerNode(LifecycleNode):
             self._deactivate()
         self.close_log()
         return super().destroy_node()
-
-
-def _finite(value):
-    """NaN/inf (a quantity that does not apply) as 0.0 in messages."""
-    return float(value) if math.isfinite(value) else 0.0
 
 
 def main(argv=None):
