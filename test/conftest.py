@@ -101,6 +101,7 @@ def tiny_model_file(tmp_path_factory, solved_trajectories):
 
 
 from ros_support import executor, ros_context  # noqa: E402,F401  (fixtures for the ROS tests)
+from planner_harness import harness  # noqa: E402,F401  (the planner node under test)
 
 
 @pytest.fixture(scope="session")

@@ -2,6 +2,7 @@
 
 import time
 
+import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from difftraj_msgs.msg import LanderState, PlanStatus as PlanStatusMsg, Trajectory
 from nav_msgs.msg import OccupancyGrid, Path as PathMsg
@@ -68,3 +69,9 @@ class Harness:
 
     def statuses(self):
         return [(PlanStatus(s.status), s.status_message) for s in self.received["status"]]
+
+
+@pytest.fixture
+def harness(executor, ros_context, bundled_pipeline, tmp_path):
+    """A planner node (the bundled model, FAST parameters, its log in tmp_path) with a feeder node."""
+    return Harness(executor, ros_context, bundled_pipeline, tmp_path)
