@@ -103,13 +103,17 @@ def bench_interruptions(n=10, seed=0, deadlines_s=(0.5, 1.0, 2.0), parameters=No
     uniformly random moment of its first 3 s (latency: from then to the return, s; plans that ended
     before that moment are not counted), and one plan per
     deadline in ``deadlines_s`` (overrun: wall time minus the deadline, s; ≤ 0 when it finished in
-    time). Returns ``{"cancel_latency_s": [...], "overrun_s": {deadline: [...]}}``.
+    time). ``parameters``: planner-node parameters (``torch_threads`` included). Returns
+    ``{"cancel_latency_s": [...], "overrun_s": {deadline: [...]}}``.
     """
+    import torch
+
     from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
     from difftraj_ros.planning.planner import Planner, PlanStatus
     from difftraj_ros.ros.parameters import from_parameters
 
-    _, config = from_parameters(parameters or {})
+    settings, config = from_parameters(parameters or {})
+    torch.set_num_threads(settings.torch_threads)
     planner = Planner(TrajectoryPipeline.from_file(), config)
     planner.warm_up()
     rng = np.random.default_rng(seed)
