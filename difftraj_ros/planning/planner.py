@@ -376,6 +376,8 @@ class Planner:
             return _Attempt(solution, site, risk, math.nan, "stopped", stopped=True)
         if not solution.converged:
             return _Attempt(solution, site, risk, math.nan, f"SCvx did not converge ({solution.reason})")
+        if stop():   # the checks below take tens of milliseconds (the propagation): not after a stop
+            return _Attempt(solution, site, risk, math.nan, "stopped", stopped=True)
         violations = constraint_violations(problem, solution.trajectory)
         worst = max(violations, key=violations.get)
         if violations[worst] > config.constraint_tolerance:

@@ -100,7 +100,7 @@ def bench_interruptions(n=10, seed=0, deadlines_s=(0.5, 1.0, 2.0), parameters=No
     """How promptly a plan stops: cancel latency and deadline overrun of :meth:`Planner.plan` (no ROS).
 
     For each of ``n`` Table 2 states on random maps: one plan whose ``should_stop`` turns true at a
-    uniformly random moment of its first 3 s (latency: from then to the return, s; plans that ended
+    uniformly random moment of its first second (latency: from then to the return, s; plans that ended
     before that moment are not counted), and one plan per
     deadline in ``deadlines_s`` (overrun: wall time minus the deadline, s; ≤ 0 when it finished in
     time). ``parameters``: planner-node parameters (``torch_threads`` included). Returns
@@ -123,7 +123,7 @@ def bench_interruptions(n=10, seed=0, deadlines_s=(0.5, 1.0, 2.0), parameters=No
         state = distribution.sample(problem_rng(seed, index)).x0
         state[L.M] = mass
         risk_map = RiskMap.from_obstacles(random_obstacle_field(np.random.default_rng([seed, index])))
-        stop_at = time.perf_counter() + rng.uniform(0.0, 3.0)
+        stop_at = time.perf_counter() + rng.uniform(0.0, 1.0)
         plan = planner.plan(state, risk_map, deadline_s=60.0, should_stop=lambda: time.perf_counter() >= stop_at)
         if plan.status == PlanStatus.CANCELED:
             latencies.append(time.perf_counter() - stop_at)

@@ -24,6 +24,7 @@ takes every queued input message, so a long plan never makes the next one see an
 
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
@@ -67,6 +68,9 @@ class PlannerNode(LifecycleNode):
         self.planner = self.log = None
         self.configure_error = None
         self.plan_lock = threading.Lock()   # one plan at a time (timer, service, action)
+        # Every warm-up and plan runs on this one thread: SCvx caches its compiled sub-problem per
+        # thread, so a plan from a fresh executor thread would otherwise compile inside its deadline.
+        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
         self._inputs = {}                   # what -> (msg, converted value, arrival ns on the node clock)
         self.plan_id = 0
         self.last_plan = None
@@ -203,7 +207,8 @@ class PlannerNode(LifecycleNode):
         planner = self.planner
         if old is None or (configuration.config, configuration.pipeline) != (old.config, old.pipeline):
             planner = Planner(configuration.pipeline, configuration.config)
-            planner.warm_up()   # a changed cvxpy structure compiles now, not inside a plan's deadline
+            # a changed cvxpy structure compiles now, not inside a plan's deadline
+            self._worker.submit(planner.warm_up).result()
         with self.plan_lock:
             self.configuration, self.planner = configuration, planner
         if old is None:
@@ -343,8 +348,8 @@ class PlannerNode(LifecycleNode):
             plan = Plan(*blocked)
         else:
             try:
-                plan = self.planner.plan(state, self.risk_map, deadline_s=deadline_s, should_stop=should_stop,
-                                         progress=progress)
+                plan = self._worker.submit(self.planner.plan, state, self.risk_map, deadline_s=deadline_s,
+                                           should_stop=should_stop, progress=progress).result()
             except Exception as exc:  # noqa: BLE001 -- the node keeps serving; the reason goes out
                 plan = self._internal_error(exc)
         inputs = (state_msg, state_arrival) if blocked is None else (None, None)
@@ -374,7 +379,7 @@ class PlannerNode(LifecycleNode):
             if self._logged_map != (log_path, map_msg):   # once per map and file
                 records.append((self._subs["risk map"].topic_name, map_msg, True, map_arrival))
                 self._logged_map = (log_path, map_msg)
-        if len(plan.candidates):
+        if len(plan.candidates) and plan.status != PlanStatus.CANCELED:   # a cancel is answered at once
             candidates = self._candidates_msg(plan, stamp)
             self._pubs["candidates"].publish(candidates)
             self._pubs["markers"].publish(messages.candidate_markers(
@@ -453,6 +458,7 @@ class PlannerNode(LifecycleNode):
         if self.activated:
             self._deactivate()
         self.close_log()
+        self._worker.shutdown(wait=True)
         return super().destroy_node()
 
 
