@@ -6,12 +6,17 @@ and a lander state — the initial position, velocity, attitude and rate of a Ta
 the configured vehicle's wet mass (3.0 by default: Table 2's masses and thrusts describe other
 vehicles) — and the planner plans once. Latency runs from the state's arrival in the planner's
 callback to the return of its publish-and-log step, split into sampling / ranking / refining.
+
+:func:`bench_interruptions` (the Planner alone) and :func:`bench_action_cancel` (the node's
+``planner/plan_landing`` action) measure how promptly a plan stops on a deadline or a cancel.
 """
 
 import time
 from pathlib import Path
 
 import numpy as np
+import rclpy
+from action_msgs.msg import GoalStatus
 from difftraj_msgs.msg import LanderState
 from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
@@ -132,3 +137,61 @@ def bench_interruptions(n=10, seed=0, deadlines_s=(0.5, 1.0, 2.0), parameters=No
             planner.plan(state, risk_map, deadline_s=deadline)
             overruns[deadline].append(time.perf_counter() - start - deadline)
     return {"cancel_latency_s": latencies, "overrun_s": overruns}
+
+
+def bench_action_cancel(n=10, seed=0, parameters=None):
+    """Cancel latency of the ``planner/plan_landing`` action, s: ``n`` goals from the default state on
+    a random map, each canceled at a uniformly random moment of its first second; latency from the
+    cancel request to the canceled result at the client (goals that finished first are not counted).
+    The planner runs on a :class:`MultiThreadedExecutor`, as in the ``planner`` console script."""
+    from difftraj_msgs.action import PlanLanding
+    from rclpy.action import ActionClient
+    from rclpy.executors import MultiThreadedExecutor
+
+    from difftraj_ros.ros.interfaces import PLAN_ACTION
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    overrides = {"mcap_dir": "", "replan_rate_hz": 0.0, **(parameters or {})}
+    planner = PlannerNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+    client_node = Node("bench_action_client", context=context)
+    executor = MultiThreadedExecutor(num_threads=3, context=context)
+    executor.add_node(planner)
+    executor.add_node(client_node)
+
+    def spin_until(condition, timeout_s=120.0):
+        deadline = time.monotonic() + timeout_s
+        while not condition():
+            if time.monotonic() > deadline:
+                raise TimeoutError("bench action cancel: no answer from the planner")
+            executor.spin_once(timeout_sec=0.005)
+
+    try:
+        map_pub = client_node.create_publisher(OccupancyGrid, RISK_MAP, MAP_QOS)
+        risk_map = RiskMap.from_obstacles(random_obstacle_field(np.random.default_rng(seed)))
+        map_pub.publish(messages.risk_map_to_msg(risk_map, client_node.get_clock().now().to_msg(), "map"))
+        spin_until(lambda: planner.risk_map is not None)
+        client = ActionClient(client_node, PlanLanding, PLAN_ACTION)
+        if not client.wait_for_server(timeout_sec=10.0):
+            raise TimeoutError("bench action cancel: no plan_landing server")
+        rng, latencies = np.random.default_rng(seed), []
+        for _ in range(n):
+            state = messages.state_to_msg(Problem().x0, client_node.get_clock().now().to_msg(), "map")
+            sent = client.send_goal_async(PlanLanding.Goal(state=state, use_state=True))
+            spin_until(sent.done)
+            result = sent.result().get_result_async()
+            cancel_at = time.monotonic() + rng.uniform(0.0, 1.0)
+            spin_until(lambda: result.done() or time.monotonic() >= cancel_at)
+            if result.done():
+                continue
+            start = time.monotonic()
+            sent.result().cancel_goal_async()
+            spin_until(result.done)
+            if result.result().status == GoalStatus.STATUS_CANCELED:
+                latencies.append(time.monotonic() - start)
+        return latencies
+    finally:
+        executor.shutdown()
+        for node in (planner, client_node):
+            node.destroy_node()
+        context.try_shutdown()
