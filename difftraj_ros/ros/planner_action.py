@@ -1,7 +1,8 @@
 """The ``planner/plan_landing`` action (difftraj_msgs/action/PlanLanding) of the planner node.
 
-A goal plans once, from the goal's state (``use_state``) or the latest ``lander/state``, within
-the goal's ``deadline_s`` (0: the node's parameter). Feedback follows the planner's stages
+A goal plans once, from the goal's state (``use_state``: planned from as given, its stamp is not
+judged for staleness) or the latest ``lander/state``, within the goal's ``deadline_s`` (0: the
+node's parameter); a negative or non-finite ``deadline_s`` is refused. Feedback follows the planner's stages
 (sampling step k of n, ranking, refining k of n, cold start) with the elapsed time and the best
 admissible candidate so far. The result is the plan's Trajectory (status and reason always set;
 nodes only when accepted) and the planning time.
