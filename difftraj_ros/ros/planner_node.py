@@ -84,13 +84,15 @@ class PlannerNode(LifecycleNode):
         except ConfigError:
             self.destroy_node()
             raise
-        if self.get_parameter("autostart").value:
+        self._autostarting = self.get_parameter("autostart").value
+        if self._autostarting:
             self.trigger_configure()
             if self.configuration is None:
                 error = self.configure_error
                 self.destroy_node()
                 raise error
             self.trigger_activate()
+            self._autostarting = False
 
     # --- convenience views ----------------------------------------------------------------
 
@@ -126,7 +128,8 @@ class PlannerNode(LifecycleNode):
             configuration = self.parameters.configuration(self.parameters.values())
         except CONFIGURE_ERRORS as exc:
             self.configure_error = exc
-            self.get_logger().error(f"configure failed: {exc}")
+            if not self._autostarting:   # with autostart the constructor raises it (one line at startup)
+                self.get_logger().error(f"configure failed: {exc}")
             return TransitionCallbackReturn.FAILURE
         self.configure_error = None
         self.log = PlanLog(configuration.settings.mcap_dir, self._on_log_event)

@@ -39,7 +39,11 @@ def run_node(factory, argv=None, parse_args=None, check=None, executor_factory=S
         except ConfigError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
-    user_args = remove_ros_args(["_"] + argv)[1:]
+    try:
+        user_args = remove_ros_args(["_"] + argv)[1:]
+    except RuntimeError as exc:   # rcl's RCLInvalidROSArgsError: e.g. "-p name:=" without a value
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
     extra = {}
     if parse_args is not None:
         extra["options"] = parse_args(user_args)

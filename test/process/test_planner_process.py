@@ -205,14 +205,14 @@ def test_the_planner_executable_stops_cleanly_on_a_signal(domain, tmp_path, sig)
 
 # --- 3. bad parameters at startup ----------------------------------------------------------------
 
-@pytest.mark.parametrize("parameter", ["candidates:=0", "sampler:=euler"])
+@pytest.mark.parametrize("parameter", ["candidates:=0", "sampler:=euler", "mcap_dir:="])
 def test_the_planner_executable_refuses_bad_parameters(domain, tmp_path, parameter):
     process = start(["-m", "difftraj_ros.ros.planner_node", "--ros-args", "-p", parameter,
                      "-p", f"mcap_dir:={tmp_path / 'log'}"], domain, tmp_path, "planner")
     assert finish(process, 60.0) == 2, output(process)
     _, err = output(process)
     name = parameter.split(":=")[0]
-    assert name in err, err
+    assert name in err and err.count("\n") == 1 and err.startswith("error: "), err   # one line
     assert not list(tmp_path.glob("log/*.mcap"))   # refused before opening a log
 
 
