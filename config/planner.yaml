@@ -11,7 +11,8 @@ planner:
     mcap_dir: log/difftraj      # one MCAP file per run here; '' = no log
     log_candidates: true        # also log every candidate (~190 of the ~205 KiB per plan)
     frame_id: map               # inertial frame (REP-103, z up) expected on inputs and used on outputs
-    torch_threads: 2            # torch intra-op threads for sampling (2 on 2 cores: -25 % sampling time vs 1)
+    torch_threads: 1            # torch intra-op threads for sampling (2: -25 % sampling on a quiet machine,
+                                # but up to 5 s per step on a loaded one: the deadline and cancel need 1)
     unknown_risk: 1.0           # risk of unmapped terrain (off the map, OccupancyGrid -1); off-map sites are never used
     autostart: true             # configure and activate at startup; false: wait for planner/change_state
 

@@ -40,7 +40,7 @@ class NodeSettings:
     mcap_dir: str = "log/difftraj"
     log_candidates: bool = True
     frame_id: str = "map"
-    torch_threads: int = 2
+    torch_threads: int = 1
     unknown_risk: float = 1.0
     autostart: bool = True
 
