@@ -36,7 +36,13 @@ def cmd_solve(args):
         guess = np.load(args.guess)
         if guess.shape != (problem.K, L.CHANNELS):
             raise ConfigError(args.guess, f"guess must be a ({problem.K}, {L.CHANNELS}) array, got {guess.shape}")
-    solution = solve(problem, initial_guess=guess, settings=_settings(args.settings))
+    if args.reference:
+        from difftraj_ros.scvx.reference import reference_solve
+        if guess is not None:
+            raise ConfigError("--guess", "the reference solve starts cold; give --guess or --reference, not both")
+        solution = reference_solve(problem, settings=_settings(args.settings))
+    else:
+        solution = solve(problem, initial_guess=guess, settings=_settings(args.settings))
     print(summary(problem, solution))
     if args.out:
         record = {key: value for key, value in solution.to_dict().items() if key != "history"}
@@ -241,7 +247,7 @@ def cmd_bench_planner(args):
 def cmd_bench(args):
     from difftraj_ros.studies import bench_scvx as bench
     report = bench.bench_scvx(n=args.n, seed=args.seed, distribution=_distribution(args.distribution),
-                              settings=_settings(args.settings))
+                              settings=_settings(args.settings), reference=args.reference)
     print(bench.format_report(report))
     if args.out:
         Path(args.out).write_text(json.dumps(report, indent=1))
@@ -295,6 +301,9 @@ def build_parser():
     p.add_argument("--guess", help="initial guess, a K x 17 .npy trajectory (default: straight line)")
     p.add_argument("--out", help="write the solution JSON here")
     p.add_argument("--settings", help="SCvx settings YAML (default: built-in, as config/scvx.yaml)")
+    p.add_argument("--reference", action="store_true",
+                   help="solve for the reference optimum instead: long and tight (trust penalty 0.01, stationarity "
+                        "1e-4, up to 300 iterations), restarted twice from its own answer, best feasible run kept")
     p.set_defaults(func=cmd_solve)
 
     p = sub.add_parser("dataset", help="generate a training dataset from the Table 2 distribution",
@@ -407,6 +416,8 @@ def build_parser():
     b.add_argument("--seed", type=int, default=12345, help="problem stream seed")
     b.add_argument("--distribution", help="problem distribution YAML")
     b.add_argument("--settings", help="SCvx settings YAML")
+    b.add_argument("--reference", action=argparse.BooleanOptionalAction, default=True,
+                   help="also solve each T/W >= 1.5 draw for its reference optimum and report the gap (default on)")
     b.add_argument("--out", help="write the per-problem results as JSON here")
     b.set_defaults(func=cmd_bench)
     b = bench_sub.add_parser("planner", help="latency, acceptance and log size of the planner node",

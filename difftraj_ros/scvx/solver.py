@@ -1,20 +1,20 @@
 """Successive convexification (SCvx) for the free-final-time 6-DoF powered-descent problem.
 
-Each iteration discretizes the dynamics about the reference (:mod:`discretization`), solves the
-convex sub-problem (:mod:`subproblem`) and judges the step with the SCvx ratio test of Mao,
-Szmuk & Açıkmeşe as used by Szmuk & Açıkmeşe 2018:
+Penalized trust region (PTR, Reynolds 2020; Malyuta et al. 2022) in scaled variables
+(:mod:`scaling`): each iteration discretizes the dynamics about the reference (:mod:`discretization`)
+and solves the convex sub-problem (:mod:`subproblem`)
 
-    J(z)  = φ(z) + w_ν Σ_k ‖x_{k+1} − flow_k(z)‖₁        (nonlinear penalized cost)
-    L(z)  = φ(z) + w_ν Σ_k ‖ν_k‖₁                         (its convex model)
-    ρ     = (J(z̄) − J(z)) / (J(z̄) − L(z))
+    min  φ + w_ν ‖ν̂‖₁ + w_Δ ‖ẑ − z̄̂‖₂²
 
-with ``φ = t_f`` (minimum time) or ``(m_wet − m_K)/α_m = ∫‖T‖dt`` (minimum fuel). ``ρ < ρ₀``: reject and
-shrink the radius; ``ρ < ρ₁``: accept and shrink; ``ρ ≥ ρ₂``: accept and grow; else accept.
-The ratio test is optional (``ratio_test``); by default every step is taken and the paper's soft
-trust-region penalty sets the step length. Converged when the step (max node change) or the
-relative change of t_f (fuel) is small and the nonlinear defects are below ``tol_defect``;
-when the cost stalls with defects left, the penalty grows by ``polish_factor``. Infeasible when
-the step vanishes with virtual control above ``tol_infeasible`` left.
+whose solution becomes the next reference (every step is taken; the fixed weight w_Δ alone sets
+the step length). The nonlinear penalized cost ``J = φ + w_ν Σ ‖(x_{k+1} − flow_k) / s_x‖₁`` and the
+model's predicted decrease ``(J(z̄) − L(z)) / |J(z̄)|`` (``L`` the convex cost without the proximal
+term) are recorded per iteration.
+
+Stopping rule: only at a stationary point, where the sub-problem solved about the reference gives
+the reference back, ``max(‖δx̂‖∞, ‖δû‖∞, |δσ̂|) ≤ tol_step`` in scaled variables, and then
+converged when the nonlinear defects are at most ``tol_defect`` (locally infeasible otherwise). Because w_Δ never grows, a small step cannot come from a penalty holding the
+iterates back: it is a fixed point of the PTR map, a KKT point of the discretized problem.
 """
 
 import threading
@@ -25,50 +25,42 @@ from typing import List
 import numpy as np
 
 from difftraj_ros.core import layout as L
-from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar
 from difftraj_ros.scvx.discretization import discretize
+from difftraj_ros.scvx.scaling import Scaling
+from difftraj_ros.scvx.subproblem import BACKENDS, Structure, fuel_cost, make_subproblem
 from difftraj_ros.vehicle.dynamics import LanderDynamics
-from difftraj_ros.scvx.subproblem import Structure, Subproblem
 
 
 @dataclass(frozen=True)
 class ScvxSettings:
-    """Solver settings (``config/scvx.yaml``)."""
+    """Solver settings (``config/scvx.yaml``); bad values are refused here, by name.
 
-    max_iterations: int = 30
-    virtual_control_weight: float = 1e4
-    trust_radius: float = 2.0
-    trust_radius_sigma_scale: float = 4.0
-    trust_penalty: float = 1.0
-    polish_factor: float = 10.0
-    trust_radius_min: float = 1e-5
-    trust_radius_max: float = 20.0
-    ratio_test: bool = False
-    rho0: float = 0.0
-    rho1: float = 0.25
-    rho2: float = 0.9
-    shrink: float = 2.0
-    grow: float = 3.2
-    tol_step: float = 1e-3
-    tol_cost: float = 1e-2
+    ``trust_penalty`` is w_Δ on the scaled step (:mod:`scaling`), ``virtual_control_weight`` w_ν on
+    the scaled virtual control; ``tol_step`` bounds the scaled step at a stationary point,
+    ``tol_defect`` the nonlinear defects (physical units) of a converged solution.
+    """
+
+    max_iterations: int = 40
+    virtual_control_weight: float = 1e3
+    trust_penalty: float = 0.02
+    trust_penalty_fuel: float = 0.3
+    tol_step: float = 1e-2
     tol_defect: float = 1e-5
-    tol_infeasible: float = 1e-4
     t_f_min: float = 0.2
     t_f_max: float = 30.0
     rk4_substeps: int = 4
+    backend: str = "clarabel"
 
     def __post_init__(self):
-        if not self.rho0 <= self.rho1 < self.rho2 < 1:
-            raise ConfigError("rho0", "need rho0 <= rho1 < rho2 < 1")
-        if self.shrink <= 1 or self.grow <= 1:
-            raise ConfigError("shrink", "shrink and grow factors must exceed 1")
-        if not 0 < self.t_f_min < self.t_f_max:
-            raise ConfigError("t_f_min", "need 0 < t_f_min < t_f_max")
-        for name in ("virtual_control_weight", "trust_radius", "trust_radius_min", "tol_step", "tol_defect"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(name, "must be positive")
-        if self.max_iterations < 1 or self.rk4_substeps < 1:
-            raise ConfigError("max_iterations", "max_iterations and rk4_substeps must be >= 1")
+        as_int("max_iterations", self.max_iterations, 1)
+        as_int("rk4_substeps", self.rk4_substeps, 1)
+        for name in ("virtual_control_weight", "trust_penalty", "trust_penalty_fuel", "tol_step", "tol_defect",
+                     "t_f_min", "t_f_max"):
+            object.__setattr__(self, name, as_scalar(name, getattr(self, name), 0.0, low_open=True))
+        if not self.t_f_min < self.t_f_max:
+            raise ConfigError("t_f_min", f"need t_f_min < t_f_max, got {self.t_f_min} >= {self.t_f_max}")
+        as_choice("backend", self.backend, BACKENDS)
 
 
 @dataclass
@@ -98,46 +90,46 @@ class Solution:
         }
 
 
-_SUBPROBLEMS = threading.local()  # per thread: a Subproblem's Parameters are mutated in place
-MAX_TRUST_PENALTY = 1e6  # beyond this the SOCP becomes badly scaled for Clarabel
+_SUBPROBLEMS = threading.local()  # per thread: a sub-problem's data is mutated in place
 
 
 def _subproblem(problem, settings):
-    """The compiled sub-problem for this structure, built once per thread and reused."""
-    key = (Structure.of(problem), settings.virtual_control_weight, settings.t_f_min, settings.t_f_max,
-           settings.trust_radius_sigma_scale)
+    """The sub-problem for this structure and backend, built once per thread and reused."""
+    key = (Structure.of(problem), settings.backend, settings.virtual_control_weight, settings.t_f_min,
+           settings.t_f_max)
     cache = _SUBPROBLEMS.__dict__
     if key not in cache:
-        cache[key] = Subproblem(key[0], settings.virtual_control_weight, (settings.t_f_min, settings.t_f_max),
-                                settings.trust_radius_sigma_scale)
+        cache[key] = make_subproblem(settings.backend, key[0], settings.virtual_control_weight,
+                                     (settings.t_f_min, settings.t_f_max))
     return cache[key]
 
 
-def straight_line_guess(problem):
+def straight_line_guess(problem, t_f=None):
     """Szmuk's initialization: states interpolated between the boundary conditions, hover thrust.
 
-    Returns ``(trajectory (K, 17), t_f)``. Attitude is interpolated (then normalized) from q0
-    to q_f, mass from m_wet to the mass after hovering for ``t_f_guess``.
+    Returns ``(trajectory (K, 17), t_f)`` with ``t_f`` from :func:`initial_t_f` unless given.
+    Attitude is interpolated (then normalized) from q0 to q_f, mass from m_wet to the mass after
+    hovering for ``t_f``.
     """
+    t_f = initial_t_f(problem) if t_f is None else float(t_f)
     K = problem.K
     s = np.linspace(0.0, 1.0, K)[:, None]
     x0 = problem.x0
-    site = problem.landing_site if problem.landing_site is not None else _box_point(problem)
+    site = problem.landing_site if problem.landing_site is not None else tuple(problem.box.clip(problem.r0[:2]))
     X = (1 - s) * x0 + s * np.append(problem.final_state(site), 0.0)
     X[:, L.Q] /= np.linalg.norm(X[:, L.Q], axis=1, keepdims=True)
     g = float(np.linalg.norm(problem.g))
     hover = np.clip(problem.m_wet * g, problem.T_min, problem.T_max)
-    m_end = max(problem.m_wet - problem.alpha_m * hover * problem.t_f_guess, problem.m_dry)
+    m_end = max(problem.m_wet - problem.alpha_m * hover * t_f, problem.m_dry)
     X[:, L.M] = (1 - s[:, 0]) * problem.m_wet + s[:, 0] * m_end
     U = np.zeros((K, 3))
     U[:, 2] = np.clip(X[:, L.M] * g, problem.T_min, problem.T_max)
-    return np.hstack([X, U]), problem.t_f_guess
+    return np.hstack([X, U]), t_f
 
 
-def _box_point(problem):
-    """The point of the landing box nearest to the initial horizontal position."""
-    x_min, x_max, y_min, y_max = problem.landing_box
-    return float(np.clip(problem.r0[0], x_min, x_max)), float(np.clip(problem.r0[1], y_min, y_max))
+def initial_t_f(problem):
+    """The problem's ``t_f_guess``."""
+    return problem.t_f_guess
 
 
 def estimate_t_f(trajectory):
@@ -155,108 +147,79 @@ def project_guess(problem, trajectory):
     z = np.array(trajectory, dtype=float, copy=True)
     fixed = problem.constrained_initial_state
     z[0, fixed] = problem.x0[fixed]
-    site = problem.landing_site
-    if site is None:
-        x_min, x_max, y_min, y_max = problem.landing_box
-        site = (np.clip(z[-1, 0], x_min, x_max), np.clip(z[-1, 1], y_min, y_max))
+    site = problem.landing_site if problem.landing_site is not None else problem.box.clip(z[-1, L.R_XY])
     z[-1, :L.M] = problem.final_state(site)
     z[:, L.Q] /= np.maximum(np.linalg.norm(z[:, L.Q], axis=1, keepdims=True), 1e-9)
-    z[-1, 14:16] = 0.0
+    z[-1, L.T_XY] = 0.0
     norms = np.linalg.norm(z[:, L.T], axis=1, keepdims=True)
     z[:, L.T] *= np.clip(norms, problem.T_min, problem.T_max) / np.maximum(norms, 1e-9)
     return z
 
 
-def solve(problem, initial_guess=None, t_f_guess=None, settings=None, **solver_options):
+def solve(problem, initial_guess=None, t_f_guess=None, settings=None):
     """Solve ``problem`` by SCvx; ``initial_guess`` is a ``(K, 17)`` trajectory (physical units).
 
     Without a guess, :func:`straight_line_guess`. ``t_f_guess`` defaults to the value implied by
-    the guess (:func:`estimate_t_f`), or ``problem.t_f_guess``.
+    the guess (:func:`estimate_t_f`), or :func:`initial_t_f`.
     """
     settings = settings or ScvxSettings()
     start = time.perf_counter()
     dynamics = LanderDynamics(problem)
-    sub = _subproblem(problem, settings)
-    sub.set_problem(problem)
     if initial_guess is None:
-        guess, sigma = straight_line_guess(problem)
+        guess, sigma = straight_line_guess(problem, t_f_guess)
     else:
         guess = np.asarray(initial_guess, dtype=float)
         if guess.shape != (problem.K, L.CHANNELS) or not np.all(np.isfinite(guess)):
             raise ValueError(f"initial_guess must be a finite ({problem.K}, {L.CHANNELS}) array, got {guess.shape}")
         guess = project_guess(problem, guess)
-        sigma = estimate_t_f(guess)
-    if t_f_guess is not None:
-        sigma = float(t_f_guess)
+        sigma = estimate_t_f(guess) if t_f_guess is None else float(t_f_guess)
     if not settings.t_f_min <= sigma <= settings.t_f_max:
-        sigma = problem.t_f_guess
+        sigma = initial_t_f(problem)
     X, U = guess[:, :L.STATE_DIM], guess[:, L.STATE_DIM:]
+    scaling = Scaling.of(problem, sigma)
+    sub = _subproblem(problem, settings)
+    sub.set_problem(problem, scaling)
 
     w_nu = settings.virtual_control_weight
-    if problem.objective == "time":
-        phi = progress = lambda X, sigma: sigma  # noqa: E731
-    else:
-        progress = lambda X, sigma: X[0, L.M] - X[-1, L.M]  # noqa: E731 (fuel burnt)
-        phi = lambda X, sigma: progress(X, sigma) / problem.alpha_m  # noqa: E731 (∫‖T‖dt)
+    w_delta = settings.trust_penalty if problem.objective == "time" else settings.trust_penalty_fuel
+    phi = (lambda U, sigma: sigma) if problem.objective == "time" else fuel_cost  # noqa: E731
     t_disc = t_solve = 0.0
 
     def linearize(X, U, sigma):
+        """Discretization about an iterate, its defects ``(K−1, 14)`` and penalized cost J."""
         nonlocal t_disc
         t0 = time.perf_counter()
         disc = discretize(dynamics, X, U, sigma, settings.rk4_substeps)
         t_disc += time.perf_counter() - t0
         defects = X[1:] - disc.x_next
-        return disc, defects, phi(X, sigma) + w_nu * float(np.abs(defects).sum())
+        return disc, defects, phi(U, sigma) + w_nu * float(np.abs(defects / scaling.x).sum())
 
     disc, defects, J_ref = linearize(X, U, sigma)
-    eta, w_delta = settings.trust_radius, settings.trust_penalty
     history, converged, reason = [], False, "iteration limit reached"
     iteration = 0
     for iteration in range(1, settings.max_iterations + 1):
-        sub.set_reference(X, U, sigma, disc, eta, w_delta)
+        sub.set_reference(X, U, sigma, disc, w_delta)
         t0 = time.perf_counter()
-        result = sub.solve(**solver_options)
+        result = sub.solve()
         t_solve += time.perf_counter() - t0
         if result.X is None:
-            history.append({"iteration": iteration, "status": result.status, "trust_radius": eta})
-            if result.status.startswith("infeasible") and eta < settings.trust_radius_max:
-                eta = min(eta * settings.grow, settings.trust_radius_max)  # guess too far from feasible
-                continue
+            history.append({"iteration": iteration, "status": result.status})
             reason = f"convex sub-problem {result.status}"
             break
-        disc_c, defects_c, J_c = linearize(result.X, result.U, result.sigma)
-        step = max(float(np.max(np.linalg.norm(np.hstack([result.X - X, result.U - U]), axis=1))),
-                   abs(result.sigma - sigma))
-        defect = float(np.abs(defects_c).max())
-        predicted, actual = J_ref - result.linear_cost, J_ref - J_c
-        rho = actual / predicted if predicted > 0 and settings.ratio_test else 1.0
-        record = {"iteration": iteration, "cost": J_c, "t_f": result.sigma, "trust_radius": eta,
-                  "virtual_control": float(np.abs(result.nu).sum()), "defect": defect, "step": step,
-                  "rho": rho, "status": result.status}
-        history.append(record)
-        before, after = progress(X, sigma), progress(result.X, result.sigma)
-        stalled = step <= settings.tol_step or abs(after - before) <= settings.tol_cost * abs(before)
-        record["accepted"] = rho >= settings.rho0 or (stalled and defect <= settings.tol_defect)
-        if record["accepted"]:
-            X, U, sigma, disc, J_ref = result.X, result.U, result.sigma, disc_c, J_c
-        if stalled and defect <= settings.tol_defect:
-            converged, reason = True, "converged"
-            break
+        step = scaling.step(result.X, result.U, result.sigma, X, U, sigma)
+        predicted = (J_ref - result.linear_cost) / max(abs(J_ref), 1.0)
+        X, U, sigma = result.X, result.U, result.sigma
+        disc, defects, J_ref = linearize(X, U, sigma)
+        defect = float(np.abs(defects).max())
+        history.append({"iteration": iteration, "cost": J_ref, "model_cost": result.linear_cost, "t_f": sigma,
+                        "virtual_control": float(np.abs(result.nu).sum()), "defect": defect, "step": step,
+                        "predicted_decrease": predicted, "status": result.status})
         if step <= settings.tol_step:
-            # Stationary: a small remaining defect is accepted (a nearly active constraint can keep
-            # the L1 penalty from zeroing it); a large one means the problem is locally infeasible.
-            converged = defect <= settings.tol_infeasible
+            # Stationary: the sub-problem about the reference gave the reference back. With defects left
+            # the iterates cannot move any further: the problem is locally infeasible.
+            converged = defect <= settings.tol_defect
             reason = "converged" if converged else (
-                f"infeasible: virtual control {record['virtual_control']:.3g} did not vanish")
-            break
-        if stalled:
-            w_delta = min(w_delta * settings.polish_factor, MAX_TRUST_PENALTY)  # shorter steps
-        if rho < settings.rho1:
-            eta = min(eta, step) / settings.shrink
-        elif rho >= settings.rho2:
-            eta = min(eta * settings.grow, settings.trust_radius_max)
-        if eta < settings.trust_radius_min:
-            reason = "trust region collapsed"
+                f"infeasible: stationary with defect {defect:.3g} (virtual control did not vanish)")
             break
     return Solution(converged=converged, reason=reason, iterations=iteration, t_f=float(sigma),
                     trajectory=np.hstack([X, U]), history=history, time_discretize_s=t_disc,

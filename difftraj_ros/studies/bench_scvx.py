@@ -1,7 +1,11 @@
-"""``difftraj bench scvx``: convergence and wall time of cold SCvx solves on Table 2 problems.
+"""``difftraj bench scvx``: convergence, iterations, wall time and optimality of cold SCvx solves
+on Table 2 problems.
 
-Solves in this process, one after another (the first solve also compiles the sub-problem; that
-one-off cost is reported separately and excluded from the per-solve times).
+Solves in this process, one after another. The first solve of a fresh process (which, with the
+cvxpy backend, also compiles the sub-problem) is timed and reported separately and excluded from
+the per-solve times. With ``reference``, every draw with thrust-to-weight ≥ 1.5 is also solved by
+:func:`~difftraj_ros.scvx.reference.reference_solve`, and the default solve's gap to it,
+``100 (φ − φ_ref) / φ_ref`` %, is reported (φ = t_f or fuel).
 """
 
 import time
@@ -9,27 +13,36 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from difftraj_ros.vehicle.distribution import problem_rng
+from difftraj_ros.scvx.reference import feasible, objective, reference_solve
 from difftraj_ros.scvx.solver import solve
+from difftraj_ros.vehicle.distribution import problem_rng
 
 CAPABLE_THRUST_TO_WEIGHT = 1.5
+GAP_GOAL_PERCENT = 0.5     # "within 0.5 % of the reference"
+GAP_FALSE_PERCENT = 1.0    # a converged solve this far above the reference is a false convergence
 
 
-def bench_scvx(n, seed, distribution, settings):
-    """Solve ``n`` sampled problems cold; returns a dict of per-problem results and the compile time."""
+def bench_scvx(n, seed, distribution, settings, reference=True):
+    """Solve ``n`` sampled problems cold; returns a dict of per-problem rows and the first-solve time."""
     start = time.perf_counter()
-    solve(distribution.sample(problem_rng(seed, n)), settings=settings)  # warm-up: compiles the SOCP
-    compile_s = time.perf_counter() - start
+    solve(distribution.sample(problem_rng(seed, n)), settings=settings)  # first solve: imports, compiles
+    first_s = time.perf_counter() - start
     rows = []
     for index in tqdm(range(n), desc="bench scvx", unit="solve"):
         problem = distribution.sample(problem_rng(seed, index))
         solution = solve(problem, settings=settings)
-        rows.append({"index": index, "thrust_to_weight": problem.thrust_to_weight,
-                     "converged": solution.converged, "reason": solution.reason,
-                     "iterations": solution.iterations, "t_f": solution.t_f,
-                     "solve_time_s": solution.solve_time_s, "time_discretize_s": solution.time_discretize_s,
-                     "time_solve_s": solution.time_solve_s})
-    return {"n": n, "seed": seed, "warmup_s": compile_s, "rows": rows}
+        row = {"index": index, "thrust_to_weight": problem.thrust_to_weight,
+               "converged": solution.converged, "reason": solution.reason,
+               "iterations": solution.iterations, "t_f": solution.t_f, "objective": objective(problem, solution),
+               "feasible": feasible(problem, solution),
+               "solve_time_s": solution.solve_time_s, "time_discretize_s": solution.time_discretize_s,
+               "time_solve_s": solution.time_solve_s}
+        if reference and problem.thrust_to_weight >= CAPABLE_THRUST_TO_WEIGHT:
+            best = reference_solve(problem, settings=settings)
+            row.update(reference=objective(problem, best) if best.converged else None,
+                       reference_iterations=best.iterations)
+        rows.append(row)
+    return {"n": n, "seed": seed, "first_solve_s": first_s, "rows": rows}
 
 
 def _stats(rows):
@@ -38,16 +51,34 @@ def _stats(rows):
     conv = [r for r in rows if r["converged"]]
     iters = np.array([r["iterations"] for r in conv] or [np.nan])
     wall = np.array([r["solve_time_s"] for r in rows])
-    disc = np.array([r["time_discretize_s"] for r in rows])
-    socp = np.array([r["time_solve_s"] for r in rows])
+    per_iteration = np.array([r["solve_time_s"] / r["iterations"] for r in rows if r["iterations"]])
+    disc = np.array([r["time_discretize_s"] / r["iterations"] for r in rows if r["iterations"]])
+    socp = np.array([r["time_solve_s"] / r["iterations"] for r in rows if r["iterations"]])
     wall_conv = np.array([r["solve_time_s"] for r in conv] or [np.nan])
+    infeasible_conv = sum(not r["feasible"] for r in conv)
     return "\n".join([
-        f"  converged      {len(conv)}/{len(rows)} = {100.0 * len(conv) / len(rows):.1f} %",
+        f"  converged      {len(conv)}/{len(rows)} = {100.0 * len(conv) / len(rows):.1f} %"
+        f" ({infeasible_conv} of them fail the feasibility checks)",
         f"  iterations     median {np.median(iters):.0f}, p90 {np.percentile(iters, 90):.0f} (converged)",
         f"  wall per solve median {np.median(wall):.3f} s, p90 {np.percentile(wall, 90):.3f} s (all); "
         f"median {np.median(wall_conv):.3f} s (converged)",
-        f"  split          discretize {np.median(disc):.3f} s, convex solves {np.median(socp):.3f} s (medians)",
+        f"  per iteration  median {1e3 * np.median(per_iteration):.1f} ms: discretize {1e3 * np.median(disc):.1f} ms, "
+        f"convex solve {1e3 * np.median(socp):.1f} ms",
     ])
+
+
+def gap_stats(rows):
+    """Gap (%) of each default solve with a feasible reference: median, p90, max, share within
+    :data:`GAP_GOAL_PERCENT`, and the count of ``converged`` solves above :data:`GAP_FALSE_PERCENT`."""
+    with_ref = [r for r in rows if r.get("reference") is not None]
+    if not with_ref:
+        return None
+    gaps = np.array([100.0 * (r["objective"] - r["reference"]) / r["reference"] for r in with_ref])
+    converged = np.array([r["converged"] for r in with_ref])
+    return {"count": len(gaps), "median": float(np.median(gaps)), "p90": float(np.percentile(gaps, 90)),
+            "max": float(gaps.max()), "within_goal": float(np.mean(gaps <= GAP_GOAL_PERCENT)),
+            "converged_above_false": int(np.sum(converged & (gaps > GAP_FALSE_PERCENT))),
+            "reference_iterations_median": float(np.median([r["reference_iterations"] for r in with_ref]))}
 
 
 def format_report(report):
@@ -58,10 +89,19 @@ def format_report(report):
         if not r["converged"]:
             key = r["reason"].split(":")[0]
             reasons[key] = reasons.get(key, 0) + 1
-    return "\n".join([
+    lines = [
         f"SCvx cold solves, {report['n']} Table 2 problems (seed {report['seed']}); "
-        f"warm-up incl. compile {report['warmup_s']:.2f} s",
+        f"first solve in this process {report['first_solve_s']:.3f} s",
         "all draws:", _stats(rows),
         f"draws with T_max/(m_wet g) >= {CAPABLE_THRUST_TO_WEIGHT}:", _stats(capable),
         f"failures by reason: {reasons or 'none'}",
-    ])
+    ]
+    gaps = gap_stats(capable)
+    if gaps:
+        lines.append(
+            f"gap to the reference ({gaps['count']} draws with T/W >= {CAPABLE_THRUST_TO_WEIGHT}, reference median "
+            f"{gaps['reference_iterations_median']:.0f} iterations): median {gaps['median']:+.3f} %, "
+            f"p90 {gaps['p90']:+.3f} %, max {gaps['max']:+.3f} %; within {GAP_GOAL_PERCENT} %: "
+            f"{100 * gaps['within_goal']:.1f} %; converged but > {GAP_FALSE_PERCENT} % above: "
+            f"{gaps['converged_above_false']}")
+    return "\n".join(lines)

@@ -1,0 +1,180 @@
+"""The SCvx sub-problem assembled directly as sparse matrices and handed to Clarabel's own API.
+
+The same SOCP as :mod:`subproblem` (which states it through cvxpy), in Clarabel's standard form
+
+    minimize ½ ẑᵀ P ẑ + qᵀ ẑ   subject to   A ẑ + s = b,   s ∈ {0}ᵐ¹ × ℝ₊ᵐ² × SOC × … × SOC
+
+over the scaled variables (:mod:`scaling`) ``ẑ = [x̂ (K·14), û (K·3), σ̂, ν̂⁺ ((K−1)·14), ν̂⁻ ((K−1)·14)]``
+with the virtual control ``ν̂ = ν̂⁺ − ν̂⁻`` split so its L1 norm is linear, and for minimum fuel the
+thrust-norm epigraph ``τ̂ (K)``, ``‖ûₖ‖ ≤ τ̂ₖ``. Rows, in cone order:
+
+- zero cone: the fixed initial state, the touchdown state, no lateral thrust at touchdown, and the
+  FOH dynamics of each interval divided row-wise by ``s_x`` (``x̂_{k+1} − Âₖ x̂ₖ − … − ν̂ₖ = zₖ / s_x``);
+- non-negative cone: ``m ≥ m_dry``, the linearized ``dₖ · uₖ ≥ T_min``, ``t_f`` bounds, the landing
+  box (free site) and ``ν̂± ≥ 0``;
+- second-order cones per node: ``‖u‖ ≤ T_max``, ``cos γ_max ‖u‖ ≤ u_z``, ``‖q_xy‖ ≤ sin(θ_max/2)``,
+  ``‖ω‖ ≤ ω_max`` and, with a glideslope, ``tan γ ‖r_xy − r_K,xy‖ ≤ r_z`` (nodes 0 … K−2).
+
+Everything but the dynamics block and the thrust directions is assembled once per problem; an
+iteration only writes those values and ``q`` (the proximal term's linear part). No compilation:
+a fresh process solves its first sub-problem in milliseconds.
+"""
+
+import clarabel
+import numpy as np
+import scipy.sparse as sp
+
+from difftraj_ros.core import layout as L
+from difftraj_ros.scvx.subproblem import SubproblemResult, fuel_model
+
+N, P_ = L.STATE_DIM, L.CONTROL_DIM
+ACCEPTED = {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate"}
+
+
+class ClarabelSubproblem:
+    """The sub-problem of one problem *structure* (:class:`~subproblem.Structure`) for Clarabel."""
+
+    def __init__(self, structure, virtual_control_weight, t_f_bounds):
+        self.structure, self.w_nu, self.t_f_bounds = structure, virtual_control_weight, t_f_bounds
+        K = structure.K
+        self.ix = np.arange(K * N).reshape(K, N)                    # x̂ columns
+        self.iu = K * N + np.arange(K * P_).reshape(K, P_)          # û columns
+        self.isig = K * (N + P_)                                    # σ̂ column
+        self.inu_p = self.isig + 1 + np.arange((K - 1) * N).reshape(K - 1, N)
+        self.inu_m = self.inu_p + (K - 1) * N
+        self.itau = self.inu_m[-1, -1] + 1 + np.arange(K if structure.objective == "fuel" else 0)
+        self.n_var = int(self.inu_m[-1, -1]) + 1 + len(self.itau)
+        self.settings = clarabel.DefaultSettings()
+        self.settings.verbose = False
+
+    def set_problem(self, problem, scaling):
+        """Assemble everything that stays fixed over the iterations of one solve."""
+        self.scaling, self.problem = scaling, problem
+        self._static(problem, scaling)
+
+    def _static(self, problem, scaling):
+        """Build the static triplets (all cones) once; the dynamics entries come per iteration."""
+        s, K, sx, su = self.structure, self.structure.K, scaling.x, scaling.u
+        ix, iu, k_all = self.ix, self.iu, np.arange(K)
+        rows, cols, vals, b, cones = [], [], [], [], []
+        count = [0]
+
+        def block(r, c, v, rhs):
+            r = np.asarray(r, int)
+            rows.append(r.ravel() + count[0])
+            cols.append(np.asarray(c, int).ravel())
+            vals.append(np.broadcast_to(np.asarray(v, float), r.shape).ravel())
+            b.append(np.asarray(rhs, float).ravel())
+            count[0] += len(b[-1])
+
+        # --- zero cone -------------------------------------------------------------------
+        fixed = problem.constrained_initial_state
+        block(np.arange(len(fixed)), ix[0, fixed], sx[fixed], problem.x0[fixed])
+        final = np.arange(L.TOUCHDOWN.start if s.free_site else 0, L.TOUCHDOWN.stop)
+        x_final = problem.final_state(problem.landing_site or (0.0, 0.0))
+        block(np.arange(len(final)), ix[K - 1, final], sx[final], x_final[final])
+        lateral = np.arange(L.T_XY.start, L.T_XY.stop) - L.STATE_DIM
+        block(np.arange(len(lateral)), iu[K - 1, lateral], su[lateral], np.zeros(len(lateral)))
+        self.dyn_first = count[0]
+        r = np.arange((K - 1) * N)
+        nu_p, nu_m = self.inu_p.ravel(), self.inu_m.ravel()
+        rows.append(np.concatenate([r, r, r]) + count[0])
+        cols.append(np.concatenate([ix[1:].ravel(), nu_p, nu_m]))
+        vals.append(np.concatenate([np.ones(len(r)), -np.ones(len(r)), np.ones(len(r))]))
+        b.append(np.zeros(len(r)))  # z_k / s_x, written per iteration
+        count[0] += len(r)
+        n_zero = count[0]
+        # --- non-negative cone -------------------------------------------------------------
+        block(k_all, ix[:, L.M], -sx[L.M], np.full(K, -problem.m_dry))
+        self.tmin_first = count[0]
+        block(np.zeros((0,)), np.zeros((0,)), 0.0, np.full(K, -problem.T_min))  # −dₖ·uₖ ≤ −T_min: per iteration
+        block([0, 1], [self.isig, self.isig], [scaling.sigma, -scaling.sigma],
+              [self.t_f_bounds[1], -self.t_f_bounds[0]])
+        if s.free_site:
+            box = problem.box
+            block(np.arange(4), ix[K - 1, [0, 0, 1, 1]], np.array([1.0, -1.0, 1.0, -1.0]) * sx[L.R][:1],
+                  [box.x_max, -box.x_min, box.y_max, -box.y_min])
+        m = (K - 1) * N
+        block(np.arange(2 * m), np.concatenate([nu_p, nu_m]), -1.0, np.zeros(2 * m))
+        n_nonneg = count[0] - n_zero
+        cones += [clarabel.ZeroConeT(n_zero), clarabel.NonnegativeConeT(n_nonneg)]
+        # --- second-order cones, one per node (s = b − A ẑ = (bound, vector)) ------------------
+        cos_g = max(problem.cos_gimbal_max, 0.0)
+        for k in range(K):
+            block(np.arange(1, 4), iu[k], -su, [problem.T_max, 0.0, 0.0, 0.0])
+            block(np.array([0, 1, 2, 3]), iu[k, [2, 0, 1, 2]], -su[[2, 0, 1, 2]] * np.array([1.0, cos_g, cos_g, cos_g]),
+                  np.zeros(4))
+            block(np.arange(1, 3), ix[k, L.Q_XY], -sx[L.Q_XY], [problem.tilt_bound, 0.0, 0.0])
+            block(np.arange(1, 4), ix[k, L.W], -sx[L.W], [problem.w_max, 0.0, 0.0, 0.0])
+            cones += [clarabel.SecondOrderConeT(4), clarabel.SecondOrderConeT(4),
+                      clarabel.SecondOrderConeT(3), clarabel.SecondOrderConeT(4)]
+        for k, tau in enumerate(self.itau):  # minimum fuel: ‖ûₖ‖ ≤ τ̂ₖ
+            block(np.arange(4), np.concatenate([[tau], iu[k]]), -1.0, np.zeros(4))
+            cones.append(clarabel.SecondOrderConeT(4))
+        if s.glideslope:
+            tan, sr = problem.tan_glideslope, sx[L.R_Z]
+            for k in range(K - 1):
+                block(np.array([0, 1, 2, 1, 2]), [ix[k, L.R_Z], ix[k, 0], ix[k, 1], ix[K - 1, 0], ix[K - 1, 1]],
+                      np.array([-1.0, -tan, -tan, tan, tan]) * sr, np.zeros(3))
+                cones.append(clarabel.SecondOrderConeT(3))
+        self.static = (np.concatenate(rows), np.concatenate(cols), np.concatenate(vals))
+        self.b = np.concatenate(b)
+        self.cones, self.n_rows = cones, count[0]
+        # per-iteration pattern: dynamics rows × [x̂ₖ, ûₖ, ûₖ₊₁, σ̂] and the T_min rows × ûₖ
+        kk = np.arange(K - 1)
+        dyn_cols = np.concatenate([np.broadcast_to(ix[:-1, None, :], (K - 1, N, N)),
+                                   np.broadcast_to(iu[:-1, None, :], (K - 1, N, P_)),
+                                   np.broadcast_to(iu[1:, None, :], (K - 1, N, P_)),
+                                   np.full((K - 1, N, 1), self.isig)], axis=2)
+        dyn_rows = np.broadcast_to(self.dyn_first + kk[:, None, None] * N + np.arange(N)[None, :, None],
+                                   dyn_cols.shape)
+        tmin_rows = np.broadcast_to(self.tmin_first + np.arange(K)[:, None], (K, P_))
+        self.dynamic_rows = np.concatenate([dyn_rows.ravel(), tmin_rows.ravel()])
+        self.dynamic_cols = np.concatenate([dyn_cols.ravel(), iu.ravel()])
+        self.q_penalty = np.zeros(self.n_var)
+        self.q_penalty[self.inu_p.ravel()] = self.q_penalty[self.inu_m.ravel()] = self.w_nu
+        self.n_prox = self.isig + 1
+
+    def set_reference(self, X_ref, U_ref, sigma_ref, disc, w_delta):
+        """Load the linearization about the reference and the proximal weight ``w_Δ``."""
+        sc, K = self.scaling, self.structure.K
+        sx, su = sc.x, sc.u
+        # row i of interval k divided by s_x[i]; column j multiplied by the scale of its variable
+        dyn = -np.concatenate([disc.A * sx[None, None, :], disc.B_minus * su, disc.B_plus * su,
+                               disc.Sigma[:, :, None] * sc.sigma], axis=2) / sx[None, :, None]
+        norms = np.linalg.norm(U_ref, axis=1, keepdims=True)
+        direction = np.where(norms > 1e-9, U_ref / np.maximum(norms, 1e-9), np.array([0.0, 0.0, 1.0]))
+        rows, cols, vals = self.static
+        A = sp.csc_matrix((np.concatenate([vals, dyn.ravel(), (-direction * su).ravel()]),
+                           (np.concatenate([rows, self.dynamic_rows]), np.concatenate([cols, self.dynamic_cols]))),
+                          shape=(self.n_rows, self.n_var))
+        b = self.b.copy()
+        b[self.dyn_first:self.dyn_first + (K - 1) * N] = (disc.z / sx).ravel()
+        # the objective φ as q_objective · ẑ + offset: σ, or the fuel model of subproblem.fuel_model
+        self.q_objective, self.objective_offset = np.zeros(self.n_var), 0.0
+        if self.structure.objective == "time":
+            self.q_objective[self.isig] = sc.sigma
+        else:
+            c, g, self.objective_offset = fuel_model(U_ref, sigma_ref)
+            self.q_objective[self.itau], self.q_objective[self.isig] = c * su[0], g * sc.sigma
+        X_hat, U_hat, sigma_hat = sc.scale(X_ref, U_ref, sigma_ref)
+        q = self.q_objective + self.q_penalty
+        q[:self.n_prox] -= 2.0 * w_delta * np.concatenate([X_hat.ravel(), U_hat.ravel(), [sigma_hat]])
+        diag = np.zeros(self.n_var)
+        diag[:self.n_prox] = 2.0 * w_delta
+        self.data = (sp.diags(diag, format="csc"), q, A, b)
+
+    def solve(self):
+        P, q, A, b = self.data
+        solution = clarabel.DefaultSolver(P, q, A, b, self.cones, self.settings).solve()
+        status = ACCEPTED.get(str(solution.status))
+        if status is None:
+            return SubproblemResult(status=str(solution.status).lower())
+        z, sc, K = np.asarray(solution.x), self.scaling, self.structure.K
+        X = z[self.ix] * sc.x
+        U = z[self.iu] * sc.u
+        nu_hat = z[self.inu_p] - z[self.inu_m]
+        sigma = float(z[self.isig] * sc.sigma)
+        phi = float(self.q_objective @ z) + self.objective_offset
+        return SubproblemResult(status=status, X=X, U=U, sigma=sigma, nu=nu_hat * sc.x,
+                                linear_cost=phi + self.w_nu * float(np.abs(nu_hat).sum()))
