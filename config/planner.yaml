@@ -51,25 +51,14 @@ planner:
         time_scaling: constant
       mcmc: {kind: none, steps: 2, step_scale: 0.1, t_min_fraction: 0.1}
 
-    scvx:                       # as config/scvx.yaml, but a softer trust penalty, a 3 % cost tolerance, 10 iterations
-      max_iterations: 10
-      virtual_control_weight: 10000.0
-      trust_radius: 2.0
-      trust_radius_sigma_scale: 4.0
-      trust_penalty: 0.03
-      polish_factor: 10.0
-      trust_radius_min: 1.0e-05
-      trust_radius_max: 20.0
-      ratio_test: false
-      rho0: 0.0
-      rho1: 0.25
-      rho2: 0.9
-      shrink: 2.0
-      grow: 3.2
-      tol_step: 0.001
-      tol_cost: 0.03
+    scvx:                       # as config/scvx.yaml
+      max_iterations: 40
+      virtual_control_weight: 1000.0
+      trust_penalty: 0.02
+      trust_penalty_fuel: 0.3
+      tol_step: 0.01
       tol_defect: 1.0e-05
-      tol_infeasible: 0.0001
       t_f_min: 0.2
       t_f_max: 30.0
       rk4_substeps: 4
+      backend: clarabel

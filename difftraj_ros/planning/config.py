@@ -14,12 +14,10 @@ from difftraj_ros.diffusion.samplers import SAMPLERS
 from difftraj_ros.scvx.solver import ScvxSettings
 from difftraj_ros.vehicle.problem import Problem
 
-# Refinement settings measured on diffusion samples (README, planner figures): a softer trust-region
-# penalty than the solver's default lets t_f move further per iteration (8-10 SCvx iterations
-# instead of 15-23, and ~25 % shorter t_f), a 3 % cost tolerance stops the slow final crawl, and
-# 10 iterations bound a failing refinement (accepted ones: median 6; 15 gave the same acceptance
-# on `bench planner --n 60` with p90 latency 2.27 s instead of 1.85 s).
-REFINEMENT_SCVX = dict(trust_penalty=0.03, tol_cost=0.03, max_iterations=10)
+# Refinement settings: the solver's defaults. The earlier softer trust penalty, 3 % cost tolerance and
+# 10-iteration cap worked around a stop rule that fired during a slow crawl; the scaled PTR solver
+# (README, "The SCvx solver") stops only at a stationary point and needs no special settings here.
+REFINEMENT_SCVX = {}
 COLD_START_RESERVE_S = 0.5   # time kept for the cold start (a cold solve: median 0.34 s, README)
 CONE_MARGIN = 0.9   # a landing site is reachable when the start is this far inside its glideslope cone
 # `bench planner --n 60`: 10 steps p50 0.62-0.72 s / p90 1.85-2.07 s, 52 plans from a candidate;

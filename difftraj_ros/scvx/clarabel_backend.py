@@ -92,7 +92,7 @@ class ClarabelSubproblem:
               [self.t_f_bounds[1], -self.t_f_bounds[0]])
         if s.free_site:
             box = problem.box
-            block(np.arange(4), ix[K - 1, [0, 0, 1, 1]], np.array([1.0, -1.0, 1.0, -1.0]) * sx[L.R][:1],
+            block(np.arange(4), ix[K - 1, [0, 0, 1, 1]], np.array([1.0, -1.0, 1.0, -1.0]) * sx[L.R_XY.start],
                   [box.x_max, -box.x_min, box.y_max, -box.y_min])
         m = (K - 1) * N
         block(np.arange(2 * m), np.concatenate([nu_p, nu_m]), -1.0, np.zeros(2 * m))

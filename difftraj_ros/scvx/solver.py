@@ -12,8 +12,10 @@ model's predicted decrease ``(J(z̄) − L(z)) / |J(z̄)|`` (``L`` the convex co
 term) are recorded per iteration.
 
 Stopping rule: only at a stationary point, where the sub-problem solved about the reference gives
-the reference back, ``max(‖δx̂‖∞, ‖δû‖∞, |δσ̂|) ≤ tol_step`` in scaled variables, and then
-converged when the nonlinear defects are at most ``tol_defect`` (locally infeasible otherwise). Because w_Δ never grows, a small step cannot come from a penalty holding the
+the reference back, ``max(‖δx̂‖∞, ‖δû‖∞, |δσ̂|) ≤ tol_step`` in scaled variables, with the
+nonlinear defects at most ``tol_defect``: converged. With defects left the iterations go on (the
+L1 penalty keeps pulling them down) until the step falls below ``FIXED_POINT · tol_step``: then the
+problem is locally infeasible. Because w_Δ never grows, a small step cannot come from a penalty holding the
 iterates back: it is a fixed point of the PTR map, a KKT point of the discretized problem.
 """
 
@@ -91,6 +93,7 @@ class Solution:
 
 
 _SUBPROBLEMS = threading.local()  # per thread: a sub-problem's data is mutated in place
+FIXED_POINT = 0.01  # a step below this fraction of tol_step with defects left: stationary, infeasible
 
 
 def _subproblem(problem, settings):
@@ -214,12 +217,12 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None):
         history.append({"iteration": iteration, "cost": J_ref, "model_cost": result.linear_cost, "t_f": sigma,
                         "virtual_control": float(np.abs(result.nu).sum()), "defect": defect, "step": step,
                         "predicted_decrease": predicted, "status": result.status})
-        if step <= settings.tol_step:
-            # Stationary: the sub-problem about the reference gave the reference back. With defects left
-            # the iterates cannot move any further: the problem is locally infeasible.
-            converged = defect <= settings.tol_defect
-            reason = "converged" if converged else (
-                f"infeasible: stationary with defect {defect:.3g} (virtual control did not vanish)")
+        if step <= settings.tol_step and defect <= settings.tol_defect:
+            converged, reason = True, "converged"  # stationary and dynamically feasible
+            break
+        if step <= FIXED_POINT * settings.tol_step:
+            # The iterates no longer move at all yet defects remain: locally infeasible.
+            reason = f"infeasible: stationary with defect {defect:.3g} (virtual control did not vanish)"
             break
     return Solution(converged=converged, reason=reason, iterations=iteration, t_f=float(sigma),
                     trajectory=np.hstack([X, U]), history=history, time_discretize_s=t_disc,

@@ -9,6 +9,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from difftraj_ros.core import layout as L
+from difftraj_ros.core.geometry import glideslope_excess
 
 
 def propagate(problem, trajectory, t_f, rtol=1e-10, atol=1e-10):
@@ -42,20 +43,20 @@ def single_state_dynamics(problem):
     alpha_m = problem.alpha_m
 
     def f(x, u):
-        qw, qx, qy, qz = x[6:10]
-        wx, wy, wz = x[10:13]
+        qw, qx, qy, qz = x[L.Q]
+        wx, wy, wz = x[L.W]
         rotation = np.array([
             [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)],
             [2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx)],
             [2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)],
         ])
-        w, Jw = x[10:13], J * x[10:13]
+        w, Jw = x[L.W], J * x[L.W]
         out = np.empty(L.STATE_DIM)
-        out[0:3] = x[3:6]
-        out[3:6] = rotation @ u / x[L.M] + g
-        out[6:10] = 0.5 * np.array([-qx * wx - qy * wy - qz * wz, qw * wx + qy * wz - qz * wy,
+        out[L.R] = x[L.V]
+        out[L.V] = rotation @ u / x[L.M] + g
+        out[L.Q] = 0.5 * np.array([-qx * wx - qy * wy - qz * wz, qw * wx + qy * wz - qz * wy,
                                     qw * wy - qx * wz + qz * wx, qw * wz + qx * wy - qy * wx])
-        out[10:13] = (np.cross(r_T, u) - np.cross(w, Jw)) / J
+        out[L.W] = (np.cross(r_T, u) - np.cross(w, Jw)) / J
         out[L.M] = -alpha_m * np.sqrt(u @ u)
         return out
 
@@ -65,8 +66,9 @@ def single_state_dynamics(problem):
 def final_error(problem, trajectory, t_f):
     """Max-norm miss of the propagated final position and velocity against the targets."""
     x_end = propagate(problem, trajectory, t_f)[-1]
-    target = problem.final_state(trajectory[-1, 0:2] if problem.landing_site is None else None)
-    return float(np.abs(x_end[:6] - target[:6]).max())  # position and velocity
+    target = problem.final_state(trajectory[-1, L.R_XY] if problem.landing_site is None else None)
+    motion = slice(L.R.start, L.V.stop)  # position and velocity
+    return float(np.abs(x_end[motion] - target[motion]).max())
 
 
 def constraint_violations(problem, trajectory):
@@ -81,22 +83,19 @@ def constraint_violations(problem, trajectory):
         "final_velocity": float(np.abs(v[-1] - np.array(problem.v_f)).max()),
         "final_attitude": float(np.abs(q[-1] - np.array(problem.q_f)).max()),
         "final_rate": float(np.abs(w[-1]).max()),
-        "final_altitude": float(abs(r[-1, 2])),
-        "final_thrust_direction": float(np.abs(T[-1, 0:2]).max()),
+        "final_altitude": float(abs(trajectory[-1, L.R_Z])),
+        "final_thrust_direction": float(np.abs(trajectory[-1, L.T_XY]).max()),
         "mass": pos(problem.m_dry - m),
         "thrust_max": pos(thrust - problem.T_max),
         "thrust_min": pos(problem.T_min - thrust),
         "gimbal": pos(problem.cos_gimbal_max * thrust - T[:, 2]),
-        "tilt": pos(np.linalg.norm(q[:, 1:3], axis=1) - problem.tilt_bound),
+        "tilt": pos(np.linalg.norm(trajectory[:, L.Q_XY], axis=1) - problem.tilt_bound),
         "angular_rate": pos(np.linalg.norm(w, axis=1) - problem.w_max),
     }
     if problem.landing_site is not None:
-        checks["landing_site"] = float(np.abs(r[-1, 0:2] - np.array(problem.landing_site)).max())
+        checks["landing_site"] = float(np.abs(trajectory[-1, L.R_XY] - np.array(problem.landing_site)).max())
     else:
-        x_min, x_max, y_min, y_max = problem.landing_box
-        checks["landing_box"] = pos(np.array([x_min - r[-1, 0], r[-1, 0] - x_max,
-                                              y_min - r[-1, 1], r[-1, 1] - y_max]))
+        checks["landing_box"] = float(problem.box.excess(trajectory[-1, L.R_XY]))
     if problem.tan_glideslope is not None:
-        horizontal = np.linalg.norm(r[:, 0:2] - r[-1, 0:2], axis=1)
-        checks["glideslope"] = pos(problem.tan_glideslope * horizontal - r[:, 2])
+        checks["glideslope"] = pos(glideslope_excess(r, r[-1], problem.tan_glideslope))
     return checks

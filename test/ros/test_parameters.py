@@ -6,8 +6,10 @@ from pathlib import Path
 import pytest
 
 from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.planning.config import REFINEMENT_SCVX
 from difftraj_ros.ros.parameters import (NodeSettings, default_parameters, flatten_planner, from_parameters,
                                              load_parameter_file)
+from difftraj_ros.scvx.solver import ScvxSettings
 
 PARAMETER_FILE = Path(__file__).resolve().parents[2] / "config" / "planner.yaml"
 
@@ -20,7 +22,7 @@ def test_parameters_round_trip_through_the_config():
     node, config = from_parameters(default_parameters())
     assert node == NodeSettings()
     assert {**dataclasses.asdict(node), **flatten_planner(config)} == default_parameters()
-    assert config.glideslope_deg == 30.0 and config.scvx.trust_penalty == 0.03
+    assert config.glideslope_deg == 30.0 and config.scvx == ScvxSettings(**REFINEMENT_SCVX)
     assert config.composition.risk.nodes == (-5, -4, -3, -2, -1)
 
 
@@ -36,7 +38,7 @@ def test_zero_glideslope_turns_it_off():
     ({"deadline_s": float("nan")}, "deadline_s"),
     ({"vehicle.T_min": 9.0}, "T_min"),
     ({"composition.risk.weights": [1.0]}, "risk.weights"),
-    ({"scvx.shrink": 0.5}, "shrink"),
+    ({"scvx.backend": "ecos"}, "backend"),
     ({"frame_id": ""}, "frame_id"),
     ({"no_such_parameter": 1}, "no_such_parameter"),
 ])

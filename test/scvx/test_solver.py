@@ -7,11 +7,12 @@ import pytest
 
 from difftraj_ros.vehicle import feasibility as F
 from difftraj_ros.core import layout as L
+from difftraj_ros.scvx import reference
 from difftraj_ros.scvx import solver as scvx
 from difftraj_ros.vehicle.problem import Problem
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 
-HISTORY_KEYS = {"cost", "virtual_control", "trust_radius", "defect"}
+HISTORY_KEYS = {"cost", "model_cost", "t_f", "virtual_control", "defect", "step", "predicted_decrease"}
 
 
 def test_sampled_problems_are_well_posed(sampled_solutions):
@@ -31,7 +32,7 @@ def test_sampled_problem_converges(sampled_index, sampled_solutions):
     assert 1 <= sol.iterations <= settings.max_iterations
     assert settings.t_f_min <= sol.t_f <= settings.t_f_max
     assert sol.trajectory.shape == (problem.K, L.CHANNELS)
-    assert sol.history[-1]["defect"] <= settings.tol_infeasible  # tol_defect, or a stationary point
+    assert sol.history[-1]["defect"] <= settings.tol_defect and sol.history[-1]["step"] <= settings.tol_step
 
 
 def test_default_problem_solves(default_solution):
@@ -97,22 +98,32 @@ def test_infeasible_problem_is_reported_not_converged():
     assert sol.trajectory.shape == (problem.K, L.CHANNELS)
 
 
-def _warm_start_check(problem, cold):
+def _stationarity_check(problem, cold):
+    """Converged means stationary: the sub-problem solved about the solution gives it back, so a
+    solve started there stops at its first iteration and moves nothing by more than tol_step."""
     assert cold.converged, cold.reason
-    warm = scvx.solve(problem, initial_guess=cold.trajectory)  # no t_f_guess: estimate_t_f is used
-    assert warm.converged, warm.reason
-    # The stopping rule is practical (relative t_f change below tol_cost): a restart may keep
-    # descending the minimum-time valley, but it must never end worse than where it started.
-    assert warm.t_f <= cold.t_f + 1e-3, (
-        f"warm start from the converged solution moved t_f from {cold.t_f:.6f} up to {warm.t_f:.6f}")
+    settings = scvx.ScvxSettings()
+    again = scvx.solve(problem, initial_guess=cold.trajectory, t_f_guess=cold.t_f)
+    assert again.converged and again.iterations == 1, (again.reason, again.iterations)
+    assert again.history[0]["step"] <= settings.tol_step
+    assert abs(again.t_f - cold.t_f) <= settings.tol_step * cold.t_f
 
 
-def test_warm_start_from_solution_default(default_solution):
-    _warm_start_check(*default_solution)
+def test_default_solution_is_stationary(default_solution):
+    _stationarity_check(*default_solution)
 
 
-def test_warm_start_from_solution_sampled(sampled_index, sampled_solutions):
-    _warm_start_check(*sampled_solutions[sampled_index])
+def test_sampled_solution_is_stationary(sampled_index, sampled_solutions):
+    _stationarity_check(*sampled_solutions[sampled_index])
+
+
+def test_default_solve_reaches_the_reference_optimum(default_solution):
+    """The default solve lands within 0.5 % of the long, tight, restarted reference solve."""
+    problem, sol = default_solution
+    best = reference.reference_solve(problem, restarts=1)
+    assert best.converged, best.reason
+    assert reference.feasible(problem, sol)
+    assert sol.t_f <= best.t_f * 1.005, (sol.t_f, best.t_f)
 
 
 @pytest.mark.parametrize("make_bad", [
@@ -135,7 +146,7 @@ def test_history_records_each_iteration(default_solution):
     for entry in sol.history:
         assert HISTORY_KEYS <= entry.keys(), entry.keys()
         assert all(np.isfinite(entry[key]) for key in HISTORY_KEYS), entry
-        assert entry["trust_radius"] > 0 and entry["virtual_control"] >= 0 and entry["defect"] >= 0
+        assert entry["step"] >= 0 and entry["virtual_control"] >= 0 and entry["defect"] >= 0
     last = sol.history[-1]
     assert last["defect"] <= scvx.ScvxSettings().tol_defect
     assert last["virtual_control"] <= 1e-4
