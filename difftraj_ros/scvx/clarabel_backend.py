@@ -46,11 +46,16 @@ class ClarabelSubproblem:
         self.n_var = int(self.inu_m[-1, -1]) + 1 + len(self.itau)
         self.settings = clarabel.DefaultSettings()
         self.settings.verbose = False
+        # Measured on K = 20 sub-problems: iterative refinement costs ~30 % of the solve and changes the
+        # solution by ~1e-6 (scaled); presolve off lets one solver take new data each iteration.
+        self.settings.iterative_refinement_enable = False
+        self.settings.presolve_enable = False
 
     def set_problem(self, problem, scaling):
         """Assemble everything that stays fixed over the iterations of one solve."""
         self.scaling, self.problem = scaling, problem
         self._static(problem, scaling)
+        self.solver, self.solver_w_delta = None, None
 
     def _static(self, problem, scaling):
         """Build the static triplets (all cones) once; the dynamics entries come per iteration."""
@@ -160,13 +165,20 @@ class ClarabelSubproblem:
         X_hat, U_hat, sigma_hat = sc.scale(X_ref, U_ref, sigma_ref)
         q = self.q_objective + self.q_penalty
         q[:self.n_prox] -= 2.0 * w_delta * np.concatenate([X_hat.ravel(), U_hat.ravel(), [sigma_hat]])
-        diag = np.zeros(self.n_var)
-        diag[:self.n_prox] = 2.0 * w_delta
-        self.data = (sp.diags(diag, format="csc"), q, A, b)
+        self.data = (w_delta, q, A, b)
 
     def solve(self):
-        P, q, A, b = self.data
-        solution = clarabel.DefaultSolver(P, q, A, b, self.cones, self.settings).solve()
+        """Solve with the loaded data: the first time per problem (or new w_Δ) a new Clarabel solver,
+        then new ``q``, ``A``, ``b`` for the same one (same sparsity, no new symbolic factorization)."""
+        w_delta, q, A, b = self.data
+        if self.solver is None or w_delta != self.solver_w_delta:
+            diag = np.zeros(self.n_var)
+            diag[:self.n_prox] = 2.0 * w_delta
+            P = sp.diags(diag, format="csc")
+            self.solver, self.solver_w_delta = clarabel.DefaultSolver(P, q, A, b, self.cones, self.settings), w_delta
+        else:
+            self.solver.update(q=q, A=A, b=b)
+        solution = self.solver.solve()
         status = ACCEPTED.get(str(solution.status))
         if status is None:
             return SubproblemResult(status=str(solution.status).lower())

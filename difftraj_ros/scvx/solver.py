@@ -47,7 +47,7 @@ class ScvxSettings:
     virtual_control_weight: float = 1e3
     trust_penalty: float = 0.02
     trust_penalty_fuel: float = 0.3
-    tol_step: float = 1e-2
+    tol_step: float = 2e-2
     tol_defect: float = 1e-5
     t_f_min: float = 0.2
     t_f_max: float = 30.0
