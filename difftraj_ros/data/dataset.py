@@ -13,6 +13,7 @@ On-disk format (a folder)::
                          n               number of problems requested (indices 0 .. n-1)
                          distribution    the ProblemDistribution fields (ranges as [lo, hi])
                          settings        the ScvxSettings fields
+                         solver          {"version": scvx.solver.SOLVER_VERSION, "clarabel": its version}
                          created         UTC creation time, ISO 8601
       records.jsonl    one JSON object per finished solve, in completion order (not index
                        order), appended and flushed as each solve finishes:
@@ -52,7 +53,7 @@ from difftraj_ros.core.validation import ConfigError, as_int, read_mapping
 from difftraj_ros.data.executors import DaskExecutor, LocalExecutor
 from difftraj_ros.vehicle.problem import Problem
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
-from difftraj_ros.scvx.solver import ScvxSettings, solve
+from difftraj_ros.scvx.solver import ScvxSettings, solve, solver_version
 
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
@@ -186,7 +187,8 @@ def _open_manifest(path, n, seed, distribution, settings):
         raise ConfigError(str(path), "exists and is not a dataset folder")
     manifest_path = path / MANIFEST
     wanted = {"distribution": _as_json(dataclasses.asdict(distribution)),
-              "settings": _as_json(dataclasses.asdict(settings))}
+              "settings": _as_json(dataclasses.asdict(settings)),
+              "solver": solver_version()}
     if manifest_path.is_file():
         manifest = read_mapping(manifest_path)
         if manifest.get("format_version") != FORMAT_VERSION:

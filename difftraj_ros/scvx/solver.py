@@ -92,6 +92,15 @@ class Solution:
         }
 
 
+SOLVER_VERSION = "ptr-scaled/1"  # the algorithm of this module; bump when its solutions change
+
+
+def solver_version():
+    """``{"version": SOLVER_VERSION, "clarabel": version}``: what produced a solution (dataset metadata)."""
+    from importlib.metadata import version
+    return {"version": SOLVER_VERSION, "clarabel": version("clarabel")}
+
+
 _SUBPROBLEMS = threading.local()  # per thread: a sub-problem's data is mutated in place
 FIXED_POINT = 0.01  # a step below this fraction of tol_step with defects left: stationary, infeasible
 
