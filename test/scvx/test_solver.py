@@ -1,17 +1,20 @@
 """The SCvx solver (difftraj_ros.scvx.solver): convergence, objectives, structure variants, warm start, API."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from difftraj_ros.vehicle import feasibility as F
 from difftraj_ros.core import layout as L
+from difftraj_ros.core.validation import ConfigError, load_yaml
 from difftraj_ros.scvx import reference
 from difftraj_ros.scvx import solver as scvx
 from difftraj_ros.vehicle.problem import Problem
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 
+CONFIG = Path(__file__).resolve().parents[2] / "config"
 HISTORY_KEYS = {"cost", "model_cost", "t_f", "virtual_control", "defect", "step", "predicted_decrease"}
 
 
@@ -202,3 +205,31 @@ def test_project_guess_imposes_boundary_conditions_and_thrust_bounds(rng):
     np.testing.assert_array_equal(P[1:-1, L.R], Z[1:-1, L.R])  # interior positions untouched
     np.testing.assert_array_equal(Z, original)  # input not modified in place
     np.testing.assert_array_equal(scvx.project_guess(problem, Z), P)
+
+
+def test_fuel_solve_reaches_its_reference_optimum(variant_solutions):
+    """Minimum fuel, too, stops at (within 0.5 % of) the reference optimum, and stationary."""
+    problem, sol = variant_solutions["fuel"]
+    assert sol.converged, sol.reason
+    best = reference.reference_solve(problem, restarts=1)
+    assert best.converged, best.reason
+    assert sol.fuel <= best.fuel * 1.005, (sol.fuel, best.fuel)
+    _stationarity_check(problem, sol)
+
+
+def test_settings_file_holds_the_defaults():
+    assert load_yaml(scvx.ScvxSettings, CONFIG / "scvx.yaml") == scvx.ScvxSettings()
+
+
+@pytest.mark.parametrize("changes, name", [
+    ({"backend": "ecos"}, "backend"),
+    ({"trust_penalty": 0.0}, "trust_penalty"),
+    ({"trust_penalty_fuel": -1.0}, "trust_penalty_fuel"),
+    ({"max_iterations": 2.5}, "max_iterations"),
+    ({"tol_step": float("nan")}, "tol_step"),
+    ({"t_f_min": 5.0, "t_f_max": 4.0}, "t_f_min"),
+    ({"rk4_substeps": 0}, "rk4_substeps"),
+])
+def test_bad_settings_are_refused_by_name(changes, name):
+    with pytest.raises(ConfigError, match=name):
+        scvx.ScvxSettings(**changes)

@@ -1,0 +1,59 @@
+"""The two sub-problem backends (difftraj_ros.scvx.clarabel_backend, cvxpy_backend) solve the same SOCP."""
+
+import numpy as np
+import pytest
+
+from difftraj_ros.core import layout as L
+from difftraj_ros.scvx import solver as scvx
+from difftraj_ros.scvx.discretization import discretize
+from difftraj_ros.scvx.scaling import Scaling
+from difftraj_ros.scvx.subproblem import Structure, make_subproblem
+from difftraj_ros.vehicle.dynamics import LanderDynamics
+from difftraj_ros.vehicle.problem import Problem
+
+VARIANTS = {
+    "time": {},
+    "fuel": {"objective": "fuel"},
+    "free_site": {"landing_site": None, "landing_box": (-1.0, 0.5, -1.0, 0.5)},
+    "glideslope": {"glideslope_deg": 20.0},
+    "free_attitude": {"q0": None},
+}
+
+
+def _one_subproblem(backend, problem, settings, X, U, sigma, disc):
+    sub = make_subproblem(backend, Structure.of(problem), settings.virtual_control_weight,
+                          (settings.t_f_min, settings.t_f_max))
+    sub.set_problem(problem, Scaling.of(problem, sigma))
+    sub.set_reference(X, U, sigma, disc, settings.trust_penalty)
+    return sub.solve()
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_backends_solve_the_same_subproblem(variant):
+    """From the same reference (the straight-line guess, far from feasible, so every cone and the
+    virtual control are exercised) both backends return the same minimizer and model cost."""
+    problem = Problem(**VARIANTS[variant])
+    settings = scvx.ScvxSettings()
+    guess, sigma = scvx.straight_line_guess(problem)
+    X, U = guess[:, L.STATE], guess[:, L.CONTROL]
+    disc = discretize(LanderDynamics(problem), X, U, sigma, settings.rk4_substeps)
+    a = _one_subproblem("clarabel", problem, settings, X, U, sigma, disc)
+    b = _one_subproblem("cvxpy", problem, settings, X, U, sigma, disc)
+    assert a.status == "optimal" and b.status == "optimal", (a.status, b.status)
+    scale = Scaling.of(problem, sigma)
+    np.testing.assert_allclose(a.X / scale.x, b.X / scale.x, rtol=0, atol=2e-4)
+    np.testing.assert_allclose(a.U / scale.u, b.U / scale.u, rtol=0, atol=2e-4)
+    assert a.sigma == pytest.approx(b.sigma, abs=1e-5)
+    assert a.linear_cost == pytest.approx(b.linear_cost, rel=1e-5)
+
+
+def test_backends_give_the_same_solution(default_solution):
+    """A whole default solve with the cvxpy backend follows the same iterates to the same optimum
+    (to within the stationarity tolerance in the scaled variables, where the optimum is flat)."""
+    problem, sol = default_solution
+    settings = scvx.ScvxSettings(backend="cvxpy")
+    other = scvx.solve(problem, settings=settings)
+    assert other.converged and other.iterations == sol.iterations, (other.reason, other.iterations, sol.iterations)
+    assert other.t_f == pytest.approx(sol.t_f, abs=1e-5)
+    scale = Scaling.of(problem, problem.t_f_guess)
+    assert np.max(np.abs(other.trajectory - sol.trajectory) / np.append(scale.x, scale.u)) <= settings.tol_step
