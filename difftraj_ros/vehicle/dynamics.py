@@ -14,7 +14,6 @@ All functions broadcast over leading axes: ``x (..., 14)``, ``u (..., 3)``.
 import numpy as np
 
 from difftraj_ros.core import layout as L
-from difftraj_ros.core.quaternion import omega_matrix, to_dcm
 
 
 def _skew(a):
@@ -26,42 +25,59 @@ def _skew(a):
     return S
 
 
-def _rotation_and_jacobian(q, u):
-    """``C(q) u`` and ``∂(C(q) u)/∂q`` for the quadratic form of :func:`quaternion.to_dcm`.
+def _rotation_jacobian(q, u, out):
+    """Write ``∂(C(q) u)/∂q`` for the quadratic form of :func:`quaternion.to_dcm` into ``out (..., 3, 4)``.
 
     Written out component by component: this runs at every integration substep.
     """
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     u1, u2, u3 = u[..., 0], u[..., 1], u[..., 2]
-    Cu = np.empty(u.shape)
-    Cu[..., 0] = (1 - 2 * (y * y + z * z)) * u1 + 2 * (x * y - w * z) * u2 + 2 * (x * z + w * y) * u3
-    Cu[..., 1] = 2 * (x * y + w * z) * u1 + (1 - 2 * (x * x + z * z)) * u2 + 2 * (y * z - w * x) * u3
-    Cu[..., 2] = 2 * (x * z - w * y) * u1 + 2 * (y * z + w * x) * u2 + (1 - 2 * (x * x + y * y)) * u3
-    D = np.empty(u.shape[:-1] + (3, 4))
-    D[..., 0, 0] = -z * u2 + y * u3
-    D[..., 0, 1] = y * u2 + z * u3
-    D[..., 0, 2] = -2 * y * u1 + x * u2 + w * u3
-    D[..., 0, 3] = -2 * z * u1 - w * u2 + x * u3
-    D[..., 1, 0] = z * u1 - x * u3
-    D[..., 1, 1] = y * u1 - 2 * x * u2 - w * u3
-    D[..., 1, 2] = x * u1 + z * u3
-    D[..., 1, 3] = w * u1 - 2 * z * u2 + y * u3
-    D[..., 2, 0] = -y * u1 + x * u2
-    D[..., 2, 1] = z * u1 + w * u2 - 2 * x * u3
-    D[..., 2, 2] = -w * u1 + z * u2 - 2 * y * u3
-    D[..., 2, 3] = x * u1 + y * u2
-    return Cu, 2.0 * D
+    out[..., 0, 0] = -z * u2 + y * u3
+    out[..., 0, 1] = y * u2 + z * u3
+    out[..., 0, 2] = -2 * y * u1 + x * u2 + w * u3
+    out[..., 0, 3] = -2 * z * u1 - w * u2 + x * u3
+    out[..., 1, 0] = z * u1 - x * u3
+    out[..., 1, 1] = y * u1 - 2 * x * u2 - w * u3
+    out[..., 1, 2] = x * u1 + z * u3
+    out[..., 1, 3] = w * u1 - 2 * z * u2 + y * u3
+    out[..., 2, 0] = -y * u1 + x * u2
+    out[..., 2, 1] = z * u1 + w * u2 - 2 * x * u3
+    out[..., 2, 2] = -w * u1 + z * u2 - 2 * y * u3
+    out[..., 2, 3] = x * u1 + y * u2
+    out *= 2.0
 
 
-def _quaternion_rate_jacobian(q):
-    """Ξ(q) with ``q ⊗ (0, ω) = Ξ(q) ω``, ``(..., 4, 3)``."""
+def _dcm(q, out):
+    """Write ``C_I<-B(q)`` (:func:`quaternion.to_dcm`) into ``out (..., 3, 3)``."""
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([
-        np.stack([-x, -y, -z], -1),
-        np.stack([w, -z, y], -1),
-        np.stack([z, w, -x], -1),
-        np.stack([-y, x, w], -1),
-    ], axis=-2)
+    out[..., 0, 0], out[..., 0, 1], out[..., 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    out[..., 1, 0], out[..., 1, 1], out[..., 1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    out[..., 2, 0], out[..., 2, 1], out[..., 2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+
+
+def _half_omega(w, out):
+    """Write ``½ Ω(ω)`` (``q ⊗ (0, ω) = Ω(ω) q``, :func:`quaternion.omega_matrix`) into ``out (..., 4, 4)``."""
+    wx, wy, wz = 0.5 * w[..., 0], 0.5 * w[..., 1], 0.5 * w[..., 2]
+    out[..., 0, 1], out[..., 0, 2], out[..., 0, 3] = -wx, -wy, -wz
+    out[..., 1, 0], out[..., 1, 2], out[..., 1, 3] = wx, wz, -wy
+    out[..., 2, 0], out[..., 2, 1], out[..., 2, 3] = wy, -wz, wx
+    out[..., 3, 0], out[..., 3, 1], out[..., 3, 2] = wz, wy, -wx
+
+
+def _half_xi(q, out):
+    """Write ``½ Ξ(q)`` (``q ⊗ (0, ω) = Ξ(q) ω``) into ``out (..., 4, 3)``."""
+    w, x, y, z = 0.5 * q[..., 0], 0.5 * q[..., 1], 0.5 * q[..., 2], 0.5 * q[..., 3]
+    out[..., 0, 0], out[..., 0, 1], out[..., 0, 2] = -x, -y, -z
+    out[..., 1, 0], out[..., 1, 1], out[..., 1, 2] = w, -z, y
+    out[..., 2, 0], out[..., 2, 1], out[..., 2, 2] = z, w, -x
+    out[..., 3, 0], out[..., 3, 1], out[..., 3, 2] = -y, x, w
+
+
+def _cross(a, b):
+    """``a × b`` over the last axis of length 3 (broadcasting), without numpy.cross's overhead."""
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
 
 
 class LanderDynamics:
@@ -83,32 +99,38 @@ class LanderDynamics:
         return self.f_and_jacobians(x, u)[1:]
 
     def f_and_jacobians(self, x, u, jacobians=True):
-        """``f``, and with ``jacobians`` also ``A`` and ``B``, sharing the common terms."""
+        """``f``, and with ``jacobians`` also ``A`` and ``B``, sharing the common terms.
+
+        The attitude blocks are written straight into ``A`` and ``B`` (``A_qq = ½ Ω(ω)``,
+        ``B_v = C(q) / m``) and ``f`` read back from them: one allocation per output.
+        """
         x, u = np.asarray(x, float), np.asarray(u, float)
         batch = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
         x, u = np.broadcast_to(x, batch + (L.STATE_DIM,)), np.broadcast_to(u, batch + (3,))
         q, w, m = x[..., L.Q], x[..., L.W], x[..., L.M]
-        Cu, dCu_dq = _rotation_and_jacobian(q, u)
-        Omega = omega_matrix(w)
+        A = np.zeros(batch + (L.STATE_DIM, L.STATE_DIM))
+        B = np.zeros(batch + (L.STATE_DIM, L.CONTROL_DIM))
+        C, half_omega = B[..., L.V, :], A[..., L.Q, L.Q]
+        _dcm(q, C)
+        _half_omega(w, half_omega)
+        Cu = np.einsum("...ij,...j->...i", C, u)
         Jw = self.J * w
         norm_u = np.sqrt(np.einsum("...i,...i->...", u, u))
         f = np.empty(batch + (L.STATE_DIM,))
         f[..., L.R] = x[..., L.V]
         f[..., L.V] = Cu / m[..., None] + self.g
-        f[..., L.Q] = 0.5 * np.einsum("...ij,...j->...i", Omega, q)
-        f[..., L.W] = (np.cross(self.r_T, u) - np.cross(w, Jw)) / self.J
+        f[..., L.Q] = np.einsum("...ij,...j->...i", half_omega, q)
+        f[..., L.W] = (_cross(self.r_T, u) - _cross(w, Jw)) / self.J
         f[..., L.M] = -self.alpha_m * norm_u
         if not jacobians:
             return f
-        A = np.zeros(batch + (L.STATE_DIM, L.STATE_DIM))
-        B = np.zeros(batch + (L.STATE_DIM, L.CONTROL_DIM))
         A[..., 0, 3] = A[..., 1, 4] = A[..., 2, 5] = 1.0
-        A[..., L.V, L.Q] = dCu_dq / m[..., None, None]
+        _rotation_jacobian(q, u, A[..., L.V, L.Q])
+        A[..., L.V, L.Q] /= m[..., None, None]
         A[..., L.V, L.M] = -Cu / (m * m)[..., None]
-        A[..., L.Q, L.Q] = 0.5 * Omega
-        A[..., L.Q, L.W] = 0.5 * _quaternion_rate_jacobian(q)
+        _half_xi(q, A[..., L.Q, L.W])
         A[..., L.W, L.W] = -(_skew(w) * self.J - _skew(Jw)) / self.J[:, None]  # ∂(ω × Jω)/∂ω
-        B[..., L.V, :] = to_dcm(q) / m[..., None, None]
+        B[..., L.V, :] /= m[..., None, None]
         B[..., L.W, :] = self._torque_jacobian
         B[..., L.M, :] = -self.alpha_m * u / np.maximum(norm_u, 1e-12)[..., None]
         return f, A, B
