@@ -47,6 +47,8 @@ class ScvxSettings:
     virtual_control_weight: float = 1e3
     trust_penalty: float = 0.02
     trust_penalty_fuel: float = 0.3
+    escalate_after: int = 20
+    escalate_factor: float = 4.0
     tol_step: float = 2e-2
     tol_defect: float = 1e-5
     t_f_min: float = 0.2
@@ -57,6 +59,8 @@ class ScvxSettings:
     def __post_init__(self):
         as_int("max_iterations", self.max_iterations, 1)
         as_int("rk4_substeps", self.rk4_substeps, 1)
+        as_int("escalate_after", self.escalate_after, 1)
+        object.__setattr__(self, "escalate_factor", as_scalar("escalate_factor", self.escalate_factor, 1.0))
         for name in ("virtual_control_weight", "trust_penalty", "trust_penalty_fuel", "tol_step", "tol_defect",
                      "t_f_min", "t_f_max"):
             object.__setattr__(self, name, as_scalar(name, getattr(self, name), 0.0, low_open=True))
@@ -102,6 +106,7 @@ def solver_version():
 
 
 _SUBPROBLEMS = threading.local()  # per thread: a sub-problem's data is mutated in place
+ESCALATE_EVERY = 10  # iterations between trust-penalty escalations
 FIXED_POINT = 0.01  # a step below this fraction of tol_step with defects left: stationary, infeasible
 
 
@@ -193,7 +198,8 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None):
     sub.set_problem(problem, scaling)
 
     w_nu = settings.virtual_control_weight
-    w_delta = settings.trust_penalty if problem.objective == "time" else settings.trust_penalty_fuel
+    w_nominal = settings.trust_penalty if problem.objective == "time" else settings.trust_penalty_fuel
+    w_delta = w_nominal
     phi = (lambda U, sigma: sigma) if problem.objective == "time" else fuel_cost  # noqa: E731
     t_disc = t_solve = 0.0
 
@@ -226,13 +232,19 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None):
         history.append({"iteration": iteration, "cost": J_ref, "model_cost": result.linear_cost, "t_f": sigma,
                         "virtual_control": float(np.abs(result.nu).sum()), "defect": defect, "step": step,
                         "predicted_decrease": predicted, "status": result.status})
-        if step <= settings.tol_step and defect <= settings.tol_defect:
+        # The stationarity residual is the proximal gradient 2 w_Δ δ: with a grown w_Δ the step must be
+        # smaller in proportion, so a penalty that holds the iterates back can never pass for a fixed point.
+        tol_step = settings.tol_step * w_nominal / w_delta
+        history[-1]["trust_penalty"] = w_delta
+        if step <= tol_step and defect <= settings.tol_defect:
             converged, reason = True, "converged"  # stationary and dynamically feasible
             break
-        if step <= FIXED_POINT * settings.tol_step:
+        if step <= FIXED_POINT * tol_step:
             # The iterates no longer move at all yet defects remain: locally infeasible.
             reason = f"infeasible: stationary with defect {defect:.3g} (virtual control did not vanish)"
             break
+        if iteration >= settings.escalate_after and (iteration - settings.escalate_after) % ESCALATE_EVERY == 0:
+            w_delta *= settings.escalate_factor  # still cycling: damp it
     return Solution(converged=converged, reason=reason, iterations=iteration, t_f=float(sigma),
                     trajectory=np.hstack([X, U]), history=history, time_discretize_s=t_disc,
                     time_solve_s=t_solve, solve_time_s=time.perf_counter() - start)
