@@ -56,6 +56,8 @@ planner:
       virtual_control_weight: 1000.0
       trust_penalty: 0.02
       trust_penalty_fuel: 0.3
+      escalate_after: 20
+      escalate_factor: 4.0
       tol_step: 0.02
       tol_defect: 1.0e-05
       t_f_min: 0.2

@@ -6,17 +6,22 @@ and solves the convex sub-problem (:mod:`subproblem`)
 
     min  φ + w_ν ‖ν̂‖₁ + w_Δ ‖ẑ − z̄̂‖₂²
 
-whose solution becomes the next reference (every step is taken; the fixed weight w_Δ alone sets
-the step length). The nonlinear penalized cost ``J = φ + w_ν Σ ‖(x_{k+1} − flow_k) / s_x‖₁`` and the
-model's predicted decrease ``(J(z̄) − L(z)) / |J(z̄)|`` (``L`` the convex cost without the proximal
-term) are recorded per iteration.
+whose solution becomes the next reference (every step is taken; w_Δ alone sets the step length).
+w_Δ stays at its nominal value; only a solve still cycling after ``escalate_after`` iterations has
+it multiplied by ``escalate_factor`` every ``ESCALATE_EVERY`` iterations (at most
+``MAX_ESCALATION`` times the nominal). The nonlinear penalized cost
+``J = φ + w_ν Σ ‖(x_{k+1} − flow_k) / s_x‖₁`` and the model's predicted decrease
+``(J(z̄) − L(z)) / |J(z̄)|`` (``L`` the convex cost without the proximal term) are recorded per
+iteration.
 
 Stopping rule: only at a stationary point, where the sub-problem solved about the reference gives
-the reference back, ``max(‖δx̂‖∞, ‖δû‖∞, |δσ̂|) ≤ tol_step`` in scaled variables, with the
-nonlinear defects at most ``tol_defect``: converged. With defects left the iterations go on (the
-L1 penalty keeps pulling them down) until the step falls below ``FIXED_POINT · tol_step``: then the
-problem is locally infeasible. Because w_Δ never grows, a small step cannot come from a penalty holding the
-iterates back: it is a fixed point of the PTR map, a KKT point of the discretized problem.
+the reference back, ``max(‖δx̂‖∞, ‖δû‖∞, |δσ̂|) ≤ tol_step · w_Δ,nominal / w_Δ`` in scaled variables
+(the residual is the proximal gradient ``2 w_Δ δ``, so an escalated penalty needs a
+proportionally smaller step), with the nonlinear defects at most ``tol_defect``: converged. So a
+small step cannot come from a penalty holding the iterates back: it is a fixed point of the PTR
+map, a KKT point of the discretized problem. With defects left the iterations go on (the L1
+penalty keeps pulling them down) until the step falls below ``FIXED_POINT`` times that
+tolerance: then the problem is locally infeasible.
 """
 
 import threading
@@ -38,8 +43,9 @@ from difftraj_ros.vehicle.dynamics import LanderDynamics
 class ScvxSettings:
     """Solver settings (``config/scvx.yaml``); bad values are refused here, by name.
 
-    ``trust_penalty`` is w_Δ on the scaled step (:mod:`scaling`), ``virtual_control_weight`` w_ν on
-    the scaled virtual control; ``tol_step`` bounds the scaled step at a stationary point,
+    ``trust_penalty`` (``trust_penalty_fuel``) is the nominal w_Δ on the scaled step (:mod:`scaling`),
+    ``escalate_after``/``escalate_factor`` its growth on a solve still cycling, ``virtual_control_weight``
+    w_ν on the scaled virtual control; ``tol_step`` bounds the scaled step at a stationary point,
     ``tol_defect`` the nonlinear defects (physical units) of a converged solution.
     """
 
@@ -107,6 +113,7 @@ def solver_version():
 
 _SUBPROBLEMS = threading.local()  # per thread: a sub-problem's data is mutated in place
 ESCALATE_EVERY = 10  # iterations between trust-penalty escalations
+MAX_ESCALATION = 64.0  # w_Δ grows to at most this multiple of its nominal value
 FIXED_POINT = 0.01  # a step below this fraction of tol_step with defects left: stationary, infeasible
 
 
@@ -244,7 +251,7 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None):
             reason = f"infeasible: stationary with defect {defect:.3g} (virtual control did not vanish)"
             break
         if iteration >= settings.escalate_after and (iteration - settings.escalate_after) % ESCALATE_EVERY == 0:
-            w_delta *= settings.escalate_factor  # still cycling: damp it
+            w_delta = min(w_delta * settings.escalate_factor, MAX_ESCALATION * w_nominal)  # still cycling: damp it
     return Solution(converged=converged, reason=reason, iterations=iteration, t_f=float(sigma),
                     trajectory=np.hstack([X, U]), history=history, time_discretize_s=t_disc,
                     time_solve_s=t_solve, solve_time_s=time.perf_counter() - start)
