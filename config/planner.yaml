@@ -52,7 +52,7 @@ planner:
       mcmc: {kind: none, steps: 2, step_scale: 0.1, t_min_fraction: 0.1}
 
     scvx:                       # as config/scvx.yaml
-      max_iterations: 40
+      max_iterations: 50
       virtual_control_weight: 1000.0
       trust_penalty: 0.02
       trust_penalty_fuel: 0.3

@@ -1,5 +1,5 @@
 # SCvx settings (difftraj_ros.scvx.ScvxSettings). Defaults measured on this package's Table 2 benchmark (README).
-max_iterations: 40
+max_iterations: 50
 virtual_control_weight: 1000.0    # w_nu, L1 penalty on the scaled virtual control
 trust_penalty: 0.02               # w_Delta, PTR penalty on the scaled step sum_k |(dx^, du^)|^2 + d sigma^2 (minimum time)
 trust_penalty_fuel: 0.3           # w_Delta for minimum fuel

@@ -7,9 +7,10 @@ and solves the convex sub-problem (:mod:`subproblem`)
     min  φ + w_ν ‖ν̂‖₁ + w_Δ ‖ẑ − z̄̂‖₂²
 
 whose solution becomes the next reference (every step is taken; w_Δ alone sets the step length).
-w_Δ stays at its nominal value; only a solve still cycling after ``escalate_after`` iterations has
-it multiplied by ``escalate_factor`` every ``ESCALATE_EVERY`` iterations (at most
-``MAX_ESCALATION`` times the nominal). The nonlinear penalized cost
+w_Δ stays at its nominal value; only a solve still cycling after ``escalate_after`` iterations (its
+penalized cost no lower than one of the last ``ESCALATE_EVERY`` iterates') has it multiplied by
+``escalate_factor``, at most once per ``ESCALATE_EVERY`` iterations and to ``MAX_ESCALATION`` times
+the nominal. The nonlinear penalized cost
 ``J = φ + w_ν Σ ‖(x_{k+1} − flow_k) / s_x‖₁`` and the model's predicted decrease
 ``(J(z̄) − L(z)) / |J(z̄)|`` (``L`` the convex cost without the proximal term) are recorded per
 iteration.
@@ -49,7 +50,7 @@ class ScvxSettings:
     ``tol_defect`` the nonlinear defects (physical units) of a converged solution.
     """
 
-    max_iterations: int = 40
+    max_iterations: int = 50
     virtual_control_weight: float = 1e3
     trust_penalty: float = 0.02
     trust_penalty_fuel: float = 0.3
@@ -112,7 +113,7 @@ def solver_version():
 
 
 _SUBPROBLEMS = threading.local()  # per thread: a sub-problem's data is mutated in place
-ESCALATE_EVERY = 10  # iterations between trust-penalty escalations
+ESCALATE_EVERY = 10  # the window of the cycling test, and the least gap between two escalations
 MAX_ESCALATION = 64.0  # w_Δ grows to at most this multiple of its nominal value
 FIXED_POINT = 0.01  # a step below this fraction of tol_step with defects left: stationary, infeasible
 
@@ -206,7 +207,7 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None):
 
     w_nu = settings.virtual_control_weight
     w_nominal = settings.trust_penalty if problem.objective == "time" else settings.trust_penalty_fuel
-    w_delta = w_nominal
+    w_delta, last_escalation = w_nominal, 0
     phi = (lambda U, sigma: sigma) if problem.objective == "time" else fuel_cost  # noqa: E731
     t_disc = t_solve = 0.0
 
@@ -250,8 +251,10 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None):
             # The iterates no longer move at all yet defects remain: locally infeasible.
             reason = f"infeasible: stationary with defect {defect:.3g} (virtual control did not vanish)"
             break
-        if iteration >= settings.escalate_after and (iteration - settings.escalate_after) % ESCALATE_EVERY == 0:
-            w_delta = min(w_delta * settings.escalate_factor, MAX_ESCALATION * w_nominal)  # still cycling: damp it
+        recent = [h["cost"] for h in history[-ESCALATE_EVERY:-1]]
+        if (iteration >= max(settings.escalate_after, last_escalation + ESCALATE_EVERY)
+                and J_ref >= min(recent)):  # cycling: no better than one of the last iterates; damp it
+            w_delta, last_escalation = min(w_delta * settings.escalate_factor, MAX_ESCALATION * w_nominal), iteration
     return Solution(converged=converged, reason=reason, iterations=iteration, t_f=float(sigma),
                     trajectory=np.hstack([X, U]), history=history, time_discretize_s=t_disc,
                     time_solve_s=t_solve, solve_time_s=time.perf_counter() - start)
