@@ -1,7 +1,7 @@
 """Shared fixtures: SCvx solutions computed once per test session.
 
-A solve takes 0.3–2 s (the first of each sub-problem structure also compiles a cvxpy problem),
-so the solutions that several tests inspect are solved here, once, and shared.
+A solve takes 0.1–0.7 s, so the solutions that several tests inspect are solved here, once, and
+shared.
 """
 
 import numpy as np

@@ -120,7 +120,7 @@ class Planner:
         self.training_ranges = training_ranges(ProblemDistribution(), self.config.range_margin)
 
     def warm_up(self):
-        """Compile the SCvx sub-problem (seconds, once per thread) and run the sampler once."""
+        """Build the SCvx sub-problem (once per thread; seconds with the cvxpy backend) and run the sampler once."""
         problem = self.config.problem_for(Problem().x0, (0.0, 0.0), self.horizon)
         solve(problem, settings=dataclasses.replace(self.config.scvx, max_iterations=1))
         self.pipeline.sample(1, sampler=self.config.sampler, steps=2, seed=0)

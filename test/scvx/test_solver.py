@@ -35,7 +35,10 @@ def test_sampled_problem_converges(sampled_index, sampled_solutions):
     assert 1 <= sol.iterations <= settings.max_iterations
     assert settings.t_f_min <= sol.t_f <= settings.t_f_max
     assert sol.trajectory.shape == (problem.K, L.CHANNELS)
-    assert sol.history[-1]["defect"] <= settings.tol_defect and sol.history[-1]["step"] <= settings.tol_step
+    last = sol.history[-1]
+    assert last["defect"] <= settings.tol_defect
+    # stationary: the proximal gradient w_Δ·step is as small as tol_step allows at the nominal w_Δ
+    assert last["step"] * last["trust_penalty"] <= settings.tol_step * settings.trust_penalty * (1 + 1e-12)
 
 
 def test_default_problem_solves(default_solution):
