@@ -85,7 +85,7 @@ def fuel_model(U_ref, sigma_ref):
 def make_subproblem(backend, structure, virtual_control_weight, t_f_bounds):
     """The sub-problem of ``structure`` for ``backend`` (one of :data:`BACKENDS`)."""
     if backend == "clarabel":
-        from difftraj_ros.scvx.clarabel_backend import ClarabelSubproblem
+        from difftraj_ros.scvx.clarabel_backend import ClarabelSubproblem  # imported with the solver already
         return ClarabelSubproblem(structure, virtual_control_weight, t_f_bounds)
     from difftraj_ros.scvx.cvxpy_backend import CvxpySubproblem  # cvxpy is slow to import: only here
     return CvxpySubproblem(structure, virtual_control_weight, t_f_bounds)
