@@ -10,8 +10,8 @@ thrust-norm epigraph ``τ̂ (K)``, ``‖ûₖ‖ ≤ τ̂ₖ``. Rows, in cone or
 
 - zero cone: the fixed initial state, the touchdown state, no lateral thrust at touchdown, and the
   FOH dynamics of each interval divided row-wise by ``s_x`` (``x̂_{k+1} − Âₖ x̂ₖ − … − ν̂ₖ = zₖ / s_x``);
-- non-negative cone: ``m ≥ m_dry``, the linearized ``dₖ · uₖ ≥ T_min``, ``t_f`` bounds, the landing
-  box (free site) and ``ν̂± ≥ 0``;
+- non-negative cone: ``m ≥ m_dry``, the linearized ``dₖ · uₖ ≥ T_min``, this iteration's bounds on
+  σ, the landing box (free site) and ``ν̂± ≥ 0``;
 - second-order cones per node: ``‖u‖ ≤ T_max``, ``cos γ_max ‖u‖ ≤ u_z``, ``‖q_xy‖ ≤ sin(θ_max/2)``,
   ``‖ω‖ ≤ ω_max`` and, with a glideslope, ``tan γ ‖r_xy − r_K,xy‖ ≤ r_z`` (nodes 0 … K−2).
 
@@ -34,8 +34,8 @@ ACCEPTED = {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate"}
 class ClarabelSubproblem:
     """The sub-problem of one problem *structure* (:class:`~subproblem.Structure`) for Clarabel."""
 
-    def __init__(self, structure, virtual_control_weight, t_f_bounds):
-        self.structure, self.w_nu, self.t_f_bounds = structure, virtual_control_weight, t_f_bounds
+    def __init__(self, structure, virtual_control_weight):
+        self.structure, self.w_nu = structure, virtual_control_weight
         K = structure.K
         self.ix = np.arange(K * N).reshape(K, N)                    # x̂ columns
         self.iu = K * N + np.arange(K * P_).reshape(K, P_)          # û columns
@@ -93,8 +93,8 @@ class ClarabelSubproblem:
         block(k_all, ix[:, L.M], -sx[L.M], np.full(K, -problem.m_dry))
         self.tmin_first = count[0]
         block(np.zeros((0,)), np.zeros((0,)), 0.0, np.full(K, -problem.T_min))  # −dₖ·uₖ ≤ −T_min: per iteration
-        block([0, 1], [self.isig, self.isig], [scaling.sigma, -scaling.sigma],
-              [self.t_f_bounds[1], -self.t_f_bounds[0]])
+        self.sigma_rows = count[0]  # σ ≤ high, −σ ≤ −low: the bounds are written per iteration
+        block([0, 1], [self.isig, self.isig], [scaling.sigma, -scaling.sigma], [0.0, 0.0])
         if s.free_site:
             box = problem.box
             block(np.arange(4), ix[K - 1, [0, 0, 1, 1]], np.array([1.0, -1.0, 1.0, -1.0]) * sx[L.R_XY.start],
@@ -140,8 +140,9 @@ class ClarabelSubproblem:
         self.q_penalty[self.inu_p.ravel()] = self.q_penalty[self.inu_m.ravel()] = self.w_nu
         self.n_prox = self.isig + 1
 
-    def set_reference(self, X_ref, U_ref, sigma_ref, disc, w_delta):
-        """Load the linearization about the reference and the proximal weight ``w_Δ``."""
+    def set_reference(self, X_ref, U_ref, sigma_ref, disc, w_delta, sigma_bounds):
+        """Load the linearization about the reference, the proximal weight ``w_Δ`` and this
+        iteration's ``(low, high)`` bounds on σ."""
         sc, K = self.scaling, self.structure.K
         sx, su = sc.x, sc.u
         # row i of interval k divided by s_x[i]; column j multiplied by the scale of its variable
@@ -155,6 +156,7 @@ class ClarabelSubproblem:
                           shape=(self.n_rows, self.n_var))
         b = self.b.copy()
         b[self.dyn_first:self.dyn_first + (K - 1) * N] = (disc.z / sx).ravel()
+        b[self.sigma_rows], b[self.sigma_rows + 1] = sigma_bounds[1], -sigma_bounds[0]
         # the objective φ as q_objective · ẑ + offset: σ, or the fuel model of subproblem.fuel_model
         self.q_objective, self.objective_offset = np.zeros(self.n_var), 0.0
         if self.structure.objective == "time":

@@ -19,7 +19,7 @@ from difftraj_ros.scvx.subproblem import SubproblemResult, fuel_model
 class CvxpySubproblem:
     """The parameterized SOCP for one :class:`~subproblem.Structure`."""
 
-    def __init__(self, structure, virtual_control_weight, t_f_bounds):
+    def __init__(self, structure, virtual_control_weight):
         self.structure = s = structure
         K, n, p = s.K, L.STATE_DIM, L.CONTROL_DIM
         self.w_nu = virtual_control_weight
@@ -35,6 +35,7 @@ class CvxpySubproblem:
             "sigma_ref": cp.Parameter(),         # scaled
             "thrust_dir": cp.Parameter((K, p)),
             "w_delta": cp.Parameter(nonneg=True),
+            "sigma_low": cp.Parameter(), "sigma_high": cp.Parameter(),
             "scale_x": cp.Parameter(n, pos=True),
             "inverse_scale_x": cp.Parameter(n, pos=True),
             "inverse_scale_u": cp.Parameter(p, pos=True),
@@ -71,7 +72,7 @@ class CvxpySubproblem:
             cp.sum(cp.multiply(P["thrust_dir"], U), axis=1) >= P["T_min"],
             cp.norm(X[:, L.Q_XY], 2, axis=1) <= P["tilt_bound"],
             cp.norm(X[:, L.W], 2, axis=1) <= P["w_max"],
-            sigma >= t_f_bounds[0], sigma <= t_f_bounds[1],
+            sigma >= P["sigma_low"], sigma <= P["sigma_high"],
         ]
         if s.glideslope:
             P["tan_glideslope"] = cp.Parameter(nonneg=True)
@@ -115,8 +116,9 @@ class CvxpySubproblem:
         if self.structure.glideslope:
             P["tan_glideslope"].value = problem.tan_glideslope
 
-    def set_reference(self, X_ref, U_ref, sigma_ref, disc, w_delta):
-        """Load the linearization about the reference and the proximal weight ``w_Δ``."""
+    def set_reference(self, X_ref, U_ref, sigma_ref, disc, w_delta, sigma_bounds):
+        """Load the linearization about the reference, the proximal weight ``w_Δ`` and this
+        iteration's ``(low, high)`` bounds on σ."""
         P = self.params
         P["dynamics"].value = np.concatenate([disc.A, disc.B_minus, disc.B_plus], axis=2).reshape(P["dynamics"].shape)
         P["Sigma"].value, P["z"].value = disc.Sigma, disc.z
@@ -124,6 +126,7 @@ class CvxpySubproblem:
         norms = np.linalg.norm(U_ref, axis=1, keepdims=True)
         P["thrust_dir"].value = np.where(norms > 1e-9, U_ref / np.maximum(norms, 1e-9), np.array([0.0, 0.0, 1.0]))
         P["w_delta"].value = w_delta
+        P["sigma_low"].value, P["sigma_high"].value = sigma_bounds
         if self.structure.objective == "fuel":
             P["fuel_node_weight"].value, P["fuel_sigma_weight"].value, self.objective_offset = fuel_model(U_ref, sigma_ref)
 

@@ -6,7 +6,8 @@ and solves the convex sub-problem (:mod:`subproblem`)
 
     min  φ + w_ν ‖ν̂‖₁ + w_Δ ‖ẑ − z̄̂‖₂²
 
-whose solution becomes the next reference (every step is taken; w_Δ alone sets the step length).
+whose solution becomes the next reference (every step is taken; w_Δ sets the step length, and a
+hard bound ``|σ − σ̄| ≤ t_f_step σ̄`` damps the early overshoots of t_f).
 w_Δ stays at its nominal value; only a solve still cycling after ``escalate_after`` iterations (its
 penalized cost no lower than one of the last ``ESCALATE_EVERY`` iterates') has it multiplied by
 ``escalate_factor``, at most once per ``ESCALATE_EVERY`` iterations and to ``MAX_ESCALATION`` times
@@ -48,7 +49,8 @@ class ScvxSettings:
 
     ``trust_penalty`` (``trust_penalty_fuel``) is the nominal w_Δ on the scaled step (:mod:`scaling`),
     ``escalate_after``/``escalate_factor`` its growth on a solve still cycling, ``virtual_control_weight``
-    w_ν on the scaled virtual control; ``tol_step`` bounds the scaled step at a stationary point,
+    w_ν on the scaled virtual control; ``t_f_step`` the largest relative change of t_f per iteration;
+    ``tol_step`` bounds the scaled step at a stationary point,
     ``tol_defect`` the nonlinear defects (physical units) of a converged solution.
     """
 
@@ -62,6 +64,7 @@ class ScvxSettings:
     tol_defect: float = 1e-5
     t_f_min: float = 0.2
     t_f_max: float = 30.0
+    t_f_step: float = 0.3
     rk4_substeps: int = 4
     backend: str = "clarabel"
 
@@ -75,6 +78,8 @@ class ScvxSettings:
             object.__setattr__(self, name, as_scalar(name, getattr(self, name), 0.0, low_open=True))
         if not self.t_f_min < self.t_f_max:
             raise ConfigError("t_f_min", f"need t_f_min < t_f_max, got {self.t_f_min} >= {self.t_f_max}")
+        object.__setattr__(self, "t_f_step", as_scalar("t_f_step", self.t_f_step, 0.0, 1.0, low_open=True,
+                                                       high_open=True))
         as_choice("backend", self.backend, BACKENDS)
 
 
@@ -122,12 +127,10 @@ FIXED_POINT = 0.01  # a step below this fraction of tol_step with defects left: 
 
 def _subproblem(problem, settings):
     """The sub-problem for this structure and backend, built once per thread and reused."""
-    key = (Structure.of(problem), settings.backend, settings.virtual_control_weight, settings.t_f_min,
-           settings.t_f_max)
+    key = (Structure.of(problem), settings.backend, settings.virtual_control_weight)
     cache = _SUBPROBLEMS.__dict__
     if key not in cache:
-        cache[key] = make_subproblem(settings.backend, key[0], settings.virtual_control_weight,
-                                     (settings.t_f_min, settings.t_f_max))
+        cache[key] = make_subproblem(settings.backend, key[0], settings.virtual_control_weight)
     return cache[key]
 
 
@@ -226,7 +229,9 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None):
     history, converged, reason = [], False, "iteration limit reached"
     iteration = 0
     for iteration in range(1, settings.max_iterations + 1):
-        sub.set_reference(X, U, sigma, disc, w_delta)
+        sigma_bounds = (max(settings.t_f_min, (1.0 - settings.t_f_step) * sigma),
+                        min(settings.t_f_max, (1.0 + settings.t_f_step) * sigma))
+        sub.set_reference(X, U, sigma, disc, w_delta, sigma_bounds)
         t0 = time.perf_counter()
         result = sub.solve()
         t_solve += time.perf_counter() - t0

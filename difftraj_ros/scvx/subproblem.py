@@ -8,9 +8,11 @@ scaled variables of :mod:`scaling` (hats), the sub-problem is
     subject to  x_{k+1} = A_k x_k + B⁻_k u_k + B⁺_k u_{k+1} + Σ_k σ + z_k + s_x ⊙ ν̂_k,
                 boundary conditions, m_k ≥ m_dry, ‖u_k‖ ≤ T_max, cos γ_max ‖u_k‖ ≤ u_k,z,
                 d_k · u_k ≥ T_min, ‖q_k,xy‖ ≤ sin(θ_max / 2), ‖ω_k‖ ≤ ω_max,
-                t_f,min ≤ σ ≤ t_f,max, the landing box (free site), the glideslope (nodes 0 … K−2)
+                σ_low ≤ σ ≤ σ_high, the landing box (free site), the glideslope (nodes 0 … K−2)
 
-with ``φ = σ`` (minimum time) or, for minimum fuel, ``∫‖T‖dt = (m_wet − m_K)/α_m`` by the trapezoidal
+with ``[σ_low, σ_high] = [t_f,min, t_f,max] ∩ [(1 − c) σ̄, (1 + c) σ̄]`` (``c = t_f_step``: a hard
+trust region on t_f alone, which damps the early t_f overshoots and is inactive at a stationary
+point) and ``φ = σ`` (minimum time) or, for minimum fuel, ``∫‖T‖dt = (m_wet − m_K)/α_m`` by the trapezoidal
 rule over the nodes, ``φ = σ Σ_k w_k ‖u_k‖ / (K−1)`` (:func:`fuel_cost`), modelled convexly as
 ``Σ_k c_k ‖u_k‖ + g (σ − σ̄)`` with ``c_k = σ̄ w_k / (K−1)``, ``g = Σ_k w_k ‖ū_k‖ / (K−1)``
 (:func:`fuel_model`): exact at the reference and convex in the thrust. (Linearizing ``−m_K`` instead
@@ -82,10 +84,10 @@ def fuel_model(U_ref, sigma_ref):
     return sigma_ref * w, g, -g * sigma_ref
 
 
-def make_subproblem(backend, structure, virtual_control_weight, t_f_bounds):
+def make_subproblem(backend, structure, virtual_control_weight):
     """The sub-problem of ``structure`` for ``backend`` (one of :data:`BACKENDS`)."""
     if backend == "clarabel":
         from difftraj_ros.scvx.clarabel_backend import ClarabelSubproblem  # imported with the solver already
-        return ClarabelSubproblem(structure, virtual_control_weight, t_f_bounds)
+        return ClarabelSubproblem(structure, virtual_control_weight)
     from difftraj_ros.scvx.cvxpy_backend import CvxpySubproblem  # cvxpy is slow to import: only here
-    return CvxpySubproblem(structure, virtual_control_weight, t_f_bounds)
+    return CvxpySubproblem(structure, virtual_control_weight)

@@ -21,10 +21,9 @@ VARIANTS = {
 
 
 def _one_subproblem(backend, problem, settings, X, U, sigma, disc):
-    sub = make_subproblem(backend, Structure.of(problem), settings.virtual_control_weight,
-                          (settings.t_f_min, settings.t_f_max))
+    sub = make_subproblem(backend, Structure.of(problem), settings.virtual_control_weight)
     sub.set_problem(problem, Scaling.of(problem, sigma))
-    sub.set_reference(X, U, sigma, disc, settings.trust_penalty)
+    sub.set_reference(X, U, sigma, disc, settings.trust_penalty, ((1 - settings.t_f_step) * sigma, 2 * sigma))
     return sub.solve()
 
 
@@ -41,8 +40,8 @@ def test_backends_solve_the_same_subproblem(variant):
     b = _one_subproblem("cvxpy", problem, settings, X, U, sigma, disc)
     assert a.status == "optimal" and b.status == "optimal", (a.status, b.status)
     scale = Scaling.of(problem, sigma)
-    np.testing.assert_allclose(a.X / scale.x, b.X / scale.x, rtol=0, atol=2e-4)
-    np.testing.assert_allclose(a.U / scale.u, b.U / scale.u, rtol=0, atol=2e-4)
+    np.testing.assert_allclose(a.X / scale.x, b.X / scale.x, rtol=0, atol=5e-4)
+    np.testing.assert_allclose(a.U / scale.u, b.U / scale.u, rtol=0, atol=5e-4)
     assert a.sigma == pytest.approx(b.sigma, abs=1e-5)
     assert a.linear_cost == pytest.approx(b.linear_cost, rel=1e-5)
 

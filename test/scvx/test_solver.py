@@ -232,6 +232,7 @@ def test_settings_file_holds_the_defaults():
     ({"tol_step": float("nan")}, "tol_step"),
     ({"t_f_min": 5.0, "t_f_max": 4.0}, "t_f_min"),
     ({"rk4_substeps": 0}, "rk4_substeps"),
+    ({"t_f_step": 1.0}, "t_f_step"),
 ])
 def test_bad_settings_are_refused_by_name(changes, name):
     with pytest.raises(ConfigError, match=name):
