@@ -62,6 +62,6 @@ planner:
       tol_defect: 1.0e-05
       t_f_min: 0.2
       t_f_max: 30.0
-      t_f_step: 0.3
+      t_f_step: 0.4
       rk4_substeps: 4
       backend: clarabel

@@ -9,6 +9,6 @@ tol_step: 2.0e-2                  # stationary when the sub-problem moves no sca
 tol_defect: 1.0e-5                # ... and converged when the nonlinear defects are below this (else infeasible)
 t_f_min: 0.2
 t_f_max: 30.0
-t_f_step: 0.3                     # |t_f - t_f_ref| <= t_f_step * t_f_ref per iteration (damps early overshoots)
+t_f_step: 0.4                     # |t_f - t_f_ref| <= t_f_step * t_f_ref per iteration (damps early overshoots)
 rk4_substeps: 4                   # RK4 substeps per interval in the FOH discretization
 backend: clarabel                 # clarabel (matrices assembled directly) or cvxpy (DPP-compiled, Clarabel through cvxpy)

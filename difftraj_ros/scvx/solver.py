@@ -64,7 +64,7 @@ class ScvxSettings:
     tol_defect: float = 1e-5
     t_f_min: float = 0.2
     t_f_max: float = 30.0
-    t_f_step: float = 0.3
+    t_f_step: float = 0.4
     rk4_substeps: int = 4
     backend: str = "clarabel"
 

@@ -10,7 +10,7 @@ scaled variables of :mod:`scaling` (hats), the sub-problem is
                 d_k · u_k ≥ T_min, ‖q_k,xy‖ ≤ sin(θ_max / 2), ‖ω_k‖ ≤ ω_max,
                 σ_low ≤ σ ≤ σ_high, the landing box (free site), the glideslope (nodes 0 … K−2)
 
-with ``[σ_low, σ_high] = [t_f,min, t_f,max] ∩ [(1 − c) σ̄, (1 + c) σ̄]`` (``c = t_f_step``: a hard
+with ``[σ_low, σ_high] = [t_f,min, t_f,max] ∩ [(1 − c) σ̄, (1 + c) σ̄]`` (``c = t_f_step``, 0.4: a hard
 trust region on t_f alone, which damps the early t_f overshoots and is inactive at a stationary
 point) and ``φ = σ`` (minimum time) or, for minimum fuel, ``∫‖T‖dt = (m_wet − m_K)/α_m`` by the trapezoidal
 rule over the nodes, ``φ = σ Σ_k w_k ‖u_k‖ / (K−1)`` (:func:`fuel_cost`), modelled convexly as
