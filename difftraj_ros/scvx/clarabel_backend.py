@@ -1,6 +1,7 @@
 """The SCvx sub-problem assembled directly as sparse matrices and handed to Clarabel's own API.
 
-The same SOCP as :mod:`subproblem` (which states it through cvxpy), in Clarabel's standard form
+The SOCP that :mod:`subproblem` states (and :mod:`cvxpy_backend` writes in cvxpy), in Clarabel's
+standard form
 
     minimize ½ ẑᵀ P ẑ + qᵀ ẑ   subject to   A ẑ + s = b,   s ∈ {0}ᵐ¹ × ℝ₊ᵐ² × SOC × … × SOC
 
@@ -13,11 +14,13 @@ thrust-norm epigraph ``τ̂ (K)``, ``‖ûₖ‖ ≤ τ̂ₖ``. Rows, in cone or
 - non-negative cone: ``m ≥ m_dry``, the linearized ``dₖ · uₖ ≥ T_min``, this iteration's bounds on
   σ, the landing box (free site) and ``ν̂± ≥ 0``;
 - second-order cones per node: ``‖u‖ ≤ T_max``, ``cos γ_max ‖u‖ ≤ u_z``, ``‖q_xy‖ ≤ sin(θ_max/2)``,
-  ``‖ω‖ ≤ ω_max`` and, with a glideslope, ``tan γ ‖r_xy − r_K,xy‖ ≤ r_z`` (nodes 0 … K−2).
+  ``‖ω‖ ≤ ω_max``, the fuel epigraph, and with a glideslope ``tan γ ‖r_xy − r_K,xy‖ ≤ r_z``
+  (nodes 0 … K−2).
 
-Everything but the dynamics block and the thrust directions is assembled once per problem; an
-iteration only writes those values and ``q`` (the proximal term's linear part). No compilation:
-a fresh process solves its first sub-problem in milliseconds.
+Everything but the dynamics block, the thrust directions and the σ bounds is assembled once per
+problem; an iteration only writes those values and ``q`` (objective and the proximal term's linear
+part), and one Clarabel solver per problem takes them in place (``DefaultSolver.update``, same
+sparsity). No compilation: a fresh process solves its first sub-problem in milliseconds.
 """
 
 import clarabel

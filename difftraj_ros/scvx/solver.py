@@ -137,11 +137,12 @@ def _subproblem(problem, settings):
 def straight_line_guess(problem, t_f=None):
     """Szmuk's initialization: states interpolated between the boundary conditions, hover thrust.
 
-    Returns ``(trajectory (K, 17), t_f)`` with ``t_f`` from :func:`initial_t_f` unless given.
+    Returns ``(trajectory (K, 17), t_f)`` with ``t_f = problem.t_f_guess`` unless given (a constant:
+    starting from the optimum's own t_f saved no iterations, README).
     Attitude is interpolated (then normalized) from q0 to q_f, mass from m_wet to the mass after
     hovering for ``t_f``.
     """
-    t_f = initial_t_f(problem) if t_f is None else float(t_f)
+    t_f = problem.t_f_guess if t_f is None else float(t_f)
     K = problem.K
     s = np.linspace(0.0, 1.0, K)[:, None]
     x0 = problem.x0
@@ -155,11 +156,6 @@ def straight_line_guess(problem, t_f=None):
     U = np.zeros((K, 3))
     U[:, 2] = np.clip(X[:, L.M] * g, problem.T_min, problem.T_max)
     return np.hstack([X, U]), t_f
-
-
-def initial_t_f(problem):
-    """The problem's ``t_f_guess``."""
-    return problem.t_f_guess
 
 
 def estimate_t_f(trajectory):
@@ -190,7 +186,7 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None):
     """Solve ``problem`` by SCvx; ``initial_guess`` is a ``(K, 17)`` trajectory (physical units).
 
     Without a guess, :func:`straight_line_guess`. ``t_f_guess`` defaults to the value implied by
-    the guess (:func:`estimate_t_f`), or :func:`initial_t_f`.
+    the guess (:func:`estimate_t_f`), or ``problem.t_f_guess``.
     """
     settings = settings or ScvxSettings()
     start = time.perf_counter()
@@ -204,7 +200,7 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None):
         guess = project_guess(problem, guess)
         sigma = estimate_t_f(guess) if t_f_guess is None else float(t_f_guess)
     if not settings.t_f_min <= sigma <= settings.t_f_max:
-        sigma = initial_t_f(problem)
+        sigma = problem.t_f_guess
     X, U = guess[:, :L.STATE_DIM], guess[:, L.STATE_DIM:]
     scaling = Scaling.of(problem, sigma)
     sub = _subproblem(problem, settings)
@@ -246,11 +242,10 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None):
         defect = float(np.abs(defects).max())
         history.append({"iteration": iteration, "cost": J_ref, "model_cost": result.linear_cost, "t_f": sigma,
                         "virtual_control": float(np.abs(result.nu).sum()), "defect": defect, "step": step,
-                        "predicted_decrease": predicted, "status": result.status})
+                        "predicted_decrease": predicted, "trust_penalty": w_delta, "status": result.status})
         # The stationarity residual is the proximal gradient 2 w_Δ δ: with a grown w_Δ the step must be
         # smaller in proportion, so a penalty that holds the iterates back can never pass for a fixed point.
         tol_step = settings.tol_step * w_nominal / w_delta
-        history[-1]["trust_penalty"] = w_delta
         if step <= tol_step and defect <= settings.tol_defect:
             converged, reason = True, "converged"  # stationary and dynamically feasible
             break
