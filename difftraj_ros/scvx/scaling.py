@@ -8,7 +8,10 @@ virtual-control weight mean the same thing on every channel and every Table 2 dr
 - position: the largest coordinate of the start and the landing site (at least 1),
 - velocity: the largest initial velocity component (at least 1),
 - attitude: 1 (unit quaternion), body rate: ``ω_max`` (rad per unit time),
-- mass: ``m_wet``, thrust: ``T_max``, final time: the initial guess of ``t_f``.
+- mass: ``m_wet``, thrust: ``T_max``, final time: the problem's ``t_f_guess``.
+
+The scales depend on the problem only, never on the initial guess, so a solve restarted from a
+solution measures its steps (and its stationarity) in the same metric as the solve that found it.
 """
 
 from dataclasses import dataclass
@@ -27,8 +30,8 @@ class Scaling:
     sigma: float
 
     @classmethod
-    def of(cls, problem, t_f):
-        """The scaling of :mod:`scaling`'s rules for ``problem`` with initial final time ``t_f``."""
+    def of(cls, problem):
+        """The scaling of :mod:`scaling`'s rules for ``problem``."""
         x = np.ones(L.STATE_DIM)
         box = problem.box
         site = problem.landing_site or (max(abs(box.x_min), abs(box.x_max)), max(abs(box.y_min), abs(box.y_max)))
@@ -36,7 +39,7 @@ class Scaling:
         x[L.V] = max(1.0, float(np.max(np.abs(problem.v0))))
         x[L.W] = problem.w_max
         x[L.M] = problem.m_wet
-        return cls(x=x, u=np.full(L.CONTROL_DIM, problem.T_max), sigma=float(t_f))
+        return cls(x=x, u=np.full(L.CONTROL_DIM, problem.T_max), sigma=float(problem.t_f_guess))
 
     def scale(self, X, U, sigma):
         """``(X̂ (K, 14), Û (K, 3), σ̂)`` from physical ``X, U, σ``."""

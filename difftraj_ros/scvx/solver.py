@@ -202,7 +202,7 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None):
     if not settings.t_f_min <= sigma <= settings.t_f_max:
         sigma = problem.t_f_guess
     X, U = guess[:, :L.STATE_DIM], guess[:, L.STATE_DIM:]
-    scaling = Scaling.of(problem, sigma)
+    scaling = Scaling.of(problem)
     sub = _subproblem(problem, settings)
     sub.set_problem(problem, scaling)
 

@@ -11,6 +11,10 @@ from difftraj_ros.scvx.subproblem import Structure, make_subproblem
 from difftraj_ros.vehicle.dynamics import LanderDynamics
 from difftraj_ros.vehicle.problem import Problem
 
+# A firmer proximal term than the default makes the minimizer well determined: with w_Δ = 0.02 an
+# objective within the solvers' tolerance (1e-8) leaves flat directions free by ~sqrt(1e-8 / w_Δ).
+PARITY_TRUST_PENALTY = 1.0
+
 VARIANTS = {
     "time": {},
     "fuel": {"objective": "fuel"},
@@ -22,8 +26,8 @@ VARIANTS = {
 
 def _one_subproblem(backend, problem, settings, X, U, sigma, disc):
     sub = make_subproblem(backend, Structure.of(problem), settings.virtual_control_weight)
-    sub.set_problem(problem, Scaling.of(problem, sigma))
-    sub.set_reference(X, U, sigma, disc, settings.trust_penalty, ((1 - settings.t_f_step) * sigma, 2 * sigma))
+    sub.set_problem(problem, Scaling.of(problem))
+    sub.set_reference(X, U, sigma, disc, PARITY_TRUST_PENALTY, ((1 - settings.t_f_step) * sigma, 2 * sigma))
     return sub.solve()
 
 
@@ -39,9 +43,9 @@ def test_backends_solve_the_same_subproblem(variant):
     a = _one_subproblem("clarabel", problem, settings, X, U, sigma, disc)
     b = _one_subproblem("cvxpy", problem, settings, X, U, sigma, disc)
     assert a.status == "optimal" and b.status == "optimal", (a.status, b.status)
-    scale = Scaling.of(problem, sigma)
-    np.testing.assert_allclose(a.X / scale.x, b.X / scale.x, rtol=0, atol=5e-4)
-    np.testing.assert_allclose(a.U / scale.u, b.U / scale.u, rtol=0, atol=5e-4)
+    scale = Scaling.of(problem)
+    np.testing.assert_allclose(a.X / scale.x, b.X / scale.x, rtol=0, atol=2e-4)
+    np.testing.assert_allclose(a.U / scale.u, b.U / scale.u, rtol=0, atol=2e-4)
     assert a.sigma == pytest.approx(b.sigma, abs=1e-5)
     assert a.linear_cost == pytest.approx(b.linear_cost, rel=1e-5)
 
@@ -54,5 +58,5 @@ def test_backends_give_the_same_solution(default_solution):
     other = scvx.solve(problem, settings=settings)
     assert other.converged and other.iterations == sol.iterations, (other.reason, other.iterations, sol.iterations)
     assert other.t_f == pytest.approx(sol.t_f, abs=1e-5)
-    scale = Scaling.of(problem, problem.t_f_guess)
+    scale = Scaling.of(problem)
     assert np.max(np.abs(other.trajectory - sol.trajectory) / np.append(scale.x, scale.u)) <= settings.tol_step
