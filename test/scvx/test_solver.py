@@ -1,17 +1,22 @@
 """The SCvx solver (difftraj_ros.scvx.solver): convergence, objectives, structure variants, warm start, API."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from difftraj_ros.vehicle import feasibility as F
 from difftraj_ros.core import layout as L
+from difftraj_ros.core.validation import ConfigError, load_yaml
+from difftraj_ros.scvx import reference
 from difftraj_ros.scvx import solver as scvx
+from difftraj_ros.scvx.scaling import Scaling
 from difftraj_ros.vehicle.problem import Problem
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 
-HISTORY_KEYS = {"cost", "virtual_control", "trust_radius", "defect"}
+CONFIG = Path(__file__).resolve().parents[2] / "config"
+HISTORY_KEYS = {"cost", "model_cost", "t_f", "virtual_control", "defect", "step", "predicted_decrease"}
 
 
 def test_sampled_problems_are_well_posed(sampled_solutions):
@@ -31,7 +36,10 @@ def test_sampled_problem_converges(sampled_index, sampled_solutions):
     assert 1 <= sol.iterations <= settings.max_iterations
     assert settings.t_f_min <= sol.t_f <= settings.t_f_max
     assert sol.trajectory.shape == (problem.K, L.CHANNELS)
-    assert sol.history[-1]["defect"] <= settings.tol_infeasible  # tol_defect, or a stationary point
+    last = sol.history[-1]
+    assert last["defect"] <= settings.tol_defect
+    # stationary: the proximal gradient w_Δ·step is as small as tol_step allows at the nominal w_Δ
+    assert last["step"] * last["trust_penalty"] <= settings.tol_step * settings.trust_penalty * (1 + 1e-12)
 
 
 def test_default_problem_solves(default_solution):
@@ -97,22 +105,36 @@ def test_infeasible_problem_is_reported_not_converged():
     assert sol.trajectory.shape == (problem.K, L.CHANNELS)
 
 
-def _warm_start_check(problem, cold):
+def _stationarity_check(problem, cold):
+    """Converged means stationary: the sub-problem solved about the solution gives it back, so a
+    solve started there stops at once and moves nothing. (The restart first projects the guess,
+    renormalizing the quaternions; along the optimum's flat directions that may cost one more
+    iteration, never a change of the objective.)"""
     assert cold.converged, cold.reason
-    warm = scvx.solve(problem, initial_guess=cold.trajectory)  # no t_f_guess: estimate_t_f is used
-    assert warm.converged, warm.reason
-    # The stopping rule is practical (relative t_f change below tol_cost): a restart may keep
-    # descending the minimum-time valley, but it must never end worse than where it started.
-    assert warm.t_f <= cold.t_f + 1e-3, (
-        f"warm start from the converged solution moved t_f from {cold.t_f:.6f} up to {warm.t_f:.6f}")
+    settings = scvx.ScvxSettings()
+    again = scvx.solve(problem, initial_guess=cold.trajectory, t_f_guess=cold.t_f)
+    assert again.converged and again.iterations <= 2, (again.reason, again.iterations)
+    assert abs(reference.objective(problem, again) / reference.objective(problem, cold) - 1) <= 1e-4
+    scale = Scaling.of(problem)
+    moved = np.abs(again.trajectory - cold.trajectory) / np.append(scale.x, scale.u)
+    assert moved.max() <= 2 * settings.tol_step, moved.max()
 
 
-def test_warm_start_from_solution_default(default_solution):
-    _warm_start_check(*default_solution)
+def test_default_solution_is_stationary(default_solution):
+    _stationarity_check(*default_solution)
 
 
-def test_warm_start_from_solution_sampled(sampled_index, sampled_solutions):
-    _warm_start_check(*sampled_solutions[sampled_index])
+def test_sampled_solution_is_stationary(sampled_index, sampled_solutions):
+    _stationarity_check(*sampled_solutions[sampled_index])
+
+
+def test_default_solve_reaches_the_reference_optimum(default_solution):
+    """The default solve lands within 0.5 % of the long, tight, restarted reference solve."""
+    problem, sol = default_solution
+    best = reference.reference_solve(problem, restarts=1)
+    assert best.converged, best.reason
+    assert reference.feasible(problem, sol)
+    assert sol.t_f <= best.t_f * 1.005, (sol.t_f, best.t_f)
 
 
 @pytest.mark.parametrize("make_bad", [
@@ -135,7 +157,7 @@ def test_history_records_each_iteration(default_solution):
     for entry in sol.history:
         assert HISTORY_KEYS <= entry.keys(), entry.keys()
         assert all(np.isfinite(entry[key]) for key in HISTORY_KEYS), entry
-        assert entry["trust_radius"] > 0 and entry["virtual_control"] >= 0 and entry["defect"] >= 0
+        assert entry["step"] >= 0 and entry["virtual_control"] >= 0 and entry["defect"] >= 0
     last = sol.history[-1]
     assert last["defect"] <= scvx.ScvxSettings().tol_defect
     assert last["virtual_control"] <= 1e-4
@@ -191,3 +213,32 @@ def test_project_guess_imposes_boundary_conditions_and_thrust_bounds(rng):
     np.testing.assert_array_equal(P[1:-1, L.R], Z[1:-1, L.R])  # interior positions untouched
     np.testing.assert_array_equal(Z, original)  # input not modified in place
     np.testing.assert_array_equal(scvx.project_guess(problem, Z), P)
+
+
+def test_fuel_solve_reaches_its_reference_optimum(variant_solutions):
+    """Minimum fuel, too, stops at (within 0.5 % of) the reference optimum, and stationary."""
+    problem, sol = variant_solutions["fuel"]
+    assert sol.converged, sol.reason
+    best = reference.reference_solve(problem, restarts=1)
+    assert best.converged, best.reason
+    assert sol.fuel <= best.fuel * 1.005, (sol.fuel, best.fuel)
+    _stationarity_check(problem, sol)
+
+
+def test_settings_file_holds_the_defaults():
+    assert load_yaml(scvx.ScvxSettings, CONFIG / "scvx.yaml") == scvx.ScvxSettings()
+
+
+@pytest.mark.parametrize("changes, name", [
+    ({"backend": "ecos"}, "backend"),
+    ({"trust_penalty": 0.0}, "trust_penalty"),
+    ({"trust_penalty_fuel": -1.0}, "trust_penalty_fuel"),
+    ({"max_iterations": 2.5}, "max_iterations"),
+    ({"tol_step": float("nan")}, "tol_step"),
+    ({"t_f_min": 5.0, "t_f_max": 4.0}, "t_f_min"),
+    ({"rk4_substeps": 0}, "rk4_substeps"),
+    ({"t_f_step": 1.0}, "t_f_step"),
+])
+def test_bad_settings_are_refused_by_name(changes, name):
+    with pytest.raises(ConfigError, match=name):
+        scvx.ScvxSettings(**changes)
