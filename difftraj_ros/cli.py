@@ -11,16 +11,18 @@ from pathlib import Path
 
 import numpy as np
 
+from difftraj_ros.composition.mcmc import CORRECTORS
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.validation import ConfigError, load_yaml, read_mapping
-from difftraj_ros.vehicle.problem import Problem
-from difftraj_ros.composition.mcmc import CORRECTORS
 from difftraj_ros.diffusion.samplers import DEFAULT_DDIM_STEPS, SAMPLERS
 from difftraj_ros.vehicle.distribution import ProblemDistribution
+from difftraj_ros.vehicle.problem import Problem
 
 
 def _settings(path):
-    from difftraj_ros.scvx.solver import ScvxSettings  # cvxpy is slow to import: only the commands that solve pay for it
+    from difftraj_ros.scvx.solver import (
+        ScvxSettings,  # cvxpy is slow to import: only the commands that solve pay for it
+    )
     return load_yaml(ScvxSettings, path) if path else ScvxSettings()
 
 
@@ -75,8 +77,8 @@ def cmd_dataset(args):
 
 
 def cmd_train(args):
-    from difftraj_ros.diffusion.pipeline import default_device
     from difftraj_ros.data.dataset import load_training_trajectories
+    from difftraj_ros.diffusion.pipeline import default_device
     from difftraj_ros.diffusion.training import TrainConfig, Trainer
     config = TrainConfig.from_yaml(args.config) if args.config else TrainConfig()
     trajectories = load_training_trajectories(args.data)
@@ -85,7 +87,8 @@ def cmd_train(args):
     trainer = Trainer(config, trajectories, args.out, device=args.device or default_device(), source=args.data,
                       dataset_seed=_dataset_seed(args.data))
     result = trainer.run(resume=not args.restart)
-    print(f"wrote {args.out} (step {result['steps']}, validation loss {result['last'].get('val_loss', float('nan')):.4f}, "
+    val_loss = result["last"].get("val_loss", float("nan"))
+    print(f"wrote {args.out} (step {result['steps']}, validation loss {val_loss:.4f}, "
           f"{result['wall_s']:.0f} s of training)")
     return 0
 
@@ -98,8 +101,8 @@ def _dataset_seed(path):
 def cmd_sample(args):
     from difftraj_ros.composition.composed import ComposedSampler, CompositionConfig
     from difftraj_ros.composition.inpainting import Inpainting
-    from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
     from difftraj_ros.core.risk_map import load_risk_map
+    from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
     pipeline = TrajectoryPipeline.from_file(args.model, device=args.device)
     config = CompositionConfig.from_yaml(args.composition) if args.composition else CompositionConfig()
     composed = ComposedSampler(
@@ -120,9 +123,9 @@ def cmd_sample(args):
 
 
 def cmd_evaluate_composition(args):
-    from difftraj_ros.studies import composition_evaluation as ce
     from difftraj_ros.composition.composed import CompositionConfig
     from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
+    from difftraj_ros.studies import composition_evaluation as ce
     pipeline = TrajectoryPipeline.from_file(args.model, device=args.device)
     config = CompositionConfig.from_yaml(args.composition) if args.composition else CompositionConfig()
     out = Path(args.out) / args.target
@@ -176,8 +179,8 @@ def cmd_evaluate_homotopy(args):
 
 def cmd_evaluate(args):
     from difftraj_ros.data import dataset
-    from difftraj_ros.studies.evaluation import evaluate_distribution, format_distribution_report
     from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
+    from difftraj_ros.studies.evaluation import evaluate_distribution, format_distribution_report
     if not Path(args.reference).exists():
         raise ConfigError("--reference", f"no held-out dataset at {args.reference}; generate it with "
                                          f"`difftraj dataset --n 1150 --seed 1 --out {args.reference}`")

@@ -102,8 +102,8 @@ def tiny_model_file(tmp_path_factory, solved_trajectories):
     return out
 
 
-from ros_support import executor, ros_context  # noqa: E402,F401  (fixtures for the ROS tests)
 from planner_harness import harness  # noqa: E402,F401  (the planner node under test)
+from ros_support import executor, ros_context  # noqa: E402,F401  (fixtures for the ROS tests)
 
 
 @pytest.fixture(scope="session")

@@ -4,20 +4,31 @@ import time
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from difftraj_msgs.msg import LanderState, PlanStatus as PlanStatusMsg, Trajectory
-from nav_msgs.msg import OccupancyGrid, Path as PathMsg
+from difftraj_msgs.msg import LanderState, Trajectory
+from difftraj_msgs.msg import PlanStatus as PlanStatusMsg
+from nav_msgs.msg import OccupancyGrid
+from nav_msgs.msg import Path as PathMsg
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from ros_support import spin_until
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from difftraj_ros.planning.planner import PlanStatus
 from difftraj_ros.ros import conversions as messages
-from difftraj_ros.ros.interfaces import (CANDIDATE_MARKERS, DIAGNOSTICS, LANDER_STATE, MAP_QOS, PATH, PLAN_SERVICE,
-                                         PLAN_STATUS, RISK_MAP, TRAJECTORY)
+from difftraj_ros.ros.interfaces import (
+    CANDIDATE_MARKERS,
+    DIAGNOSTICS,
+    LANDER_STATE,
+    MAP_QOS,
+    PATH,
+    PLAN_SERVICE,
+    PLAN_STATUS,
+    RISK_MAP,
+    TRAJECTORY,
+)
 from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.vehicle.problem import Problem
-from ros_support import spin_until
 
 FAST = {"candidates": 16, "max_refinements": 3, "deadline_s": 120.0, "replan_rate_hz": 0.0}
 

@@ -359,7 +359,8 @@ def load_obstacles(path):
     """Read a JSON obstacle list (``{a, b, h, k, alpha_deg}`` each) into Ellipses; errors name the entry."""
     data = read_file_data(path)
     if not isinstance(data, list):
-        raise ConfigError(str(path), f"expected a JSON list of obstacles {list(OBSTACLE_KEYS)}, got {type(data).__name__}")
+        raise ConfigError(str(path),
+                          f"expected a JSON list of obstacles {list(OBSTACLE_KEYS)}, got {type(data).__name__}")
     return [Ellipse.from_mapping(item, where=f"{path}[{index}]") for index, item in enumerate(data)]
 
 

@@ -51,9 +51,9 @@ from tqdm import tqdm
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.validation import ConfigError, as_int, read_mapping
 from difftraj_ros.data.executors import DaskExecutor, LocalExecutor
-from difftraj_ros.vehicle.problem import Problem
-from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 from difftraj_ros.scvx.solver import ScvxSettings, solve, solver_version
+from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
+from difftraj_ros.vehicle.problem import Problem
 
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"

@@ -39,8 +39,15 @@ from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.core import layout as L
 from difftraj_ros.planning.config import COLD_START_RESERVE_S, PlannerConfig
-from difftraj_ros.planning.ranking import (INADMISSIBLE, candidate_scores, fallback_site, reachable_cells,
-                                           touchdown_inpainting, training_ranges, state_quantities)
+from difftraj_ros.planning.ranking import (
+    INADMISSIBLE,
+    candidate_scores,
+    fallback_site,
+    reachable_cells,
+    state_quantities,
+    touchdown_inpainting,
+    training_ranges,
+)
 from difftraj_ros.scvx.solver import estimate_t_f, solve
 from difftraj_ros.vehicle.distribution import ProblemDistribution
 from difftraj_ros.vehicle.feasibility import constraint_violations, final_error

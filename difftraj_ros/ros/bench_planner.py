@@ -24,13 +24,13 @@ from rclpy.parameter import Parameter
 from tqdm import tqdm
 
 from difftraj_ros.core import layout as L
+from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
 from difftraj_ros.ros import conversions as messages
-from difftraj_ros.ros.runner import in_process_graph
 from difftraj_ros.ros.interfaces import LANDER_STATE, MAP_QOS, RISK_MAP
 from difftraj_ros.ros.planner_node import PlannerNode
-from difftraj_ros.vehicle.problem import Problem
-from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
+from difftraj_ros.ros.runner import in_process_graph
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
+from difftraj_ros.vehicle.problem import Problem
 
 
 def bench_planner(n=50, seed=0, out_dir="out/bench_planner", parameters=None):

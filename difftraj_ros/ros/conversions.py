@@ -23,8 +23,8 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from difftraj_ros.core import layout
-from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.core.risk_map import OCCUPANCY_MAX, OCCUPANCY_UNKNOWN, UNKNOWN_RISK, RiskMap
+from difftraj_ros.core.validation import ConfigError
 
 QUATERNION_NORM_TOL = 1e-3   # |‖q‖ − 1| accepted (and normalised away) in a LanderState
 ORIGIN_ROTATION_TOL = 1e-6   # an OccupancyGrid origin orientation within this of identity is unrotated

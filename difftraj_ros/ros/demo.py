@@ -18,12 +18,12 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
 from difftraj_ros.planning.figure import plot_plan
-from difftraj_ros.ros.lander_state_publisher import LanderStatePublisher
 from difftraj_ros.ros.interfaces import LANDER_STATE, PLAN_SERVICE, RISK_MAP, TRAJECTORY
-from difftraj_ros.ros.runner import in_process_graph
+from difftraj_ros.ros.lander_state_publisher import LanderStatePublisher
 from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.ros.replay import BagReplayer
 from difftraj_ros.ros.risk_map_publisher import RiskMapPublisher
+from difftraj_ros.ros.runner import in_process_graph
 
 DEFAULT_OBSTACLES = Path("config/obstacles.json")
 BUNDLED_BAG = Path(__file__).resolve().parents[1] / "bags" / "example.mcap"
@@ -49,14 +49,16 @@ def run_demo(out_dir="out/demo", bag=None, planner_parameters=None, timeout_s=30
         if bag is not None:
             overrides["state_timeout_s"] = 0.0   # recorded stamps are old by design
         # Each node joins the executor as soon as it exists, so it is destroyed (its log closed) on any error.
-        planner = PlannerNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        parameters = [Parameter(k, value=v) for k, v in overrides.items()]
+        planner = PlannerNode(context=context, parameter_overrides=parameters)
         executor.add_node(planner)
         client_node = Node("difftraj_demo", context=context)
         executor.add_node(client_node)
         received = []
         client_node.create_subscription(Trajectory, TRAJECTORY, received.append, 10)
         if bag is None:
-            obstacles = [Parameter("obstacles_file", value=str(DEFAULT_OBSTACLES))] if DEFAULT_OBSTACLES.is_file() else []
+            obstacles = ([Parameter("obstacles_file", value=str(DEFAULT_OBSTACLES))]
+                         if DEFAULT_OBSTACLES.is_file() else [])
             executor.add_node(RiskMapPublisher(context=context, parameter_overrides=obstacles))
             executor.add_node(LanderStatePublisher(context=context))
         else:

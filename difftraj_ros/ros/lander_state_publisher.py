@@ -26,12 +26,11 @@ from rclpy.node import Node
 
 from difftraj_ros.core import layout
 from difftraj_ros.core.validation import ConfigError, as_scalar
-from difftraj_ros.ros.runner import run_node
 from difftraj_ros.ros.conversions import state_to_msg
 from difftraj_ros.ros.interfaces import DEPTH, LANDER_STATE
-from difftraj_ros.vehicle.problem import Problem
+from difftraj_ros.ros.runner import run_node
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
-
+from difftraj_ros.vehicle.problem import Problem
 
 
 class LanderStatePublisher(Node):
@@ -58,7 +57,8 @@ class LanderStatePublisher(Node):
         self._timer = self.create_timer(1.0 / rate, self._publish)
         x0 = self._x0
         self.get_logger().info(
-            f"publishing {self._publisher.topic_name} at {rate} Hz ({'forever' if self._forever else f'{self._remaining} messages'}) "
+            f"publishing {self._publisher.topic_name} at {rate} Hz "
+            f"({'forever' if self._forever else f'{self._remaining} messages'}) "
             f"in frame '{self._frame_id}' from {source}: r={x0[layout.R].round(4).tolist()} "
             f"v={x0[layout.V].round(4).tolist()} q={x0[layout.Q].round(4).tolist()} m={x0[layout.M]:.4g}")
 

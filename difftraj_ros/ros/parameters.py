@@ -15,8 +15,8 @@ import yaml
 from difftraj_ros.composition.composed import CompositionConfig
 from difftraj_ros.core.validation import ConfigError, as_int, as_scalar
 from difftraj_ros.planning.config import VEHICLE_FIELDS, PlannerConfig
-from difftraj_ros.vehicle.problem import Problem
 from difftraj_ros.scvx.solver import ScvxSettings
+from difftraj_ros.vehicle.problem import Problem
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,8 @@
 import math
 
 import numpy as np
-from difftraj_msgs.msg import PlanCandidates, PlanStatus as PlanStatusMsg, Trajectory
+from difftraj_msgs.msg import PlanCandidates, Trajectory
+from difftraj_msgs.msg import PlanStatus as PlanStatusMsg
 
 from difftraj_ros.planning.planner import PlanStatus
 from difftraj_ros.ros import conversions as messages

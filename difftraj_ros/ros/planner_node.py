@@ -29,8 +29,10 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import torch
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from difftraj_msgs.msg import LanderState, PlanCandidates, PlanStatus as PlanStatusMsg, Trajectory
-from nav_msgs.msg import OccupancyGrid, Path as PathMsg
+from difftraj_msgs.msg import LanderState, PlanCandidates, Trajectory
+from difftraj_msgs.msg import PlanStatus as PlanStatusMsg
+from nav_msgs.msg import OccupancyGrid
+from nav_msgs.msg import Path as PathMsg
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import MultiThreadedExecutor

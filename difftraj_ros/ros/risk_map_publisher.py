@@ -23,12 +23,11 @@ from nav_msgs.msg import OccupancyGrid
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
+from difftraj_ros.core.risk_map import RiskMap, load_obstacles, load_risk_map, random_obstacle_field
 from difftraj_ros.core.validation import ConfigError, as_scalar
-from difftraj_ros.ros.runner import run_node
 from difftraj_ros.ros.conversions import risk_map_to_msg
 from difftraj_ros.ros.interfaces import MAP_QOS, RISK_MAP
-from difftraj_ros.core.risk_map import RiskMap, load_obstacles, load_risk_map, random_obstacle_field
-
+from difftraj_ros.ros.runner import run_node
 
 
 class RiskMapPublisher(Node):

@@ -16,8 +16,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
-from difftraj_ros.diffusion.checkpoint import ModelFileError
 from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.diffusion.checkpoint import ModelFileError
 
 STARTUP_ERRORS = (ConfigError, ModelFileError, ParameterException, ValueError, OSError)
 

@@ -187,7 +187,7 @@ class ClarabelSubproblem:
         status = ACCEPTED.get(str(solution.status))
         if status is None:
             return SubproblemResult(status=str(solution.status).lower())
-        z, sc, K = np.asarray(solution.x), self.scaling, self.structure.K
+        z, sc = np.asarray(solution.x), self.scaling
         X = z[self.ix] * sc.x
         U = z[self.iu] * sc.u
         nu_hat = z[self.inu_p] - z[self.inu_m]

@@ -128,7 +128,8 @@ class CvxpySubproblem:
         P["w_delta"].value = w_delta
         P["sigma_low"].value, P["sigma_high"].value = sigma_bounds
         if self.structure.objective == "fuel":
-            P["fuel_node_weight"].value, P["fuel_sigma_weight"].value, self.objective_offset = fuel_model(U_ref, sigma_ref)
+            node_weight, sigma_weight, self.objective_offset = fuel_model(U_ref, sigma_ref)
+            P["fuel_node_weight"].value, P["fuel_sigma_weight"].value = node_weight, sigma_weight
 
     def solve(self):
         try:

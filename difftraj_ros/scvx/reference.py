@@ -2,10 +2,10 @@
 
 :func:`reference_solve` runs :func:`~difftraj_ros.scvx.solver.solve` with :data:`REFERENCE_SETTINGS`
 (a smaller trust penalty, so nothing holds a step back, escalated only if still cycling after 100
-iterations; a 200x tighter stationarity tolerance; up to 300 iterations), then ``restarts`` more times from its own last answer, and keeps the best run
-that is independently feasible (:func:`feasible`: DOP853 propagation and node constraints). It is
-what the default solve is measured against (``difftraj bench scvx``, ``difftraj solve --reference``):
-a local optimum too, but the best this solver reaches without a time budget.
+iterations; a 200x tighter stationarity tolerance; up to 300 iterations), then ``restarts`` more
+times from its own last answer, and keeps the best run that is independently feasible
+(:func:`feasible`: DOP853 propagation and node constraints). It is what the default solve is
+measured against (``difftraj bench scvx``, ``difftraj solve --reference``): a local optimum too, but the best this solver reaches without a time budget.
 """
 
 import dataclasses

@@ -36,6 +36,7 @@ import numpy as np
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar
 from difftraj_ros.scvx import clarabel_backend  # noqa: F401 (the default backend: its imports, scipy.sparse
+
 #   ~0.2-0.5 s, are paid with the solver's rather than in the first solve)
 from difftraj_ros.scvx.discretization import discretize
 from difftraj_ros.scvx.scaling import Scaling

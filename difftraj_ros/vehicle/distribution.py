@@ -11,9 +11,9 @@ from typing import Tuple
 
 import numpy as np
 
+from difftraj_ros.core.quaternion import from_euler_deg
 from difftraj_ros.core.validation import as_range
 from difftraj_ros.vehicle.problem import Problem
-from difftraj_ros.core.quaternion import from_euler_deg
 
 Range = Tuple[float, float]
 

@@ -14,8 +14,16 @@ import numpy as np
 
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.geometry import LandingBox
-from difftraj_ros.core.validation import (ConfigError, as_choice, as_int, as_range, as_scalar, as_vector, from_mapping,
-                                          read_mapping)
+from difftraj_ros.core.validation import (
+    ConfigError,
+    as_choice,
+    as_int,
+    as_range,
+    as_scalar,
+    as_vector,
+    from_mapping,
+    read_mapping,
+)
 
 Vec2 = Tuple[float, float]
 Vec3 = Tuple[float, float, float]

@@ -39,7 +39,8 @@ def test_colcon_builds_the_package_and_the_installed_planner_runs(tmp_path):
         run_env = dict(env, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="OFF", PYTHONUNBUFFERED="1",
                        PYTHONPATH=f"{install / 'difftraj_ros' / site}:{install / 'difftraj_msgs' / site}",
                        LD_LIBRARY_PATH=f"{install / 'difftraj_msgs' / 'lib'}:{os.environ.get('LD_LIBRARY_PATH', '')}",
-                       AMENT_PREFIX_PATH=f"{install / 'difftraj_ros'}:{install / 'difftraj_msgs'}:{env['AMENT_PREFIX_PATH']}")
+                       AMENT_PREFIX_PATH=":".join([str(install / "difftraj_ros"), str(install / "difftraj_msgs"),
+                                                   env["AMENT_PREFIX_PATH"]]))
         where = subprocess.run([sys.executable, "-c", "import difftraj_ros, difftraj_msgs; "
                                 "print(difftraj_ros.__file__); print(difftraj_msgs.__file__)"],
                                cwd=tmp_path, env=run_env, capture_output=True, text=True, timeout=120)

@@ -22,15 +22,15 @@ from difftraj_msgs.msg import LanderState
 from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from ros_support import spin_until
 
 from difftraj_ros.ros import conversions as messages
 from difftraj_ros.ros.demo import BUNDLED_BAG
-from difftraj_ros.ros.mcap_log import TruncatedLogError, decode, has_footer, read_messages
 from difftraj_ros.ros.interfaces import LANDER_STATE, MAP_QOS, RISK_MAP
+from difftraj_ros.ros.mcap_log import TruncatedLogError, decode, has_footer, read_messages
 from difftraj_ros.ros.planner_node import PlannerNode
-from difftraj_ros.vehicle.problem import Problem
 from difftraj_ros.ros.replay import BagReplayer
-from ros_support import spin_until
+from difftraj_ros.vehicle.problem import Problem
 
 REPO = Path(__file__).resolve().parents[2]
 # One torch thread: on 2 shared cores a second thread mostly waits for the other developer's work.

@@ -12,6 +12,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from visualization_msgs.msg import Marker
 
 from difftraj_ros.core import layout
+from difftraj_ros.core.risk_map import Ellipse, RiskMap
 from difftraj_ros.ros.conversions import (
     InvalidMessage,
     candidate_markers,
@@ -27,7 +28,6 @@ from difftraj_ros.ros.conversions import (
     trajectory_to_msg,
 )
 from difftraj_ros.vehicle.problem import Problem
-from difftraj_ros.core.risk_map import Ellipse, RiskMap
 
 STAMP = Time(sec=12, nanosec=345_000_000)
 K = 20

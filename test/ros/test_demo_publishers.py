@@ -16,14 +16,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from ros_support import spin_until
 
-from difftraj_ros.core.validation import ConfigError
-from difftraj_ros.ros.lander_state_publisher import LanderStatePublisher
-from difftraj_ros.ros.conversions import risk_map_from_msg, state_from_msg
-from difftraj_ros.vehicle.problem import Problem
 from difftraj_ros.core.risk_map import RiskMap, load_obstacles, random_obstacle_field
+from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.ros.conversions import risk_map_from_msg, state_from_msg
 from difftraj_ros.ros.interfaces import MAP_QOS, RISK_MAP
+from difftraj_ros.ros.lander_state_publisher import LanderStatePublisher
 from difftraj_ros.ros.risk_map_publisher import RiskMapPublisher
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
+from difftraj_ros.vehicle.problem import Problem
 
 ROOT = Path(__file__).resolve().parents[2]
 OBSTACLES = ROOT / "config" / "obstacles.json"

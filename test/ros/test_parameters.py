@@ -8,8 +8,13 @@ import pytest
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.planning.config import REFINEMENT_SCVX
 from difftraj_ros.ros.parameter_handler import check_arguments
-from difftraj_ros.ros.parameters import (NodeSettings, default_parameters, flatten_planner, from_parameters,
-                                             load_parameter_file)
+from difftraj_ros.ros.parameters import (
+    NodeSettings,
+    default_parameters,
+    flatten_planner,
+    from_parameters,
+    load_parameter_file,
+)
 from difftraj_ros.scvx.solver import ScvxSettings
 
 PARAMETER_FILE = Path(__file__).resolve().parents[2] / "config" / "planner.yaml"

@@ -7,17 +7,16 @@ import numpy as np
 import pytest
 from difftraj_msgs.msg import Trajectory
 from mcap_ros2.reader import read_ros2_messages
+from planner_harness import Harness
 from rclpy.parameter import Parameter
-
-from difftraj_ros.ros import conversions as messages
-from difftraj_ros.core.validation import ConfigError
-from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
-from difftraj_ros.planning.planner import PlanStatus
-from difftraj_ros.ros.planner_node import PlannerNode
-from difftraj_ros.vehicle.problem import Problem
 from ros_support import spin_until
 
-from planner_harness import Harness
+from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.planning.planner import PlanStatus
+from difftraj_ros.ros import conversions as messages
+from difftraj_ros.ros.planner_node import PlannerNode
+from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
+from difftraj_ros.vehicle.problem import Problem
 
 
 def test_a_plan_from_state_and_map_is_feasible_low_risk_published_and_logged(harness, obstacle_map, tmp_path):

@@ -14,9 +14,11 @@ from builtin_interfaces.msg import Time
 from difftraj_msgs.action import PlanLanding
 from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
+from planner_harness import Harness
 from rclpy.action import ActionClient
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
+from ros_support import spin_until
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from difftraj_ros.core.risk_map import RiskMap
@@ -26,8 +28,6 @@ from difftraj_ros.ros import conversions as messages
 from difftraj_ros.ros.interfaces import PLAN_ACTION, TRAJECTORY
 from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.vehicle.problem import Problem
-from planner_harness import Harness
-from ros_support import spin_until
 
 
 def call(executor, client, request, timeout=30.0):

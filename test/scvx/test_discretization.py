@@ -7,8 +7,8 @@ from scipy.integrate import solve_ivp
 from difftraj_ros.core import layout as L
 from difftraj_ros.scvx import solver as scvx
 from difftraj_ros.scvx.discretization import discretize
-from difftraj_ros.vehicle.dynamics import LanderDynamics
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
+from difftraj_ros.vehicle.dynamics import LanderDynamics
 
 SUBSTEPS = scvx.ScvxSettings().rk4_substeps  # what the solver uses
 

@@ -6,14 +6,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from difftraj_ros.vehicle import feasibility as F
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.validation import ConfigError, load_yaml
 from difftraj_ros.scvx import reference
 from difftraj_ros.scvx import solver as scvx
 from difftraj_ros.scvx.scaling import Scaling
-from difftraj_ros.vehicle.problem import Problem
+from difftraj_ros.vehicle import feasibility as F
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
+from difftraj_ros.vehicle.problem import Problem
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 HISTORY_KEYS = {"cost", "model_cost", "t_f", "virtual_control", "defect", "step", "predicted_decrease"}

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from difftraj_ros.core import layout as L
+from difftraj_ros.core.quaternion import from_euler_deg, to_dcm
 from difftraj_ros.vehicle.dynamics import LanderDynamics
 from difftraj_ros.vehicle.problem import Problem
-from difftraj_ros.core.quaternion import from_euler_deg, to_dcm
 
 # A vehicle with an asymmetric inertia and an offset thrust point, so that every block of the
 # Jacobians (including ω × Jω and r_T × T) is non-trivial.

@@ -8,8 +8,8 @@ every path and boundary constraint at the nodes.
 import numpy as np
 import pytest
 
-from difftraj_ros.vehicle import feasibility as F
 from difftraj_ros.core import layout as L
+from difftraj_ros.vehicle import feasibility as F
 from difftraj_ros.vehicle.problem import Problem
 
 FINAL_ERROR_TOL = 1e-3
