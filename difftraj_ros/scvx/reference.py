@@ -5,7 +5,8 @@
 iterations; a 200x tighter stationarity tolerance; up to 300 iterations), then ``restarts`` more
 times from its own last answer, and keeps the best run that is independently feasible
 (:func:`feasible`: DOP853 propagation and node constraints). It is what the default solve is
-measured against (``difftraj bench scvx``, ``difftraj solve --reference``): a local optimum too, but the best this solver reaches without a time budget.
+measured against (``difftraj bench scvx``, ``difftraj solve --reference``): a local optimum too,
+but the best this solver reaches without a time budget.
 """
 
 import dataclasses
