@@ -16,3 +16,6 @@ validation_every: 500         # steps between validation losses
 checkpoint_every: 1000        # steps between checkpoints (OUT and OUT.state.pt)
 seed: 0
 threads: 2                    # torch CPU threads (0: torch default)
+conditioned: true             # condition on the problem's parameters (FiLM; diffusion/conditioning.py)
+condition_dropout: 0.1        # share of batch entries trained unconditionally (classifier-free guidance)
+site_dropout: 0.2             # of the rest, share with the landing site hidden (the planner's free site)

@@ -31,15 +31,21 @@ def _distribution(path):
 def cmd_solve(args):
     from difftraj_ros.scvx.solver import solve
     problem = Problem.from_json(args.problem)
-    guess = None
+    guess, guess_time_s = None, 0.0
     if args.guess:
         guess = np.load(args.guess)
         if guess.shape != (problem.K, L.CHANNELS):
             raise ConfigError(args.guess, f"guess must be a ({problem.K}, {L.CHANNELS}) array, got {guess.shape}")
+    elif args.warm_start == "diffusion":
+        from difftraj_ros.studies.diffusion_guess import cli_guess
+        guess, guess_time_s = cli_guess(problem, args.model, args.device, args.samples, args.criterion)
     solution = solve(problem, initial_guess=guess, settings=_settings(args.settings))
     print(summary(problem, solution))
+    if args.warm_start == "diffusion":
+        print(f"guess         best of {args.samples} diffusion samples by {args.criterion}: {guess_time_s:.3f} s")
     if args.out:
         record = {key: value for key, value in solution.to_dict().items() if key != "history"}
+        record["guess_time_s"] = guess_time_s
         Path(args.out).write_text(json.dumps(record, indent=1))
         print(f"wrote {args.out}")
     return 0 if solution.converged else 1
@@ -70,14 +76,14 @@ def cmd_dataset(args):
 
 def cmd_train(args):
     from difftraj_ros.diffusion.pipeline import default_device
-    from difftraj_ros.data.dataset import load_training_trajectories
     from difftraj_ros.diffusion.training import TrainConfig, Trainer
+    from difftraj_ros.studies.diffusion_guess import training_set
     config = TrainConfig.from_yaml(args.config) if args.config else TrainConfig()
-    trajectories = load_training_trajectories(args.data)
+    trajectories, conditions = training_set(args.data, config.conditioned)
     print(f"training {config.parameterization} {config.architecture} on {len(trajectories)} trajectories "
           f"from {args.data}, {config.steps} steps -> {args.out}")
     trainer = Trainer(config, trajectories, args.out, device=args.device or default_device(), source=args.data,
-                      dataset_seed=_dataset_seed(args.data))
+                      dataset_seed=_dataset_seed(args.data), conditions=conditions)
     result = trainer.run(resume=not args.restart)
     print(f"wrote {args.out} (step {result['steps']}, validation loss {result['last'].get('val_loss', float('nan')):.4f}, "
           f"{result['wall_s']:.0f} s of training)")
@@ -101,9 +107,13 @@ def cmd_sample(args):
         risk_map=load_risk_map(args.risk_map) if args.risk_map else None,
         inpainting=Inpainting.from_json(args.inpaint, pipeline.horizon) if args.inpaint else None,
         mcmc=args.mcmc)
+    condition = None
+    if args.problem:
+        from difftraj_ros.diffusion.conditioning import condition_vector
+        condition = condition_vector(Problem.from_json(args.problem))
     start = time.perf_counter()
     samples = composed.sample(args.n, sampler=args.sampler, steps=args.steps, seed=args.seed,
-                              batch_size=args.batch_size)
+                              batch_size=args.batch_size, condition=condition, use_site=not args.free_site)
     elapsed = time.perf_counter() - start
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -185,8 +195,9 @@ def cmd_evaluate(args):
     reference = held_out["trajectories"]
     if len(reference) < args.n:
         print(f"note: only {len(reference)} converged reference trajectories for --n {args.n}")
+    from difftraj_ros.studies.warmstart import training_pairs
     report = evaluate_distribution(pipeline, reference, n=args.n, seed=args.seed, sampler=args.sampler,
-                                   steps=args.steps, out_dir=args.out)
+                                   steps=args.steps, out_dir=args.out, conditions=training_pairs(held_out)[0])
     print(format_distribution_report(report))
     print(f"wrote {args.out}/report.json and {len(report['figures'])} figures")
     return 0
@@ -295,6 +306,12 @@ def build_parser():
     p.add_argument("--guess", help="initial guess, a K x 17 .npy trajectory (default: straight line)")
     p.add_argument("--out", help="write the solution JSON here")
     p.add_argument("--settings", help="SCvx settings YAML (default: built-in, as config/scvx.yaml)")
+    p.add_argument("--warm-start", choices=("none", "diffusion"), default="none",
+                   help="diffusion: start from the best of --samples conditioned diffusion samples (default none)")
+    p.add_argument("--samples", type=int, default=8, help="diffusion samples for --warm-start diffusion (default 8)")
+    p.add_argument("--criterion", choices=("defect", "energy"), default="defect",
+                   help="best-of-N ranking: translational dynamics defect or model energy (default defect)")
+    _model_options(p)
     p.set_defaults(func=cmd_solve)
 
     p = sub.add_parser("dataset", help="generate a training dataset from the Table 2 distribution",
@@ -338,6 +355,9 @@ def build_parser():
     p.add_argument("--mcmc", choices=CORRECTORS,
                    help="MCMC corrector between reverse steps (default: config's mcmc.kind)")
     p.add_argument("--composition", help="composition weights YAML (default: built-in, as config/composition.yaml)")
+    p.add_argument("--problem", metavar="PROBLEM.json",
+                   help="condition a conditioned model on this problem (default: unconditional samples)")
+    p.add_argument("--free-site", action="store_true", help="with --problem: hide its landing site (as the planner)")
     p.add_argument("--out", required=True, help="output .npy file")
     p.set_defaults(func=cmd_sample)
 

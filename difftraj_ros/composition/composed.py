@@ -3,9 +3,11 @@ inpainting and an optional MCMC corrector around the bundled (or any energy) mod
 
     composed = ComposedSampler(pipeline, CompositionConfig.from_yaml(path),
                                glideslope_deg=30, risk_map=map, inpainting=constraints)
-    trajectories = composed.sample(n, seed=0)
+    trajectories = composed.sample(n, seed=0, condition=c)   # c: a problem condition, or None
 
-With nothing to compose, ``sample`` is exactly ``pipeline.sample``.
+With nothing to compose, ``sample`` is exactly ``pipeline.sample``. A conditioned model's
+energy is ``Ê_θ(x, t | c)`` in every composition (``ModelEnergy``), guided with the config's
+``guidance`` weight w: ``E = (1 + w) E(x | c) − w E(x)``.
 """
 
 import dataclasses
@@ -81,6 +83,10 @@ class CompositionConfig:
     glideslope: GlideslopeTerm = GlideslopeTerm()
     risk: RiskTerm = RiskTerm()
     mcmc: McmcTerm = McmcTerm()
+    guidance: float = 0.0
+
+    def __post_init__(self):
+        as_scalar("guidance", self.guidance, 0.0)
 
     @classmethod
     def from_mapping(cls, data):
@@ -118,21 +124,37 @@ class ComposedSampler:
             alphas.append(risk.alpha)
         kind = mcmc if mcmc is not None else self.config.mcmc.kind
         as_choice("mcmc", kind, CORRECTORS)
-        self.energy = None
-        if negated or kind != "none":
-            model = ModelEnergy(pipeline)
-            self.energy = Negation(model, negated, alphas) if negated else model
+        self.negated, self.alphas = negated, alphas
         self.kind = kind
 
-    def sample(self, n, sampler="ddim", steps=None, seed=0, batch_size=1000, callback=None):
-        """``(n, K, 17)`` physical trajectories of the composed distribution."""
-        eps_fn = composed_eps(self.energy, self.pipeline.schedule) if self.energy is not None else None
-        corrector = None
-        if self.kind != "none":
-            options = self.config.mcmc
-            corrector = build_corrector(self.kind, self.energy, self.pipeline.schedule,
-                                        torch.Generator().manual_seed(int(seed) + 1), steps=options.steps,
-                                        step_scale=options.step_scale, t_min_fraction=options.t_min_fraction)
+    @property
+    def composes(self):
+        """True when sampling goes through a composed energy (a negated term or an MCMC corrector)."""
+        return bool(self.negated) or self.kind != "none"
+
+    def energy(self, cond=None):
+        """The composed log-density energy ``E_t(x)`` for a batch's condition input ``cond``."""
+        model = ModelEnergy(self.pipeline, cond, self.config.guidance)
+        return Negation(model, self.negated, self.alphas) if self.negated else model
+
+    def sample(self, n, sampler="ddim", steps=None, seed=0, batch_size=1000, callback=None, condition=None,
+               use_site=True):
+        """``(n, K, 17)`` physical trajectories of the composed distribution, conditioned on
+        ``condition`` (``(D,)`` or ``(n, D)``; None: unconditional), the site hidden without ``use_site``."""
+        generator = torch.Generator().manual_seed(int(seed) + 1)
+
+        def batch_setup(cond):
+            if not self.composes:
+                return None, None
+            energy = self.energy(cond)
+            corrector = None
+            if self.kind != "none":
+                options = self.config.mcmc
+                corrector = build_corrector(self.kind, energy, self.pipeline.schedule, generator,
+                                            steps=options.steps, step_scale=options.step_scale,
+                                            t_min_fraction=options.t_min_fraction)
+            return composed_eps(energy, self.pipeline.schedule), corrector
+
         return self.pipeline.sample(n, sampler=sampler, steps=steps, seed=seed, batch_size=batch_size,
-                                     eps_fn=eps_fn, callback=callback, corrector=corrector,
-                                     inpainting=self.inpainting)
+                                     callback=callback, inpainting=self.inpainting, condition=condition,
+                                     use_site=use_site, guidance=self.config.guidance, batch_setup=batch_setup)

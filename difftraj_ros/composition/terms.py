@@ -39,15 +39,21 @@ def _check_weights(name, weights):
 
 
 class ModelEnergy:
-    """The learned trajectory model as a term: ``E_t = Ê_θ(x, t) / σ_t``."""
+    """The learned trajectory model as a term: ``E_t = Ê_θ(x, t | c) / σ_t``.
 
-    def __init__(self, pipeline):
+    ``cond``: the pipeline's ``condition_input`` ``(B, D + 2)`` of a conditioned model, or None
+    (unconditional). ``guidance`` w > 0 makes it the classifier-free-guided energy
+    ``((1 + w) Ê_θ(x, t | c) − w Ê_θ(x, t)) / σ_t``, itself a negation composition.
+    """
+
+    def __init__(self, pipeline, cond=None, guidance=0.0):
         if not pipeline.model.has_energy:
             raise TypeError("composition needs an energy-parameterized model; this one predicts ε directly")
         self.model, self.schedule = pipeline.model, pipeline.schedule
+        self.cond, self.guidance = cond, float(guidance)
 
     def __call__(self, x, t):
-        return log_density_energy(self.model, x, t, self.schedule)
+        return log_density_energy(self.model, x, t, self.schedule, self.cond, self.guidance)
 
 
 class TrajectoryEnergy:

@@ -13,6 +13,12 @@ E is ``σ_t² E_t``; compositions must combine the ``E_t`` of their terms (``log
 
 The ε-parameterization reads the same backbone as ``ε_θ = f_θ(x, t)``: one forward pass and no
 double backprop, but no energy, so it cannot be composed by negation.
+
+A conditioned model (``condition_dim`` > 0, ``conditioning.py``) takes ``cond (B, condition_dim)``
+in every call: ``f_θ(x, t, c)``, ``Ê_θ(x, t | c)``; ``cond=None`` is its unconditional model
+(the condition dropped, as in training). Classifier-free guidance with weight ``w`` is, in the
+energy view, the composition ``E = (1 + w) E(x | c) − w E(x)`` (``guided_energy``), whose gradient
+is ``ε = (1 + w) ε(x | c) − w ε(x)``.
 """
 
 import torch
@@ -37,38 +43,56 @@ class TrajectoryDiffusion(nn.Module):
     def has_energy(self):
         return self.parameterization == "energy"
 
-    def point_energy(self, x, t):
-        """``e_θ(x, t)``, shape ``(B, K, C)`` (energy model only)."""
+    @property
+    def condition_dim(self):
+        """Width of the condition input (0: an unconditioned model)."""
+        return getattr(self.network, "condition_dim", 0)
+
+    def point_energy(self, x, t, cond=None):
+        """``e_θ(x, t | c)``, shape ``(B, K, C)`` (energy model only)."""
         if not self.has_energy:
             raise TypeError("an ε-parameterized model has no energy")
-        return 0.5 * (x - self.network(x, t)) ** 2
+        return 0.5 * (x - self.network(x, t, cond)) ** 2
 
-    def energy(self, x, t):
-        """Network energy ``Ê_θ(x, t)``, shape ``(B,)``."""
-        return self.point_energy(x, t).sum(dim=(1, 2))
+    def energy(self, x, t, cond=None):
+        """Network energy ``Ê_θ(x, t | c)``, shape ``(B,)``."""
+        return self.point_energy(x, t, cond).sum(dim=(1, 2))
 
-    def eps(self, x, t, create_graph=False):
+    def eps(self, x, t, cond=None, create_graph=False):
         """ε-prediction, shape of ``x``; ``create_graph`` keeps the graph for double backprop."""
         if not self.has_energy:
-            return self.network(x, t)
+            return self.network(x, t, cond)
         with torch.enable_grad():
             x = x if x.requires_grad else x.detach().requires_grad_(True)
-            energy = self.energy(x, t)
+            energy = self.energy(x, t, cond)
             (grad,) = torch.autograd.grad(energy.sum(), x, create_graph=create_graph)
         return grad
 
-    def loss(self, x0, t, noise, schedule):
-        """ε-matching loss ``mean ‖ε − ε_θ(√ᾱ_t x_0 + σ_t ε, t)‖²`` for a batch."""
+    def loss(self, x0, t, noise, schedule, cond=None):
+        """ε-matching loss ``mean ‖ε − ε_θ(√ᾱ_t x_0 + σ_t ε, t | c)‖²`` for a batch."""
         x_t = schedule.add_noise(x0, noise, t)
-        return ((self.eps(x_t, t, create_graph=self.training) - noise) ** 2).mean()
+        return ((self.eps(x_t, t, cond, create_graph=self.training) - noise) ** 2).mean()
 
 
-def log_density_energy(model, x, t, schedule):
-    """``E_t = Ê_θ(x, t) / σ_t`` with ``p_t(x) ∝ exp(−E_t)``, shape ``(B,)``; ``t`` an int step."""
+def guided_energy(model, x, steps, cond, guidance=0.0):
+    """``(1 + w) Ê_θ(x, t | c) − w Ê_θ(x, t)`` (classifier-free guidance as a composition), ``(B,)``.
+
+    ``w = 0`` or ``cond=None`` is the plain (conditional or unconditional) energy.
+    """
+    energy = model.energy(x, steps, cond)
+    if cond is None or guidance == 0.0:
+        return energy
+    return (1.0 + guidance) * energy - guidance * model.energy(x, steps)
+
+
+def log_density_energy(model, x, t, schedule, cond=None, guidance=0.0):
+    """``E_t = Ê_θ(x, t | c) / σ_t`` with ``p_t(x) ∝ exp(−E_t)``, shape ``(B,)``; ``t`` an int step;
+    with ``guidance`` w the classifier-free-guided energy (``guided_energy``)."""
     steps = torch.full((x.shape[0],), int(t), dtype=torch.long, device=x.device)
-    return model.energy(x, steps) / float(schedule.sigmas[int(t)])
+    return guided_energy(model, x, steps, cond, guidance) / float(schedule.sigmas[int(t)])
 
 
 def build_model(architecture="unet1d", parameterization="energy", horizon=20, channels=17, widths=None,
-                time_dim=None):
-    return TrajectoryDiffusion(build_network(architecture, horizon, channels, widths, time_dim), parameterization)
+                time_dim=None, condition_dim=0):
+    return TrajectoryDiffusion(build_network(architecture, horizon, channels, widths, time_dim, condition_dim),
+                               parameterization)

@@ -6,12 +6,19 @@ an output of the same shape ``(B, K, C)``; ``diffusion_model.py`` turns it into 
 
 - ``TemporalUNet1d``: Conv1d over the K nodes with the C channels as features (as Diffuser /
   Diffusion Policy), kernel 5, GroupNorm, Mish, two stride-2 levels (20 → 10 → 5 nodes).
+  With ``condition_dim > 0`` it is conditioned as Diffusion Policy's ConditionalUnet1D: an MLP
+  embeds the condition input ``(B, condition_dim)`` (``conditioning.condition_input``), it is
+  concatenated with the time embedding, and every residual block predicts a per-channel FiLM
+  scale γ and shift β from it: ``h = γ ⊙ conv1(x) + β`` (γ = 1 + a linear output, so a zero
+  layer is the identity). Without a condition (``cond=None``) a conditioned network sees the
+  all-zero input of the unconditional model.
 - ``UNet2d``: the paper's Table 4 U-Net on the K × C array as a one-channel image: 3 × 3 convs,
   layer norm (GroupNorm with one group), SiLU (Swish), max-pool down, transposed conv up, skip
   concatenation, widths 32-64-128-256. The array is zero-padded to a multiple of 8 for the three
   poolings and cropped back.
 """
 
+import functools
 import math
 
 import torch
@@ -44,52 +51,73 @@ def _groups(channels):
 
 
 class ResidualBlock1d(nn.Module):
-    """Two conv → GroupNorm → Mish layers with the time embedding added in between."""
+    """Two conv → GroupNorm → Mish layers with the embedding in between: added (shift only) or,
+    with ``film``, as a per-channel scale and shift."""
 
-    def __init__(self, c_in, c_out, time_dim, kernel=5):
+    def __init__(self, c_in, c_out, time_dim, kernel=5, film=False):
         super().__init__()
+        self.film = film
         pad = kernel // 2
         self.conv1 = nn.Sequential(nn.Conv1d(c_in, c_out, kernel, padding=pad), nn.GroupNorm(_groups(c_out), c_out),
                                    nn.Mish())
         self.conv2 = nn.Sequential(nn.Conv1d(c_out, c_out, kernel, padding=pad), nn.GroupNorm(_groups(c_out), c_out),
                                    nn.Mish())
-        self.time = nn.Sequential(nn.Mish(), nn.Linear(time_dim, c_out))
+        self.time = nn.Sequential(nn.Mish(), nn.Linear(time_dim, 2 * c_out if film else c_out))
         self.skip = nn.Conv1d(c_in, c_out, 1) if c_in != c_out else nn.Identity()
 
     def forward(self, x, emb):
-        h = self.conv1(x) + self.time(emb)[:, :, None]
+        if self.film:
+            scale, shift = self.time(emb)[:, :, None].chunk(2, dim=1)
+            h = (1 + scale) * self.conv1(x) + shift
+        else:
+            h = self.conv1(x) + self.time(emb)[:, :, None]
         return self.conv2(h) + self.skip(x)
 
 
 class TemporalUNet1d(nn.Module):
-    """Conv1d U-Net over nodes; ``widths`` per level, one stride-2 step between levels."""
+    """Conv1d U-Net over nodes; ``widths`` per level, one stride-2 step between levels;
+    ``condition_dim`` > 0 adds FiLM conditioning (module docstring)."""
 
-    def __init__(self, horizon=20, channels=17, widths=(32, 64, 128), time_dim=64):
+    def __init__(self, horizon=20, channels=17, widths=(32, 64, 128), time_dim=64, condition_dim=0):
         super().__init__()
         levels = len(widths) - 1
         if horizon % (2 ** levels):
             raise ValueError(f"horizon {horizon} must be divisible by 2^{levels} for {len(widths)} widths")
         self.time = time_mlp(time_dim, time_dim)
+        self.condition_dim = int(condition_dim)
+        film = self.condition_dim > 0
+        if film:
+            self.condition = nn.Sequential(nn.Linear(self.condition_dim, 4 * time_dim), nn.Mish(),
+                                           nn.Linear(4 * time_dim, time_dim))
+        emb_dim = 2 * time_dim if film else time_dim
+        block = functools.partial(ResidualBlock1d, time_dim=emb_dim, film=film)
         self.down = nn.ModuleList()
         c_prev = channels
         for i, width in enumerate(widths):
             last = i == len(widths) - 1
             self.down.append(nn.ModuleList([
-                ResidualBlock1d(c_prev, width, time_dim), ResidualBlock1d(width, width, time_dim),
+                block(c_prev, width), block(width, width),
                 nn.Identity() if last else nn.Conv1d(width, width, 3, stride=2, padding=1)]))
             c_prev = width
-        self.mid = nn.ModuleList([ResidualBlock1d(c_prev, c_prev, time_dim), ResidualBlock1d(c_prev, c_prev, time_dim)])
+        self.mid = nn.ModuleList([block(c_prev, c_prev), block(c_prev, c_prev)])
         self.up = nn.ModuleList()
         for width in reversed(widths[:-1]):
             self.up.append(nn.ModuleList([
                 nn.ConvTranspose1d(c_prev, c_prev, 4, stride=2, padding=1),
-                ResidualBlock1d(c_prev + width, width, time_dim), ResidualBlock1d(width, width, time_dim)]))
+                block(c_prev + width, width), block(width, width)]))
             c_prev = width
         self.out = nn.Sequential(nn.Conv1d(c_prev, c_prev, 5, padding=2), nn.GroupNorm(_groups(c_prev), c_prev),
                                  nn.Mish(), nn.Conv1d(c_prev, channels, 1))
 
-    def forward(self, x, t):
+    def forward(self, x, t, cond=None):
+        """``x (B, K, C)``, ``t (B,)``, ``cond (B, condition_dim)`` or None → ``(B, K, C)``."""
         emb = self.time(t.to(x.dtype))
+        if self.condition_dim:
+            if cond is None:
+                cond = torch.zeros(x.shape[0], self.condition_dim, dtype=x.dtype, device=x.device)
+            emb = torch.cat([emb, self.condition(cond.to(x.dtype))], dim=1)
+        elif cond is not None:
+            raise ValueError("this network is unconditioned; it takes no condition")
         h = x.transpose(1, 2)
         skips = []
         for block1, block2, downsample in self.down:
@@ -140,7 +168,9 @@ class UNet2d(nn.Module):
             c_prev = width
         self.out = nn.Conv2d(c_prev, 1, 3, padding=1)
 
-    def forward(self, x, t):
+    def forward(self, x, t, cond=None):
+        if cond is not None:
+            raise ValueError("the unet2d network is unconditioned; it takes no condition")
         emb = self.time(t.to(x.dtype))
         k, c = self.shape
         h = F.pad(x[:, None], (0, self.padded[1] - c, 0, self.padded[0] - k))
@@ -160,11 +190,16 @@ class UNet2d(nn.Module):
 ARCHITECTURES = {"unet1d": TemporalUNet1d, "unet2d": UNet2d}
 
 
-def build_network(architecture, horizon, channels, widths=None, time_dim=None):
-    """Network by name (``"unet1d"`` or ``"unet2d"``); ``None`` options take the class defaults."""
+def build_network(architecture, horizon, channels, widths=None, time_dim=None, condition_dim=0):
+    """Network by name (``"unet1d"`` or ``"unet2d"``); ``None`` options take the class defaults.
+    ``condition_dim`` > 0 (FiLM conditioning) is available for ``unet1d`` only."""
     if architecture not in ARCHITECTURES:
         raise ValueError(f"unknown architecture {architecture!r}; expected one of {sorted(ARCHITECTURES)}")
     options = {"horizon": horizon, "channels": channels}
+    if condition_dim:
+        if architecture != "unet1d":
+            raise ValueError(f"conditioning needs the unet1d network, not {architecture!r}")
+        options["condition_dim"] = int(condition_dim)
     if widths is not None:
         options["widths"] = tuple(widths)
     if time_dim is not None:

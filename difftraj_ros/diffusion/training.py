@@ -5,6 +5,12 @@ the schedule, on robust-scaled trajectories (``scaler.py``). Adam with linear wa
 decay, gradient-norm clipping, and an exponential moving average (EMA) of the weights, which is
 what the model file ships.
 
+Conditioning (``conditioned: true``): each trajectory comes with its problem's condition
+``(D,)`` (``conditioning.py``), normalized by a ``ConditionScaler`` fit on the training split and
+saved in the model file; per batch entry the whole condition is dropped with probability
+``condition_dropout`` (so the same network is also the unconditional model, for classifier-free
+guidance) and otherwise the landing site alone with ``site_dropout`` (the planner's free site).
+
 Runs are reproducible: one seed fixes the weight init, the train/validation split, the batches,
 the steps and the noise. Every ``checkpoint_every`` steps the full state (weights, EMA, Adam,
 random generator, history) goes to ``OUT.state.pt`` and the EMA model to ``OUT``, both written
@@ -17,11 +23,13 @@ import math
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 from tqdm import tqdm
 
 from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar, load_yaml
 from difftraj_ros.diffusion.checkpoint import ModelFileError, read_checkpoint, save_model
+from difftraj_ros.diffusion.conditioning import FLAGS, ConditionScaler, condition_input, drop_masks
 from difftraj_ros.diffusion.model import PARAMETERIZATIONS, build_model
 from difftraj_ros.diffusion.networks import ARCHITECTURES
 from difftraj_ros.diffusion.scaler import RobustScaler
@@ -51,6 +59,9 @@ class TrainConfig:
     checkpoint_every: int = 1000
     seed: int = 0
     threads: int = 2
+    conditioned: bool = True
+    condition_dropout: float = 0.1
+    site_dropout: float = 0.2
 
     def __post_init__(self):
         as_choice("architecture", self.architecture, sorted(ARCHITECTURES))
@@ -68,6 +79,8 @@ class TrainConfig:
             raise ConfigError("validation_fraction", f"must be in [0, 0.5), got {self.validation_fraction!r}")
         if not 0 < self.final_lr_fraction <= 1:
             raise ConfigError("final_lr_fraction", f"must be in (0, 1], got {self.final_lr_fraction!r}")
+        for name in ("condition_dropout", "site_dropout"):
+            as_scalar(name, getattr(self, name), 0.0, 1.0)
         if self.warmup_steps < 0 or self.threads < 0 or not self.grad_clip > 0:
             raise ConfigError("warmup_steps/threads/grad_clip", "warmup_steps, threads >= 0 and grad_clip > 0")
 
@@ -75,9 +88,10 @@ class TrainConfig:
     def from_yaml(cls, path):
         return load_yaml(cls, path)
 
-    def model_config(self, horizon, channels):
+    def model_config(self, horizon, channels, condition_dim=0):
         return {"architecture": self.architecture, "parameterization": self.parameterization, "horizon": horizon,
-                "channels": channels, "widths": list(self.widths), "time_dim": self.time_dim}
+                "channels": channels, "widths": list(self.widths), "time_dim": self.time_dim,
+                "condition_dim": condition_dim}
 
     def learning_rate_at(self, step):
         """Linear warm-up to ``learning_rate``, then cosine decay to ``final_lr_fraction`` of it."""
@@ -89,9 +103,14 @@ class TrainConfig:
 
 
 class Trainer:
-    """One training run: ``Trainer(config, trajectories, out).run()``."""
+    """One training run: ``Trainer(config, trajectories, out, conditions=c).run()``.
 
-    def __init__(self, config, trajectories, out, device="cpu", source=None, dataset_seed=None):
+    ``trajectories (N, K, C)`` physical; ``conditions (N, D)`` their problems' conditions. The
+    model is conditioned when ``config.conditioned`` and conditions are given; ``conditions=None``
+    trains an unconditioned model (``difftraj train`` refuses a conditioned config without them).
+    """
+
+    def __init__(self, config, trajectories, out, device="cpu", source=None, dataset_seed=None, conditions=None):
         self.config, self.out, self.device = config, Path(out), device
         self.dataset_seed = dataset_seed
         self.state_path = self.out.with_name(self.out.name + ".state.pt")
@@ -100,7 +119,13 @@ class Trainer:
             torch.set_num_threads(config.threads)
         torch.manual_seed(config.seed)
         _, horizon, channels = trajectories.shape
-        self.model_config = config.model_config(horizon, channels)
+        conditioned = config.conditioned and conditions is not None
+        if conditioned:
+            conditions = np.asarray(conditions, dtype=float)
+            if conditions.ndim != 2 or len(conditions) != len(trajectories) or not np.all(np.isfinite(conditions)):
+                raise ConfigError("conditions", f"expected finite ({len(trajectories)}, D), got {conditions.shape}")
+        condition_dim = conditions.shape[1] + FLAGS if conditioned else 0
+        self.model_config = config.model_config(horizon, channels, condition_dim)
         self.model = build_model(**self.model_config).to(device)
         self.ema = build_model(**self.model_config).to(device)
         self.ema.load_state_dict(self.model.state_dict())
@@ -112,6 +137,13 @@ class Trainer:
         order = torch.randperm(len(trajectories), generator=self.generator).numpy()
         n_val = int(round(config.validation_fraction * len(trajectories)))
         val, train = trajectories[order[:n_val]], trajectories[order[n_val:]]
+        self.condition_scaler = None
+        self.train_cond = self.val_cond = None
+        if conditioned:
+            self.condition_scaler = ConditionScaler.fit(conditions[order[n_val:]])
+            self.train_cond, self.val_cond = (
+                torch.as_tensor(self.condition_scaler.transform(conditions[part]), dtype=torch.float32, device=device)
+                for part in (order[n_val:], order[:n_val]))
         self.scaler = RobustScaler.fit(train)
         self.train_data = torch.as_tensor(self.scaler.transform(train), dtype=torch.float32, device=device)
         self.val_data = torch.as_tensor(self.scaler.transform(val), dtype=torch.float32, device=device)
@@ -126,8 +158,8 @@ class Trainer:
     # --- state -----------------------------------------------------------------------------------
     def _fingerprint(self):
         config = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self.config).items()}
-        return {"config": config,
-                "n_train": int(len(self.train_data)), "scaler": self.scaler.to_dict()}
+        return {"config": config, "n_train": int(len(self.train_data)), "scaler": self.scaler.to_dict(),
+                "condition": self.condition_scaler.to_dict() if self.condition_scaler is not None else None}
 
     def save_state(self):
         state = {"format": STATE_FORMAT, "fingerprint": self._fingerprint(), "step": self.step,
@@ -138,7 +170,8 @@ class Trainer:
         tmp = self.state_path.with_name(self.state_path.name + ".tmp")
         torch.save(state, tmp)
         tmp.replace(self.state_path)
-        save_model(self.out, self.model_config, self.ema, self.scaler, self.config.diffusion_steps, self.provenance())
+        save_model(self.out, self.model_config, self.ema, self.scaler, self.config.diffusion_steps, self.provenance(),
+                   self.condition_scaler)
 
     def try_resume(self):
         """Load ``OUT.state.pt`` if present; returns the step resumed from (0 if none)."""
@@ -172,7 +205,11 @@ class Trainer:
         for start in range(0, len(self.val_data), 256):
             sl = slice(start, start + 256)
             x_t = self.schedule.add_noise(self.val_data[sl], self.val_noise[sl], self.val_t[sl])
-            eps = self.ema.eps(x_t, self.val_t[sl]).detach()
+            cond = None
+            if self.val_cond is not None:  # the validation loss is the fully conditioned model's
+                flags = torch.ones(len(x_t), dtype=torch.bool, device=self.device)
+                cond = condition_input(self.val_cond[sl], flags, flags)
+            eps = self.ema.eps(x_t, self.val_t[sl], cond).detach()
             losses.append(((eps - self.val_noise[sl]) ** 2).mean(dim=(1, 2)))
         return float(torch.cat(losses).mean())
 
@@ -181,11 +218,17 @@ class Trainer:
         index = torch.randint(0, len(self.train_data), (cfg.batch_size,), generator=self.generator)
         t = torch.randint(0, cfg.diffusion_steps, (cfg.batch_size,), generator=self.generator)
         noise = torch.randn((cfg.batch_size,) + tuple(self.train_data.shape[1:]), generator=self.generator)
+        cond = None
+        if self.train_cond is not None:
+            use_condition, use_site = drop_masks(cfg.batch_size, cfg.condition_dropout, cfg.site_dropout,
+                                                 self.generator)
+            cond = condition_input(self.train_cond[index.to(self.device)], use_condition.to(self.device),
+                                   use_site.to(self.device))
         for group in self.optimizer.param_groups:
             group["lr"] = cfg.learning_rate_at(self.step)
         self.model.train()
         loss = self.model.loss(self.train_data[index.to(self.device)], t.to(self.device), noise.to(self.device),
-                               self.schedule)
+                               self.schedule, cond)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)

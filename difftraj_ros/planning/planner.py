@@ -34,6 +34,7 @@ import numpy as np
 from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.core import layout as L
+from difftraj_ros.diffusion.conditioning import condition_vector
 from difftraj_ros.planning.config import COLD_START_RESERVE_S, PlannerConfig
 from difftraj_ros.planning.ranking import (INADMISSIBLE, candidate_scores, fallback_site, touchdown_inpainting,
                                            training_ranges, state_quantities)
@@ -190,8 +191,11 @@ class Planner:
         inpainting = Inpainting.initial_state(state, self.horizon).merged(touchdown)
         sampler = ComposedSampler(self.pipeline, config.composition, glideslope_deg=config.glideslope_deg,
                                   risk_map=risk_map, inpainting=inpainting)
+        # A conditioned model sees this state and vehicle; the site stays hidden (the risk negation picks it).
+        problem = config.problem_for(state, (0, 0), self.horizon)
+        vehicle = condition_vector(problem) if self.pipeline.conditioned else None
         candidates = sampler.sample(config.candidates, sampler=config.sampler, steps=config.steps, seed=seed,
-                                    callback=check_deadline)
+                                    callback=check_deadline, condition=vehicle, use_site=False)
         t1 = time.perf_counter()
         sites = candidates[:, -1, L.R_XY]
         finite = np.all(np.isfinite(sites), axis=1)

@@ -220,13 +220,17 @@ def _energy_record(pipeline, role, step, x):
 
 
 def evaluate_distribution(pipeline, reference, n=1000, seed=0, sampler="ddim", steps=None, out_dir=None,
-                          energy_samples=ENERGY_SAMPLES, problem=None):
+                          energy_samples=ENERGY_SAMPLES, problem=None, conditions=None):
     """Compare ``n`` samples of ``pipeline`` with optimizer trajectories ``reference (N, K, 17)``.
 
-    The first ``n`` reference trajectories are used. ``energy_samples`` trajectories are sampled
-    again for the negative-energy record (0, or a model without energy, skips it). With
-    ``out_dir``, writes the figures and ``report.json`` there. Returns the report, a
-    JSON-serializable dict (see :func:`format_distribution_report`).
+    The first ``n`` reference trajectories are used. With ``conditions (N, 20)`` (the reference
+    problems' ``condition_vector``) and a conditioned model, sample ``i`` is drawn conditioned on
+    reference problem ``i``, so both sets cover the same problems; the report then also has the
+    paired error: per trajectory the worst node-channel ``|sample − reference| / IQR``.
+    ``energy_samples`` trajectories are sampled again (unconditioned) for the negative-energy
+    record (0, or a model without energy, skips it). With ``out_dir``, writes the figures and
+    ``report.json`` there. Returns the report, a JSON-serializable dict (see
+    :func:`format_distribution_report`).
     """
     reference = np.asarray(reference, float)[:n]
     visits = {"steps": 0, "batches": 0}
@@ -234,8 +238,13 @@ def evaluate_distribution(pipeline, reference, n=1000, seed=0, sampler="ddim", s
     def count_steps(t, x):
         visits["steps" if t >= 0 else "batches"] += 1
 
+    condition = None
+    if conditions is not None and pipeline.conditioned:
+        condition = np.asarray(conditions, float)[:len(reference)]
+        n = len(reference)
     start = time.perf_counter()
-    samples = pipeline.sample(n, sampler=sampler, steps=steps, seed=seed, callback=count_steps)
+    samples = pipeline.sample(n, sampler=sampler, steps=steps, seed=seed, callback=count_steps,
+                              condition=condition)
     sample_time_s = time.perf_counter() - start
     scale = pipeline.scaler.scale
     rows = channel_statistics(samples, reference, scale)
@@ -248,7 +257,9 @@ def evaluate_distribution(pipeline, reference, n=1000, seed=0, sampler="ddim", s
     report = {
         "n_samples": int(len(samples)), "n_reference": int(len(reference)),
         "sampler": sampler, "steps": visits["steps"] // max(visits["batches"], 1), "seed": int(seed),
-        "sample_time_s": sample_time_s,
+        "sample_time_s": sample_time_s, "conditioned": condition is not None,
+        "paired_error_iqr": (_summary(np.max(np.abs(samples - reference) / scale, axis=(1, 2)))
+                             if condition is not None else None),
         "goal": {"mean_diff_iqr": MEAN_DIFF_GOAL_IQR, "std_ratio": list(STD_RATIO_GOAL)},
         "channels": rows,
         "passes": all(row["passes"] for row in judged),
@@ -322,7 +333,12 @@ def format_distribution_report(report):
         lines.append(f"{row['channel']:<8} {format_number(row['mean_diff_iqr'], '.3f'):>11} {row['worst_node']:>4} "
                      f"{_ratio_range(row):>13} {row['pinned_nodes']:>6}  {_verdict(row['passes'])}")
     failing = ", ".join(report["failing_channels"]) or "none"
-    lines += [f"overall: {'PASS' if report['passes'] else 'FAIL'} (failing: {failing})", "",
+    lines.append(f"overall: {'PASS' if report['passes'] else 'FAIL'} (failing: {failing})")
+    paired = report.get("paired_error_iqr")
+    if paired:
+        lines.append(f"conditioned on the reference problems: paired worst |sample − optimum|/IQR median "
+                     f"{format_number(paired['median'], '.3f')}, p95 {format_number(paired['p95'], '.3f')}")
+    lines += ["",
               f"{'':<38} {'samples':>24} {'reference':>24}"]
     defect, quaternion = report["defect"], report["quaternion_norm_error"]
     lines += [

@@ -3,11 +3,11 @@
 On held-out Table 2 problems (landing site given), SCvx is solved from four initializations:
 
 - ``cold``: Szmuk's straight line (``scvx.straight_line_guess``);
-- ``diffusion``: one sample of the bundled model inpainted to the problem's initial state (node 0)
-  and touchdown state (node K−1, all but the mass);
-- ``best_of_n``: the best of N such samples by ``rank_samples`` (lowest model energy Ê_θ(x, 0),
-  i.e. the most likely sample; the planner ranks by risk, fuel and defect instead,
-  :mod:`difftraj_ros.planning.ranking`);
+- ``diffusion``: one sample of the model conditioned on the problem (``diffusion_guess``) and
+  inpainted to its initial state (node 0) and touchdown state (node K−1, all but the mass);
+- ``best_of_n``: the best of N such samples by the lowest translational dynamics defect
+  (``diffusion_guess.rank_samples``, the default of ``difftraj solve --warm-start diffusion``);
+- ``best_of_n_energy``: the best of the same N samples by the lowest model energy Ê_θ(x, 0 | c);
 - ``regression``: a feed-forward network trained on the same dataset to map the problem's
   parameters to its solution (``RegressionBaseline``, the mapping the paper argues against).
 
@@ -24,43 +24,22 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from difftraj_ros.composition.composed import ComposedSampler
-from difftraj_ros.composition.inpainting import Inpainting
+from difftraj_ros.diffusion.conditioning import condition_vector
 from difftraj_ros.diffusion.scaler import RobustScaler
 from difftraj_ros.scvx.solver import solve
 from difftraj_ros.studies import figures
+from difftraj_ros.studies.diffusion_guess import candidates, problem_condition, rank_samples
 from difftraj_ros.studies.evaluation import json_safe
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 from difftraj_ros.vehicle.problem import Problem
 
-METHODS = ("cold", "diffusion", "best_of_n", "regression")
+METHODS = ("cold", "diffusion", "best_of_n", "best_of_n_energy", "regression")
 SAME_COST_TOL = 0.01
 
 
-def problem_features(problem):
-    """The parameters a Table 2 draw varies, ``(20,)``: r0, v0, q0, ω0, m_wet, m_dry, T_min,
-    T_max, gimbal (rad), landing site."""
-    q0 = problem.q0 if problem.q0 is not None else (1.0, 0.0, 0.0, 0.0)
-    return np.array([*problem.r0, *problem.v0, *q0, *problem.w0, problem.m_wet, problem.m_dry, problem.T_min,
-                     problem.T_max, np.radians(problem.gimbal_max_deg), *problem.landing_site], dtype=float)
-
-
-def boundary_inpainting(problem, horizon):
-    """Node 0 fixed to the initial state and node K−1 to the touchdown state (mass left free)."""
-    final = [{"node": horizon - 1, "channel": c, "value": float(v)} for c, v in enumerate(problem.final_state())]
-    return Inpainting.initial_state(problem.x0, horizon).merged(Inpainting.from_entries(final, horizon))
-
-
-def rank_samples(pipeline, samples):
-    """Indices of ``samples (N, K, 17)`` from most to least likely: ascending ``Ê_θ(x, 0)``."""
-    with torch.no_grad():
-        x = pipeline.to_scaled(samples)
-        energy = pipeline.model.energy(x, torch.zeros(len(samples), dtype=torch.long, device=x.device))
-    return np.argsort(energy.cpu().numpy(), kind="stable")
-
-
 class RegressionBaseline(nn.Module):
-    """MLP ``problem features (20,) → trajectory (K, 17)``, trained with MSE in robust-scaled units."""
+    """MLP ``problem condition (20,) → trajectory (K, 17)`` (``conditioning.condition_vector``),
+    trained with MSE in robust-scaled units."""
 
     def __init__(self, features, trajectories, hidden=256, seed=0):
         super().__init__()
@@ -99,7 +78,7 @@ class RegressionBaseline(nn.Module):
     def predict(self, problem):
         """``(K, 17)`` physical trajectory for one problem."""
         with torch.no_grad():
-            out = self.net(self._inputs(problem_features(problem)[None])).reshape(self.horizon, self.channels)
+            out = self.net(self._inputs(condition_vector(problem)[None])).reshape(self.horizon, self.channels)
         return self.scaler.inverse_transform(out.double().numpy())
 
 
@@ -117,12 +96,16 @@ def held_out_problems(n, seed, min_thrust_to_weight=0.0):
 def _guesses(pipeline, regression, problem, samples, seed):
     """``{method: (guess or None, seconds to make it)}`` for one problem."""
     out = {"cold": (None, 0.0)}
-    composed = ComposedSampler(pipeline, inpainting=boundary_inpainting(problem, pipeline.horizon))
     start = time.perf_counter()
-    out["diffusion"] = (composed.sample(1, seed=seed)[0], time.perf_counter() - start)
+    out["diffusion"] = (candidates(pipeline, problem, 1, seed=seed)[0], time.perf_counter() - start)
     start = time.perf_counter()
-    batch = composed.sample(samples, seed=seed + 1)
-    out["best_of_n"] = (batch[rank_samples(pipeline, batch)[0]], time.perf_counter() - start)
+    batch = candidates(pipeline, problem, samples, seed=seed + 1)
+    sampled = time.perf_counter() - start
+    condition = problem_condition(pipeline, problem)
+    for method, criterion in (("best_of_n", "defect"), ("best_of_n_energy", "energy")):
+        start = time.perf_counter()
+        best = rank_samples(pipeline, batch, criterion, condition, problem.g)[0]
+        out[method] = (batch[best], sampled + time.perf_counter() - start)
     start = time.perf_counter()
     out["regression"] = (regression.predict(problem), time.perf_counter() - start)
     return out
@@ -198,7 +181,7 @@ def format_warmstart_report(report):
 
 
 def training_pairs(dataset):
-    """``(features (N, 20), trajectories (N, K, 17))`` from a loaded dataset (``dataset.load``)."""
+    """``(conditions (N, 20), trajectories (N, K, 17))`` from a loaded dataset (``dataset.load``)."""
     problems = [Problem.from_dict(params) for params in dataset["params"]]
-    return np.stack([problem_features(p) for p in problems]), dataset["trajectories"]
+    return np.stack([condition_vector(p) for p in problems]), dataset["trajectories"]
 

@@ -57,7 +57,7 @@ def test_composed_glideslope_and_risk_each_keep_their_own_settings(pipeline):
     risk_map = RiskMap(np.linspace(0.0, 1.0, 64).reshape(8, 8), (-4.0, -4.0), 1.0)
     config = CompositionConfig.from_mapping({"glideslope": {"penalty": 0.03}, "risk": {"penalty": 2.0}})
     sampler = ComposedSampler(pipeline, config, glideslope_deg=30.0, risk_map=risk_map)
-    glideslope, risk = sampler.energy.negated
+    glideslope, risk = sampler.energy().negated
     z = torch.randn(3, 20, 17, dtype=torch.float64)
     torch.testing.assert_close(glideslope.fn(z), energies.glideslope_energy(z, 30.0, 0.03))
     risk_term = config.risk

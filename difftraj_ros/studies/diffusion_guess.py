@@ -1,0 +1,102 @@
+"""Diffusion warm starts for SCvx: conditioned samples of one problem, ranked, the best returned.
+
+The paper's use case (``difftraj solve PROBLEM.json --warm-start diffusion --samples N``):
+
+1. draw N samples of the model conditioned on the problem's parameters (``condition_vector``;
+   an unconditioned model samples its prior), with node 0 inpainted to the initial state and
+   node K−1 to the touchdown state (mass free) — exact equality constraints;
+2. rank them by ``criterion``:
+
+   - ``defect`` (default): the translational dynamics defect ``d`` of the sample, the max over
+     nodes of ``|r_{k+1} − r_k − Δt (v_k + v_{k+1})/2|`` and ``|v_{k+1} − v_k − Δt (a_k + a_{k+1})/2|``
+     with t_f fitted (``planning.ranking.translational_defect``): the sample that is closest to
+     dynamically feasible;
+   - ``energy``: the model energy ``Ê_θ(x, 0 | c)``, i.e. the most likely sample;
+
+3. return the best one (physical ``(K, 17)``) and the wall time spent making it.
+
+``training_set`` loads a dataset folder as ``(trajectories, conditions)`` for training.
+"""
+
+import time
+
+import numpy as np
+import torch
+
+from difftraj_ros.composition.composed import ComposedSampler
+from difftraj_ros.composition.inpainting import Inpainting
+from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.data import dataset as datasets
+from difftraj_ros.diffusion.conditioning import condition_vector
+from difftraj_ros.planning.ranking import translational_defect
+from difftraj_ros.vehicle.problem import Problem
+
+GUESS_CRITERIA = ("defect", "energy")
+
+
+def training_set(path, conditioned=True):
+    """``(trajectories (N, K, 17), conditions (N, 20) or None)`` of a dataset folder (or, for an
+    unconditioned model only, an ``N × K × 17`` ``.npy`` array)."""
+    if not conditioned:
+        return datasets.load_training_trajectories(path), None
+    if str(path).endswith(".npy"):
+        raise ConfigError(str(path), "a conditioned model needs a dataset folder (problem parameters), "
+                                     "not a bare trajectory array; or set conditioned: false")
+    data = datasets.load(path)
+    trajectories = data["trajectories"]
+    if len(trajectories) < 2 or not np.all(np.isfinite(trajectories)):
+        raise ConfigError(str(path), f"need >= 2 finite converged trajectories, got {len(trajectories)}")
+    conditions = np.stack([condition_vector(Problem.from_dict(params)) for params in data["params"]])
+    return trajectories, conditions
+
+
+def boundary_inpainting(problem, horizon):
+    """Node 0 fixed to the initial state and node K−1 to the touchdown state (mass left free)."""
+    final = [{"node": horizon - 1, "channel": c, "value": float(v)} for c, v in enumerate(problem.final_state())]
+    return Inpainting.initial_state(problem.x0, horizon).merged(Inpainting.from_entries(final, horizon))
+
+
+def problem_condition(pipeline, problem):
+    """The problem's condition ``(20,)`` for a conditioned pipeline, None for an unconditioned one."""
+    return condition_vector(problem) if pipeline.conditioned else None
+
+
+def candidates(pipeline, problem, samples, seed=0, composition=None, steps=None):
+    """``(samples, K, 17)`` boundary-inpainted samples conditioned on ``problem``."""
+    composed = ComposedSampler(pipeline, composition, inpainting=boundary_inpainting(problem, pipeline.horizon))
+    return composed.sample(samples, seed=seed, steps=steps, condition=problem_condition(pipeline, problem))
+
+
+def rank_samples(pipeline, samples, criterion="defect", condition=None, gravity=(0.0, 0.0, -1.0)):
+    """Indices of ``samples (N, K, 17)`` from best to worst by ``criterion`` (module docstring);
+    ``condition (20,)`` conditions the energy (None: the unconditional energy)."""
+    if criterion not in GUESS_CRITERIA:
+        raise ConfigError("criterion", f"unknown ranking {criterion!r}; expected one of {GUESS_CRITERIA}")
+    if criterion == "defect":
+        score = translational_defect(samples, gravity)
+        return np.argsort(np.where(np.isfinite(score), score, np.inf), kind="stable")
+    with torch.no_grad():
+        x = pipeline.to_scaled(samples)
+        cond = pipeline.condition_input(condition, len(samples))
+        energy = pipeline.model.energy(x, torch.zeros(len(samples), dtype=torch.long, device=x.device), cond)
+    return np.argsort(energy.cpu().numpy(), kind="stable")
+
+
+def diffusion_guess(pipeline, problem, samples=8, criterion="defect", seed=0, composition=None, steps=None):
+    """``(guess (K, 17), seconds)``: the best of ``samples`` conditioned samples by ``criterion``."""
+    if samples < 1:
+        raise ConfigError("samples", f"must be >= 1, got {samples}")
+    start = time.perf_counter()
+    batch = candidates(pipeline, problem, samples, seed=seed, composition=composition, steps=steps)
+    best = rank_samples(pipeline, batch, criterion, problem_condition(pipeline, problem), problem.g)[0]
+    return batch[best], time.perf_counter() - start
+
+
+def cli_guess(problem, model=None, device=None, samples=8, criterion="defect"):
+    """``difftraj solve --warm-start diffusion``: ``(guess, seconds)`` including the model load."""
+    from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
+
+    start = time.perf_counter()
+    pipeline = TrajectoryPipeline.from_file(model, device=device)
+    guess, _ = diffusion_guess(pipeline, problem, samples=samples, criterion=criterion)
+    return guess, time.perf_counter() - start
