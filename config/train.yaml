@@ -5,17 +5,18 @@ widths: [32, 64, 64]          # channels per U-Net level (unet1d: at most 3 leve
 time_dim: 64                  # sinusoidal time-embedding width
 diffusion_steps: 1000         # T of the cosine schedule (s = 0.008)
 batch_size: 64
-steps: 12000                  # optimizer steps (~270 epochs of the 3,000-trajectory set)
+steps: 3000                   # optimizer steps (what ~35 min buy on the shared 2-core CPU, 1 thread)
 learning_rate: 1.0e-3         # Adam peak learning rate
-warmup_steps: 500             # linear warm-up, then cosine decay ...
+warmup_steps: 200             # linear warm-up, then cosine decay ...
 final_lr_fraction: 0.05       # ... to this fraction of the peak
 grad_clip: 1.0                # gradient-norm clip
-ema_decay: 0.999              # EMA of the weights (the EMA weights are shipped)
+ema_decay: 0.998              # EMA of the weights (the EMA weights are shipped)
 validation_fraction: 0.05     # share of the dataset held out for the validation loss
-validation_every: 500         # steps between validation losses
-checkpoint_every: 1000        # steps between checkpoints (OUT and OUT.state.pt)
+validation_every: 250         # steps between validation losses
+checkpoint_every: 250         # steps between checkpoints (OUT and OUT.state.pt)
 seed: 0
-threads: 2                    # torch CPU threads (0: torch default)
+threads: 1                    # torch CPU threads (0: torch default); 2 threads spin-wait on a shared CPU:
+                              # measured 7-15 s per step instead of 0.6-0.85 s with 1 (load ~8)
 conditioned: true             # condition on the problem's parameters (FiLM; diffusion/conditioning.py)
 condition_dropout: 0.1        # share of batch entries trained unconditionally (classifier-free guidance)
 site_dropout: 0.2             # of the rest, share with the landing site hidden (the planner's free site)

@@ -77,7 +77,7 @@ def cmd_dataset(args):
 def cmd_train(args):
     from difftraj_ros.diffusion.pipeline import default_device
     from difftraj_ros.diffusion.training import TrainConfig, Trainer
-    from difftraj_ros.studies.diffusion_guess import training_set
+    from difftraj_ros.studies.conditions import training_set
     config = TrainConfig.from_yaml(args.config) if args.config else TrainConfig()
     trajectories, conditions = training_set(args.data, config.conditioned)
     print(f"training {config.parameterization} {config.architecture} on {len(trajectories)} trajectories "

@@ -21,6 +21,11 @@ noise and differ only by the composition.
   samples passing left and right of a waypoint (:func:`left_of_waypoint`).
 - cost: time per sample of each composition against the plain model, with and without MCMC.
 
+A conditioned model is sampled as the planner samples it (``conditions.planner_view``): sample
+``j`` conditioned on the initial state and vehicle of Table 2 draw ``j`` of stream 3 (for the
+inpainting study: on the inpainted initial state with the default vehicle), the landing site
+hidden, so that the composition chooses the site.
+
 Goals (reported, not asserted): composed glideslope violations ``≤ 1 %`` of segments, composed
 high-risk landings ``≤ 2 %`` of trajectories, both strictly below the plain model's.
 A non-finite (diverged) sample counts as violating and as a high-risk landing.
@@ -40,6 +45,7 @@ from difftraj_ros.composition.composed import ComposedSampler, CompositionConfig
 from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
 from difftraj_ros.studies import figures
+from difftraj_ros.studies.conditions import planner_view, state_condition, table2_conditions
 from difftraj_ros.studies.evaluation import format_number, json_safe
 
 GLIDESLOPE_DEG = 30.0
@@ -86,7 +92,8 @@ def evaluate_glideslope(pipeline, config=None, n=50, glideslope_deg=GLIDESLOPE_D
     Returns the report, a JSON-serializable dict (see :func:`format_glideslope_report`).
     """
     composed_sampler = ComposedSampler(pipeline, config, glideslope_deg=glideslope_deg, mcmc=mcmc)
-    pair = _sample_pair(pipeline, composed_sampler, n, seed=seed, sampler=sampler, steps=steps)
+    pair = _sample_pair(pipeline, composed_sampler, n, seed=seed, sampler=sampler, steps=steps,
+                        **planner_view(pipeline, table2_conditions(n)))
     (plain, plain_s), (composed, composed_s) = pair["plain"], pair["composed"]
     report = {"evaluation": "glideslope", "glideslope_deg": float(glideslope_deg), "n": int(n), "seed": int(seed),
               "sampler": sampler, "steps": steps, "mcmc": composed_sampler.kind,
@@ -165,7 +172,8 @@ def evaluate_risk(pipeline, config=None, maps=20, n_per_map=50, seed=0, threshol
     for i in range(maps):
         risk_map, obstacles = risk_field(seed + i)
         composed_sampler = ComposedSampler(pipeline, config, risk_map=risk_map, mcmc=mcmc)
-        pair = _sample_pair(pipeline, composed_sampler, n_per_map, seed=seed + i, sampler=sampler, steps=steps)
+        pair = _sample_pair(pipeline, composed_sampler, n_per_map, seed=seed + i, sampler=sampler, steps=steps,
+                            **planner_view(pipeline, table2_conditions(n_per_map)))
         row, landings = {"map": i, "seed": seed + i, "obstacles": obstacles}, {}
         for name, (z, s) in pair.items():
             risk = landing_risk(z, risk_map)
@@ -237,7 +245,8 @@ def evaluate_inpainting(pipeline, n=100, seed=0, sampler="ddim", steps=None, way
     :func:`format_inpainting_report`).
     """
     start = Inpainting.initial_state(initial_state, pipeline.horizon)
-    options = {"sampler": sampler, "steps": steps, "seed": seed}
+    options = {"sampler": sampler, "steps": steps, "seed": seed,
+               **planner_view(pipeline, state_condition(initial_state))}
     start_only, start_only_s = _timed(pipeline.sample, n, inpainting=start, **options)
     source = "given"
     if waypoint is None:
@@ -298,9 +307,10 @@ def evaluate_cost(pipeline, config=None, n=100, seed=0, steps=None, sampler="ddi
     """
     config = config or CompositionConfig()
     pipeline.sample(1, sampler=sampler, steps=steps, seed=seed)
+    view = planner_view(pipeline, state_condition(DEFAULT_INITIAL_STATE))
     rows = []
     for name, composed_sampler in cost_variants(pipeline, config, seed):
-        _, seconds = _timed(composed_sampler.sample, n, sampler=sampler, steps=steps, seed=seed)
+        _, seconds = _timed(composed_sampler.sample, n, sampler=sampler, steps=steps, seed=seed, **view)
         rows.append({"variant": name, "mcmc": composed_sampler.kind, "seconds": seconds,
                      "time_per_sample_s": seconds / n})
     plain = rows[0]["time_per_sample_s"]

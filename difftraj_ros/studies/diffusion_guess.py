@@ -15,7 +15,6 @@ The paper's use case (``difftraj solve PROBLEM.json --warm-start diffusion --sam
 
 3. return the best one (physical ``(K, 17)``) and the wall time spent making it.
 
-``training_set`` loads a dataset folder as ``(trajectories, conditions)`` for training.
 """
 
 import time
@@ -26,39 +25,16 @@ import torch
 from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.core.validation import ConfigError
-from difftraj_ros.data import dataset as datasets
-from difftraj_ros.diffusion.conditioning import condition_vector
 from difftraj_ros.planning.ranking import translational_defect
-from difftraj_ros.vehicle.problem import Problem
+from difftraj_ros.studies.conditions import problem_condition
 
 GUESS_CRITERIA = ("defect", "energy")
-
-
-def training_set(path, conditioned=True):
-    """``(trajectories (N, K, 17), conditions (N, 20) or None)`` of a dataset folder (or, for an
-    unconditioned model only, an ``N × K × 17`` ``.npy`` array)."""
-    if not conditioned:
-        return datasets.load_training_trajectories(path), None
-    if str(path).endswith(".npy"):
-        raise ConfigError(str(path), "a conditioned model needs a dataset folder (problem parameters), "
-                                     "not a bare trajectory array; or set conditioned: false")
-    data = datasets.load(path)
-    trajectories = data["trajectories"]
-    if len(trajectories) < 2 or not np.all(np.isfinite(trajectories)):
-        raise ConfigError(str(path), f"need >= 2 finite converged trajectories, got {len(trajectories)}")
-    conditions = np.stack([condition_vector(Problem.from_dict(params)) for params in data["params"]])
-    return trajectories, conditions
 
 
 def boundary_inpainting(problem, horizon):
     """Node 0 fixed to the initial state and node K−1 to the touchdown state (mass left free)."""
     final = [{"node": horizon - 1, "channel": c, "value": float(v)} for c, v in enumerate(problem.final_state())]
     return Inpainting.initial_state(problem.x0, horizon).merged(Inpainting.from_entries(final, horizon))
-
-
-def problem_condition(pipeline, problem):
-    """The problem's condition ``(20,)`` for a conditioned pipeline, None for an unconditioned one."""
-    return condition_vector(problem) if pipeline.conditioned else None
 
 
 def candidates(pipeline, problem, samples, seed=0, composition=None, steps=None):

@@ -28,7 +28,8 @@ from difftraj_ros.diffusion.conditioning import condition_vector
 from difftraj_ros.diffusion.scaler import RobustScaler
 from difftraj_ros.scvx.solver import solve
 from difftraj_ros.studies import figures
-from difftraj_ros.studies.diffusion_guess import candidates, problem_condition, rank_samples
+from difftraj_ros.studies.conditions import problem_condition
+from difftraj_ros.studies.diffusion_guess import candidates, rank_samples
 from difftraj_ros.studies.evaluation import json_safe
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 from difftraj_ros.vehicle.problem import Problem

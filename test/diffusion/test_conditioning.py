@@ -7,8 +7,14 @@ import torch
 from difftraj_ros.composition.terms import ModelEnergy, Negation, composed_eps
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.diffusion.checkpoint import FORMAT, ModelFileError, load_model
-from difftraj_ros.diffusion.conditioning import (CONDITION_DIM, FLAGS, ConditionScaler, condition_input,
-                                                 condition_vector, drop_masks)
+from difftraj_ros.diffusion.conditioning import (
+    CONDITION_DIM,
+    FLAGS,
+    ConditionScaler,
+    condition_input,
+    condition_vector,
+    drop_masks,
+)
 from difftraj_ros.diffusion.model import build_model, log_density_energy
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 from difftraj_ros.diffusion.scaler import RobustScaler

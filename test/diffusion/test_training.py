@@ -123,7 +123,7 @@ def test_train_command_trains_and_resumes(solved_trajectories, tmp_path, capsys)
     data, config, out = tmp_path / "data.npy", tmp_path / "train.yaml", tmp_path / "model.pt"
     np.save(data, solved_trajectories)
     config.write_text(yaml.safe_dump({**TINY_TRAIN_CONFIG, "widths": list(TINY_TRAIN_CONFIG["widths"]), "steps": 4,
-                                      "checkpoint_every": 2}))
+                                      "checkpoint_every": 2, "conditioned": False}))  # a bare array: no conditions
     args = ["train", "--data", str(data), "--config", str(config), "--out", str(out)]
     assert main(args) == 0
     assert load_model(out)[3]["training"]["steps"] == 4

@@ -1,0 +1,63 @@
+"""Problem conditions for the studies: training pairs, Table 2 draws, and the planner's view.
+
+A conditioned model (``diffusion/conditioning.py``) samples ``p(x | c)``; the studies condition it
+
+- for training and the distribution / warm-start studies, on each problem's full condition
+  (``condition_vector``, the landing site included);
+- for the composition studies (glideslope, risk, inpainting, cost), as the planner does: on a
+  problem's initial state and vehicle with the landing site hidden (``use_site=False``), so the
+  composition chooses where to land. ``planner_view`` returns these sampling options; for an
+  unconditioned model they are empty and the studies sample its prior as before.
+"""
+
+import numpy as np
+
+from difftraj_ros.core import layout as L
+from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.data import dataset as datasets
+from difftraj_ros.diffusion.conditioning import condition_vector
+from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
+from difftraj_ros.vehicle.problem import Problem
+
+# Problem streams: 0 trains, 1 is the held-out set, 2 the warm-start study, 3 the composition studies.
+COMPOSITION_SEED = 3
+
+
+def training_set(path, conditioned=True):
+    """``(trajectories (N, K, 17), conditions (N, 20) or None)`` of a dataset folder (or, for an
+    unconditioned model only, an ``N × K × 17`` ``.npy`` array)."""
+    if not conditioned:
+        return datasets.load_training_trajectories(path), None
+    if str(path).endswith(".npy"):
+        raise ConfigError(str(path), "a conditioned model needs a dataset folder (problem parameters), "
+                                     "not a bare trajectory array; or set conditioned: false")
+    data = datasets.load(path)
+    trajectories = data["trajectories"]
+    if len(trajectories) < 2 or not np.all(np.isfinite(trajectories)):
+        raise ConfigError(str(path), f"need >= 2 finite converged trajectories, got {len(trajectories)}")
+    conditions = np.stack([condition_vector(Problem.from_dict(params)) for params in data["params"]])
+    return trajectories, conditions
+
+
+def problem_condition(pipeline, problem):
+    """The problem's condition ``(20,)`` for a conditioned pipeline, None for an unconditioned one."""
+    return condition_vector(problem) if pipeline.conditioned else None
+
+
+def table2_conditions(n, seed=COMPOSITION_SEED):
+    """Conditions ``(n, 20)`` of the first ``n`` Table 2 draws of stream ``seed``."""
+    distribution = ProblemDistribution()
+    return np.stack([condition_vector(distribution.sample(problem_rng(seed, i))) for i in range(n)])
+
+
+def state_condition(state, vehicle=None):
+    """Condition ``(20,)`` of a start ``state (14,)`` with ``vehicle`` (Problem fields; default Problem's)."""
+    state = np.asarray(state, float)
+    problem = Problem(r0=tuple(state[L.R]), v0=tuple(state[L.V]), q0=tuple(state[L.Q]), w0=tuple(state[L.W]),
+                      m_wet=float(state[L.M]), **(vehicle or {}))
+    return condition_vector(problem)
+
+
+def planner_view(pipeline, conditions):
+    """Sampling options ``{condition, use_site: False}`` for a conditioned pipeline, ``{}`` otherwise."""
+    return {"condition": conditions, "use_site": False} if pipeline.conditioned else {}
