@@ -22,9 +22,8 @@ problem, CLARABEL); the cheaper class is the optimal label.
 
 Learning. Both models train on the same optimal trajectories ``(N, K, 6)`` (channels
 ``x, z, vx, vz, Tx, Tz``): a feed-forward DNN (start state → flattened trajectory, MSE) and a
-small ε-parameterized temporal U-Net diffusion model conditioned on the start twice: as an input
-(FiLM, the scaled start state is the network's condition, as the 6-DoF model's problem condition)
-and by inpainting (node 0's state and the landing state are overwritten at every reverse step). The DNN regresses
+small ε-parameterized temporal U-Net diffusion model conditioned on the start by inpainting
+(node 0's state and the landing state are overwritten at every reverse step). The DNN regresses
 the conditional mean, which near the class boundary averages the two sides into the obstacle;
 the diffusion model samples one side.
 """
@@ -237,8 +236,7 @@ def train_dnn(starts, trajectories, steps, batch=64, lr=1e-3, seed=0):
 def train_diffusion(trajectories, steps, diffusion_steps=100, batch=64, lr=2e-3, seed=0, cosine_lr=False):
     """Train an ε-model on per-channel standardized trajectories (N, K, 6).
 
-    Returns ``(model, schedule, scaler)``; the network is ``TemporalUNet1d`` with widths (16, 32),
-    FiLM-conditioned on the scaled start state (node 0's first ``STATE`` channels).
+    Returns ``(model, schedule, scaler)``; the network is ``TemporalUNet1d`` with widths (16, 32).
     ``cosine_lr``: anneal the learning rate to 0 over ``steps`` (cosine); off by default: with 2000 steps
     it raised the diffusion crossing share from 0.12 to 0.24.
     """
@@ -247,8 +245,7 @@ def train_diffusion(trajectories, steps, diffusion_steps=100, batch=64, lr=2e-3,
     scaler = Standardizer(trajectories, (0, 1))
     data = torch.tensor(scaler.scale(trajectories), dtype=torch.float32)
     schedule = NoiseSchedule(diffusion_steps)
-    network = TemporalUNet1d(horizon=trajectories.shape[1], channels=CHANNELS, widths=(16, 32), time_dim=16,
-                             condition_dim=STATE)
+    network = TemporalUNet1d(horizon=trajectories.shape[1], channels=CHANNELS, widths=(16, 32), time_dim=16)
     model = TrajectoryDiffusion(network, "eps")
     optimizer = torch.optim.Adam(model.parameters(), lr=lr)
     annealer = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, max(steps, 1)) if cosine_lr else None
@@ -257,7 +254,7 @@ def train_diffusion(trajectories, steps, diffusion_steps=100, batch=64, lr=2e-3,
         idx = torch.randint(len(data), (min(batch, len(data)),), generator=generator)
         t = torch.randint(diffusion_steps, (len(idx),), generator=generator)
         noise = torch.randn(data[idx].shape, generator=generator)
-        loss = model.loss(data[idx], t, noise, schedule, cond=data[idx][:, 0, :STATE])
+        loss = model.loss(data[idx], t, noise, schedule)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
@@ -294,11 +291,9 @@ def sample_diffusion(model, schedule, scaler, starts, nodes=PROBLEM.nodes, seed=
         noised = abar ** 0.5 * known + (1 - abar) ** 0.5 * torch.randn(known.shape, generator=generator)
         return torch.where(mask, noised, x)
 
-    cond = known[:, 0, :STATE]
-
     def eps_fn(x, t):
         with torch.no_grad():
-            return model.eps(x, torch.full((x.shape[0],), t, dtype=torch.long), cond)
+            return model.eps(x, torch.full((x.shape[0],), t, dtype=torch.long))
 
     x = reverse_sample(eps_fn, schedule, known.shape, sampler=sampler, steps=sampling_steps, generator=generator,
                        project=project)
