@@ -18,7 +18,7 @@ def test_bundled_model_is_a_trained_energy_model(bundled):
     assert BUNDLED_MODEL.is_file()
     assert bundled.model.has_energy
     assert bundled.schedule.train_steps == 1000
-    assert bundled.info["training"]["n_train"] >= 2800
+    assert bundled.info["training"]["n_train"] >= 1000   # 1,134 of the regenerated set (README)
     assert bundled.info["training"]["steps"] == bundled.info["training"]["config"]["steps"]
 
 
