@@ -4,7 +4,6 @@
 # Negation (Du et al.): E = (1 + alpha) E_model - alpha E_term; alpha 0.3 is the paper's 1.3 / 0.3.
 # Analytic energies are in the paper's units (eps = grad E / sigma_t); time_scaling: constant or
 # sine (the paper's s(t) = sin(pi t / T)).
-guidance: 0.0            # classifier-free guidance w of a conditioned model: E = (1 + w) E(x|c) - w E(x)
 glideslope:
   alpha: 0.3
   penalty: 0.03          # lambda of E_constraint = -lambda sum_k softplus(tan(gamma) |r_xy| - r_z)^2

@@ -106,7 +106,7 @@ def cmd_sample(args):
         pipeline, config, glideslope_deg=args.glideslope,
         risk_map=load_risk_map(args.risk_map) if args.risk_map else None,
         inpainting=Inpainting.from_json(args.inpaint, pipeline.horizon) if args.inpaint else None,
-        mcmc=args.mcmc)
+        mcmc=args.mcmc, guidance=args.guidance)
     condition = None
     if args.problem:
         from difftraj_ros.diffusion.conditioning import condition_vector
@@ -358,6 +358,8 @@ def build_parser():
     p.add_argument("--problem", metavar="PROBLEM.json",
                    help="condition a conditioned model on this problem (default: unconditional samples)")
     p.add_argument("--free-site", action="store_true", help="with --problem: hide its landing site (as the planner)")
+    p.add_argument("--guidance", type=float, default=0.0, metavar="W",
+                   help="classifier-free guidance weight: E = (1 + W) E(x|c) - W E(x) (default 0)")
     p.add_argument("--out", required=True, help="output .npy file")
     p.set_defaults(func=cmd_sample)
 

@@ -6,8 +6,10 @@ inpainting and an optional MCMC corrector around the bundled (or any energy) mod
     trajectories = composed.sample(n, seed=0, condition=c)   # c: a problem condition, or None
 
 With nothing to compose, ``sample`` is exactly ``pipeline.sample``. A conditioned model's
-energy is ``Ê_θ(x, t | c)`` in every composition (``ModelEnergy``), guided with the config's
-``guidance`` weight w: ``E = (1 + w) E(x | c) − w E(x)``.
+energy is ``Ê_θ(x, t | c)`` in every composition (``ModelEnergy``), guided with the sampler's
+``guidance`` weight w: ``E = (1 + w) E(x | c) − w E(x)`` (classifier-free guidance; default 0,
+measured best in the README; not a ``CompositionConfig`` field, whose sections are the planner's
+ROS parameters).
 """
 
 import dataclasses
@@ -83,10 +85,6 @@ class CompositionConfig:
     glideslope: GlideslopeTerm = GlideslopeTerm()
     risk: RiskTerm = RiskTerm()
     mcmc: McmcTerm = McmcTerm()
-    guidance: float = 0.0
-
-    def __post_init__(self):
-        as_scalar("guidance", self.guidance, 0.0)
 
     @classmethod
     def from_mapping(cls, data):
@@ -103,10 +101,13 @@ class CompositionConfig:
 
 
 class ComposedSampler:
-    """A pipeline plus the composition asked for; ``mcmc`` overrides the config's kind."""
+    """A pipeline plus the composition asked for; ``mcmc`` overrides the config's kind;
+    ``guidance`` is the classifier-free guidance weight w ≥ 0 of a conditioned model."""
 
-    def __init__(self, pipeline, config=None, glideslope_deg=None, risk_map=None, inpainting=None, mcmc=None):
+    def __init__(self, pipeline, config=None, glideslope_deg=None, risk_map=None, inpainting=None, mcmc=None,
+                 guidance=0.0):
         self.pipeline, self.config = pipeline, config or CompositionConfig()
+        self.guidance = as_scalar("guidance", guidance, 0.0)
         self.inpainting = inpainting
         negated, alphas = [], []
         if glideslope_deg is not None:
@@ -134,7 +135,7 @@ class ComposedSampler:
 
     def energy(self, cond=None):
         """The composed log-density energy ``E_t(x)`` for a batch's condition input ``cond``."""
-        model = ModelEnergy(self.pipeline, cond, self.config.guidance)
+        model = ModelEnergy(self.pipeline, cond, self.guidance)
         return Negation(model, self.negated, self.alphas) if self.negated else model
 
     def sample(self, n, sampler="ddim", steps=None, seed=0, batch_size=1000, callback=None, condition=None,
@@ -157,4 +158,4 @@ class ComposedSampler:
 
         return self.pipeline.sample(n, sampler=sampler, steps=steps, seed=seed, batch_size=batch_size,
                                      callback=callback, inpainting=self.inpainting, condition=condition,
-                                     use_site=use_site, guidance=self.config.guidance, batch_setup=batch_setup)
+                                     use_site=use_site, guidance=self.guidance, batch_setup=batch_setup)
