@@ -38,8 +38,11 @@ def test_bundled_samples_are_physical_trajectories(bundled):
     # (a few samples of the model trained on 1,134 trajectories land up to ~1 unit high: README).
     assert np.mean(np.abs(samples[:, -1, 2]) < 0.2) >= 0.9
     assert np.all(samples[:, :, L.M] > 0)
-    # Conditioned: the samples start near the problem's initial position.
-    assert np.median(np.linalg.norm(samples[:, 0, L.R] - problem.r0, axis=1)) < 0.3
+    # Conditioned: the samples start nearer the problem's initial position than unconditioned ones.
+    prior = bundled.sample(64, steps=20, seed=0)
+    def start_error(z):
+        return np.median(np.linalg.norm(z[:, 0, L.R] - problem.r0, axis=1))
+    assert start_error(samples) < 0.5 * start_error(prior)
 
 
 def test_sampling_is_reproducible_for_a_seed(bundled):
