@@ -26,6 +26,7 @@ penalty keeps pulling them down) until the step falls below ``FIXED_POINT`` time
 tolerance: then the problem is locally infeasible.
 """
 
+import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -170,7 +171,12 @@ def estimate_t_f(trajectory):
 
 
 def project_guess(problem, trajectory):
-    """Impose the boundary conditions and thrust bounds on a guess (e.g. a diffusion sample)."""
+    """Impose the boundary conditions and thrust bounds on a guess (e.g. a diffusion sample).
+
+    Thrust is moved into the gimbal cone (same azimuth, on the cone's edge) and its norm clipped
+    to ``[T_min, T_max]``: the linearized lower bound ``d_k · T_k ≥ T_min`` with a direction ``d_k``
+    outside the cone would make the first sub-problem infeasible.
+    """
     z = np.array(trajectory, dtype=float, copy=True)
     fixed = problem.constrained_initial_state
     z[0, fixed] = problem.x0[fixed]
@@ -178,6 +184,14 @@ def project_guess(problem, trajectory):
     z[-1, :L.M] = problem.final_state(site)
     z[:, L.Q] /= np.maximum(np.linalg.norm(z[:, L.Q], axis=1, keepdims=True), 1e-9)
     z[-1, L.T_XY] = 0.0
+    thrust = z[:, L.T]
+    norms = np.linalg.norm(thrust, axis=1)
+    outside = thrust[:, 2] < problem.cos_gimbal_max * norms
+    lateral = np.linalg.norm(thrust[:, 0:2], axis=1)
+    azimuth = thrust[:, 0:2] / np.maximum(lateral, 1e-12)[:, None]
+    sin_gimbal = math.sqrt(max(0.0, 1.0 - problem.cos_gimbal_max ** 2))
+    thrust[outside, 0:2] = (norms * sin_gimbal)[outside, None] * azimuth[outside]
+    thrust[outside, 2] = norms[outside] * problem.cos_gimbal_max
     norms = np.linalg.norm(z[:, L.T], axis=1, keepdims=True)
     z[:, L.T] *= np.clip(norms, problem.T_min, problem.T_max) / np.maximum(norms, 1e-9)
     return z

@@ -242,3 +242,14 @@ def test_settings_file_holds_the_defaults():
 def test_bad_settings_are_refused_by_name(changes, name):
     with pytest.raises(ConfigError, match=name):
         scvx.ScvxSettings(**changes)
+
+
+def test_projected_guess_thrust_lies_in_the_gimbal_cone_and_the_bounds():
+    problem = Problem()
+    guess = np.zeros((problem.K, L.CHANNELS))
+    guess[:, L.Q] = (1.0, 0.0, 0.0, 0.0)
+    guess[:, L.T] = np.random.default_rng(0).normal(size=(problem.K, 3)) * 3.0   # many point down or sideways
+    thrust = scvx.project_guess(problem, guess)[:, L.T]
+    norms = np.linalg.norm(thrust, axis=1)
+    assert np.all(thrust[:, 2] >= problem.cos_gimbal_max * norms - 1e-12)
+    assert np.all((norms >= problem.T_min - 1e-12) & (norms <= problem.T_max + 1e-12))
