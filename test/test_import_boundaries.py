@@ -78,3 +78,11 @@ def test_the_check_catches_an_upward_import(tmp_path):
     module.write_text("from difftraj_ros.ros.planner_node import PlannerNode\n"
                       "def f():\n    from difftraj_ros.studies import figures\n")
     assert package_imports(module) == {"ros", "studies"}
+
+
+def test_the_stand_in_publishers_do_not_load_torch():
+    script = ("import sys\nimport difftraj_ros.ros.lander_state_publisher, difftraj_ros.ros.risk_map_publisher\n"
+              "print(sorted(m for m in ('torch', 'cvxpy') if m in sys.modules))")
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.strip() == "[]"

@@ -17,9 +17,9 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 from difftraj_ros.core.validation import ConfigError
-from difftraj_ros.diffusion.checkpoint import ModelFileError
 
-STARTUP_ERRORS = (ConfigError, ModelFileError, ParameterException, ValueError, OSError)
+# ValueError covers ModelFileError (diffusion.checkpoint), so the stand-in publishers need not import torch.
+STARTUP_ERRORS = (ConfigError, ParameterException, ValueError, OSError)
 
 
 def run_node(factory, argv=None, parse_args=None, check=None, executor_factory=SingleThreadedExecutor):
