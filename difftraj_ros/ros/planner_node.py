@@ -102,26 +102,31 @@ class PlannerNode(LifecycleNode):
     def settings(self):
         return self.configuration.settings
 
+    def _latest(self, name, field):
+        """Field 0 (message), 1 (converted value) or 2 (arrival, node clock ns) of the latest valid input."""
+        entry = self._inputs.get(name)
+        return None if entry is None else entry[field]
+
     @property
     def state_msg(self):
-        return self._inputs.get("lander state", (None,))[0]
+        return self._latest("lander state", 0)
 
     @property
     def state(self):
-        return self._inputs.get("lander state", (None, None))[1]
+        return self._latest("lander state", 1)
 
     @property
     def state_received_ns(self):
         """Arrival time of the latest valid lander state, node clock ns (None: none yet)."""
-        return self._inputs.get("lander state", (None, None, None))[2]
+        return self._latest("lander state", 2)
 
     @property
     def risk_map_msg(self):
-        return self._inputs.get("risk map", (None,))[0]
+        return self._latest("risk map", 0)
 
     @property
     def risk_map(self):
-        return self._inputs.get("risk map", (None, None))[1]
+        return self._latest("risk map", 1)
 
     # --- lifecycle --------------------------------------------------------------------------
 

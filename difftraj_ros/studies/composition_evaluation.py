@@ -99,10 +99,7 @@ def evaluate_glideslope(pipeline, config=None, n=50, glideslope_deg=GLIDESLOPE_D
               "sampler": sampler, "steps": steps, "mcmc": composed_sampler.kind,
               "plain": glideslope_summary(plain, glideslope_deg, plain_s),
               "composed": glideslope_summary(composed, glideslope_deg, composed_s)}
-    report["goal"] = _goal(report, "segment_share", GLIDESLOPE_GOAL)
-    report["paper"] = PAPER_GLIDESLOPE
-    report["figures"] = []
-    report = json_safe(report)
+    report = _with_goal(report, "segment_share", GLIDESLOPE_GOAL, PAPER_GLIDESLOPE)
     if out_dir is not None:
         out_dir = Path(out_dir)
         paths = [figures.plot_glideslope_side_view(plain, composed, glideslope_deg,
@@ -132,6 +129,11 @@ def landing_risk(trajectories, risk_map):
 def high_risk(risk, threshold=RISK_THRESHOLD):
     """``(N,)`` bool: ``risk > threshold``, or NaN (a diverged sample)."""
     return ~(np.asarray(risk, float) <= threshold)
+
+
+def _with_goal(report, share_key, goal, paper):
+    """``report`` plus its goal verdict, the paper's figures and an empty figure list, JSON-safe."""
+    return json_safe({**report, "goal": _goal(report, share_key, goal), "paper": paper, "figures": []})
 
 
 def _share(row, variant):
@@ -190,10 +192,7 @@ def evaluate_risk(pipeline, config=None, maps=20, n_per_map=50, seed=0, threshol
               "maps_composed_better": sum(_share(r, "composed") < _share(r, "plain") for r in rows),
               "maps_composed_worse": sum(_share(r, "composed") > _share(r, "plain") for r in rows),
               "per_map": rows}
-    report["goal"] = _goal(report, "high_risk_share", RISK_GOAL)
-    report["paper"] = PAPER_RISK
-    report["figures"] = []
-    report = json_safe(report)
+    report = _with_goal(report, "high_risk_share", RISK_GOAL, PAPER_RISK)
     if out_dir is not None:
         out_dir = Path(out_dir)
         paths = [figures.plot_risk_landings(drawn, threshold, out_dir / "risk_maps.png"),
