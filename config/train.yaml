@@ -5,7 +5,7 @@ widths: [32, 64, 64]          # channels per U-Net level (unet1d: at most 3 leve
 time_dim: 64                  # sinusoidal time-embedding width
 diffusion_steps: 1000         # T of the cosine schedule (s = 0.008)
 batch_size: 64
-steps: 6000                   # optimizer steps (0.15-0.8 s each on the shared 2-core CPU, 1 thread)
+steps: 20000                  # optimizer steps (0.14 s each on a quiet 2-core CPU, 1 thread; 0.15-0.8 s shared)
 learning_rate: 1.0e-3         # Adam peak learning rate
 warmup_steps: 200             # linear warm-up, then cosine decay ...
 final_lr_fraction: 0.05       # ... to this fraction of the peak

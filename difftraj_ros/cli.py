@@ -251,7 +251,7 @@ def cmd_mcap_recover(args):
 def cmd_bench_planner(args):
     from difftraj_ros.ros import bench_planner
     report = bench_planner.bench_planner(n=args.n, seed=args.seed, out_dir=args.log_dir,
-                                         parameters=_parameter_overrides(args.param))
+                                         parameters=_parameter_overrides(args.param), reference=args.reference)
     print(bench_planner.format_report(report))
     if args.out:
         Path(args.out).write_text(json.dumps(report, indent=1))
@@ -453,6 +453,9 @@ def build_parser():
     b.add_argument("--seed", type=int, default=0, help="state and map stream seed")
     b.add_argument("--param", action="append", metavar="NAME=VALUE", help="planner parameter override")
     b.add_argument("--log-dir", default="out/bench_planner", help="where the planner's MCAP log goes")
+    b.add_argument("--reference", action="store_true",
+                   help="also solve each accepted plan's problem (same landing site) for its reference optimum "
+                        "and report the t_f gap")
     b.add_argument("--out", help="write the per-plan results as JSON here")
     b.set_defaults(func=cmd_bench_planner)
     return parser

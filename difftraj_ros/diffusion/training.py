@@ -48,7 +48,7 @@ class TrainConfig:
     time_dim: int = 64
     diffusion_steps: int = 1000
     batch_size: int = 64
-    steps: int = 6000
+    steps: int = 20000
     learning_rate: float = 1e-3
     warmup_steps: int = 200
     final_lr_fraction: float = 0.05

@@ -6,6 +6,8 @@ and a lander state — the initial position, velocity, attitude and rate of a Ta
 the configured vehicle's wet mass (3.0 by default: Table 2's masses and thrusts describe other
 vehicles) — and the planner plans once. Latency runs from the state's arrival in the planner's
 callback to the return of its publish-and-log step, split into sampling / ranking / refining.
+With ``reference``, each accepted plan's t_f is compared with :func:`~difftraj_ros.scvx.reference.reference_solve`
+of the same problem (state, vehicle and the landing site the plan chose).
 
 :func:`bench_interruptions` (the Planner alone) and :func:`bench_action_cancel` (the node's
 ``planner/plan_landing`` action) measure how promptly a plan stops on a deadline or a cancel.
@@ -29,12 +31,16 @@ from difftraj_ros.ros import conversions as messages
 from difftraj_ros.ros.interfaces import LANDER_STATE, MAP_QOS, RISK_MAP
 from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.ros.runner import in_process_graph
+from difftraj_ros.scvx.reference import reference_solve
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 from difftraj_ros.vehicle.problem import Problem
 
 
-def bench_planner(n=50, seed=0, out_dir="out/bench_planner", parameters=None):
-    """Plan ``n`` times; returns ``{"rows": [...], "log_bytes": ..., "parameters": ...}``."""
+def bench_planner(n=50, seed=0, out_dir="out/bench_planner", parameters=None, reference=False):
+    """Plan ``n`` times; returns ``{"rows": [...], "log_bytes": ..., "parameters": ...}``.
+
+    With ``reference``, accepted rows add ``reference_t_f`` and ``t_f_gap_pct`` (100 (t_f / t_f,ref − 1),
+    NaN when the reference finds no feasible solution)."""
     distribution, mass = ProblemDistribution(), Problem().m_wet
     rows = []
     with in_process_graph() as (context, executor):
@@ -69,11 +75,21 @@ def bench_planner(n=50, seed=0, out_dir="out/bench_planner", parameters=None):
                          "time_ranking": plan.time_ranking, "time_refining": plan.time_refining,
                          "refinements": plan.refinements, "scvx_iterations": plan.scvx_iterations,
                          "landing_risk": plan.landing_risk, "t_f": plan.t_f})
+            if reference and plan.status.accepted:
+                rows[-1].update(_reference_gap(planner.planner, state, plan))
         log_path = planner.log.path if planner.log else None
         planner.close_log()
         log_bytes = Path(log_path).stat().st_size if log_path else 0
     return {"n": n, "seed": seed, "parameters": overrides, "log": str(log_path), "log_bytes": log_bytes,
             "rows": rows}
+
+
+def _reference_gap(planner, state, plan):
+    """The reference optimum of the plan's problem and the plan's t_f gap to it (%)."""
+    problem = planner.config.problem_for(state, tuple(plan.landing_site), planner.horizon)
+    best = reference_solve(problem, settings=planner.config.scvx)
+    t_ref = best.t_f if best.converged else float("nan")
+    return {"reference_t_f": t_ref, "t_f_gap_pct": 100.0 * (plan.t_f / t_ref - 1.0)}
 
 
 def format_report(report):
@@ -98,7 +114,18 @@ def format_report(report):
         f"  accepted plans landing risk max {np.nanmax(risks):.3f}; SCvx iterations median "
         f"{np.nanmedian(iterations):.0f}, refinements per plan mean {np.mean([r['refinements'] for r in rows]):.2f}",
         f"  MCAP log       {report['log_bytes'] / len(rows) / 1024:.0f} KiB per plan ({report['log']})",
-    ])
+    ] + _gap_lines(accepted))
+
+
+def _gap_lines(accepted):
+    gaps = np.array([r["t_f_gap_pct"] for r in accepted if "t_f_gap_pct" in r])
+    if gaps.size == 0:
+        return []
+    known = gaps[np.isfinite(gaps)]
+    if known.size == 0:
+        return [f"  t_f vs reference: no feasible reference for the {gaps.size} accepted plans"]
+    return [f"  t_f vs reference (same site) median {np.median(known):+.2f} %, max {known.max():+.2f} %; "
+            f"within 1 %: {np.sum(known <= 1.0)}/{gaps.size} (no feasible reference: {gaps.size - known.size})"]
 
 
 def bench_interruptions(n=10, seed=0, deadlines_s=(0.5, 1.0, 2.0), parameters=None):

@@ -28,7 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from difftraj_ros.core import layout as L
-from difftraj_ros.scvx.subproblem import SubproblemResult, fuel_model
+from difftraj_ros.scvx.subproblem import CLARABEL_TOLERANCES, SubproblemResult, fuel_model
 
 N, P_ = L.STATE_DIM, L.CONTROL_DIM
 ACCEPTED = {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate"}
@@ -53,6 +53,8 @@ class ClarabelSubproblem:
         # solution by ~1e-6 (scaled); presolve off lets one solver take new data each iteration.
         self.settings.iterative_refinement_enable = False
         self.settings.presolve_enable = False
+        for name, value in CLARABEL_TOLERANCES.items():
+            setattr(self.settings, name, value)
 
     def set_problem(self, problem, scaling):
         """Assemble everything that stays fixed over the iterations of one solve."""

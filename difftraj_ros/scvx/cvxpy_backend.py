@@ -13,7 +13,7 @@ import cvxpy as cp
 import numpy as np
 
 from difftraj_ros.core import layout as L
-from difftraj_ros.scvx.subproblem import SubproblemResult, fuel_model
+from difftraj_ros.scvx.subproblem import CLARABEL_TOLERANCES, SubproblemResult, fuel_model
 
 
 class CvxpySubproblem:
@@ -135,7 +135,7 @@ class CvxpySubproblem:
         try:
             with warnings.catch_warnings():  # "optimal_inaccurate" is reported through the status
                 warnings.simplefilter("ignore", UserWarning)
-                self.problem.solve(solver=cp.CLARABEL)
+                self.problem.solve(solver=cp.CLARABEL, **CLARABEL_TOLERANCES)
         except cp.error.SolverError as exc:
             return SubproblemResult(status=f"solver_error: {exc}")
         status = self.problem.status

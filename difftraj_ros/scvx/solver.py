@@ -58,11 +58,11 @@ class ScvxSettings:
 
     max_iterations: int = 50
     virtual_control_weight: float = 1e3
-    trust_penalty: float = 0.02
+    trust_penalty: float = 0.012
     trust_penalty_fuel: float = 0.3
     escalate_after: int = 20
     escalate_factor: float = 4.0
-    tol_step: float = 2e-2
+    tol_step: float = 3e-2
     tol_defect: float = 1e-5
     t_f_min: float = 0.2
     t_f_max: float = 30.0

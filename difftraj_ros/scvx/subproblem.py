@@ -31,6 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 
 BACKENDS = ("clarabel", "cvxpy")
+# Clarabel's gap and feasibility tolerances in both backends: 1e-7 instead of its 1e-8 takes ~8 % less
+# time per sub-problem, with the same iteration counts and optima on the 66-draw benchmark (README).
+CLARABEL_TOLERANCES = {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from difftraj_ros.vehicle.dynamics import LanderDynamics
 from difftraj_ros.vehicle.problem import Problem
 
 # A firmer proximal term than the default makes the minimizer well determined: with w_Δ = 0.02 an
-# objective within the solvers' tolerance (1e-8) leaves flat directions free by ~sqrt(1e-8 / w_Δ).
+# objective within the solvers' tolerance (1e-7) leaves flat directions free by ~sqrt(1e-7 / w_Δ).
 PARITY_TRUST_PENALTY = 1.0
 
 VARIANTS = {
@@ -44,8 +44,8 @@ def test_backends_solve_the_same_subproblem(variant):
     b = _one_subproblem("cvxpy", problem, settings, X, U, sigma, disc)
     assert a.status == "optimal" and b.status == "optimal", (a.status, b.status)
     scale = Scaling.of(problem)
-    np.testing.assert_allclose(a.X / scale.x, b.X / scale.x, rtol=0, atol=2e-4)
-    np.testing.assert_allclose(a.U / scale.u, b.U / scale.u, rtol=0, atol=2e-4)
+    np.testing.assert_allclose(a.X / scale.x, b.X / scale.x, rtol=0, atol=1e-3)   # ~3 sqrt(1e-7 / w_Δ)
+    np.testing.assert_allclose(a.U / scale.u, b.U / scale.u, rtol=0, atol=1e-3)
     assert a.sigma == pytest.approx(b.sigma, abs=1e-5)
     assert a.linear_cost == pytest.approx(b.linear_cost, rel=1e-5)
 

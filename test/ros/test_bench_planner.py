@@ -1,0 +1,25 @@
+"""``difftraj bench planner`` on two plans: rows, report and the reference gap of accepted plans."""
+
+import math
+
+import ros_support  # noqa: F401  (discovery off before rclpy starts)
+
+from difftraj_ros.ros.bench_planner import bench_planner, format_report
+
+FAST = {"candidates": 16, "max_refinements": 3, "deadline_s": 120.0}
+
+
+def test_bench_rows_report_latency_and_the_gap_to_the_reference_of_accepted_plans(tmp_path):
+    report = bench_planner(n=2, seed=0, out_dir=tmp_path, parameters=FAST, reference=True)
+    rows = report["rows"]
+    assert len(rows) == 2 and report["log_bytes"] > 0
+    assert all(row["latency_s"] >= row["time_sampling"] + row["time_refining"] > 0 for row in rows)
+    accepted = [row for row in rows if row["accepted"]]
+    assert accepted, [row["message"] for row in rows]
+    for row in accepted:
+        assert "reference_t_f" in row and "t_f_gap_pct" in row
+        if math.isfinite(row["reference_t_f"]):
+            assert math.isclose(row["t_f_gap_pct"], 100.0 * (row["t_f"] / row["reference_t_f"] - 1.0))
+            assert row["t_f_gap_pct"] > -50.0
+    assert all("reference_t_f" not in row for row in rows if not row["accepted"])
+    assert "t_f vs reference" in format_report(report)
