@@ -78,7 +78,8 @@ class Inpainting:
         """``project(x, t)`` for the samplers: the constrained entries of the scaled batch set to the
         scaled values (the clean values at every step, as Diffuser and the paper)."""
         nodes, channels = list(self.nodes), list(self.channels)
-        scaled = (np.asarray(self.values) - pipeline.scaler.center[channels]) / pipeline.scaler.scale[channels]
+        center, scale = pipeline.scaler.entries(nodes, channels)
+        scaled = (np.asarray(self.values) - center) / scale
         target = torch.as_tensor(scaled, dtype=torch.float32, device=pipeline.device)
 
         def project(x, t):

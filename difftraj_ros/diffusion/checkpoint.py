@@ -7,7 +7,7 @@ A model file holds::
     model           {architecture, parameterization, horizon, channels, widths, time_dim,
                      condition_dim}   (condition_dim: 0 unconditioned, else D + 2, conditioning.py)
     diffusion_steps T of the noise schedule the model was trained with
-    scaler          {center: [C floats], scale: [C floats]}  (physical units)
+    scaler          {center, scale: [C] or [K][C] floats, unit: [C] floats}  (physical units, scaler.py)
     condition       {names: [D], center: [D floats], scale: [D floats]}, or None (unconditioned)
     state_dict      the (EMA) network weights
     training        free-form provenance (dataset, steps, losses, wall time, seed)
@@ -104,8 +104,9 @@ def load_model(path=None, device="cpu"):
         condition_scaler = ConditionScaler.from_dict(condition) if condition is not None else None
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelFileError(path, f"invalid model description: {exc}") from exc
-    if scaler.center.shape != (config["channels"],):
-        raise ModelFileError(path, f"scaler has {scaler.center.size} channels, model {config['channels']}")
+    if scaler.center.shape not in ((config["channels"],), (config["horizon"], config["channels"])):
+        raise ModelFileError(path, f"scaler of shape {scaler.center.shape} does not fit the model's "
+                                   f"{config['horizon']} nodes x {config['channels']} channels")
     expected = condition_scaler.center.size + FLAGS if condition_scaler is not None else 0
     if config["condition_dim"] != expected:
         raise ModelFileError(path, f"condition_dim {config['condition_dim']} does not fit the condition scaler "

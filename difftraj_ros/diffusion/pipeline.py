@@ -29,7 +29,7 @@ class TrajectoryPipeline:
         self.info = info or {}
         self.device = device
         self.horizon = self.info.get("model", {}).get("horizon", 20)
-        self.channels = scaler.center.size
+        self.channels = scaler.channels
         condition = self.info.get("condition")
         self.condition_scaler = ConditionScaler.from_dict(condition) if condition is not None else None
 

@@ -35,6 +35,7 @@ from difftraj_ros.diffusion.networks import ARCHITECTURES
 from difftraj_ros.diffusion.scaler import RobustScaler
 from difftraj_ros.diffusion.schedule import NoiseSchedule
 
+SCALINGS = ("per_channel", "per_node")   # scaler.RobustScaler.fit
 STATE_FORMAT = "difftraj_ros.train_state"
 
 
@@ -62,10 +63,12 @@ class TrainConfig:
     conditioned: bool = True
     condition_dropout: float = 0.1
     site_dropout: float = 0.2
+    scaling: str = "per_channel"
 
     def __post_init__(self):
         as_choice("architecture", self.architecture, sorted(ARCHITECTURES))
         as_choice("parameterization", self.parameterization, PARAMETERIZATIONS)
+        as_choice("scaling", self.scaling, SCALINGS)
         object.__setattr__(self, "widths", tuple(as_int("widths", w, 1) for w in self.widths))
         for name in ("time_dim", "diffusion_steps", "batch_size", "steps", "validation_every", "checkpoint_every",
                      "threads"):
@@ -144,7 +147,7 @@ class Trainer:
             self.train_cond, self.val_cond = (
                 torch.as_tensor(self.condition_scaler.transform(conditions[part]), dtype=torch.float32, device=device)
                 for part in (order[n_val:], order[:n_val]))
-        self.scaler = RobustScaler.fit(train)
+        self.scaler = RobustScaler.fit(train, per_node=config.scaling == "per_node")
         self.train_data = torch.as_tensor(self.scaler.transform(train), dtype=torch.float32, device=device)
         self.val_data = torch.as_tensor(self.scaler.transform(val), dtype=torch.float32, device=device)
         # Fixed validation draws, so the validation loss is comparable across steps and runs.

@@ -2,8 +2,8 @@
 
 All trajectories are ``(N, K, 17)`` arrays in the physical (non-dimensional) layout of
 :mod:`difftraj_ros.core.layout`. Distribution differences are measured per channel in units of the
-model scaler's IQR (``scaler.scale``), the unit the network is trained in, so one threshold
-fits every channel:
+training set's pooled IQR per channel (``scaler.unit``; the network's unit when it is scaled per
+channel), so one threshold fits every channel:
 
 - channel statistics: the worst node's ``|mean_samples − mean_reference| / IQR`` and the range
   over nodes of ``std_samples / std_reference``. Goal: ``≤ 0.1`` and ``[0.75, 1.33]``.
@@ -37,7 +37,7 @@ STD_RATIO_GOAL = (0.75, 1.33)
 # A node whose reference spread is below this fraction of the IQR is pinned (boundary
 # conditions fix it); a std ratio there is noise over ~0, so it is skipped.
 NEGLIGIBLE_STD_IQR = 1e-3
-# The scaler's scale for a channel whose IQR vanishes (scaler.RobustScaler.fit).
+# The scaler's unit for a channel whose IQR vanishes (scaler.RobustScaler.fit).
 FALLBACK_SCALE = 1.0
 # Mass may rise by at most this much (non-dimensional) per interval and still count as
 # non-increasing: far above the optimizer's tolerance (~1e-7), below the mass burnt in one
@@ -246,7 +246,7 @@ def evaluate_distribution(pipeline, reference, n=1000, seed=0, sampler="ddim", s
     samples = pipeline.sample(n, sampler=sampler, steps=steps, seed=seed, callback=count_steps,
                               condition=condition)
     sample_time_s = time.perf_counter() - start
-    scale = pipeline.scaler.scale
+    scale = pipeline.scaler.unit
     rows = channel_statistics(samples, reference, scale)
     judged = [row for row in rows if row["passes"] is not None]
     defects = {"samples": dynamics_defect(samples, scale, problem),

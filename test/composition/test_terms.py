@@ -98,8 +98,8 @@ def test_inpainted_entries_are_exact_at_every_step(pipeline):
     constraints = Inpainting.initial_state(x0, K).merged(
         Inpainting.from_entries([{"node": 10, "channel": "r_x", "value": 0.5},
                                  {"node": -1, "channel": 2, "value": 0}], K))
-    scaled = (np.asarray(constraints.values) - pipeline.scaler.center[list(constraints.channels)]) \
-        / pipeline.scaler.scale[list(constraints.channels)]
+    center, scale = pipeline.scaler.entries(list(constraints.nodes), list(constraints.channels))
+    scaled = (np.asarray(constraints.values) - center) / scale
     seen = []
 
     def check(t, x):
