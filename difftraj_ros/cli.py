@@ -172,7 +172,7 @@ def cmd_evaluate_warmstart(args):
     pipeline = TrajectoryPipeline.from_file(args.model, device=args.device)
     features, trajectories = training_pairs(dataset.load(args.data))
     report = evaluate_warmstart(pipeline, features, trajectories, n=args.n, seed=args.seed, samples=args.samples,
-                                out_dir=Path(args.out) / "warmstart")
+                                steps=args.steps, out_dir=Path(args.out) / "warmstart")
     print(format_warmstart_report(report))
     print(f"wrote {args.out}/warmstart/report.json and {len(report['figures'])} figures")
     return 0
@@ -402,6 +402,7 @@ def build_parser():
     e.add_argument("--n", type=int, default=200, help="problems (default 200)")
     e.add_argument("--seed", type=int, default=2, help="held-out problem stream seed (default 2; training used 0)")
     e.add_argument("--samples", type=int, default=8, help="diffusion samples for best-of-N (default 8)")
+    e.add_argument("--steps", type=int, help="DDIM steps per guess (default: the sampler's, 20)")
     e.add_argument("--out", default="out/evaluation", help="parent folder; results go to OUT/warmstart")
     e.set_defaults(func=cmd_evaluate_warmstart)
     e = evaluate_sub.add_parser("homotopy", help="2-D obstacle example: regression DNN vs diffusion crossing share",

@@ -94,13 +94,13 @@ def held_out_problems(n, seed, min_thrust_to_weight=0.0):
     return out
 
 
-def _guesses(pipeline, regression, problem, samples, seed):
+def _guesses(pipeline, regression, problem, samples, seed, steps=None):
     """``{method: (guess or None, seconds to make it)}`` for one problem."""
     out = {"cold": (None, 0.0)}
     start = time.perf_counter()
-    out["diffusion"] = (candidates(pipeline, problem, 1, seed=seed)[0], time.perf_counter() - start)
+    out["diffusion"] = (candidates(pipeline, problem, 1, seed=seed, steps=steps)[0], time.perf_counter() - start)
     start = time.perf_counter()
-    batch = candidates(pipeline, problem, samples, seed=seed + 1)
+    batch = candidates(pipeline, problem, samples, seed=seed + 1, steps=steps)
     sampled = time.perf_counter() - start
     condition = problem_condition(pipeline, problem)
     for method, criterion in (("best_of_n", "defect"), ("best_of_n_energy", "energy")):
@@ -113,20 +113,21 @@ def _guesses(pipeline, regression, problem, samples, seed):
 
 
 def evaluate_warmstart(pipeline, train_features, train_trajectories, n=200, seed=2, samples=8, out_dir=None,
-                       min_thrust_to_weight=0.0, regression_steps=3000, progress=True):
-    """Solve ``n`` held-out problems from each initialization; returns a JSON-serializable report."""
+                       min_thrust_to_weight=0.0, regression_steps=3000, progress=True, steps=None):
+    """Solve ``n`` held-out problems from each initialization; returns a JSON-serializable report.
+    ``steps``: DDIM steps per diffusion guess (None: the sampler's default)."""
     start = time.perf_counter()
     regression = RegressionBaseline(train_features, train_trajectories, seed=seed).fit(regression_steps)
     regression_train_s = time.perf_counter() - start
     rows = []
     for i, problem in enumerate(tqdm(held_out_problems(n, seed, min_thrust_to_weight), desc="warm start",
                                      disable=not progress)):
-        for method, (guess, guess_s) in _guesses(pipeline, regression, problem, samples, seed=1000 * i).items():
+        for method, (guess, guess_s) in _guesses(pipeline, regression, problem, samples, 1000 * i, steps).items():
             solution = solve(problem, initial_guess=guess)
             rows.append({"problem": i, "method": method, "converged": bool(solution.converged),
                          "iterations": int(solution.iterations), "guess_s": guess_s,
                          "time_s": guess_s + solution.solve_time_s, "cost": float(solution.t_f)})
-    report = {"n": n, "seed": seed, "samples": samples, "regression_train_s": regression_train_s,
+    report = {"n": n, "seed": seed, "samples": samples, "steps": steps, "regression_train_s": regression_train_s,
               "methods": {method: _method_summary(rows, method) for method in METHODS}, "rows": rows}
     report = json_safe(report)
     if out_dir is not None:
