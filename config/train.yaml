@@ -20,3 +20,4 @@ threads: 1                    # torch CPU threads (0: torch default); 2 threads 
 conditioned: true             # condition on the problem's parameters (FiLM; diffusion/conditioning.py)
 condition_dropout: 0.1        # share of batch entries trained unconditionally (classifier-free guidance)
 site_dropout: 0.2             # of the rest, share with the landing site hidden (the planner's free site)
+scaling: per_channel          # per_channel (pooled over nodes) or per_node (diffusion/scaler.py; measured: README)
