@@ -57,11 +57,11 @@ planner:
     scvx:                       # as config/scvx.yaml
       max_iterations: 50
       virtual_control_weight: 1000.0
-      trust_penalty: 0.02
+      trust_penalty: 0.012
       trust_penalty_fuel: 0.3
       escalate_after: 20
       escalate_factor: 4.0
-      tol_step: 0.02
+      tol_step: 0.03
       tol_defect: 1.0e-05
       t_f_min: 0.2
       t_f_max: 30.0

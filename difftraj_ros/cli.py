@@ -39,8 +39,9 @@ def cmd_solve(args):
         if guess.shape != (problem.K, L.CHANNELS):
             raise ConfigError(args.guess, f"guess must be a ({problem.K}, {L.CHANNELS}) array, got {guess.shape}")
     elif args.warm_start == "diffusion":
-        from difftraj_ros.studies.diffusion_guess import cli_guess
-        guess, guess_time_s = cli_guess(problem, args.model, args.device, args.samples, args.criterion)
+        from difftraj_ros.studies.diffusion_guess import GUESS_STEPS, cli_guess
+        args.steps = GUESS_STEPS if args.steps is None else args.steps
+        guess, guess_time_s = cli_guess(problem, args.model, args.device, args.samples, args.criterion, args.steps)
     if args.reference:
         from difftraj_ros.scvx.reference import reference_solve
         if guess is not None:
@@ -50,7 +51,8 @@ def cmd_solve(args):
         solution = solve(problem, initial_guess=guess, settings=_settings(args.settings))
     print(summary(problem, solution))
     if args.warm_start == "diffusion":
-        print(f"guess         best of {args.samples} diffusion samples by {args.criterion}: {guess_time_s:.3f} s")
+        print(f"guess         best of {args.samples} diffusion samples ({args.steps} DDIM steps) by {args.criterion}: "
+              f"{guess_time_s:.3f} s")
     if args.out:
         record = {key: value for key, value in solution.to_dict().items() if key != "history"}
         record["guess_time_s"] = guess_time_s
@@ -323,6 +325,7 @@ def build_parser():
     p.add_argument("--samples", type=int, default=8, help="diffusion samples for --warm-start diffusion (default 8)")
     p.add_argument("--criterion", choices=("defect", "energy"), default="defect",
                    help="best-of-N ranking: translational dynamics defect or model energy (default defect)")
+    p.add_argument("--steps", type=int, help="DDIM steps per sample (default: diffusion_guess.GUESS_STEPS, 10)")
     _model_options(p)
     p.set_defaults(func=cmd_solve)
 

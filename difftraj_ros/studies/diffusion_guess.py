@@ -29,6 +29,9 @@ from difftraj_ros.planning.ranking import translational_defect
 from difftraj_ros.studies.conditions import problem_condition
 
 GUESS_CRITERIA = ("defect", "energy")
+# DDIM steps per guess. Measured (evaluate warmstart --n 100, bundled model): best of 8 by defect
+# with 10 steps took 7 SCvx iterations (cold 15) and a 0.26 s guess; with 20 steps 8 and 0.54 s.
+GUESS_STEPS = 10
 
 
 def boundary_inpainting(problem, horizon):
@@ -37,7 +40,7 @@ def boundary_inpainting(problem, horizon):
     return Inpainting.initial_state(problem.x0, horizon).merged(Inpainting.from_entries(final, horizon))
 
 
-def candidates(pipeline, problem, samples, seed=0, composition=None, steps=None):
+def candidates(pipeline, problem, samples, seed=0, composition=None, steps=GUESS_STEPS):
     """``(samples, K, 17)`` boundary-inpainted samples conditioned on ``problem``."""
     composed = ComposedSampler(pipeline, composition, inpainting=boundary_inpainting(problem, pipeline.horizon))
     return composed.sample(samples, seed=seed, steps=steps, condition=problem_condition(pipeline, problem))
@@ -58,7 +61,7 @@ def rank_samples(pipeline, samples, criterion="defect", condition=None, gravity=
     return np.argsort(energy.cpu().numpy(), kind="stable")
 
 
-def diffusion_guess(pipeline, problem, samples=8, criterion="defect", seed=0, composition=None, steps=None):
+def diffusion_guess(pipeline, problem, samples=8, criterion="defect", seed=0, composition=None, steps=GUESS_STEPS):
     """``(guess (K, 17), seconds)``: the best of ``samples`` conditioned samples by ``criterion``."""
     if samples < 1:
         raise ConfigError("samples", f"must be >= 1, got {samples}")
@@ -68,11 +71,11 @@ def diffusion_guess(pipeline, problem, samples=8, criterion="defect", seed=0, co
     return batch[best], time.perf_counter() - start
 
 
-def cli_guess(problem, model=None, device=None, samples=8, criterion="defect"):
+def cli_guess(problem, model=None, device=None, samples=8, criterion="defect", steps=GUESS_STEPS):
     """``difftraj solve --warm-start diffusion``: ``(guess, seconds)`` including the model load."""
     from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 
     start = time.perf_counter()
     pipeline = TrajectoryPipeline.from_file(model, device=device)
-    guess, _ = diffusion_guess(pipeline, problem, samples=samples, criterion=criterion)
+    guess, _ = diffusion_guess(pipeline, problem, samples=samples, criterion=criterion, steps=steps)
     return guess, time.perf_counter() - start
