@@ -19,6 +19,15 @@ Two optional hooks act on the sample at its new step ``p ≥ 0`` after every upd
 ``corrector(x, p) -> x`` (MCMC at that noise level, ``mcmc.py``) and then a
 ``project(x, p) -> x`` (inpainting overwrites constrained entries). ``project`` is also applied
 to the initial draw and to the returned ``x_0`` (with ``p = −1``).
+
+Resampling (RePaint, Lugmayr et al. 2022) harmonizes inpainted entries with the rest: on arriving
+at every ``jump``-th visited step ``t_i`` (``i = jump, 2 jump, ...``, ``t_i ≥ 0``) the sample is
+sent back ``jump`` steps by the forward process and denoised again, ``resample − 1`` times::
+
+    x_{t_{i−jump}} = √(ᾱ_{t_{i−jump}} / ᾱ_{t_i}) x_{t_i} + √(1 − ᾱ_{t_{i−jump}} / ᾱ_{t_i}) z
+
+followed by ``project`` at the noisier step. With an exact score this leaves every marginal
+unchanged; ``resample = 1`` is the plain sampler (the same draws for the same generator).
 """
 
 import torch
@@ -27,15 +36,38 @@ SAMPLERS = ("ddpm", "ddim")
 DEFAULT_DDIM_STEPS = 20
 
 
+def resampling_plan(count, resample=1, jump=1):
+    """Moves ``(i, j)`` between indices into a sequence of ``count`` steps (index ``count``: clean data).
+
+    ``j = i + 1`` is a reverse step, ``j = i − jump`` a forward re-noising (module docstring).
+    The plan starts at 0, ends at ``count`` and holds ``count + (resample − 1) · jump · ⌊(count − 1) / jump⌋``
+    reverse steps (network evaluations).
+    """
+    if resample < 1 or jump < 1:
+        raise ValueError(f"resample and jump must be >= 1, got {resample}, {jump}")
+    remaining = {i: resample - 1 for i in range(jump, count, jump)}
+    plan, i = [], 0
+    while i < count:
+        plan.append((i, i + 1))
+        i += 1
+        if remaining.get(i, 0) > 0:
+            remaining[i] -= 1
+            plan.append((i, i - jump))
+            i -= jump
+    return plan
+
+
 def reverse_sample(eps_fn, schedule, shape, sampler="ddim", steps=None, eta=0.0, generator=None,
-                   device="cpu", dtype=torch.float32, callback=None, corrector=None, project=None):
+                   device="cpu", dtype=torch.float32, callback=None, corrector=None, project=None,
+                   resample=1, jump=1):
     """Draw ``x_T ~ N(0, I)`` of ``shape`` and run the reverse process to ``x_0``.
 
     ``steps``: number of network evaluations (default: every step from ``sampling_start`` for DDPM,
     ``DEFAULT_DDIM_STEPS`` for DDIM).
     ``generator``: a CPU ``torch.Generator``; all noise is drawn from it, so a seed fixes the result.
     ``callback(t, x)`` is called with the sample at every visited step before the update and
-    with ``(-1, x_0)`` at the end. Returns ``x_0`` as a tensor on ``device``.
+    with ``(-1, x_0)`` at the end (visited steps repeat with ``resample`` > 1).
+    ``resample``, ``jump``: RePaint resampling (module docstring). Returns ``x_0`` as a tensor on ``device``.
     """
     if sampler not in SAMPLERS:
         raise ValueError(f"unknown sampler {sampler!r}; expected one of {SAMPLERS}")
@@ -49,15 +81,21 @@ def reverse_sample(eps_fn, schedule, shape, sampler="ddim", steps=None, eta=0.0,
     def noise():
         return torch.randn(shape, generator=generator, dtype=dtype).to(device)
 
+    levels = sequence + [-1]
     x = noise()
     if project is not None:
         x = project(x, sequence[0])
-    for i, t in enumerate(sequence):
-        if callback is not None:
-            callback(t, x)
-        p = sequence[i + 1] if i + 1 < len(sequence) else -1
+    for i, j in resampling_plan(len(sequence), resample, jump):
+        t, p = levels[i], levels[j]
         abar_t = float(schedule.alpha_bar_at(t))
         abar_p = float(schedule.alpha_bar_at(p))
+        if j < i:  # forward re-noising from t to the noisier p
+            x = (abar_p / abar_t) ** 0.5 * x + (1.0 - abar_p / abar_t) ** 0.5 * noise()
+            if project is not None:
+                x = project(x, p)
+            continue
+        if callback is not None:
+            callback(t, x)
         beta = 1.0 - abar_t / abar_p
         posterior_var = beta * (1.0 - abar_p) / (1.0 - abar_t)
         s = eta * posterior_var ** 0.5

@@ -28,6 +28,7 @@ the conditional mean, which near the class boundary averages the two sides into 
 the diffusion model samples one side.
 """
 
+import copy
 import json
 import math
 import time
@@ -233,20 +234,24 @@ def train_dnn(starts, trajectories, steps, batch=64, lr=1e-3, seed=0):
     return predict
 
 
-def train_diffusion(trajectories, steps, diffusion_steps=100, batch=64, lr=2e-3, seed=0, cosine_lr=False):
+def train_diffusion(trajectories, steps, diffusion_steps=100, batch=64, lr=2e-3, seed=0, cosine_lr=False,
+                    ema_decay=None, widths=(16, 32)):
     """Train an ε-model on per-channel standardized trajectories (N, K, 6).
 
-    Returns ``(model, schedule, scaler)``; the network is ``TemporalUNet1d`` with widths (16, 32).
+    Returns ``(model, schedule, scaler)``; the network is ``TemporalUNet1d`` with ``widths``.
     ``cosine_lr``: anneal the learning rate to 0 over ``steps`` (cosine); off by default: with 2000 steps
     it raised the diffusion crossing share from 0.12 to 0.24.
+    ``ema_decay``: return the exponential moving average ``θ̄ ← d θ̄ + (1 − d) θ`` of the weights
+    (updated after every step) instead of the last weights; ``None``: the last weights.
     """
     torch.manual_seed(seed)
     generator = torch.Generator().manual_seed(seed)
     scaler = Standardizer(trajectories, (0, 1))
     data = torch.tensor(scaler.scale(trajectories), dtype=torch.float32)
     schedule = NoiseSchedule(diffusion_steps)
-    network = TemporalUNet1d(horizon=trajectories.shape[1], channels=CHANNELS, widths=(16, 32), time_dim=16)
+    network = TemporalUNet1d(horizon=trajectories.shape[1], channels=CHANNELS, widths=tuple(widths), time_dim=16)
     model = TrajectoryDiffusion(network, "eps")
+    average = copy.deepcopy(model) if ema_decay is not None else None
     optimizer = torch.optim.Adam(model.parameters(), lr=lr)
     annealer = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, max(steps, 1)) if cosine_lr else None
     model.train()
@@ -260,12 +265,17 @@ def train_diffusion(trajectories, steps, diffusion_steps=100, batch=64, lr=2e-3,
         optimizer.step()
         if annealer is not None:
             annealer.step()
+        if average is not None:
+            with torch.no_grad():
+                for mean, weight in zip(average.parameters(), model.parameters()):
+                    mean.lerp_(weight, 1.0 - ema_decay)
+    model = average if average is not None else model
     model.eval()
     return model, schedule, scaler
 
 
 def sample_diffusion(model, schedule, scaler, starts, nodes=PROBLEM.nodes, seed=0, sampler="ddpm",
-                     sampling_steps=None, noised_inpainting=False):
+                     sampling_steps=None, noised_inpainting=False, resample=1, jump=1, reconstruction_weight=0.0):
     """Samples (M, K, 6) conditioned on starts (M, 4) by inpainting (``sampler``: "ddpm" or "ddim",
     ``sampling_steps``: network evaluations, default all steps for DDPM).
 
@@ -274,6 +284,12 @@ def sample_diffusion(model, schedule, scaler, starts, nodes=PROBLEM.nodes, seed=
     values noised to that level, ``√ᾱ_p y + σ_p ε`` (``p = −1``: the exact values). Measured with
     the defaults of ``evaluate_homotopy`` the exact overwrite steers the sample more (diffusion
     crossing share 0.12 vs 0.22 with a fixed learning rate).
+
+    ``resample``, ``jump``: RePaint resampling (``samplers.resampling_plan``): every ``jump``-th step
+    is re-noised ``jump`` steps back and denoised again, ``resample − 1`` times, so the free nodes
+    adapt to the overwritten ones. ``reconstruction_weight`` ``w`` (Ho et al. 2022, video diffusion)
+    adds ``w ᾱ_t / (2 σ_t) ∇_{x_t} ‖m ⊙ (y − x̂_0(x_t))‖²`` to ε̂ (``m``: the known entries ``y``),
+    i.e. moves ``x̂_0`` by ``−(w √ᾱ_t / 2) ∇`` towards a denoised estimate that matches them.
     """
     generator = torch.Generator().manual_seed(seed)
     K = nodes
@@ -292,11 +308,20 @@ def sample_diffusion(model, schedule, scaler, starts, nodes=PROBLEM.nodes, seed=
         return torch.where(mask, noised, x)
 
     def eps_fn(x, t):
-        with torch.no_grad():
-            return model.eps(x, torch.full((x.shape[0],), t, dtype=torch.long))
+        steps = torch.full((x.shape[0],), t, dtype=torch.long)
+        if not reconstruction_weight:
+            with torch.no_grad():
+                return model.eps(x, steps)
+        abar = float(schedule.alpha_bar_at(t))
+        sigma = (1.0 - abar) ** 0.5
+        x = x.detach().requires_grad_(True)
+        eps = model.eps(x, steps)
+        x0 = (x - sigma * eps) / abar ** 0.5
+        (grad,) = torch.autograd.grad((((x0 - known) * mask) ** 2).sum(), x)
+        return eps.detach() + reconstruction_weight * abar / (2.0 * sigma) * grad
 
     x = reverse_sample(eps_fn, schedule, known.shape, sampler=sampler, steps=sampling_steps, generator=generator,
-                       project=project)
+                       project=project, resample=resample, jump=jump)
     return scaler.unscale(x.numpy())
 
 
@@ -336,27 +361,34 @@ def plot_homotopy(panels, path, problem=PROBLEM):
 
 
 def evaluate_homotopy(n_train=400, n_test=100, seed=0, out_dir=None, progress=True, dnn_steps=2000,
-                      diffusion_train_steps=2000, diffusion_steps=100):
+                      diffusion_train_steps=2000, diffusion_steps=100, resample=1, jump=1, ema_decay=None):
     """Build the dataset, train both models, sample held-out starts; returns a JSON-serializable report.
 
     Train starts use ``seed``, test starts ``seed + 1``. With ``out_dir`` writes ``homotopy.png``
-    and ``homotopy.json`` there. Torch runs on one intra-op thread: the networks are tiny, and on
-    a shared 2-core machine two threads spin-waited a U-Net step from 25 ms to 2.5 s.
+    and ``homotopy.json`` there. ``resample``, ``jump``: RePaint resampling of the diffusion sampler
+    (``sample_diffusion``); ``ema_decay``: weight averaging of its training (``train_diffusion``).
+    Torch runs on one intra-op thread: the networks are tiny, and on a shared 2-core machine two
+    threads spin-waited a U-Net step from 25 ms to 2.5 s.
     """
+    settings = dict(n_train=n_train, n_test=n_test, seed=seed, dnn_steps=dnn_steps,
+                    diffusion_train_steps=diffusion_train_steps, diffusion_steps=diffusion_steps,
+                    resample=resample, jump=jump, ema_decay=ema_decay)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        return _evaluate(n_train, n_test, seed, out_dir, progress, dnn_steps, diffusion_train_steps, diffusion_steps)
+        return _evaluate(settings, out_dir, progress)
     finally:
         torch.set_num_threads(threads)
 
 
-def _evaluate(n_train, n_test, seed, out_dir, progress, dnn_steps, diffusion_train_steps, diffusion_steps):
-    """``evaluate_homotopy`` body (torch already on one intra-op thread)."""
+def _evaluate(settings, out_dir, progress):
+    """``evaluate_homotopy`` body (torch already on one intra-op thread); ``settings`` its keyword values."""
     def log(message):
         if progress:
             print(message, flush=True)
 
+    n_train, n_test, seed = settings["n_train"], settings["n_test"], settings["seed"]
+    dnn_steps, diffusion_train_steps = settings["dnn_steps"], settings["diffusion_train_steps"]
     times = {}
     clock = time.perf_counter()
     program = ClassProgram(PROBLEM)
@@ -376,17 +408,18 @@ def _evaluate(n_train, n_test, seed, out_dir, progress, dnn_steps, diffusion_tra
     times["dnn_sample_s"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
-    model, schedule, scaler = train_diffusion(train_traj, diffusion_train_steps, diffusion_steps, seed=seed)
+    model, schedule, scaler = train_diffusion(train_traj, diffusion_train_steps, settings["diffusion_steps"],
+                                              seed=seed, ema_decay=settings["ema_decay"])
     times["diffusion_train_s"] = time.perf_counter() - clock
     log(f"diffusion trained: {diffusion_train_steps} steps, {times['diffusion_train_s']:.1f} s")
     clock = time.perf_counter()
-    diffusion_traj = sample_diffusion(model, schedule, scaler, test_starts, seed=seed)
+    diffusion_traj = sample_diffusion(model, schedule, scaler, test_starts, seed=seed, resample=settings["resample"],
+                                      jump=settings["jump"])
     times["diffusion_sample_s"] = time.perf_counter() - clock
 
     report = {
         "problem": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(PROBLEM).items()},
-        "n_train": n_train, "n_test": n_test, "seed": seed, "dnn_steps": dnn_steps,
-        "diffusion_train_steps": diffusion_train_steps, "diffusion_steps": diffusion_steps,
+        **settings,
         "train_left_share": float((train_labels == 0).mean()),
         "test_left_share": float((test_labels == 0).mean()),
         "optimizer": trajectory_metrics(test_traj, test_labels),

@@ -8,7 +8,7 @@ N(μ, s² I).
 import pytest
 import torch
 
-from difftraj_ros.diffusion.samplers import reverse_sample
+from difftraj_ros.diffusion.samplers import resampling_plan, reverse_sample
 from difftraj_ros.diffusion.schedule import NoiseSchedule
 
 MU, S = 1.5, 0.3
@@ -63,3 +63,33 @@ def test_callback_sees_every_step_then_the_result():
 def test_unknown_sampler_is_rejected():
     with pytest.raises(ValueError, match="ddpm"):
         reverse_sample(lambda x, t: x, NoiseSchedule(10), (1, 1), sampler="euler")
+
+
+@pytest.mark.parametrize("resample, jump", [(3, 1), (3, 4)])
+def test_resampling_plan_walks_to_the_end_with_the_stated_reverse_steps(resample, jump):
+    count = 10
+    plan = resampling_plan(count, resample, jump)
+    assert plan[0][0] == 0 and plan[-1][1] == count
+    assert all(b == a + 1 or b == a - jump for a, b in plan)
+    assert all(later[0] == earlier[1] for earlier, later in zip(plan, plan[1:]))
+    assert sum(b == a + 1 for a, b in plan) == count + (resample - 1) * jump * ((count - 1) // jump)
+
+
+@pytest.mark.parametrize("sampler", ["ddpm", "ddim"])
+def test_resample_one_is_the_plain_sampler(sampler):
+    schedule = NoiseSchedule(100)
+    plain = reverse_sample(exact_eps(schedule), schedule, (5, 3), sampler=sampler, steps=20,
+                           generator=torch.Generator().manual_seed(2))
+    once = reverse_sample(exact_eps(schedule), schedule, (5, 3), sampler=sampler, steps=20, resample=1, jump=5,
+                          generator=torch.Generator().manual_seed(2))
+    assert torch.equal(plain, once)
+
+
+@pytest.mark.parametrize("jump", [1, 5])
+def test_resampling_with_an_exact_score_keeps_the_distribution(jump):
+    """1000 steps: each revisit adds the per-step discretization error (with 200, jump 1: std −5 %)."""
+    schedule = NoiseSchedule(1000)
+    x = reverse_sample(exact_eps(schedule), schedule, (4000, 2), sampler="ddpm", resample=3, jump=jump,
+                       generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    assert float(x.mean()) == pytest.approx(MU, abs=0.02)
+    assert float(x.std()) == pytest.approx(S, rel=0.05)

@@ -65,9 +65,34 @@ def test_dnn_step_lowers_loss_on_fixed_batch():
     assert last < first
 
 
+def tiny_trajectories(count=8):
+    starts = H.sample_starts(count, np.random.default_rng(0))
+    return starts, H.build_dataset(starts)[0]
+
+
+@pytest.mark.parametrize("options", [{"resample": 3, "jump": 2}, {"reconstruction_weight": 2.0}])
+def test_sampled_start_and_landing_are_exact(options):
+    starts, trajectories = tiny_trajectories()
+    model, schedule, scaler = H.train_diffusion(trajectories, 2, diffusion_steps=10)
+    out = H.sample_diffusion(model, schedule, scaler, starts, **options)
+    np.testing.assert_allclose(out[:, 0, :H.STATE], starts, atol=1e-5)
+    np.testing.assert_allclose(out[:, -1, :H.STATE], 0.0, atol=1e-5)
+
+
+def test_ema_decay_zero_is_the_last_weights_and_one_the_initial():
+    _, trajectories = tiny_trajectories()
+    last = H.train_diffusion(trajectories, 3, diffusion_steps=10)[0].state_dict()
+    copied = H.train_diffusion(trajectories, 3, diffusion_steps=10, ema_decay=0.0)[0].state_dict()
+    frozen = H.train_diffusion(trajectories, 3, diffusion_steps=10, ema_decay=1.0)[0].state_dict()
+    initial = H.train_diffusion(trajectories, 0, diffusion_steps=10)[0].state_dict()
+    assert all(torch.equal(last[k], copied[k]) for k in last)
+    assert all(torch.equal(initial[k], frozen[k]) for k in initial)
+    assert not all(torch.equal(last[k], initial[k]) for k in last)
+
+
 def test_evaluate_homotopy_tiny(tmp_path):
     report = H.evaluate_homotopy(n_train=16, n_test=4, out_dir=tmp_path, progress=False, dnn_steps=3,
-                                 diffusion_train_steps=3, diffusion_steps=10)
+                                 diffusion_train_steps=3, diffusion_steps=10, resample=2, jump=3, ema_decay=0.9)
     json.dumps(report)
     assert report["optimizer"]["crossing_share"] == 0.0
     assert 0.0 <= report["diffusion"]["crossing_share"] <= 1.0
