@@ -181,7 +181,8 @@ def cmd_evaluate_warmstart(args):
 def cmd_evaluate_homotopy(args):
     from difftraj_ros.studies.homotopy import evaluate_homotopy, format_homotopy_report
     out = Path(args.out) / "homotopy"
-    report = evaluate_homotopy(n_train=args.n_train, n_test=args.n_test, seed=args.seed, out_dir=out)
+    report = evaluate_homotopy(n_train=args.n_train, n_test=args.n_test, seed=args.seed, out_dir=out,
+                               resample=args.resample, jump=args.jump)
     print(format_homotopy_report(report))
     print(f"wrote {out}")
     return 0
@@ -413,6 +414,9 @@ def build_parser():
     e.add_argument("--n-train", type=int, default=400, help="training starts (default 400)")
     e.add_argument("--n-test", type=int, default=100, help="held-out starts (default 100)")
     e.add_argument("--seed", type=int, default=0, help="seed (held-out starts use seed + 1)")
+    e.add_argument("--resample", type=int, default=1,
+                   help="RePaint resampling rounds per visited step of the diffusion sampler (default 1: off)")
+    e.add_argument("--jump", type=int, default=1, help="RePaint jump length in sampler steps (default 1)")
     e.add_argument("--out", default="out/evaluation", help="parent folder; results go to OUT/homotopy")
     e.set_defaults(func=cmd_evaluate_homotopy)
     helps = {"glideslope": "share of segments outside the glideslope cone, composed vs plain (same seeds)",

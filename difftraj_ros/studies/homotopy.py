@@ -235,18 +235,23 @@ def train_dnn(starts, trajectories, steps, batch=64, lr=1e-3, seed=0):
 
 
 def train_diffusion(trajectories, steps, diffusion_steps=100, batch=64, lr=2e-3, seed=0, cosine_lr=False,
-                    ema_decay=None, widths=(16, 32)):
-    """Train an ε-model on per-channel standardized trajectories (N, K, 6).
+                    ema_decay=None, widths=(16, 32), per_node=False):
+    """Train an ε-model on per-channel (``per_node``: per node and channel) standardized trajectories (N, K, 6).
 
     Returns ``(model, schedule, scaler)``; the network is ``TemporalUNet1d`` with ``widths``.
+    Measured on 200 held-out starts (sampling seeds 0 / 1) against the defaults' 0.135 / 0.085 crossing
+    share: ``widths`` (32, 64) gave 0.37 / 0.365 (0.33 / 0.365 with training seed 1), ``per_node``
+    0.275 / 0.265; both stay off.
     ``cosine_lr``: anneal the learning rate to 0 over ``steps`` (cosine); off by default: with 2000 steps
     it raised the diffusion crossing share from 0.12 to 0.24.
     ``ema_decay``: return the exponential moving average ``θ̄ ← d θ̄ + (1 − d) θ`` of the weights
-    (updated after every step) instead of the last weights; ``None``: the last weights.
+    (updated after every step) instead of the last weights; ``None``: the last weights (the default:
+    0.999 raised the crossing share on 200 held-out starts from 0.135 / 0.085 to 0.255 / 0.245, and 6000
+    steps without it to 0.40 / 0.35, sampling seeds 0 / 1).
     """
     torch.manual_seed(seed)
     generator = torch.Generator().manual_seed(seed)
-    scaler = Standardizer(trajectories, (0, 1))
+    scaler = Standardizer(trajectories, 0 if per_node else (0, 1))
     data = torch.tensor(scaler.scale(trajectories), dtype=torch.float32)
     schedule = NoiseSchedule(diffusion_steps)
     network = TemporalUNet1d(horizon=trajectories.shape[1], channels=CHANNELS, widths=tuple(widths), time_dim=16)
@@ -290,6 +295,12 @@ def sample_diffusion(model, schedule, scaler, starts, nodes=PROBLEM.nodes, seed=
     adapt to the overwritten ones. ``reconstruction_weight`` ``w`` (Ho et al. 2022, video diffusion)
     adds ``w ᾱ_t / (2 σ_t) ∇_{x_t} ‖m ⊙ (y − x̂_0(x_t))‖²`` to ε̂ (``m``: the known entries ``y``),
     i.e. moves ``x̂_0`` by ``−(w √ᾱ_t / 2) ∇`` towards a denoised estimate that matches them.
+    Both are off by default: measured on 200 held-out starts (sampling seeds 0 / 1, the model of
+    ``evaluate_homotopy``'s defaults) they raise the class agreement with the optimum from 0.60 / 0.63
+    to 0.61–0.79 but the crossing share from 0.135 / 0.085 to 0.33 / 0.325 (resample 4, jump 1),
+    0.34 / 0.36 (10, 1), 0.30 / 0.31 (10, 10), 0.45 / 0.49 (10, 1 with ``noised_inpainting``),
+    0.21 / 0.14 (w = 1) and 0.38 / 0.32 (w = 4): pulled towards its start, the sample follows the
+    model's blurred conditional, as the DNN does.
     """
     generator = torch.Generator().manual_seed(seed)
     K = nodes
