@@ -241,7 +241,8 @@ def train_diffusion(trajectories, steps, diffusion_steps=100, batch=64, lr=2e-3,
     Returns ``(model, schedule, scaler)``; the network is ``TemporalUNet1d`` with ``widths``.
     Measured on 200 held-out starts (sampling seeds 0 / 1) against the defaults' 0.135 / 0.085 crossing
     share: ``widths`` (32, 64) gave 0.37 / 0.365 (0.33 / 0.365 with training seed 1), ``per_node``
-    0.275 / 0.265; both stay off.
+    0.275 / 0.265; both stay off. ``lr`` 5e-4 with 4000 steps gave 0.335 / 0.265, 0.09 / 0.06 and
+    0.435 / 0.44 with training seeds 0, 1, 2 (the defaults: 0.135 / 0.085, 0.305 / 0.29, 0.41 / 0.425).
     ``cosine_lr``: anneal the learning rate to 0 over ``steps`` (cosine); off by default: with 2000 steps
     it raised the diffusion crossing share from 0.12 to 0.24.
     ``ema_decay``: return the exponential moving average ``θ̄ ← d θ̄ + (1 − d) θ`` of the weights
