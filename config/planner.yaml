@@ -54,8 +54,8 @@ planner:
         time_scaling: constant
       mcmc: {kind: none, steps: 2, step_scale: 0.1, t_min_fraction: 0.1}
 
-    scvx:                       # as config/scvx.yaml
-      max_iterations: 50
+    scvx:                       # as config/scvx.yaml, but at most 25 iterations (planning/config.py)
+      max_iterations: 25
       virtual_control_weight: 1000.0
       trust_penalty: 0.012
       trust_penalty_fuel: 0.3

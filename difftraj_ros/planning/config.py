@@ -14,14 +14,14 @@ from difftraj_ros.diffusion.samplers import SAMPLERS
 from difftraj_ros.scvx.solver import ScvxSettings
 from difftraj_ros.vehicle.problem import Problem
 
-# Refinement settings: the solver's defaults. The earlier softer trust penalty, 3 % cost tolerance and
-# 10-iteration cap worked around a stop rule that fired during a slow crawl; the scaled PTR solver
-# (README, "The SCvx solver") stops only at a stationary point and needs no special settings here.
-REFINEMENT_SCVX = {}
+# Refinement settings: the solver's defaults but at most 25 iterations. `bench planner --n 60`: accepted
+# warm starts take a median 6; the failing candidates are sites infeasible under the glideslope, where
+# SCvx cycles to its cap. Cap 50: 56/60 accepted, p90 2.52 s; 25: 56/60, p90 1.93 s; 15: 54/60.
+REFINEMENT_SCVX = {"max_iterations": 25}
 COLD_START_RESERVE_S = 0.5   # time kept for the cold start (a cold solve: median 0.34 s, README)
 CONE_MARGIN = 0.9   # a landing site is reachable when the start is this far inside its glideslope cone
-# `bench planner --n 60`: 10 steps p50 0.62-0.72 s / p90 1.85-2.07 s, 52 plans from a candidate;
-# 20 steps p50 1.08 s / p90 1.58 s, 56; both 57/60 accepted with the cold start.
+# `bench planner --n 60` (bundled model): 10 steps p50 0.69 s, 41 plans from a candidate; 20 steps
+# p50 1.17 s, 39; 56 and 55 of 60 accepted with the cold start.
 PLANNER_DDIM_STEPS = 10
 
 OUT_OF_RANGE_ACTIONS = ("cold_start", "reject")
