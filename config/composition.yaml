@@ -6,7 +6,7 @@
 # sine (the paper's s(t) = sin(pi t / T)).
 glideslope:
   alpha: 0.3
-  penalty: 0.05          # lambda of E_constraint = -lambda sum_k softplus(tan(gamma) |r_xy| - r_z)^2
+  penalty: 0.03          # lambda of E_constraint = -lambda sum_k softplus(tan(gamma) |r_xy| - r_z)^2
   time_scaling: constant
 risk:
   alpha: 0.3

@@ -44,7 +44,7 @@ planner:
       objective: time           # time or fuel
 
     composition:                # as config/composition.yaml
-      glideslope: {alpha: 0.3, penalty: 0.05, time_scaling: constant}
+      glideslope: {alpha: 0.3, penalty: 0.03, time_scaling: constant}
       risk:
         alpha: 0.3
         penalty: 2.0

@@ -25,7 +25,7 @@ from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scal
 @dataclasses.dataclass(frozen=True)
 class GlideslopeTerm:
     alpha: float = 0.3
-    penalty: float = 0.05
+    penalty: float = 0.03
     time_scaling: str = "constant"
 
     def __post_init__(self):
