@@ -20,6 +20,9 @@ from difftraj_ros.vehicle.problem import Problem
 REFINEMENT_SCVX = {"max_iterations": 25}
 COLD_START_RESERVE_S = 0.5   # time kept for the cold start (a cold solve: median 0.34 s, README)
 CONE_MARGIN = 0.9   # a landing site is reachable when the start is this far inside its glideslope cone
+# Candidates landing this close to a site where SCvx did not converge are skipped (`bench planner --n 60`:
+# radius 0 → 42 plans from a candidate, p90 1.93 s; 0.3 → 44, 2.11 s; 1.0 → 43, 1.34 s).
+FAILED_SITE_RADIUS = 1.0
 # `bench planner --n 60` (bundled model): 10 steps p50 0.69 s, 41 plans from a candidate; 20 steps
 # p50 1.17 s, 39; 56 and 55 of 60 accepted with the cold start.
 PLANNER_DDIM_STEPS = 10

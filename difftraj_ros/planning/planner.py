@@ -39,7 +39,7 @@ from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.core import layout as L
 from difftraj_ros.diffusion.conditioning import condition_vector
-from difftraj_ros.planning.config import COLD_START_RESERVE_S, PlannerConfig
+from difftraj_ros.planning.config import COLD_START_RESERVE_S, FAILED_SITE_RADIUS, PlannerConfig
 from difftraj_ros.planning.ranking import (
     INADMISSIBLE,
     candidate_scores,
@@ -312,22 +312,31 @@ class Planner:
                     time_sampling=t1 - t0, time_ranking=t2 - t1)
 
     def _refine(self, plan, state, risk_map, stop, report, deadline_s):
-        """Refine candidates in score order until one is accepted, the budget or the deadline ends."""
+        """Refine candidates in score order until one is accepted, the budget or the deadline ends.
+
+        A candidate whose site lies within :data:`FAILED_SITE_RADIUS` of a site where SCvx did not
+        converge is skipped: its problem is nearly the same one (``bench planner``: the next-ranked
+        candidates often land within a few hundredths of a failed site, and fail alike)."""
         t0 = time.perf_counter()
         last_duration = 0.0
-        rejections = []
-        order = np.argsort(plan.scores, kind="stable")[:self.config.max_refinements]
-        for k, index in enumerate(order, start=1):
+        rejections, failed_sites = [], []
+        budget = self.config.max_refinements
+        for index in np.argsort(plan.scores, kind="stable"):
+            if plan.refinements >= budget:
+                break
             if plan.scores[index] >= INADMISSIBLE:
                 rejections.append("no remaining candidate has an admissible landing site")
                 break
+            site = plan.candidates[index, -1, L.R_XY]
+            if any(np.linalg.norm(site - failed) < FAILED_SITE_RADIUS for failed in failed_sites):
+                continue
             reserve = COLD_START_RESERVE_S if self.config.cold_start else 0.0
             if time.perf_counter() + last_duration + reserve > stop.deadline:
                 if not self.config.cold_start:
                     plan.status = PlanStatus.TIMEOUT
                 rejections.insert(0, f"deadline {deadline_s:g} s: no refinement accepted in time")
                 break
-            report("refining", k, len(order))
+            report("refining", plan.refinements + 1, budget)
             begin = time.perf_counter()
             candidate = plan.candidates[index]
             attempt = self._attempt(state, candidate[-1, L.R_XY], risk_map, candidate, stop)
@@ -342,6 +351,8 @@ class Planner:
                                   else f"deadline {deadline_s:g} s passed while refining candidate {index}")
                 break
             rejections.append(f"candidate {index}: {attempt.rejection}")
+            if attempt.solution is not None and not attempt.solution.converged:
+                failed_sites.append(site)
         if not plan.status.accepted:
             plan.message = "; ".join(rejections) or "no candidates"
         plan.time_refining += time.perf_counter() - t0

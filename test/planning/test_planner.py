@@ -1,14 +1,18 @@
 """The planning pipeline (difftraj_ros.planning.planner): sample, rank, refine, check — without ROS."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
+import difftraj_ros.planning.planner as planner_module
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.risk_map import RiskMap
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.planning.config import PlannerConfig
 from difftraj_ros.planning.planner import Planner, PlanStatus
 from difftraj_ros.planning.ranking import candidate_scores, fallback_site, state_quantities, translational_defect
+from difftraj_ros.scvx.solver import ScvxSettings
 from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
 from difftraj_ros.vehicle.problem import Problem
 
@@ -192,3 +196,15 @@ def test_a_stop_request_ends_sampling_and_scvx_within_one_step(planner, obstacle
     assert stages[-2:] == ["ranking", "refining"] and seen[-1].best_candidate >= 0
     assert seen[-1].elapsed_s >= seen[0].elapsed_s
 
+
+
+@pytest.mark.parametrize("radius, refinements", [(0.0, 3), (100.0, 1)])
+def test_candidates_near_a_failed_site_are_skipped(bundled_pipeline, obstacle_map, monkeypatch, radius, refinements):
+    """With one SCvx iteration no refinement converges: every candidate is refined while no site is
+    excluded, and only the first when its failure excludes every other site (then the cold start)."""
+    monkeypatch.setattr(planner_module, "FAILED_SITE_RADIUS", radius)
+    config = PlannerConfig(**{**SMALL, "cold_start": False})
+    config = dataclasses.replace(config, scvx=ScvxSettings(max_iterations=1))
+    plan = Planner(bundled_pipeline, config).plan(Problem().x0, obstacle_map)
+    assert not plan.status.accepted and plan.refinements == refinements, plan.message
+    assert plan.message.count("did not converge") == refinements
