@@ -327,7 +327,8 @@ class Planner:
             if plan.scores[index] >= INADMISSIBLE:
                 rejections.append("no remaining candidate has an admissible landing site")
                 break
-            site = plan.candidates[index, -1, L.R_XY]
+            candidate = plan.candidates[index]
+            site = candidate[-1, L.R_XY]
             if any(np.linalg.norm(site - failed) < FAILED_SITE_RADIUS for failed in failed_sites):
                 continue
             reserve = COLD_START_RESERVE_S if self.config.cold_start else 0.0
@@ -338,8 +339,7 @@ class Planner:
                 break
             report("refining", plan.refinements + 1, budget)
             begin = time.perf_counter()
-            candidate = plan.candidates[index]
-            attempt = self._attempt(state, candidate[-1, L.R_XY], risk_map, candidate, stop)
+            attempt = self._attempt(state, site, risk_map, candidate, stop)
             last_duration = time.perf_counter() - begin
             plan.refinements += 1
             if attempt.rejection is None:

@@ -235,14 +235,15 @@ def train_dnn(starts, trajectories, steps, batch=64, lr=1e-3, seed=0):
 
 
 def train_diffusion(trajectories, steps, diffusion_steps=100, batch=64, lr=2e-3, seed=0, cosine_lr=False,
-                    ema_decay=None, widths=(16, 32), per_node=False):
-    """Train an ε-model on per-channel (``per_node``: per node and channel) standardized trajectories (N, K, 6).
+                    ema_decay=None):
+    """Train an ε-model on per-channel standardized trajectories (N, K, 6).
 
-    Returns ``(model, schedule, scaler)``; the network is ``TemporalUNet1d`` with ``widths``.
-    Measured on 200 held-out starts (sampling seeds 0 / 1) against the defaults' 0.135 / 0.085 crossing
-    share: ``widths`` (32, 64) gave 0.37 / 0.365 (0.33 / 0.365 with training seed 1), ``per_node``
-    0.275 / 0.265; both stay off. ``lr`` 5e-4 with 4000 steps gave 0.335 / 0.265, 0.09 / 0.06 and
-    0.435 / 0.44 with training seeds 0, 1, 2 (the defaults: 0.135 / 0.085, 0.305 / 0.29, 0.41 / 0.425).
+    Returns ``(model, schedule, scaler)``; the network is ``TemporalUNet1d`` with widths (16, 32).
+    Measured on 200 held-out starts (sampling seeds 0 / 1) against these defaults' 0.135 / 0.085
+    crossing share: widths (32, 64) gave 0.37 / 0.365 (0.33 / 0.365 with training seed 1),
+    standardizing per node and channel 0.275 / 0.265 (neither kept). ``lr`` 5e-4 with 4000 steps
+    gave 0.335 / 0.265, 0.09 / 0.06 and 0.435 / 0.44 with training seeds 0, 1, 2 (the defaults:
+    0.135 / 0.085, 0.305 / 0.29, 0.41 / 0.425).
     ``cosine_lr``: anneal the learning rate to 0 over ``steps`` (cosine); off by default: with 2000 steps
     it raised the diffusion crossing share from 0.12 to 0.24.
     ``ema_decay``: return the exponential moving average ``θ̄ ← d θ̄ + (1 − d) θ`` of the weights
@@ -252,10 +253,10 @@ def train_diffusion(trajectories, steps, diffusion_steps=100, batch=64, lr=2e-3,
     """
     torch.manual_seed(seed)
     generator = torch.Generator().manual_seed(seed)
-    scaler = Standardizer(trajectories, 0 if per_node else (0, 1))
+    scaler = Standardizer(trajectories, (0, 1))
     data = torch.tensor(scaler.scale(trajectories), dtype=torch.float32)
     schedule = NoiseSchedule(diffusion_steps)
-    network = TemporalUNet1d(horizon=trajectories.shape[1], channels=CHANNELS, widths=tuple(widths), time_dim=16)
+    network = TemporalUNet1d(horizon=trajectories.shape[1], channels=CHANNELS, widths=(16, 32), time_dim=16)
     model = TrajectoryDiffusion(network, "eps")
     average = copy.deepcopy(model) if ema_decay is not None else None
     optimizer = torch.optim.Adam(model.parameters(), lr=lr)
