@@ -16,13 +16,16 @@ planner:
     unknown_risk: 1.0           # risk of unmapped terrain (off the map, OccupancyGrid -1); off-map sites are never used
     autostart: true             # configure and activate at startup; false: wait for planner/change_state
 
-    candidates: 64              # diffusion samples per plan
+    site_selection: divert      # divert: free-site SCvx first, then safe boxes nearest its site; composition: Algorithm 1
+    target_width: 0.3           # largest width of a target's safe box (0 = fixed sites)
+    warm_start: divert          # a target's warm start: divert (the free-site solution), diffusion or none
+    candidates: 64              # diffusion samples per sampling
     sampler: ddim               # ddim or ddpm
     steps: 10                   # reverse steps
     seed: 0                     # sampling seed: the same inputs give the same plan
     max_refinements: 4          # candidates refined with SCvx before the cold start
     glideslope_deg: 30.0        # glideslope cone, composed into sampling and imposed on SCvx; 0 = off
-    risk_threshold: 0.2         # highest acceptable landing-site risk (risk = OccupancyGrid value / 100)
+    risk_threshold: 0.05        # highest acceptable landing-site risk (risk = OccupancyGrid value / 100)
     risk_weight: 10.0           # ranking score = risk_weight * risk + fuel_weight * fuel + defect_weight * defect
     fuel_weight: 1.0
     defect_weight: 1.0

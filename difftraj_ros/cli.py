@@ -252,9 +252,10 @@ def cmd_mcap_recover(args):
 
 
 def cmd_bench_planner(args):
-    from difftraj_ros.ros import bench_planner
+    from difftraj_ros.bench import planner as bench_planner
     report = bench_planner.bench_planner(n=args.n, seed=args.seed, out_dir=args.log_dir,
-                                         parameters=_parameter_overrides(args.param), reference=args.reference)
+                                         parameters=_parameter_overrides(args.param), reference=args.reference,
+                                         baseline=args.baseline)
     print(bench_planner.format_report(report))
     if args.out:
         Path(args.out).write_text(json.dumps(report, indent=1))
@@ -464,6 +465,9 @@ def build_parser():
     b.add_argument("--reference", action="store_true",
                    help="also solve each accepted plan's problem (same landing site) for its reference optimum "
                         "and report the t_f gap")
+    b.add_argument("--baseline", action="store_true",
+                   help="also plan each request with the no-model baseline (free-site SCvx, then the nearest "
+                        "admissible cells) in the same process, side by side (rows[].baseline)")
     b.add_argument("--out", help="write the per-plan results as JSON here")
     b.set_defaults(func=cmd_bench_planner)
     return parser

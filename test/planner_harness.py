@@ -30,7 +30,8 @@ from difftraj_ros.ros.interfaces import (
 from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.vehicle.problem import Problem
 
-FAST = {"candidates": 16, "max_refinements": 3, "deadline_s": 120.0, "replan_rate_hz": 0.0}
+FAST = {"candidates": 16, "max_refinements": 3, "deadline_s": 120.0, "replan_rate_hz": 0.0,
+        "site_selection": "composition", "risk_threshold": 0.2}   # the model picks the site: every stage runs
 
 
 class Harness:

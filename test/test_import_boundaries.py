@@ -2,7 +2,7 @@
 
 Layers (an arrow ``a ← b`` means b may import a): core ← vehicle ← scvx ← planning,
 core ← diffusion ← composition ← planning, (vehicle, scvx) ← data, planning ← ros,
-anything but ros ← studies. ``cli`` is exempt (it imports lazily per command).
+anything but ros ← studies, everything ← bench. ``cli`` is exempt (it imports lazily per command).
 """
 
 import ast
@@ -25,8 +25,9 @@ ALLOWED = {
     "data": {"core", "vehicle", "scvx"},
     "ros": {"core", "vehicle", "scvx", "diffusion", "composition", "planning"},
     "studies": {"core", "vehicle", "scvx", "diffusion", "composition", "planning", "data"},
+    "bench": {"core", "vehicle", "scvx", "diffusion", "composition", "planning", "data", "ros", "studies"},
 }
-ROS_FREE = sorted(set(ALLOWED) - {"ros"})
+ROS_FREE = sorted(set(ALLOWED) - {"ros", "bench"})
 
 
 def package_imports(path):

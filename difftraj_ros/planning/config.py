@@ -28,6 +28,8 @@ FAILED_SITE_RADIUS = 1.0
 PLANNER_DDIM_STEPS = 10
 
 OUT_OF_RANGE_ACTIONS = ("cold_start", "reject")
+SITE_SELECTIONS = ("divert", "composition")
+WARM_STARTS = ("diffusion", "divert", "none")
 
 # Vehicle fields of Problem the planner takes from its configuration (the state gives the rest).
 VEHICLE_FIELDS = ("m_dry", "T_min", "T_max", "gimbal_max_deg", "tilt_max_deg", "w_max_deg_s", "landing_box",
@@ -38,18 +40,25 @@ VEHICLE_FIELDS = ("m_dry", "T_min", "T_max", "gimbal_max_deg", "tilt_max_deg", "
 class PlannerConfig:
     """Planner settings (the ``planner`` section of ``config/planner.yaml``).
 
+    ``site_selection``: ``divert`` (a free-site SCvx solve first, then the admissible cells nearest to
+    its site with safe boxes up to ``target_width`` wide, warm-started by ``warm_start``) or ``composition``
+    (the paper's Algorithm 1: risk-negated samples with the site hidden, ranked, refined at their sites);
+    see :mod:`~difftraj_ros.planning.planner`. ``candidates``: diffusion samples per sampling.
     ``glideslope_deg`` (None: off) is both composed into the sampling and imposed on SCvx.
     ``out_of_range``: what to do with a state outside the model's training range (Table 2
     widened by ``range_margin`` of each range's width): ``cold_start`` (skip sampling) or ``reject``.
     """
 
+    site_selection: str = "divert"
+    target_width: float = 0.3
+    warm_start: str = "divert"
     candidates: int = 64
     sampler: str = "ddim"
     steps: int = PLANNER_DDIM_STEPS
     seed: int = 0
     max_refinements: int = 4
     glideslope_deg: Optional[float] = 30.0
-    risk_threshold: float = 0.2
+    risk_threshold: float = 0.05
     risk_weight: float = 10.0
     fuel_weight: float = 1.0
     defect_weight: float = 1.0
@@ -68,6 +77,9 @@ class PlannerConfig:
             as_int(name, getattr(self, name), 1)
         as_int("seed", self.seed, 0)
         as_choice("sampler", self.sampler, SAMPLERS)
+        as_choice("site_selection", self.site_selection, SITE_SELECTIONS)
+        as_choice("warm_start", self.warm_start, WARM_STARTS)
+        as_scalar("target_width", self.target_width, 0.0, 8.0)
         if self.glideslope_deg is not None:
             as_scalar("glideslope_deg", self.glideslope_deg, 0.0, 90.0, high_open=True)
         as_scalar("risk_threshold", self.risk_threshold, 0.0, 1.0)

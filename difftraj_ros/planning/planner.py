@@ -1,29 +1,33 @@
-"""The landing planner used by the ROS node: composed diffusion sampling, ranking, SCvx refinement.
+"""The landing planner used by the ROS node: named steps over one request, each returning a value.
 
 One call of :meth:`Planner.plan` turns a lander state ``(14,)`` (layout of :mod:`difftraj_ros.core.layout`) and a
-:class:`~difftraj_ros.core.risk_map.RiskMap` into a :class:`Plan`:
+:class:`~difftraj_ros.core.risk_map.RiskMap` into a :class:`Plan`. The inputs are checked once and
+become a :class:`PlanRequest` (the state, the map, the problem built once, the stop function); then,
+with ``site_selection: divert`` (the default):
 
-1. **Sample** ``candidates`` trajectories from the bundled model composed at inference time:
-   node 0 inpainted to the current state and the last node to touchdown (altitude 0, v_f, upright,
-   no rate; the site's x, y left free), the glideslope cone and the risk map by negation
-   (:class:`~difftraj_ros.composition.composed.ComposedSampler`).
-2. **Rank** them by ``score = w_risk·R(site) + w_fuel·(m_0 − m_K) + w_defect·d`` where ``d``
-   is the translational dynamics defect (:mod:`~difftraj_ros.planning.ranking`); candidates whose site is
-   riskier than ``risk_threshold`` or outside the landing box go last.
-3. **Refine** the best ones in order with SCvx, warm-started from the sample with the landing
-   site fixed at the candidate's. A refinement is accepted only if SCvx converged, every node
-   constraint holds, the nonlinear propagation (:mod:`~difftraj_ros.vehicle.feasibility`) lands within
-   ``propagation_tolerance`` and the site's risk is at most the threshold.
-4. If none is accepted, a **cold start** to the nearest admissible low-risk cell, then failure.
+1. **Divert**: an SCvx solve with the landing site free inside the landing box, the cheapest landing
+   for this state (:func:`~difftraj_ros.planning.attempt.solve_and_check`). Accepted when its site is
+   admissible (risk at most ``risk_threshold``).
+2. **Targets**: otherwise the admissible cells nearest to the divert's site, each with a safe box
+   that extends from it away from the divert site (:mod:`~difftraj_ros.planning.sites`), refined with
+   the site free inside the box, warm-started (``warm_start``) from the divert solution, from the best
+   of ``candidates`` diffusion samples conditioned on the state, vehicle and the cell (node 0 and
+   touchdown inpainted, the glideslope composed by negation), or cold.
 
-A deadline bounds the whole call: it is checked at every sampling step and before every SCvx
-iteration, so a plan ends at most one step or one iteration after it (``TIMEOUT``); before each
-refinement the planner also checks that the previous refinement's duration, plus a reserve for
-the cold start, still fits, and otherwise goes on to the cold start. A caller's ``should_stop()``
-is checked at the same points and ends the plan with ``CANCELED``; ``progress(Progress)`` reports
-each stage. Terrain off the risk map is unknown (``RiskMap.unknown_risk``) and never a landing
-site; a map with no cell in the reachable landing area ends the plan ``FAILED`` at once.
-No ROS import: the node in :mod:`difftraj_ros.ros.planner_node` adapts messages.
+With ``site_selection: composition`` (the paper's Algorithm 1) the model picks the site instead:
+
+1. **Sample** ``candidates`` trajectories with the site hidden, the glideslope and the risk map composed
+   by negation (:class:`~difftraj_ros.composition.composed.ComposedSampler`);
+2. **Rank** them (:func:`~difftraj_ros.planning.ranking.candidate_scores`) and **refine** the best ones in
+   order at their sites.
+
+Either way, if nothing is accepted, a **cold start** to the admissible cell nearest to the ground point
+below the lander, then failure. A deadline bounds the call: it is checked at every sampling step and
+before every SCvx iteration (``TIMEOUT``); before each refinement the planner also checks that the
+previous one's duration, plus a reserve for the cold start, still fits. A caller's ``should_stop()`` is
+checked at the same points (``CANCELED``); ``progress(Progress)`` reports each stage. Terrain off the
+risk map is unknown and never a landing site. No ROS import: :mod:`difftraj_ros.ros.planner_node` adapts
+messages.
 """
 
 import dataclasses
@@ -39,6 +43,7 @@ from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.core import layout as L
 from difftraj_ros.diffusion.conditioning import condition_vector
+from difftraj_ros.planning.attempt import solve_and_check
 from difftraj_ros.planning.config import COLD_START_RESERVE_S, FAILED_SITE_RADIUS, PlannerConfig
 from difftraj_ros.planning.ranking import (
     INADMISSIBLE,
@@ -48,15 +53,17 @@ from difftraj_ros.planning.ranking import (
     state_quantities,
     touchdown_inpainting,
     training_ranges,
+    translational_defect,
 )
+from difftraj_ros.planning.sites import targets
 from difftraj_ros.scvx.solver import estimate_t_f, solve
 from difftraj_ros.vehicle.distribution import ProblemDistribution
-from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
 from difftraj_ros.vehicle.problem import Problem
 
 
 class PlanStatus(enum.IntEnum):
-    """Outcome of a plan; the values are ``difftraj_msgs/Trajectory``'s ``STATUS_*`` constants."""
+    """Outcome of a plan; the values are ``difftraj_msgs/Trajectory``'s ``STATUS_*`` constants.
+    ``OK``: from the divert, a target or a candidate; ``OK_COLD_START``: from the final cold start."""
 
     OK = 0
     OK_COLD_START = 1
@@ -78,9 +85,11 @@ class Plan:
     """What :meth:`Planner.plan` returns.
 
     ``trajectory (K, 17)`` and ``t_f`` are set only when ``status.accepted``. ``candidates
-    (N, K, 17)``, ``candidate_risks (N,)`` and ``scores (N,)`` are the samples in sampling order
-    (empty when sampling was skipped); ``selected`` indexes the candidate the plan was refined
-    from (−1: none, e.g. a cold start). Times are wall seconds.
+    (N, K, 17)``, ``candidate_risks (N,)`` and ``scores (N,)`` are the diffusion samples of the plan
+    (the last target's warm-start samples, or the composition's candidates; empty when none were
+    drawn); ``selected`` indexes the candidate the accepted plan was refined from (−1: none).
+    ``stage`` names the step that produced the plan (``divert``, ``target``, ``candidate``,
+    ``cold start``; '' when none did). ``refinements`` counts SCvx solves. Times are wall seconds.
     """
 
     status: PlanStatus
@@ -97,6 +106,7 @@ class Plan:
     scores: np.ndarray = field(default_factory=lambda: np.zeros(0))
     selected: int = -1
     refinements: int = 0
+    stage: str = ""
     time_sampling: float = 0.0
     time_ranking: float = 0.0
     time_refining: float = 0.0
@@ -106,20 +116,12 @@ class Plan:
         return math.nan if self.trajectory is None else float(self.trajectory[0, L.M] - self.trajectory[-1, L.M])
 
 
-class PlanningTimeout(Exception):
-    """Raised inside the sampler's callback when the deadline passes."""
-
-
-class PlanningCanceled(Exception):
-    """Raised inside the sampler's callback when the caller's ``should_stop()`` is true."""
-
-
 @dataclass(frozen=True)
 class Progress:
     """What :meth:`Planner.plan` reports to its ``progress`` callback.
 
-    ``stage``: ``sampling``, ``ranking``, ``refining`` or ``cold start``; ``step``/``steps``: the
-    sampling step or refinement (1-based) and how many there are at most; ``elapsed_s``: wall
+    ``stage``: ``divert``, ``sampling``, ``ranking``, ``refining`` or ``cold start``; ``step``/``steps``:
+    the sampling step or refinement (1-based) and how many there are at most; ``elapsed_s``: wall
     seconds since the plan started; ``best_candidate``/``best_score``: the best-ranked admissible
     candidate so far (−1 / NaN: none yet).
     """
@@ -132,7 +134,7 @@ class Progress:
     best_score: float = math.nan
 
 
-class _Stop:
+class Stop:
     """The deadline and the caller's stop request of one plan, checked together."""
 
     def __init__(self, deadline, should_stop):
@@ -145,33 +147,18 @@ class _Stop:
         return time.perf_counter() > self.deadline
 
     def __call__(self):
-        """True when the plan must end now (SCvx's ``should_stop``)."""
+        """True when the plan must end now (SCvx's and the sampler's ``should_stop``)."""
         return self.expired() or self.canceled()
 
-    def check(self):
-        """Raise :class:`PlanningCanceled` or :class:`PlanningTimeout` when the plan must end."""
-        if self.canceled():
-            raise PlanningCanceled
-        if self.expired():
-            raise PlanningTimeout
+    def status(self):
+        return PlanStatus.CANCELED if self.canceled() else PlanStatus.TIMEOUT
 
 
-@dataclass
-class _Attempt:
-    """One SCvx refinement: its solution, checks and the reason it was rejected (None: accepted)."""
-
-    solution: object
-    site: np.ndarray
-    risk: float
-    propagation_error: float
-    rejection: Optional[str]
-    stopped: bool = False   # ended by the deadline or a stop request, not judged
+class _Stopped(Exception):
+    """Ends a sampling loop from its step callback (caught in :meth:`Planner._sample`)."""
 
 
-_FINAL = (PlanStatus.TIMEOUT, PlanStatus.CANCELED)   # no cold start after these
-
-
-class _Reporter:
+class Reporter:
     """Sends :class:`Progress` to a plan's ``progress`` callback (None: nowhere)."""
 
     def __init__(self, start, progress):
@@ -183,6 +170,53 @@ class _Reporter:
             self.progress(Progress(stage, step, steps, time.perf_counter() - self.start, *self.best))
 
 
+@dataclass(frozen=True)
+class PlanRequest:
+    """One plan's checked inputs: ``state (14,)``, the map, the fixed-site ``problem`` from the state
+    with the configured vehicle (site (0, 0): callers replace the site), the seed, the stop function,
+    the progress reporter and the deadline budget (s)."""
+
+    state: np.ndarray
+    risk_map: object
+    problem: Problem
+    seed: int
+    stop: Stop
+    report: Reporter
+    deadline_s: float
+
+    def at(self, site):
+        """The problem with the landing site fixed at ``site (2,)``."""
+        return self.problem.replace(landing_site=tuple(float(s) for s in site))
+
+    def within(self, box):
+        """The problem with the site free inside ``box`` (``x_min, x_max, y_min, y_max``)."""
+        return self.problem.replace(landing_site=None, landing_box=tuple(box))
+
+
+class Trail:
+    """What the steps of one plan leave behind: rejections, solves, samples and times."""
+
+    def __init__(self):
+        self.rejections, self.refinements, self.last_duration = [], 0, 0.0
+        self.samples = np.zeros((0, L.HORIZON, L.CHANNELS))
+        self.sample_risks, self.scores = np.zeros(0), np.zeros(0)
+        self.time_sampling = self.time_ranking = self.time_refining = 0.0
+
+    def plan(self, status, message, attempt=None, stage="", selected=-1):
+        plan = Plan(status, message, candidates=self.samples, candidate_risks=self.sample_risks, scores=self.scores,
+                    selected=selected, refinements=self.refinements, stage=stage if attempt else "",
+                    time_sampling=self.time_sampling, time_ranking=self.time_ranking, time_refining=self.time_refining)
+        if attempt is not None:
+            solution = attempt.solution
+            plan.trajectory, plan.t_f = solution.trajectory, solution.t_f
+            plan.landing_site, plan.landing_risk = attempt.site, attempt.risk
+            plan.scvx_iterations = solution.iterations
+            last = solution.history[-1] if solution.history else {}
+            plan.virtual_control_norm = float(last.get("virtual_control", math.nan))
+            plan.propagation_error = attempt.propagation_error
+        return plan
+
+
 class Planner:
     """Plans landings with a :class:`~difftraj_ros.diffusion.pipeline.TrajectoryPipeline` and a
     :class:`~difftraj_ros.planning.config.PlannerConfig`."""
@@ -191,14 +225,17 @@ class Planner:
         self.pipeline = pipeline
         self.config = config or PlannerConfig()
         self.horizon = pipeline.horizon
-        self.gravity = Problem().g
         self.training_ranges = training_ranges(ProblemDistribution(), self.config.range_margin)
 
     def warm_up(self):
-        """Build the SCvx sub-problem (once per thread; seconds with the cvxpy backend) and run the sampler once."""
+        """Build the SCvx sub-problems (once per thread) and run the sampler once."""
         problem = self.config.problem_for(Problem().x0, (0.0, 0.0), self.horizon)
-        solve(problem, settings=dataclasses.replace(self.config.scvx, max_iterations=1))
+        once = dataclasses.replace(self.config.scvx, max_iterations=1)
+        for structure in (problem, problem.replace(landing_site=None)):
+            solve(structure, settings=once)
         self.pipeline.sample(1, sampler=self.config.sampler, steps=2, seed=0)
+
+    # --- input checks -------------------------------------------------------------------------
 
     def check_state(self, state):
         """Reasons ``state (14,)`` cannot be planned from (empty list: fine)."""
@@ -235,6 +272,8 @@ class Planner:
         return (f"risk map [{x_min:.4g}, {x_max:.4g}] x [{y_min:.4g}, {y_max:.4g}] m does not cover the reachable "
                 f"landing area (landing box [{box.x_min:g}, {box.x_max:g}] x [{box.y_min:g}, {box.y_max:g}]{cone})")
 
+    # --- the plan -----------------------------------------------------------------------------
+
     def plan(self, state, risk_map, seed=None, deadline_s=None, should_stop=None, progress=None):
         """A :class:`Plan` from ``state (14,)`` over ``risk_map``; never raises on bad input.
 
@@ -243,9 +282,8 @@ class Planner:
         ``progress(Progress)``: called at each stage.
         """
         start = time.perf_counter()
-        deadline_s = self.config.deadline_s if deadline_s is None else float(deadline_s)
-        stop = _Stop(start + deadline_s, should_stop)
-        report = _Reporter(start, progress)
+        config = self.config
+        deadline_s = config.deadline_s if deadline_s is None else float(deadline_s)
         problems = self.check_state(state)
         if problems:
             return Plan(PlanStatus.INVALID_INPUT, "; ".join(problems))
@@ -254,174 +292,194 @@ class Planner:
         if uncovered:
             return Plan(PlanStatus.FAILED, uncovered)
         outside = self.out_of_range(state)
-        note = ""
-        if outside:
-            note = "state outside the model's training range (" + "; ".join(outside) + ")"
-            if self.config.out_of_range == "reject":
-                return Plan(PlanStatus.INVALID_INPUT, note)
-            plan = Plan(PlanStatus.FAILED, "")
+        note = "state outside the model's training range (" + "; ".join(outside) + ")" if outside else ""
+        if outside and config.out_of_range == "reject":
+            return Plan(PlanStatus.INVALID_INPUT, note)
+        request = PlanRequest(state, risk_map, config.problem_for(state, (0.0, 0.0), self.horizon),
+                              config.seed if seed is None else int(seed), Stop(start + deadline_s, should_stop),
+                              Reporter(start, progress), deadline_s)
+        trail = Trail()
+        if config.site_selection == "divert":
+            plan = self._divert_and_targets(request, trail, use_model=not outside)
         else:
-            try:
-                plan = self._sample_and_rank(state, risk_map, stop, report, self.config.seed if seed is None else seed)
-            except PlanningTimeout:
-                return Plan(PlanStatus.TIMEOUT, f"deadline {deadline_s:g} s passed while sampling",
-                            time_sampling=time.perf_counter() - start)
-            except PlanningCanceled:
-                return Plan(PlanStatus.CANCELED, "canceled while sampling", time_sampling=time.perf_counter() - start)
-            self._refine(plan, state, risk_map, stop, report, deadline_s)
-        if not plan.status.accepted and plan.status not in _FINAL and self.config.cold_start:
-            self._cold_start(plan, state, risk_map, stop, report, deadline_s)
+            plan = None if outside else self._compose_and_refine(request, trail)
+        if plan is None and config.cold_start:
+            plan = self._cold_start(request, trail)
+        if plan is None:
+            plan = trail.plan(PlanStatus.FAILED, "; ".join(trail.rejections) or "no candidates")
         if note:
             plan.message = f"{plan.message}; {note}" if plan.message else note
         return plan
 
     # --- steps --------------------------------------------------------------------------------
 
-    def _sample_and_rank(self, state, risk_map, stop, report, seed):
+    def _solve(self, request, trail, problem, guess=None, t_f_guess=None):
+        """One timed SCvx solve with the acceptance checks (:func:`solve_and_check`)."""
+        begin = time.perf_counter()
+        attempt = solve_and_check(problem, request.risk_map, self.config, request.stop, guess, t_f_guess)
+        trail.last_duration = time.perf_counter() - begin
+        trail.time_refining += trail.last_duration
+        trail.refinements += 1
+        return attempt
+
+    def _stopped(self, request, trail, where):
+        status = request.stop.status()
+        reason = "canceled" if status == PlanStatus.CANCELED else f"deadline {request.deadline_s:g} s passed"
+        return trail.plan(status, f"{reason} while {where}")
+
+    def _fits(self, request, trail):
+        """Whether one more refinement like the last, plus the cold start's reserve, fits the deadline."""
+        reserve = COLD_START_RESERVE_S if self.config.cold_start else 0.0
+        return time.perf_counter() + trail.last_duration + reserve <= request.stop.deadline
+
+    def _divert_and_targets(self, request, trail, use_model):
+        """Steps 1–2 of the ``divert`` selection; None when nothing was accepted (cold start next)."""
+        config = self.config
+        request.report("divert", 1, 1)
+        divert = self._solve(request, trail, request.within(tuple(config.landing_box)))
+        if divert.stopped:
+            return self._stopped(request, trail, "diverting")
+        if divert.accepted:
+            return trail.plan(PlanStatus.OK, "", divert, stage="divert")
+        trail.rejections.append(f"divert: {divert.rejection}")
+        preferred = divert.site if np.all(np.isfinite(divert.site)) else request.state[L.R_XY]
+        chosen = targets(request.risk_map, request.problem, config.risk_threshold, preferred,
+                         config.target_width, config.max_refinements, FAILED_SITE_RADIUS)
+        if not chosen:
+            trail.rejections.append(f"no admissible landing site (risk <= {config.risk_threshold:g})")
+        for number, target in enumerate(chosen, start=1):
+            if not self._fits(request, trail):
+                trail.rejections.insert(0, f"deadline {request.deadline_s:g} s: no refinement accepted in time")
+                if not config.cold_start:
+                    return trail.plan(PlanStatus.TIMEOUT, "; ".join(trail.rejections))
+                return None
+            guess, selected = self._warm_start(request, trail, target.anchor, divert, use_model)
+            if request.stop():
+                return self._stopped(request, trail, "sampling")
+            request.report("refining", number, len(chosen))
+            problem = request.at(target.anchor) if target.fixed else request.within(target.box)
+            attempt = self._solve(request, trail, problem, guess, estimate_t_f(guess) if guess is not None else None)
+            if attempt.stopped:
+                return self._stopped(request, trail, "refining")
+            if attempt.accepted:
+                return trail.plan(PlanStatus.OK, "", attempt, stage="target", selected=selected)
+            trail.rejections.append(f"target {np.round(target.anchor, 2).tolist()}: {attempt.rejection}")
+        return None
+
+    def _warm_start(self, request, trail, site, divert, use_model):
+        """``(guess (K, 17) or None, selected sample)`` for a refinement landing at ``site (2,)``."""
+        kind = self.config.warm_start
+        if kind == "divert" and divert.solution is not None:
+            return divert.solution.trajectory, -1
+        if kind != "diffusion" or not use_model:
+            return None, -1
+        problem = request.at(site)
+        inpainting = Inpainting.initial_state(request.state, self.horizon).merged(
+            touchdown_inpainting(problem, self.horizon, with_site=True))
+        condition = condition_vector(problem) if self.pipeline.conditioned else None
+        samples = self._sample(request, trail, inpainting, condition, use_site=True, risk_map=None)
+        if samples is None:
+            return None, -1
+        trail.samples = samples
+        trail.sample_risks = request.risk_map.lookup(samples[:, -1, L.R_XY])
+        trail.scores = translational_defect(samples)
+        best = int(np.nanargmin(np.where(np.isfinite(trail.scores), trail.scores, np.inf)))
+        return samples[best], best
+
+    def _sample(self, request, trail, inpainting, condition, use_site, risk_map):
+        """Composed diffusion samples ``(candidates, K, 17)``; None when the plan was stopped."""
         config = self.config
         visited = iter(range(1, config.steps + 2))
 
         def each_step(t, x):
-            stop.check()
-            report("sampling", min(next(visited), config.steps), config.steps)
+            if request.stop():
+                raise _Stopped
+            request.report("sampling", min(next(visited), config.steps), config.steps)
 
-        t0 = time.perf_counter()
-        touchdown = touchdown_inpainting(config.problem_for(state, (0, 0), self.horizon), self.horizon)
-        inpainting = Inpainting.initial_state(state, self.horizon).merged(touchdown)
+        begin = time.perf_counter()
         sampler = ComposedSampler(self.pipeline, config.composition, glideslope_deg=config.glideslope_deg,
                                   risk_map=risk_map, inpainting=inpainting)
+        try:
+            samples = sampler.sample(config.candidates, sampler=config.sampler, steps=config.steps, seed=request.seed,
+                                     callback=each_step, condition=condition, use_site=use_site)
+        except _Stopped:
+            samples = None
+        trail.time_sampling += time.perf_counter() - begin
+        return samples
+
+    def _compose_and_refine(self, request, trail):
+        """The ``composition`` selection: sample with the site hidden, rank, refine in score order."""
+        config = self.config
+        inpainting = Inpainting.initial_state(request.state, self.horizon).merged(
+            touchdown_inpainting(request.problem, self.horizon))
         # A conditioned model sees this state and vehicle; the site stays hidden (the risk negation picks it).
-        problem = config.problem_for(state, (0, 0), self.horizon)
-        vehicle = condition_vector(problem) if self.pipeline.conditioned else None
-        candidates = sampler.sample(config.candidates, sampler=config.sampler, steps=config.steps, seed=seed,
-                                    callback=each_step, condition=vehicle, use_site=False)
-        t1 = time.perf_counter()
-        report("ranking", 1, 1)
-        sites = candidates[:, -1, L.R_XY]
-        finite = np.all(np.isfinite(sites), axis=1)
-        risks = np.ones(len(candidates))   # a diverged sample's site counts as an obstacle
-        risks[finite] = risk_map.lookup(sites[finite])
-        mapped = np.zeros(len(candidates), dtype=bool)
-        mapped[finite] = risk_map.contains(sites[finite])
-        scores = candidate_scores(candidates, risks, config, self.gravity, mapped=mapped)
-        t2 = time.perf_counter()
-        best = int(np.argmin(scores))
-        if scores[best] < INADMISSIBLE:
-            report.best = (best, float(scores[best]))
-        return Plan(PlanStatus.FAILED, "", candidates=candidates, candidate_risks=risks, scores=scores,
-                    time_sampling=t1 - t0, time_ranking=t2 - t1)
-
-    def _refine(self, plan, state, risk_map, stop, report, deadline_s):
-        """Refine candidates in score order until one is accepted, the budget or the deadline ends.
-
-        A candidate whose site lies within :data:`FAILED_SITE_RADIUS` of a site where SCvx did not
-        converge is skipped: its problem is nearly the same one (``bench planner``: the next-ranked
-        candidates often land within a few hundredths of a failed site, and fail alike)."""
-        t0 = time.perf_counter()
-        last_duration = 0.0
-        rejections, failed_sites = [], []
-        budget = self.config.max_refinements
-        for index in np.argsort(plan.scores, kind="stable"):
-            if plan.refinements >= budget:
+        condition = condition_vector(request.problem) if self.pipeline.conditioned else None
+        candidates = self._sample(request, trail, inpainting, condition, use_site=False, risk_map=request.risk_map)
+        if candidates is None:
+            return self._stopped(request, trail, "sampling")
+        request.report("ranking", 1, 1)
+        begin = time.perf_counter()
+        trail.samples = candidates
+        trail.sample_risks, mapped = self._risks(request, candidates)
+        trail.scores = candidate_scores(candidates, trail.sample_risks, config, request.problem.g, mapped=mapped)
+        trail.time_ranking = time.perf_counter() - begin
+        best = int(np.argmin(trail.scores))
+        if trail.scores[best] < INADMISSIBLE:
+            request.report.best = (best, float(trail.scores[best]))
+        failed_sites = []
+        for index in np.argsort(trail.scores, kind="stable"):
+            if trail.refinements >= config.max_refinements:
                 break
-            if plan.scores[index] >= INADMISSIBLE:
-                rejections.append("no remaining candidate has an admissible landing site")
+            if trail.scores[index] >= INADMISSIBLE:
+                trail.rejections.append("no remaining candidate has an admissible landing site")
                 break
-            candidate = plan.candidates[index]
-            site = candidate[-1, L.R_XY]
+            site = config.landing_box.clip(candidates[index, -1, L.R_XY])
+            # Candidates near a site where SCvx did not converge pose nearly the same problem and fail alike.
             if any(np.linalg.norm(site - failed) < FAILED_SITE_RADIUS for failed in failed_sites):
                 continue
-            reserve = COLD_START_RESERVE_S if self.config.cold_start else 0.0
-            if time.perf_counter() + last_duration + reserve > stop.deadline:
-                if not self.config.cold_start:
-                    plan.status = PlanStatus.TIMEOUT
-                rejections.insert(0, f"deadline {deadline_s:g} s: no refinement accepted in time")
-                break
-            report("refining", plan.refinements + 1, budget)
-            begin = time.perf_counter()
-            attempt = self._attempt(state, site, risk_map, candidate, stop)
-            last_duration = time.perf_counter() - begin
-            plan.refinements += 1
-            if attempt.rejection is None:
-                self._accept(plan, attempt, PlanStatus.OK, int(index))
-                break
+            if not self._fits(request, trail):
+                trail.rejections.insert(0, f"deadline {request.deadline_s:g} s: no refinement accepted in time")
+                if not config.cold_start:
+                    return trail.plan(PlanStatus.TIMEOUT, "; ".join(trail.rejections))
+                return None
+            request.report("refining", trail.refinements + 1, config.max_refinements)
+            guess = candidates[index]
+            attempt = self._solve(request, trail, request.at(site), guess, estimate_t_f(guess))
             if attempt.stopped:
-                plan.status = PlanStatus.CANCELED if stop.canceled() else PlanStatus.TIMEOUT
-                rejections.insert(0, "canceled while refining" if plan.status == PlanStatus.CANCELED
-                                  else f"deadline {deadline_s:g} s passed while refining candidate {index}")
-                break
-            rejections.append(f"candidate {index}: {attempt.rejection}")
+                return self._stopped(request, trail, f"refining candidate {index}")
+            if attempt.accepted:
+                return trail.plan(PlanStatus.OK, "", attempt, stage="candidate", selected=int(index))
+            trail.rejections.append(f"candidate {index}: {attempt.rejection}")
             if attempt.solution is not None and not attempt.solution.converged:
                 failed_sites.append(site)
-        if not plan.status.accepted:
-            plan.message = "; ".join(rejections) or "no candidates"
-        plan.time_refining += time.perf_counter() - t0
-
-    def _cold_start(self, plan, state, risk_map, stop, report, deadline_s):
-        t0 = time.perf_counter()
-        problem = self.config.problem_for(state, (0.0, 0.0), self.horizon)
-        site = fallback_site(risk_map, problem, self.config.risk_threshold)
-        if site is None:
-            reason = f"no mapped cell with risk <= {self.config.risk_threshold:g} inside the glideslope cone"
-        elif stop.canceled():
-            plan.status, reason = PlanStatus.CANCELED, "canceled before cold start"
-        elif stop.expired():
-            plan.status, reason = PlanStatus.TIMEOUT, f"deadline {deadline_s:g} s passed before cold start"
-        else:
-            report("cold start", 1, 1)
-            attempt = self._attempt(state, site, risk_map, None, stop)
-            plan.refinements += 1
-            reason = attempt.rejection
-            if reason is None:
-                self._accept(plan, attempt, PlanStatus.OK_COLD_START, -1, keep_message=True)
-            elif attempt.stopped:
-                plan.status = PlanStatus.CANCELED if stop.canceled() else PlanStatus.TIMEOUT
-                reason = "canceled" if plan.status == PlanStatus.CANCELED else f"deadline {deadline_s:g} s passed"
-        if reason is not None:
-            plan.message = f"{plan.message}; cold start: {reason}" if plan.message else f"cold start: {reason}"
-        plan.time_refining += time.perf_counter() - t0
-
-    def _attempt(self, state, site, risk_map, guess, stop):
-        """SCvx from ``guess`` (None: cold) to ``site``, then the acceptance checks."""
-        config = self.config
-        site = config.landing_box.clip(site)
-        problem = config.problem_for(state, site, self.horizon)
-        risk = float(risk_map.lookup(site))
-        if not risk_map.contains(site):
-            return _Attempt(None, site, risk, math.nan, "landing site off the risk map")
-        t_f_guess = None if guess is None else estimate_t_f(guess)
-        try:
-            solution = solve(problem, initial_guess=guess, t_f_guess=t_f_guess, settings=config.scvx, should_stop=stop)
-        except (ValueError, ArithmeticError) as exc:
-            return _Attempt(None, site, risk, math.nan, f"SCvx failed: {exc}")
-        if solution.reason == "stopped":
-            return _Attempt(solution, site, risk, math.nan, "stopped", stopped=True)
-        if not solution.converged:
-            return _Attempt(solution, site, risk, math.nan, f"SCvx did not converge ({solution.reason})")
-        if stop():   # the checks below take tens of milliseconds (the propagation): not after a stop
-            return _Attempt(solution, site, risk, math.nan, "stopped", stopped=True)
-        violations = constraint_violations(problem, solution.trajectory)
-        worst = max(violations, key=violations.get)
-        if violations[worst] > config.constraint_tolerance:
-            return _Attempt(solution, site, risk, math.nan, f"constraint {worst} violated by {violations[worst]:.3g}")
-        try:
-            error = final_error(problem, solution.trajectory, solution.t_f)
-        except RuntimeError as exc:
-            return _Attempt(solution, site, risk, math.nan, str(exc))
-        if not error <= config.propagation_tolerance:
-            return _Attempt(solution, site, risk, error, f"nonlinear propagation misses by {error:.3g}")
-        if risk > config.risk_threshold:
-            return _Attempt(solution, site, risk, error, f"landing risk {risk:.3g} above {config.risk_threshold:g}")
-        return _Attempt(solution, site, risk, error, None)
+        return None
 
     @staticmethod
-    def _accept(plan, attempt, status, selected, keep_message=False):
-        solution = attempt.solution
-        plan.status, plan.selected = status, selected
-        plan.message = plan.message if keep_message else ""
-        plan.trajectory, plan.t_f = solution.trajectory, solution.t_f
-        plan.landing_site, plan.landing_risk = attempt.site, attempt.risk
-        plan.scvx_iterations = solution.iterations
-        last = solution.history[-1] if solution.history else {}
-        plan.virtual_control_norm = float(last.get("virtual_control", math.nan))
-        plan.propagation_error = attempt.propagation_error
+    def _risks(request, candidates):
+        """``(risks (N,), mapped (N,))`` of the candidates' sites; a diverged site counts as an obstacle."""
+        sites = candidates[:, -1, L.R_XY]
+        finite = np.all(np.isfinite(sites), axis=1)
+        risks, mapped = np.ones(len(candidates)), np.zeros(len(candidates), dtype=bool)
+        risks[finite] = request.risk_map.lookup(sites[finite])
+        mapped[finite] = request.risk_map.contains(sites[finite])
+        return risks, mapped
+
+    def _cold_start(self, request, trail):
+        """A cold solve to the admissible cell nearest to the ground point below the lander."""
+        config = self.config
+        site = fallback_site(request.risk_map, request.problem, config.risk_threshold)
+        if site is None:
+            reason = f"no mapped cell with risk <= {config.risk_threshold:g} inside the glideslope cone"
+        elif request.stop():
+            return self._stopped(request, trail, "cold-starting")
+        else:
+            request.report("cold start", 1, 1)
+            attempt = self._solve(request, trail, request.at(site))
+            if attempt.stopped:
+                return self._stopped(request, trail, "cold-starting")
+            message = "; ".join(trail.rejections)
+            if attempt.accepted:
+                return trail.plan(PlanStatus.OK_COLD_START, message, attempt, stage="cold start")
+            reason = attempt.rejection
+        trail.rejections.append(f"cold start: {reason}")
+        return trail.plan(PlanStatus.FAILED, "; ".join(trail.rejections))

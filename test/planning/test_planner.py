@@ -1,4 +1,5 @@
-"""The planning pipeline (difftraj_ros.planning.planner): sample, rank, refine, check — without ROS."""
+"""The planning pipeline (difftraj_ros.planning.planner) without ROS: divert, targets, warm starts, and the
+paper's composition selection (sample, rank, refine); every plan checked by the nonlinear propagation."""
 
 import dataclasses
 
@@ -7,8 +8,9 @@ import pytest
 
 import difftraj_ros.planning.planner as planner_module
 from difftraj_ros.core import layout as L
-from difftraj_ros.core.risk_map import RiskMap
+from difftraj_ros.core.risk_map import Ellipse, RiskMap
 from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.planning.baseline import baseline_plan
 from difftraj_ros.planning.config import PlannerConfig
 from difftraj_ros.planning.planner import Planner, PlanStatus
 from difftraj_ros.planning.ranking import candidate_scores, fallback_site, state_quantities, translational_defect
@@ -16,11 +18,14 @@ from difftraj_ros.scvx.solver import ScvxSettings
 from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
 from difftraj_ros.vehicle.problem import Problem
 
-SMALL = dict(candidates=16, max_refinements=3, deadline_s=120.0)   # CI machines are slow and shared
+SMALL = dict(candidates=16, max_refinements=3, deadline_s=120.0, site_selection="composition",
+             risk_threshold=0.2)   # CI machines are slow and shared
+DIVERT = dict(candidates=4, steps=10, deadline_s=120.0)
 
 
 @pytest.fixture(scope="module")
 def planner(bundled_pipeline):
+    """The composition selection (the paper's Algorithm 1)."""
     planner = Planner(bundled_pipeline, PlannerConfig(**SMALL))
     planner.warm_up()   # as the node does: the first SCvx solve compiles and may round differently
     return planner
@@ -29,6 +34,70 @@ def planner(bundled_pipeline):
 @pytest.fixture(scope="module")
 def default_plan(planner, obstacle_map):
     return planner.plan(Problem().x0, obstacle_map)
+
+
+@pytest.fixture(scope="module")
+def divert_site():
+    """Where the free-site optimum from the default state lands (safe terrain everywhere)."""
+    plan = baseline_plan(Problem().x0, RiskMap(np.zeros((80, 80)), (-4.0, -4.0), 0.1), PlannerConfig(**DIVERT))
+    assert plan.stage == "divert", plan.message
+    return plan.landing_site
+
+
+@pytest.fixture(scope="module")
+def blocked_divert_map(divert_site):
+    """An obstacle centered on the free-site optimum: the divert is refused, a target is needed."""
+    return RiskMap.from_obstacles([Ellipse(0.7, 0.5, float(divert_site[0]), float(divert_site[1]), 0.3)])
+
+
+def assert_feasible(config, state, plan, risk_map):
+    assert plan.status.accepted, plan.message
+    problem = config.problem_for(state, plan.landing_site)
+    assert final_error(problem, plan.trajectory, plan.t_f) <= config.propagation_tolerance   # independent DOP853
+    assert max(constraint_violations(problem, plan.trajectory).values()) <= config.constraint_tolerance
+    assert np.allclose(plan.trajectory[0, :L.STATE_DIM], state, atol=1e-6)
+    assert risk_map.lookup(plan.trajectory[-1, 0:2]) <= config.risk_threshold
+
+
+# --- divert selection (the default) ----------------------------------------------------------
+
+def test_safe_free_site_optimum_is_the_plan_and_equals_the_baseline(bundled_pipeline, divert_site):
+    config = PlannerConfig(**DIVERT)
+    safe = RiskMap(np.zeros((80, 80)), (-4.0, -4.0), 0.1)
+    plan = Planner(bundled_pipeline, config).plan(Problem().x0, safe)
+    assert_feasible(config, Problem().x0, plan, safe)
+    assert plan.stage == "divert" and plan.refinements == 1 and len(plan.candidates) == 0
+    assert np.allclose(plan.landing_site, divert_site, atol=1e-6)
+
+
+@pytest.mark.parametrize("warm_start", ["divert", "diffusion", "none"])
+def test_a_blocked_divert_lands_on_a_target_no_later_than_the_baseline(bundled_pipeline, blocked_divert_map,
+                                                                      divert_site, warm_start):
+    config = PlannerConfig(**DIVERT, warm_start=warm_start)
+    plan = Planner(bundled_pipeline, config).plan(Problem().x0, blocked_divert_map)
+    assert_feasible(config, Problem().x0, plan, blocked_divert_map)
+    assert plan.stage == "target" and plan.refinements >= 2 and "divert: landing risk" not in plan.message
+    assert blocked_divert_map.lookup(divert_site) > config.risk_threshold
+    baseline = baseline_plan(Problem().x0, blocked_divert_map, config)
+    assert baseline.status.accepted, baseline.message
+    assert plan.t_f <= baseline.t_f * 1.01    # the target's box holds the baseline's site
+    if warm_start == "diffusion":
+        assert plan.candidates.shape == (4, 20, L.CHANNELS) and 0 <= plan.selected < 4
+        assert np.abs(plan.candidates[:, 0, :L.STATE_DIM] - Problem().x0).max() == 0.0   # exact inpainting
+        assert np.allclose(plan.candidates[:, -1, 0:2], plan.candidates[0, -1, 0:2])       # the target's cell
+    else:
+        assert len(plan.candidates) == 0 and plan.selected == -1
+
+
+def test_a_stop_request_ends_the_divert(bundled_pipeline, obstacle_map):
+    seen = []
+    plan = Planner(bundled_pipeline, PlannerConfig(**DIVERT)).plan(
+        Problem().x0, obstacle_map, should_stop=lambda: bool(seen), progress=seen.append)
+    assert plan.status == PlanStatus.CANCELED and "diverting" in plan.message
+    assert [p.stage for p in seen] == ["divert"] and plan.trajectory is None and plan.refinements == 1
+
+
+# --- composition selection --------------------------------------------------------------------
 
 
 def test_plan_is_dynamically_feasible_and_lands_in_low_risk(planner, default_plan, obstacle_map):
@@ -75,6 +144,15 @@ def test_bad_states_are_rejected_with_the_reason(planner, obstacle_map, state, r
     assert plan.status == PlanStatus.INVALID_INPUT
     assert reason in plan.message
     assert plan.trajectory is None
+
+
+def test_a_state_outside_the_training_range_is_planned_without_the_model(bundled_pipeline, blocked_divert_map):
+    state = Problem().x0.copy()
+    state[2] = 6.0  # r_z beyond Table 2's [1, 4] widened by 25 %
+    config = PlannerConfig(**DIVERT, warm_start="diffusion")
+    plan = Planner(bundled_pipeline, config).plan(state, blocked_divert_map)
+    assert_feasible(config, state, plan, blocked_divert_map)
+    assert "training range" in plan.message and len(plan.candidates) == 0 and plan.selected == -1
 
 
 def test_a_state_outside_the_training_range_is_rejected_or_cold_started(bundled_pipeline, obstacle_map):

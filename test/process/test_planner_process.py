@@ -34,7 +34,8 @@ from difftraj_ros.vehicle.problem import Problem
 
 REPO = Path(__file__).resolve().parents[2]
 # One torch thread: on 2 shared cores a second thread mostly waits for the other developer's work.
-FAST = {"candidates": 16, "max_refinements": 3, "deadline_s": 120.0, "replan_rate_hz": 0.0, "torch_threads": 1}
+FAST = {"candidates": 16, "max_refinements": 3, "deadline_s": 120.0, "replan_rate_hz": 0.0, "torch_threads": 1,
+        "site_selection": "composition", "risk_threshold": 0.2}
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 

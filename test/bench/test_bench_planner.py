@@ -1,16 +1,16 @@
-"""``difftraj bench planner`` on two plans: rows, report and the reference gap of accepted plans."""
+"""``difftraj bench planner`` on two plans: rows, report, the reference gap and the baseline side by side."""
 
 import math
 
 import ros_support  # noqa: F401  (discovery off before rclpy starts)
 
-from difftraj_ros.ros.bench_planner import bench_planner, format_report
+from difftraj_ros.bench.planner import bench_planner, format_report, side_by_side
 
 FAST = {"candidates": 16, "max_refinements": 3, "deadline_s": 120.0}
 
 
 def test_bench_rows_report_latency_and_the_gap_to_the_reference_of_accepted_plans(tmp_path):
-    report = bench_planner(n=2, seed=0, out_dir=tmp_path, parameters=FAST, reference=True)
+    report = bench_planner(n=2, seed=0, out_dir=tmp_path, parameters=FAST, reference=True, baseline=True)
     rows = report["rows"]
     assert len(rows) == 2 and report["log_bytes"] > 0
     assert all(row["latency_s"] >= row["time_sampling"] + row["time_refining"] > 0 for row in rows)
@@ -23,3 +23,11 @@ def test_bench_rows_report_latency_and_the_gap_to_the_reference_of_accepted_plan
             assert row["t_f_gap_pct"] > -50.0
     assert all("reference_t_f" not in row for row in rows if not row["accepted"])
     assert "t_f vs reference" in format_report(report)
+    for row in rows:
+        base = row["baseline"]
+        assert base["latency_s"] >= base["plan_s"] > 0 and base["refinements"] >= 1
+        if base["accepted"]:
+            assert base["landing_risk"] <= 0.05 and base["stage"] in ("divert", "cold start")
+    assert "side by side" in format_report(report)
+    summary = side_by_side(rows)
+    assert summary["planner"]["n"] == summary["baseline"]["n"] == 2

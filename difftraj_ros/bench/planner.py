@@ -1,4 +1,4 @@
-"""``difftraj bench planner``: the planner node's latency, acceptance and log size.
+"""``difftraj bench planner``: the planner node's latency, acceptance and log size, beside the no-model baseline.
 
 A real :class:`~planner_node.PlannerNode` and a feeder node share one executor. For each of
 ``n`` plans the feeder publishes a random Algorithm-1 risk map (:func:`risk_map.random_obstacle_field`)
@@ -7,7 +7,12 @@ the configured vehicle's wet mass (3.0 by default: Table 2's masses and thrusts 
 vehicles) — and the planner plans once. Latency runs from the state's arrival in the planner's
 callback to the return of its publish-and-log step, split into sampling / ranking / refining.
 With ``reference``, each accepted plan's t_f is compared with :func:`~difftraj_ros.scvx.reference.reference_solve`
-of the same problem (state, vehicle and the landing site the plan chose).
+of the same problem (state, vehicle and the landing site the plan chose). With ``baseline``, the
+planner without a model (:func:`~difftraj_ros.planning.baseline.baseline_plan`) plans the same
+request in the same process right after, with the node's configuration; its row goes to
+``rows[].baseline``. The comparison is core to core: ``plan_s`` is the planner's own time
+(sampling + ranking + refining, as the baseline's ``plan_s``), ``latency_s`` adds the node's
+message handling and logging.
 
 :func:`bench_interruptions` (the Planner alone) and :func:`bench_action_cancel` (the node's
 ``planner/plan_landing`` action) measure how promptly a plan stops on a deadline or a cancel.
@@ -27,6 +32,7 @@ from tqdm import tqdm
 
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
+from difftraj_ros.planning.baseline import baseline_plan
 from difftraj_ros.ros import conversions as messages
 from difftraj_ros.ros.interfaces import LANDER_STATE, MAP_QOS, RISK_MAP
 from difftraj_ros.ros.planner_node import PlannerNode
@@ -36,11 +42,12 @@ from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 from difftraj_ros.vehicle.problem import Problem
 
 
-def bench_planner(n=50, seed=0, out_dir="out/bench_planner", parameters=None, reference=False):
+def bench_planner(n=50, seed=0, out_dir="out/bench_planner", parameters=None, reference=False, baseline=False):
     """Plan ``n`` times; returns ``{"rows": [...], "log_bytes": ..., "parameters": ...}``.
 
     With ``reference``, accepted rows add ``reference_t_f`` and ``t_f_gap_pct`` (100 (t_f / t_f,ref − 1),
-    NaN when the reference finds no feasible solution)."""
+    NaN when the reference finds no feasible solution). With ``baseline``, every row adds ``baseline``:
+    the same fields for :func:`~difftraj_ros.planning.baseline.baseline_plan` on the same request."""
     distribution, mass = ProblemDistribution(), Problem().m_wet
     rows = []
     with in_process_graph() as (context, executor):
@@ -70,18 +77,28 @@ def bench_planner(n=50, seed=0, out_dir="out/bench_planner", parameters=None, re
                 executor.spin_once(timeout_sec=0.02)
             plan = planner.plan_now()
             latency = (planner.get_clock().now().nanoseconds - planner.state_received_ns) * 1e-9
-            rows.append({"index": index, "status": plan.status.name, "accepted": plan.status.accepted,
-                         "message": plan.message, "latency_s": latency, "time_sampling": plan.time_sampling,
-                         "time_ranking": plan.time_ranking, "time_refining": plan.time_refining,
-                         "refinements": plan.refinements, "scvx_iterations": plan.scvx_iterations,
-                         "landing_risk": plan.landing_risk, "t_f": plan.t_f})
+            rows.append({"index": index, "latency_s": latency, **_row(plan)})
             if reference and plan.status.accepted:
                 rows[-1].update(_reference_gap(planner.planner, state, plan))
+            if baseline:
+                start = time.perf_counter()
+                plain = baseline_plan(state, risk_map, planner.planner.config)
+                rows[-1]["baseline"] = {"latency_s": time.perf_counter() - start, **_row(plain)}
         log_path = planner.log.path if planner.log else None
         planner.close_log()
         log_bytes = Path(log_path).stat().st_size if log_path else 0
     return {"n": n, "seed": seed, "parameters": overrides, "log": str(log_path), "log_bytes": log_bytes,
             "rows": rows}
+
+
+def _row(plan):
+    """The figures of one :class:`~difftraj_ros.planning.planner.Plan`."""
+    return {"status": plan.status.name, "accepted": plan.status.accepted, "message": plan.message,
+            "stage": plan.stage, "plan_s": plan.time_sampling + plan.time_ranking + plan.time_refining,
+            "time_sampling": plan.time_sampling, "time_ranking": plan.time_ranking,
+            "time_refining": plan.time_refining, "refinements": plan.refinements,
+            "scvx_iterations": plan.scvx_iterations, "landing_risk": plan.landing_risk, "t_f": plan.t_f,
+            "fuel": plan.fuel}
 
 
 def _reference_gap(planner, state, plan):
@@ -114,7 +131,43 @@ def format_report(report):
         f"  accepted plans landing risk max {np.nanmax(risks):.3f}; SCvx iterations median "
         f"{np.nanmedian(iterations):.0f}, refinements per plan mean {np.mean([r['refinements'] for r in rows]):.2f}",
         f"  MCAP log       {report['log_bytes'] / len(rows) / 1024:.0f} KiB per plan ({report['log']})",
-    ] + _gap_lines(accepted))
+    ] + _gap_lines(accepted) + _baseline_lines(rows))
+
+
+def side_by_side(rows):
+    """``{"planner": {...}, "baseline": {...}}``: acceptance, p50/p90 ``plan_s``, mean landing risk and
+    median t_f and fuel of the accepted plans, for rows with a ``baseline``; plus the median over
+    requests both accepted of the planner's t_f (fuel) over the baseline's."""
+    rows = [r for r in rows if "baseline" in r]
+    summary = {}
+    for name, pick in (("planner", lambda r: r), ("baseline", lambda r: r["baseline"])):
+        picked = [pick(r) for r in rows]
+        accepted = [p for p in picked if p["accepted"]]
+        times = np.array([p["plan_s"] for p in picked])
+        summary[name] = {"accepted": len(accepted), "n": len(picked), "plan_s_p50": float(np.percentile(times, 50)),
+                         "plan_s_p90": float(np.percentile(times, 90)),
+                         "landing_risk_mean": float(np.mean([p["landing_risk"] for p in accepted] or [np.nan])),
+                         "t_f_median": float(np.median([p["t_f"] for p in accepted] or [np.nan])),
+                         "fuel_median": float(np.median([p["fuel"] for p in accepted] or [np.nan]))}
+    both = [r for r in rows if r["accepted"] and r["baseline"]["accepted"]]
+    for key in ("t_f", "fuel"):
+        summary[f"{key}_ratio_median"] = float(np.median([r[key] / r["baseline"][key] for r in both] or [np.nan]))
+    return summary
+
+
+def _baseline_lines(rows):
+    if not any("baseline" in r for r in rows):
+        return []
+    summary = side_by_side(rows)
+    lines = ["  side by side   accepted | plan p50 | plan p90 | mean landing risk | median t_f | median fuel"]
+    for name in ("planner", "baseline"):
+        s = summary[name]
+        lines.append(f"    {name:9s}    {s['accepted']:3d}/{s['n']:<3d} | {s['plan_s_p50']:.3f} s  | "
+                     f"{s['plan_s_p90']:.3f} s  | {s['landing_risk_mean']:.4f}            | "
+                     f"{s['t_f_median']:.3f}      | {s['fuel_median']:.4f}")
+    lines.append(f"    planner / baseline (both accepted): median t_f ratio {summary['t_f_ratio_median']:.4f}, "
+                 f"median fuel ratio {summary['fuel_ratio_median']:.4f}")
+    return lines
 
 
 def _gap_lines(accepted):

@@ -1,0 +1,82 @@
+"""One SCvx solve of a planning problem and the checks that decide whether it is a plan.
+
+A solve is accepted only if SCvx converged, every node constraint holds within
+``constraint_tolerance``, the independent nonlinear propagation
+(:func:`~difftraj_ros.vehicle.feasibility.final_error`) lands within ``propagation_tolerance``,
+and the landing site it reached is on the risk map with risk at most ``risk_threshold``. The
+site is read from the solution, so the same checks serve a fixed site and a free site (a
+``Problem`` with ``landing_site=None`` moves the site inside its ``landing_box``).
+"""
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from difftraj_ros.core import layout as L
+from difftraj_ros.scvx.solver import solve
+from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
+
+
+@dataclass
+class Attempt:
+    """A solve and its verdict: ``rejection`` None means accepted; ``stopped``: ended by the deadline
+    or a stop request, not judged. ``site (2,)`` is where the solution lands (NaN without one)."""
+
+    solution: object
+    site: np.ndarray
+    risk: float
+    propagation_error: float
+    rejection: Optional[str]
+    stopped: bool = False
+
+    @property
+    def accepted(self):
+        return self.rejection is None
+
+    @property
+    def converged(self):
+        return self.solution is not None and self.solution.converged
+
+
+def _rejected(solution, site, risk, reason, error=math.nan, stopped=False):
+    return Attempt(solution, np.asarray(site, dtype=float), float(risk), error, reason, stopped)
+
+
+def solve_and_check(problem, risk_map, config, stop, guess=None, t_f_guess=None):
+    """SCvx on ``problem`` from ``guess (K, 17)`` (None: cold), then the acceptance checks.
+
+    ``config``: a :class:`~difftraj_ros.planning.config.PlannerConfig` (SCvx settings, tolerances,
+    risk threshold); ``stop()``: true ends the solve (checked before every iteration).
+    """
+    nowhere = np.full(2, np.nan)
+    if problem.landing_site is not None and not risk_map.contains(problem.landing_site):
+        return _rejected(None, problem.landing_site, math.nan, "landing site off the risk map")
+    try:
+        solution = solve(problem, initial_guess=guess, t_f_guess=t_f_guess, settings=config.scvx, should_stop=stop)
+    except (ValueError, ArithmeticError) as exc:
+        return _rejected(None, nowhere, math.nan, f"SCvx failed: {exc}")
+    site = solution.trajectory[-1, L.R_XY].copy()
+    if solution.reason == "stopped":
+        return _rejected(solution, site, math.nan, "stopped", stopped=True)
+    if not solution.converged:
+        return _rejected(solution, site, math.nan, f"SCvx did not converge ({solution.reason})")
+    if stop():   # the checks below take tens of milliseconds (the propagation): not after a stop
+        return _rejected(solution, site, math.nan, "stopped", stopped=True)
+    risk = float(risk_map.lookup(site))
+    violations = constraint_violations(problem, solution.trajectory)
+    worst = max(violations, key=violations.get)
+    if violations[worst] > config.constraint_tolerance:
+        return _rejected(solution, site, risk, f"constraint {worst} violated by {violations[worst]:.3g}")
+    try:
+        error = final_error(problem, solution.trajectory, solution.t_f)
+    except RuntimeError as exc:
+        return _rejected(solution, site, risk, str(exc))
+    if not error <= config.propagation_tolerance:
+        return _rejected(solution, site, risk, f"nonlinear propagation misses by {error:.3g}", error)
+    if not risk_map.contains(site):
+        return _rejected(solution, site, risk, "landing site off the risk map", error)
+    if risk > config.risk_threshold:
+        return _rejected(solution, site, risk, f"landing risk {risk:.3g} above {config.risk_threshold:g}", error)
+    return Attempt(solution, site, risk, error, None)
