@@ -24,7 +24,13 @@ demo: $(STAMP) $(MSGS)
 test: $(STAMP) $(MSGS)
 	$(VENV)/bin/python -m pytest -n 2 test
 
+# cmake and g++ build the interfaces; say which is missing before the long install starts.
+TOOLS_CHECK = @for tool in cmake g++; do command -v $$tool >/dev/null 2>&1 || \
+  { echo "make: '$$tool' is needed to build the difftraj_msgs interfaces (Debian: apt-get install cmake g++)" >&2; \
+    exit 1; }; done
+
 $(VENV)/bin/python:
+	$(TOOLS_CHECK)
 	$(PYTHON) -m venv $(VENV)
 
 # Reinstall only when the packaging metadata changes (editable install: code edits need no reinstall).
@@ -37,6 +43,7 @@ $(STAMP): setup.py setup.cfg package.xml $(wildcard difftraj_ros/__init__.py) | 
 # pip wheels and installed into the venv prefix, where rclpy finds them with no extra variables.
 $(MSGS): $(STAMP) msg_schemas/CMakeLists.txt msg_schemas/package.xml $(wildcard msg_schemas/msg/*.msg) \
   $(wildcard msg_schemas/action/*.action)
+	$(TOOLS_CHECK)
 	cmake -S msg_schemas -B $(MSG_BUILD) -DCMAKE_INSTALL_PREFIX=$(abspath $(VENV)) \
 	  -DPython3_EXECUTABLE=$(abspath $(VENV))/bin/python -DBUILD_TESTING=OFF -DCMAKE_BUILD_TYPE=Release
 	cmake --build $(MSG_BUILD) -j 2
