@@ -1,6 +1,6 @@
 # Parameters of the planner node (ROS 2 parameter file):
 #   planner --ros-args --params-file config/planner.yaml
-# The node's built-in defaults are these values (test/test_planner_parameters.py checks that).
+# The node's built-in defaults are these values (test/ros/test_parameters.py checks that).
 # Units: non-dimensional (Table 1), angles in degrees at this boundary.
 planner:
   ros__parameters:
@@ -15,6 +15,10 @@ planner:
                                 # but up to 5 s per step on a loaded one: the deadline and cancel need 1)
     unknown_risk: 1.0           # risk of unmapped terrain (off the map, OccupancyGrid -1); off-map sites are never used
     autostart: true             # configure and activate at startup; false: wait for planner/change_state
+    log_split_size_mib: 512.0   # new log file before one passes this size (MiB; 0 = never). 1 Hz replanning writes
+                                # ~0.7 GiB/h with log_candidates, ~30 MB/h without
+    log_split_duration_s: 3600.0  # new log file when one spans this long (node clock s; 0 = never)
+    log_max_files: 0            # log files of one run kept, oldest removed (0 = all: ~17 GiB a day at 1 Hz)
 
     candidates: 64              # diffusion samples per plan
     sampler: ddim               # ddim or ddpm

@@ -211,18 +211,32 @@ class McapLog:
         self._schema_ids = {}     # type name -> schema id
         self._channels = {}       # (topic, type name) -> (channel id, transient_local)
         self._closed_size = None  # file size once closed
+        self.first_log_time_ns = self.last_log_time_ns = None   # of the messages written so far
+        self.message_count = 0
 
-    def write(self, topic, msg, log_time_ns=None, transient_local=False):
+    def write(self, topic, msg, log_time_ns=None, transient_local=False, publish_time_ns=None):
         """Log rclpy message ``msg`` on ``topic`` at ``log_time_ns`` (default: now, Unix epoch)."""
         log_time_ns = time.time_ns() if log_time_ns is None else log_time_ns
-        self.write_serialized(topic, type_name_of(msg), serialize_message(msg), log_time_ns, transient_local)
+        self.write_serialized(topic, type_name_of(msg), serialize_message(msg), log_time_ns, transient_local,
+                              publish_time_ns)
 
-    def write_serialized(self, topic, type_name, data, log_time_ns, transient_local=False):
-        """Log CDR bytes ``data`` of type ``pkg/msg/Type``; publish time is the log time."""
+    def write_serialized(self, topic, type_name, data, log_time_ns, transient_local=False, publish_time_ns=None):
+        """Log CDR bytes ``data`` of type ``pkg/msg/Type``.
+
+        Log times never decrease within a file (readers of unindexed files such as ``rosbags``
+        require it): a ``log_time_ns`` earlier than the previous message's is raised to it. The
+        publish time (default: the log time) is kept as given, e.g. an input's arrival time.
+        """
         if self._closed_size is not None:
             raise ValueError(f"{self.path}: the log is closed")
         channel_id = self._channel_id(topic, type_name, transient_local)
-        self._writer.add_message(channel_id, int(log_time_ns), bytes(data), publish_time=int(log_time_ns))
+        log_time_ns = max(int(log_time_ns), self.last_log_time_ns or 0)
+        publish_time_ns = log_time_ns if publish_time_ns is None else int(publish_time_ns)
+        self._writer.add_message(channel_id, log_time_ns, bytes(data), publish_time=publish_time_ns)
+        if self.first_log_time_ns is None:
+            self.first_log_time_ns = log_time_ns
+        self.last_log_time_ns = log_time_ns
+        self.message_count += 1
         if not self.chunked:
             self._file.flush()
 

@@ -18,6 +18,8 @@ from difftraj_ros.planning.config import VEHICLE_FIELDS, PlannerConfig
 from difftraj_ros.scvx.solver import ScvxSettings
 from difftraj_ros.vehicle.problem import Problem
 
+MIN_SPLIT_SIZE_MIB = 1.0
+
 
 @dataclass(frozen=True)
 class NodeSettings:
@@ -31,6 +33,9 @@ class NodeSettings:
     [0, 1]: the risk of unmapped terrain (off the map, or OccupancyGrid −1 cells); a site off the
     map is never admissible whatever this value. ``autostart``: configure and activate the
     lifecycle node at construction (false: wait for ``planner/change_state``).
+    ``log_split_size_mib`` / ``log_split_duration_s``: start a new log file before one grows past
+    this size (MiB) or spans this long (node clock, s); 0 = never. ``log_max_files``: log files of
+    one run kept, the oldest removed (0 = all).
     """
 
     model_path: str = ""
@@ -43,14 +48,31 @@ class NodeSettings:
     torch_threads: int = 1
     unknown_risk: float = 1.0
     autostart: bool = True
+    log_split_size_mib: float = 512.0
+    log_split_duration_s: float = 3600.0
+    log_max_files: int = 0
 
     def __post_init__(self):
-        for name in ("replan_rate_hz", "state_timeout_s", "risk_map_timeout_s"):
+        for name in ("replan_rate_hz", "state_timeout_s", "risk_map_timeout_s", "log_split_duration_s"):
             as_scalar(name, getattr(self, name), 0.0)
+        size = as_scalar("log_split_size_mib", self.log_split_size_mib, 0.0)
+        if 0.0 < size < MIN_SPLIT_SIZE_MIB:
+            raise ConfigError("log_split_size_mib", f"must be 0 (never split) or >= {MIN_SPLIT_SIZE_MIB:g} MiB "
+                                                    f"(a plan with its candidates takes ~0.2 MiB), got {size:g}")
+        as_int("log_max_files", self.log_max_files, 0)
         as_scalar("unknown_risk", self.unknown_risk, 0.0, 1.0)
         as_int("torch_threads", self.torch_threads, 1)
         if not self.frame_id:
             raise ConfigError("frame_id", "must not be empty")
+
+    def log_settings(self):
+        """What the log depends on (a change reopens it)."""
+        return self.mcap_dir, self.log_split_size_mib, self.log_split_duration_s, self.log_max_files
+
+    def log_limits(self):
+        """The keyword arguments of :class:`~difftraj_ros.ros.plan_log.PlanLog` for these settings."""
+        return dict(split_bytes=int(self.log_split_size_mib * 2**20),
+                    split_duration_ns=int(self.log_split_duration_s * 1e9), max_files=self.log_max_files)
 
 
 NODE_FIELDS = tuple(f.name for f in dataclasses.fields(NodeSettings))

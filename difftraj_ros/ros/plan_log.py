@@ -1,12 +1,26 @@
-"""The planner's MCAP log with its faults handled: a log that cannot be opened or written never
-stops planning, is reported, and resumes in a new file when the disk allows.
+"""The planner's MCAP log: split by size and duration, its faults handled.
 
-- A directory that cannot be opened at startup (full disk, read-only, not a directory): the
-  node runs without a log; :attr:`PlanLog.fault` says why.
-- A write that fails (``OSError``: full disk, file size limit, I/O error): the file is given up
-  (closed if possible; a file left without a footer is recoverable with ``difftraj mcap
-  recover``), the fault is recorded, and the next write at least :data:`RETRY_S` later tries a
-  new file in the same directory.
+Files
+    ``planner_<UTC time>.mcap`` in the log directory, one after the other (rosbag2's
+    ``--max-bag-size`` / ``--max-bag-duration``): before a batch of records is written, the file
+    is closed (complete: summary and footer) and a new one opened when the batch would take the
+    file past ``split_bytes`` (less :data:`SUMMARY_RESERVE` for the summary), or when its first
+    message is ``split_duration_ns`` old (node clock). A new file
+    starts with the latest transient-local records (the risk map), so each file replays alone.
+    With ``max_files`` only that many files of this run are kept (oldest removed).
+
+Order and times
+    Each record's log time is the node clock when it is written (non-decreasing within a file,
+    :class:`~difftraj_ros.ros.mcap_log.McapLog` enforces it), and its publish time is when the
+    message arrived (inputs) or was published (outputs).
+
+Faults
+    - A directory that cannot be opened (full disk, read-only, not a directory): the node runs
+      without a log; :attr:`PlanLog.fault` says why.
+    - A write that fails (``OSError``: full disk, file size limit, I/O error): the file is given up
+      (closed if possible; a file left without a footer is recoverable with ``difftraj mcap
+      recover``), the fault is recorded, and the next write at least :data:`RETRY_S` later tries a
+      new file in the same directory.
 
 ``report(level, message)`` is told every change (``"error"`` on a fault, ``"ok"`` when logging
 resumes); the node turns it into ``/diagnostics`` and its PlanStatus messages. Thread-safe.
@@ -17,22 +31,34 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
-from difftraj_ros.ros.mcap_log import McapLog
+from rclpy.serialization import serialize_message
+
+from difftraj_ros.ros.mcap_log import McapLog, type_name_of
 
 RETRY_S = 5.0   # wait at least this long (monotonic s) after a fault before trying a new file
+SUMMARY_RESERVE = 64 * 1024   # bytes kept free under split_bytes for the summary written at close
+RECORD_OVERHEAD = 40          # bytes of an MCAP message record besides its data (opcode, length, times)
 
 
 class PlanLog:
-    """One MCAP file per run in ``directory`` ('' = no log), reopened after a fault."""
+    """MCAP files of one run in ``directory`` ('' = no log), split and reopened after a fault.
 
-    def __init__(self, directory, report):
+    A new file starts when a batch would take the current one past ``split_bytes`` or when its
+    first message is ``split_duration_ns`` old (0: never); ``max_files``: files of this run kept
+    (0: all).
+    """
+
+    def __init__(self, directory, report, split_bytes=0, split_duration_ns=0, max_files=0):
         self.directory = Path(directory) if directory else None
+        self.split_bytes, self.split_duration_ns, self.max_files = split_bytes, split_duration_ns, max_files
         self._report = report
         self._lock = threading.Lock()
         self._log = None
         self.fault = None          # why the log is not being written now (None: fine, or off)
-        self.files = []            # every file this run opened, in order
+        self.files = []            # every file this run opened and still keeps, in order
         self._retry_at = 0.0
+        self._latched = {}         # topic -> (msg, type name, data, publish time) of the newest transient-local
+        self._latched_in_file = set()   # topics whose latched record the current file holds
         if self.directory is not None:
             with self._lock:
                 self._open()
@@ -42,24 +68,38 @@ class PlanLog:
         """The file being written (None: no log now)."""
         return self._log.path if self._log is not None else None
 
-    def write(self, records):
-        """Write ``[(topic, msg, transient_local, log_time_ns)]`` and flush; a failure is a fault, not an error."""
+    def write(self, records, now_ns):
+        """Write ``[(topic, msg, transient_local, publish_time_ns or None)]`` at node time ``now_ns`` and
+        flush; a transient-local message already in the file is skipped. A failure is a fault, not an error."""
         if self.directory is None:
             return
+        batch = []
+        for topic, msg, transient_local, publish_time_ns in records:
+            if transient_local:
+                latched = self._latched.get(topic)
+                if latched is not None and latched[0] is msg and topic in self._latched_in_file:
+                    continue
+            batch.append((topic, msg, type_name_of(msg), serialize_message(msg), transient_local,
+                          now_ns if publish_time_ns is None else publish_time_ns))
         with self._lock:
             if self._log is None:
                 if time.monotonic() < self._retry_at or not self._open():
                     return
             try:
-                for topic, msg, transient_local, log_time_ns in records:
-                    self._log.write(topic, msg, log_time_ns=log_time_ns, transient_local=transient_local)
+                if self._should_split(batch, now_ns):
+                    self._split()
+                for topic, msg, type_name, data, transient_local, publish_time_ns in batch:
+                    self._log.write_serialized(topic, type_name, data, now_ns, transient_local, publish_time_ns)
+                    if transient_local:
+                        self._latched[topic] = (msg, type_name, data, publish_time_ns)
+                        self._latched_in_file.add(topic)
                 self._log.flush()
             except OSError as exc:
                 self._fail(f"cannot write {self._log.path}: {exc}; the file is given up (difftraj mcap recover "
                            f"reads it), logging resumes in a new file when possible")
 
     def close(self):
-        """Close the file (complete, with its index); later writes are dropped."""
+        """Close the file (complete, with its summary); later writes are dropped."""
         with self._lock:
             log, self._log, self.directory = self._log, None, None
             if log is not None:
@@ -67,6 +107,33 @@ class PlanLog:
                     log.close()
                 except OSError as exc:
                     self._report("error", f"cannot close {log.path}: {exc}")
+
+    def _should_split(self, batch, now_ns):
+        log = self._log
+        if log.message_count == 0:
+            return False
+        if self.split_duration_ns and now_ns - log.first_log_time_ns >= self.split_duration_ns:
+            return True
+        size = sum(len(data) + len(topic) + RECORD_OVERHEAD for topic, _, _, data, _, _ in batch)
+        return bool(self.split_bytes) and log.bytes_written + size + SUMMARY_RESERVE > self.split_bytes
+
+    def _split(self):
+        """Close the current file and continue in a new one (with the latched records first)."""
+        log, self._log = self._log, None
+        log.close()
+        if self._open():
+            for topic, (_, type_name, data, publish_time_ns) in self._latched.items():
+                self._log.write_serialized(topic, type_name, data, log.last_log_time_ns, True, publish_time_ns)
+                self._latched_in_file.add(topic)
+            self._prune()
+
+    def _prune(self):
+        while self.max_files and len(self.files) > self.max_files:
+            oldest = self.files.pop(0)
+            try:
+                oldest.unlink()
+            except OSError as exc:
+                self._report("error", f"cannot remove the old log {oldest}: {exc}")
 
     def _open(self):
         name = datetime.now(timezone.utc).strftime("planner_%Y%m%dT%H%M%S_%fZ.mcap")
@@ -79,6 +146,7 @@ class PlanLog:
             self._report("error", self.fault)
             return False
         self.files.append(self._log.path)
+        self._latched_in_file = set()
         if self.fault is not None:
             self.fault = None
             self._report("ok", f"logging resumed in {self._log.path}")

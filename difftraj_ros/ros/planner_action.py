@@ -1,7 +1,8 @@
 """The ``planner/plan_landing`` action (difftraj_msgs/action/PlanLanding) of the planner node.
 
-A goal plans once, from the goal's state (``use_state``: planned from as given, its stamp is not
-judged for staleness) or the latest ``lander/state``, within the goal's ``deadline_s`` (0: the
+A goal plans once, from the goal's state (``use_state``: checked exactly as a ``lander/state``
+message — frame, finiteness, quaternion, mass — and refused with the reason as INVALID_INPUT;
+its stamp is not judged for staleness) or the latest ``lander/state``, within the goal's ``deadline_s`` (0: the
 node's parameter); a negative or non-finite ``deadline_s`` is refused. Feedback follows the planner's stages
 (sampling step k of n, ranking, refining k of n, cold start) with the elapsed time and the best
 admissible candidate so far. The result is the plan's Trajectory (status and reason always set;
@@ -24,8 +25,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 
 from difftraj_ros.planning.planner import PlanStatus
 from difftraj_ros.ros.interfaces import PLAN_ACTION
-
-LOCK_POLL_S = 0.02   # how often a waiting goal checks for a cancel request (s)
+from difftraj_ros.ros.plan_request import PlanRequest
 
 
 def duration_msg(seconds):
@@ -35,10 +35,10 @@ def duration_msg(seconds):
 
 
 class PlanLandingServer:
-    """The action server; ``node`` is the :class:`~difftraj_ros.ros.planner_node.PlannerNode`."""
+    """The action server on ``node``, which plans through ``node.execute(PlanRequest)`` (and nothing else)."""
 
     def __init__(self, node):
-        self.node = node
+        self._node = node
         self.server = ActionServer(node, PlanLanding, PLAN_ACTION, execute_callback=self._execute,
                                    goal_callback=self._on_goal, cancel_callback=lambda _: CancelResponse.ACCEPT,
                                    callback_group=MutuallyExclusiveCallbackGroup())
@@ -48,40 +48,28 @@ class PlanLandingServer:
 
     def _on_goal(self, goal):
         if not (math.isfinite(goal.deadline_s) and goal.deadline_s >= 0.0):
-            self.node.get_logger().warning(f"plan_landing goal refused: deadline_s {goal.deadline_s} is not >= 0")
+            self._node.get_logger().warning(f"plan_landing goal refused: deadline_s {goal.deadline_s} is not >= 0")
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
     def _execute(self, goal_handle):
         goal = goal_handle.request
         start = time.perf_counter()
-        lock = self.node.plan_lock
-        while not lock.acquire(timeout=LOCK_POLL_S):
-            if goal_handle.is_cancel_requested:
-                goal_handle.canceled()
-                return self._result(self.node.unplanned_trajectory_msg(PlanStatus.CANCELED, "canceled while waiting "
-                                                                       "for the plan in progress"), start)
-        try:
-            def feedback(progress):
-                goal_handle.publish_feedback(PlanLanding.Feedback(
-                    stage=progress.stage, step=progress.step, steps=progress.steps,
-                    elapsed=duration_msg(progress.elapsed_s), best_candidate=progress.best_candidate,
-                    best_score=progress.best_score))
 
-            plan, trajectory = self.node.plan_locked(
-                state_msg=goal.state if goal.use_state else None, deadline_s=goal.deadline_s or None,
-                should_stop=lambda: goal_handle.is_cancel_requested, progress=feedback)
-        finally:
-            lock.release()
-        if plan.status == PlanStatus.CANCELED and goal_handle.is_cancel_requested:
+        def feedback(progress):
+            goal_handle.publish_feedback(PlanLanding.Feedback(
+                stage=progress.stage, step=progress.step, steps=progress.steps,
+                elapsed=duration_msg(progress.elapsed_s), best_candidate=progress.best_candidate,
+                best_score=progress.best_score))
+
+        attempt = self._node.execute(PlanRequest(
+            state_msg=goal.state if goal.use_state else None, deadline_s=goal.deadline_s or None,
+            should_stop=lambda: goal_handle.is_cancel_requested, progress=feedback))
+        if attempt.plan.status == PlanStatus.CANCELED and goal_handle.is_cancel_requested:
             goal_handle.canceled()
-        elif plan.status.accepted:
+        elif attempt.plan.status.accepted:
             goal_handle.succeed()
         else:
             goal_handle.abort()
-        return self._result(trajectory, start)
-
-    @staticmethod
-    def _result(trajectory, start):
-        return PlanLanding.Result(trajectory=trajectory, planning_time=duration_msg(time.perf_counter() - start))
-
+        return PlanLanding.Result(trajectory=attempt.trajectory,
+                                  planning_time=duration_msg(time.perf_counter() - start))

@@ -12,6 +12,7 @@ from ament_index_python.packages import get_package_share_directory
 from builtin_interfaces.msg import Time
 from difftraj_msgs.msg import Trajectory
 from geometry_msgs.msg import Point, Quaternion, Vector3
+from log_readers import rosbags_messages
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from nav_msgs.msg import OccupancyGrid
@@ -172,13 +173,16 @@ def test_mcap_ros2_decodes_with_the_schema_in_the_file(tmp_path):
     assert list(decoded[0][1].data) == [0, 10, 100, -1, 50, 0]
 
 
-def test_reading_orders_by_log_time_and_filters_topics(tmp_path):
-    with McapLog(tmp_path / "log.mcap", chunked=True) as log:
-        for stamp, text in [(30, "late"), (10, "early"), (20, "middle")]:
-            log.write("/a", String(data=text), log_time_ns=stamp)
-        log.write("/b", String(data="other"), log_time_ns=15)
-    assert [decode(m).data for m in read_messages(tmp_path / "log.mcap")] == ["early", "other", "middle", "late"]
+def test_log_times_never_decrease_the_publish_time_is_kept_and_topics_filter(tmp_path):
+    # rosbags refuses an unindexed file whose log times decrease; the arrival time survives as publish time.
+    with McapLog(tmp_path / "log.mcap") as log:
+        for topic, stamp, text in [("/a", 30, "late"), ("/a", 10, "early"), ("/b", 35, "other"), ("/a", 40, "last")]:
+            log.write(topic, String(data=text), log_time_ns=stamp, publish_time_ns=stamp)
+    logged = list(read_messages(tmp_path / "log.mcap"))
+    assert [(decode(m).data, m.log_time_ns, m.publish_time_ns) for m in logged] == [
+        ("late", 30, 30), ("early", 30, 10), ("other", 35, 35), ("last", 40, 40)]
     assert [decode(m).data for m in read_messages(tmp_path / "log.mcap", topics=["/b"])] == ["other"]
+    assert [stamp for _, stamp, _ in rosbags_messages(tmp_path / "log.mcap")] == [30, 30, 35, 40]
 
 
 def test_log_bookkeeping(tmp_path):

@@ -159,6 +159,9 @@ def _reported(statuses):
     return sum(int(c.group(1)) if c else 1 for c in counts)
 
 
+MALFORMED_PER_INPUT = 1000
+
+
 def test_a_burst_of_malformed_messages_is_counted_rate_limited_and_the_node_plans_on(harness, obstacle_map):
     rng = np.random.default_rng(0)
     specials = [float("nan"), float("inf"), -float("inf"), 0.0, -1e300, 1e300]
@@ -182,21 +185,24 @@ def test_a_burst_of_malformed_messages_is_counted_rate_limited_and_the_node_plan
         return grid
 
     def rejected():
+        harness.planner.inputs.take()   # as a plan or the poll timer does: each message is looked at
         return sum(harness.planner.rejections.totals().values())
 
-    for i in range(1000):   # as fast as the queues allow (a map queue holds one message)
+    for i in range(2 * MALFORMED_PER_INPUT):   # the input queues keep the newest message: take each one
         harness.send_state(malformed_state()) if i % 2 else harness.send_map(malformed_map())
         assert spin_until(harness.executor, lambda: rejected() == i + 1, timeout=5.0)
-    assert harness.planner.rejections.totals() == {"lander state": 500, "risk map": 500}
-    # every rejection is accounted for once the last period has passed (the housekeeping timer)
-    assert spin_until(harness.executor, lambda: _reported(harness.statuses()) == 1000, timeout=10.0)
+    assert harness.planner.rejections.totals() == {"lander state": MALFORMED_PER_INPUT,
+                                                   "risk map": MALFORMED_PER_INPUT}
+    # every rejection is accounted for once the last period has passed (the poll timer)
+    assert spin_until(harness.executor, lambda: _reported(harness.statuses()) == 2 * MALFORMED_PER_INPUT,
+                      timeout=10.0)
     statuses = harness.statuses()
     assert all(s == PlanStatus.INVALID_INPUT for s, _ in statuses)
-    assert len(statuses) <= 20, len(statuses)   # rate-limited: not one per message
+    assert len(statuses) <= 40, len(statuses)   # rate-limited: not one per message
     assert all(s.plan_id == 0 for s in harness.received["status"])   # not a planning attempt
-    assert "500 in all" in statuses[-1][1] or "500 in all" in statuses[-2][1]
+    assert any(f"{MALFORMED_PER_INPUT} in all" in message for _, message in statuses[-2:])
     warnings = [s for d in harness.received["diagnostics"] for s in d.status if "rejected" in s.message]
-    assert 2 <= len(warnings) <= 20
+    assert 2 <= len(warnings) <= 40
     assert harness.planner.state is None and harness.planner.risk_map is None
 
     harness.send_map(obstacle_map)

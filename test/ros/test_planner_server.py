@@ -2,12 +2,15 @@
 ``planner/plan_landing`` action (feedback, cancel), time (queued states, sim time), unmapped
 terrain and log faults. Real rclpy nodes, one Context per test (ros_support)."""
 
+import collections
 import copy
+import functools
 import math
 import resource
 import signal
 import time
 
+import numpy as np
 import pytest
 import torch
 from builtin_interfaces.msg import Time
@@ -67,6 +70,34 @@ def test_without_autostart_the_node_waits_unconfigured_and_follows_change_state(
     assert change(Transition.TRANSITION_CLEANUP) and state() == State.PRIMARY_STATE_UNCONFIGURED
     [log] = tmp_path.glob("*.mcap")
     assert log.read_bytes().endswith(b"\x89MCAP0\r\n") and planner.log is None   # closed, with its footer
+
+
+def test_every_transition_id_that_is_not_available_is_answered_false_in_every_state(
+        executor, ros_context, bundled_pipeline, tmp_path):
+    harness = Harness(executor, ros_context, bundled_pipeline, tmp_path, autostart=False)
+    node = harness.node
+    get_state = node.create_client(GetState, "planner/get_state")
+    change_state = node.create_client(ChangeState, "planner/change_state")
+    assert change_state.wait_for_service(timeout_sec=5.0)
+
+    def change(transition, timeout=30.0):
+        future = change_state.call_async(ChangeState.Request(transition=transition))
+        assert spin_until(executor, future.done, timeout=timeout)
+        return future.result().success
+
+    available = {State.PRIMARY_STATE_UNCONFIGURED: {Transition.TRANSITION_CONFIGURE, 5},   # 5: shutdown
+                 State.PRIMARY_STATE_INACTIVE: {Transition.TRANSITION_CLEANUP, Transition.TRANSITION_ACTIVATE, 6},
+                 State.PRIMARY_STATE_ACTIVE: {Transition.TRANSITION_DEACTIVATE, 7}}
+    for state, step in ((State.PRIMARY_STATE_UNCONFIGURED, Transition.TRANSITION_CONFIGURE),
+                        (State.PRIMARY_STATE_INACTIVE, Transition.TRANSITION_ACTIVATE),
+                        (State.PRIMARY_STATE_ACTIVE, None)):
+        answers = [change(Transition(id=i)) for i in range(256) if i not in available[state]]   # one at a time
+        assert len(answers) >= 253 and not any(answers)
+        assert not change(Transition(label="no_such_transition"))
+        assert call(executor, get_state, GetState.Request()).current_state.id == state   # alive, unmoved
+        if step is not None:
+            assert change(Transition(id=step), timeout=120.0)
+    assert harness.request_plan().message.endswith("no lander state and no risk map received yet")
 
 
 def test_a_failing_configure_is_reported_and_leaves_the_node_unconfigured(executor, ros_context, bundled_pipeline,
@@ -202,6 +233,58 @@ def test_the_action_plans_from_the_goal_state_with_feedback(threaded, ros_contex
     assert any(f.best_candidate >= 0 for f in feedback if f.stage == "refining")
 
 
+BAD_GOAL_STATES = {"wrong frame": ("header.frame_id", "odom", "frame"),
+                   "nan position": ("position.x", math.nan, "position"),
+                   "non-unit quaternion": ("orientation.w", 2.0, "norm"),
+                   "zero mass": ("mass", 0.0, "mass")}
+MALFORMED_GOALS = 1000
+
+
+def test_a_goal_state_is_checked_like_the_topic_and_malformed_goals_never_stop_the_node(
+        threaded, ros_context, bundled_pipeline, tmp_path, obstacle_map):
+    harness = Harness(threaded, ros_context, bundled_pipeline, tmp_path)
+    harness.send_map(obstacle_map)
+    assert spin_until(threaded, lambda: harness.planner.risk_map is not None)
+    client = ActionClient(harness.node, PlanLanding, PLAN_ACTION)
+    assert client.wait_for_server(timeout_sec=5.0)
+
+    def result_of(goal):
+        sent = client.send_goal_async(goal)
+        assert spin_until(threaded, sent.done)
+        if not sent.result().accepted:
+            return None
+        future = sent.result().get_result_async()
+        assert spin_until(threaded, future.done, timeout=60.0)
+        return future.result()
+
+    def goal_with(field, value):
+        goal = PlanLanding.Goal(state=messages.state_to_msg(Problem().x0, harness.now(), "map"), use_state=True)
+        *parents, leaf = field.split(".")
+        setattr(functools.reduce(getattr, parents, goal.state), leaf, value)
+        return goal
+
+    for case, (field, value, reason) in BAD_GOAL_STATES.items():
+        result = result_of(goal_with(field, value))
+        assert result.status == 6, case   # GoalStatus.STATUS_ABORTED
+        trajectory = result.result.trajectory
+        assert trajectory.status == PlanStatus.INVALID_INPUT and "goal state rejected" in trajectory.status_message
+        assert reason in trajectory.status_message and len(trajectory.positions) == 0, trajectory.status_message
+    rng = np.random.default_rng(0)
+    malformed = [(field, value) for field in ("position.x", "velocity.z", "angular_velocity.y", "mass")
+                 for value in (math.nan, math.inf, -math.inf)] + [
+        ("mass", -1.0), ("mass", 0.0), ("orientation.x", 3.0), ("orientation.w", 0.0), ("header.frame_id", "")]
+    outcomes = collections.Counter()
+    for _ in range(MALFORMED_GOALS):
+        goal = goal_with(*malformed[rng.integers(len(malformed))])
+        goal.deadline_s = float(rng.choice([0.0, 1.0, -1.0, math.nan]))
+        result = result_of(goal)
+        outcomes["refused" if result is None else PlanStatus(result.result.trajectory.status).name] += 1
+    assert set(outcomes) <= {"refused", "INVALID_INPUT"} and sum(outcomes.values()) == MALFORMED_GOALS, outcomes
+    harness.send_state()
+    assert spin_until(threaded, lambda: harness.planner.state is not None)
+    assert harness.request_plan().success   # still planning
+
+
 def test_a_canceled_goal_ends_within_a_sampling_step(threaded, ros_context, bundled_pipeline, tmp_path, obstacle_map):
     # 400 candidates and 50 steps: several seconds of sampling on 2 cores, canceled at the 2nd step.
     harness = Harness(threaded, ros_context, bundled_pipeline, tmp_path, candidates=400, steps=50)
@@ -248,7 +331,6 @@ def test_a_log_that_cannot_be_opened_is_reported_and_the_node_plans_without_it(
 def test_a_failing_log_write_is_reported_and_logging_resumes_in_a_new_file(
         executor, ros_context, bundled_pipeline, tmp_path, obstacle_map, monkeypatch):
     harness = Harness(executor, ros_context, bundled_pipeline, tmp_path, state_timeout_s=0.0)
-    monkeypatch.setattr("difftraj_ros.ros.plan_log.RETRY_S", 0.0)
     harness.send_map(obstacle_map)
     harness.send_state()
     harness.settle()
@@ -266,7 +348,12 @@ def test_a_failing_log_write_is_reported_and_logging_resumes_in_a_new_file(
     errors = [s for d in harness.received["diagnostics"] for s in d.status if s.name.endswith("log")]
     assert errors and errors[0].level == b"\x02" and "cannot write" in errors[0].message
     assert harness.planner.log.path is None and "cannot write" in harness.planner.log.fault
+    # the status of the very attempt whose write failed says so (not the next one)
+    assert "[MCAP log: cannot write" in harness.received["status"][-1].status_message
+    monkeypatch.setattr("difftraj_ros.ros.plan_log.RETRY_S", 0.0)
+    monkeypatch.setattr(harness.planner.log, "_retry_at", 0.0)
     assert harness.request_plan().success                     # the next write opens a new file
+    assert "MCAP log" not in harness.received["status"][-1].status_message
     second = harness.planner.log.path
     assert second is not None and second != first and harness.planner.log.fault is None
     assert any("logging resumed" in s.message for d in harness.received["diagnostics"] for s in d.status)

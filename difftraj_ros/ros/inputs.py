@@ -1,0 +1,170 @@
+"""The planner node's inputs: polled keep-last subscriptions, validation on take, staleness.
+
+Flood-proof by construction: the two input subscriptions belong to a :class:`PolledGroup`, so
+the executor never waits on them and never runs Python for a message; DDS keeps the newest one
+(depth 1, keep last) and :meth:`InputCache.take` reads it when a plan starts (and on the node's
+poll timer). A 1 kHz ``lander/state`` stream therefore costs the planning thread nothing but
+the DDS threads' work, and a plan always judges the newest state.
+
+A taken message is validated once (:func:`check_state`, :func:`check_risk_map`); a valid one
+replaces the input's value, a rejected one is counted (:mod:`rejections`) and remembered, so
+"no valid risk map" can say why. The same :func:`check_state` judges an action goal's state.
+Times are node-clock nanoseconds; stamps are judged against the node clock.
+"""
+
+import threading
+from dataclasses import dataclass
+
+from difftraj_msgs.msg import LanderState
+from nav_msgs.msg import OccupancyGrid
+from rclpy.callback_groups import CallbackGroup
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from difftraj_ros.planning.planner import PlanStatus
+from difftraj_ros.ros import conversions
+from difftraj_ros.ros import interfaces as names
+from difftraj_ros.ros.rejections import RejectionCounter
+
+STATE = "lander state"
+RISK_MAP = "risk map"
+# The newest state only: an IMU-rate stream must not queue (reliable, so a single message is kept too).
+STATE_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class PolledGroup(CallbackGroup):
+    """A callback group the executor never runs: its subscriptions are read with ``take``."""
+
+    def can_execute(self, entity):
+        return False
+
+    def beginning_execution(self, entity):
+        return False
+
+    def ending_execution(self, entity):
+        pass
+
+
+def check_state(msg, frame_id):
+    """State ``(14,)`` of LanderState ``msg`` in ``frame_id``; raises InvalidMessage (frame, finiteness,
+    quaternion, mass) with the reason."""
+    _check_frame(STATE, msg, frame_id)
+    return conversions.state_from_msg(msg)
+
+
+def check_risk_map(msg, frame_id, unknown_risk):
+    """RiskMap of OccupancyGrid ``msg`` in ``frame_id``; raises InvalidMessage with the reason."""
+    _check_frame(RISK_MAP, msg, frame_id)
+    return conversions.risk_map_from_msg(msg, unknown_risk=unknown_risk)
+
+
+def _check_frame(what, msg, frame_id):
+    if msg.header.frame_id != frame_id:
+        raise conversions.InvalidMessage("header.frame_id", f"{what} is in frame {msg.header.frame_id!r}, "
+                                                            f"expected {frame_id!r}")
+
+
+@dataclass(frozen=True)
+class Taken:
+    """A valid input: the message, its converted value and its arrival time (node clock ns)."""
+
+    msg: object
+    value: object
+    arrival_ns: int
+
+
+class InputCache:
+    """The newest valid lander state and risk map of ``node``, taken from polled subscriptions.
+
+    ``settings()`` returns the node's NodeSettings in force (frame, unknown risk, staleness
+    limits); ``report(rejections)`` is told each rate-limited rejection report. Thread-safe.
+    """
+
+    def __init__(self, node, settings, report):
+        self._node, self._settings, self._report = node, settings, report
+        self._lock = threading.Lock()
+        group = PolledGroup()
+        self.subscriptions = {
+            STATE: node.create_subscription(LanderState, names.LANDER_STATE, _never, STATE_QOS,
+                                            callback_group=group),
+            RISK_MAP: node.create_subscription(OccupancyGrid, names.RISK_MAP, _never, names.MAP_QOS,
+                                               callback_group=group)}
+        self.rejections = RejectionCounter(period_s=1.0)
+        self._taken = {}      # what -> Taken (the newest valid)
+        self._rejected = {}   # what -> reason the newest message was rejected (cleared by a valid one)
+
+    def destroy(self):
+        for subscription in self.subscriptions.values():
+            self._node.destroy_subscription(subscription)
+        self.subscriptions = {}
+
+    def latest(self, what):
+        """The :class:`Taken` newest valid ``what`` (STATE or RISK_MAP), or None."""
+        return self._taken.get(what)
+
+    def take(self):
+        """Read the newest message of each input (if one arrived) and validate it."""
+        reports = []
+        with self._lock:
+            for what, subscription in self.subscriptions.items():
+                with subscription.handle:
+                    taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+                if taken is not None:
+                    report = self._accept(what, taken[0], self._node.get_clock().now().nanoseconds)
+                    if report is not None:
+                        reports.append(report)
+        for report in reports:
+            self._report(report)
+
+    def revalidate_map(self):
+        """Convert the current map again (after ``unknown_risk`` changed)."""
+        with self._lock:
+            current = self._taken.get(RISK_MAP)
+            if current is not None:
+                self._accept(RISK_MAP, current.msg, current.arrival_ns)
+
+    def due_reports(self):
+        """Rejection reports whose period has passed (for the node's timer)."""
+        return self.rejections.due()
+
+    def _accept(self, what, msg, arrival_ns):
+        settings = self._settings()
+        try:
+            if what == STATE:
+                value = check_state(msg, settings.frame_id)
+            else:
+                value = check_risk_map(msg, settings.frame_id, settings.unknown_risk)
+        except conversions.InvalidMessage as exc:
+            self._rejected[what] = str(exc)
+            return self.rejections.reject(what, str(exc))
+        self._taken[what] = Taken(msg, value, arrival_ns)
+        self._rejected.pop(what, None)
+        return None
+
+    def blocked(self, goal_state=False):
+        """Why the inputs cannot be planned from now: ``(PlanStatus, reason)``, or None.
+
+        ``goal_state``: the state comes with the request (an action goal), so only the map is
+        required and judged for staleness.
+        """
+        missing = [what for what in ((RISK_MAP,) if goal_state else (STATE, RISK_MAP)) if what not in self._taken]
+        if missing:
+            never = [what for what in missing if what not in self._rejected]
+            reasons = ["no " + " and no ".join(never) + " received yet"] if never else []
+            reasons += [f"no valid {what}: the last one received was rejected ({self._rejected[what]})"
+                        for what in missing if what in self._rejected]
+            return PlanStatus.NO_INPUT, "; ".join(reasons)
+        settings = self._settings()
+        now = self._node.get_clock().now().nanoseconds * 1e-9
+        judged = [(RISK_MAP, settings.risk_map_timeout_s)]
+        if not goal_state:   # a goal's own state is planned from as given
+            judged.insert(0, (STATE, settings.state_timeout_s))
+        for what, limit in judged:
+            age = now - conversions.stamp_to_seconds(self._taken[what].msg.header.stamp)
+            if limit > 0 and not -limit <= age <= limit:
+                return PlanStatus.STALE_INPUT, f"{what} stamp is {age:.3g} s old (limit {limit:g} s)"
+        return None
+
+
+def _never(msg):
+    """The callback of a polled subscription (the executor never calls it)."""
+    raise AssertionError("a polled subscription's callback ran")
