@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import torch
 from difftraj_msgs.msg import LanderState
+from log_readers import read_everywhere
 from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -368,7 +369,7 @@ def test_the_demo_plans_writes_a_figure_and_a_log(domain, tmp_path):
     figure = out_dir / "plan.png"
     assert figure.read_bytes()[:8] == PNG_SIGNATURE and figure.stat().st_size > 1000
     log = only_log(out_dir)
-    assert "/planner/trajectory" in topics_of(log)
+    assert "/planner/trajectory" in read_everywhere(log)   # rosbags and mcap open `make demo`'s log
     assert str(log) in out   # the summary names the log
 
 

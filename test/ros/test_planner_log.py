@@ -1,0 +1,134 @@
+"""The planner's MCAP logs open in every reader (rosbags, mcap) whatever the order inputs arrive in,
+and split into complete files by size and duration."""
+
+import threading
+
+import numpy as np
+from difftraj_msgs.msg import LanderState
+from log_readers import read_everywhere
+from nav_msgs.msg import OccupancyGrid
+from planner_harness import FAST
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from ros_support import spin_until
+from std_msgs.msg import String
+
+from difftraj_ros.core.layout import CHANNELS, HORIZON
+from difftraj_ros.ros import conversions as messages
+from difftraj_ros.ros.demo import run_demo
+from difftraj_ros.ros.interfaces import LANDER_STATE, MAP_QOS, RISK_MAP
+from difftraj_ros.ros.mcap_log import has_footer
+from difftraj_ros.ros.plan_log import SUMMARY_RESERVE, PlanLog
+from difftraj_ros.ros.planner_node import PlannerNode
+from difftraj_ros.vehicle.problem import Problem
+
+SECOND = 1_000_000_000
+MIB = 2**20
+
+
+def closed_log(planner, directory):
+    planner.close_log()
+    [log] = directory.glob("*.mcap")
+    return log
+
+
+def test_a_map_received_before_the_state_is_logged_in_order(harness, obstacle_map, tmp_path):
+    harness.send_map(obstacle_map)
+    harness.settle(0.5)
+    harness.send_state()
+    harness.settle()
+    assert harness.planner.plan_now().status.accepted
+    harness.send_state()
+    harness.settle()
+    assert harness.planner.plan_now().status.accepted
+    topics = read_everywhere(closed_log(harness.planner, tmp_path))
+    assert topics.count("/landing/risk_map") == 1 and topics.count("/lander/state") == 2
+    assert topics.index("/landing/risk_map") < topics.index("/lander/state")
+    assert topics.count("/planner/trajectory") == 2
+
+
+def test_a_state_that_arrives_during_a_plan_is_logged_in_order(harness, obstacle_map, tmp_path):
+    harness.send_map(obstacle_map)
+    harness.send_state()
+    harness.settle()
+    first = threading.Thread(target=harness.planner.plan_now)
+    first.start()
+    assert spin_until(harness.executor, harness.planner.plan_lock.locked, timeout=10.0)
+    during = harness.send_state()
+    first.join(timeout=120.0)
+    assert not first.is_alive()
+    assert harness.planner.plan_now().status.accepted
+    assert harness.planner.state_msg.header.stamp == during.header.stamp
+    topics = read_everywhere(closed_log(harness.planner, tmp_path))
+    assert topics.count("/lander/state") == 2 and topics.count("/planner/status") == 2
+
+
+def test_a_namespaced_planners_log_opens_everywhere(executor, ros_context, bundled_pipeline, obstacle_map, tmp_path):
+    planner = PlannerNode(pipeline=bundled_pipeline, context=ros_context, namespace="lander1",
+                          parameter_overrides=[Parameter(k, value=v) for k, v in
+                                               {**FAST, "mcap_dir": str(tmp_path)}.items()])
+    feeder = Node("feeder", namespace="lander1", context=ros_context)
+    state_pub = feeder.create_publisher(LanderState, LANDER_STATE, 10)
+    map_pub = feeder.create_publisher(OccupancyGrid, RISK_MAP, MAP_QOS)
+    executor.add_node(planner)
+    executor.add_node(feeder)
+    now = feeder.get_clock().now().to_msg()
+    map_pub.publish(messages.risk_map_to_msg(obstacle_map, now, "map"))
+    state_pub.publish(messages.state_to_msg(Problem().x0, now, "map"))
+    assert spin_until(executor, lambda: planner.state is not None and planner.risk_map is not None)
+    assert planner.plan_now().status.accepted
+    topics = read_everywhere(closed_log(planner, tmp_path))
+    assert {"/lander1/lander/state", "/lander1/landing/risk_map", "/lander1/planner/trajectory"} <= set(topics)
+
+
+def test_the_demos_log_opens_everywhere(tmp_path):
+    result = run_demo(tmp_path, planner_parameters={"candidates": 8})
+    assert result.plan.status.accepted, result.plan.message
+    topics = read_everywhere(result.log_path)
+    assert {"/lander/state", "/landing/risk_map", "/planner/trajectory", "/planner/status"} <= set(topics)
+
+
+# --- splitting ------------------------------------------------------------------------------------
+
+def attempt_records(index):
+    """One attempt's records as the node writes them (the map latched, the rest volatile)."""
+    trajectory = np.zeros((HORIZON, CHANNELS))
+    trajectory[:, 13] = 2.0 + np.linspace(0.0, 0.1, HORIZON)[::-1]
+    stamp = messages.seconds_to_stamp(float(index))
+    return [("/lander/state", messages.state_to_msg(Problem().x0, stamp, "map"), False, None),
+            ("/planner/trajectory", messages.trajectory_to_msg(trajectory, 3.0, stamp=stamp, frame_id="map",
+                                                               plan_id=index, status=0), False, None),
+            ("/planner/status", String(data=f"plan {index}"), False, None)]
+
+
+def test_an_hour_of_1_hz_replanning_splits_into_complete_files_within_the_size(tmp_path, obstacle_map):
+    split_bytes = 2 * MIB
+    events = []
+    log = PlanLog(tmp_path, lambda *event: events.append(event), split_bytes=split_bytes,
+                  split_duration_ns=1200 * SECOND)
+    risk_map = messages.risk_map_to_msg(obstacle_map, messages.seconds_to_stamp(0.0), "map")
+    for second in range(3600):   # simulated node time
+        log.write([("/landing/risk_map", risk_map, True, None)] + attempt_records(second), second * SECOND)
+    log.close()
+    files = sorted(tmp_path.glob("*.mcap"))
+    assert files == log.files and len(files) >= 4 and not events
+    plans = 0
+    for path in files:
+        assert has_footer(path) and path.stat().st_size <= split_bytes
+        topics = read_everywhere(path)
+        assert topics[0] == "/landing/risk_map" and topics.count("/landing/risk_map") == 1   # each replays alone
+        plans += topics.count("/planner/trajectory")
+    assert plans == 3600
+    assert all(path.stat().st_size >= split_bytes - SUMMARY_RESERVE - 64 * 1024 for path in files[:-1])
+
+
+def test_a_duration_split_and_the_file_cap(tmp_path):
+    log = PlanLog(tmp_path, lambda *event: None, split_duration_ns=60 * SECOND, max_files=3)
+    for second in range(0, 600, 5):
+        log.write(attempt_records(second), second * SECOND)
+    log.close()
+    files = sorted(tmp_path.glob("*.mcap"))
+    assert files == log.files and len(files) == 3   # 10 minutes in 1-minute files, the newest 3 kept
+    for path in files:
+        topics = read_everywhere(path)
+        assert topics.count("/planner/trajectory") == 12   # 60 s of plans every 5 s
