@@ -48,6 +48,11 @@ DESCRIPTIONS = {
     "unknown_risk": ("risk of unmapped terrain (off the map, OccupancyGrid -1 cells), 0..1", (0.0, 1.0)),
     "autostart": ("configure and activate at startup; false: wait for planner/change_state (read only at startup)",
                   None),
+    "log_split_size_mib": ("start a new log file before one grows past this size, MiB (0 = never; else >= 1)",
+                           (0.0, 1e7)),
+    "log_split_duration_s": ("start a new log file when one spans this long, node clock s (0 = never)",
+                             (0.0, 1e9)),
+    "log_max_files": ("log files of one run kept, the oldest removed (0 = all)", (0, 1000000)),
     "site_selection": ("divert (free-site SCvx first, then safe boxes nearest its site) or composition (the "
                        "paper's Algorithm 1: risk-negated samples, ranked, refined)", None),
     "target_width": ("largest width of a target's safe box, m (0: fixed sites)", (0.0, 8.0)),
