@@ -23,6 +23,7 @@ planner:
     site_selection: divert      # divert: free-site SCvx first, then safe boxes nearest its site; composition: Algorithm 1
     target_width: 0.3           # largest width of a target's safe box (0 = fixed sites)
     warm_start: divert          # a target's warm start: divert (the free-site solution), diffusion or none
+    reachability: true          # screen each site with the 3-DoF reachability SOCP before refining it
     candidates: 64              # diffusion samples per sampling
     sampler: ddim               # ddim or ddpm
     steps: 10                   # reverse steps

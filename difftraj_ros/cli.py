@@ -262,6 +262,29 @@ def cmd_bench_planner(args):
     return 0
 
 
+def cmd_bench_reachability(args):
+    from difftraj_ros.bench import reachability
+    report = reachability.bench_reachability(n=args.n, seed=args.seed)
+    print(reachability.format_report(report))
+    if args.out:
+        Path(args.out).write_text(json.dumps(report, indent=1))
+    return 0
+
+
+def cmd_bench_interruptions(args):
+    from difftraj_ros.bench import planner as bench_planner
+    report = bench_planner.bench_interruptions(n=args.n, seed=args.seed, parameters=_parameter_overrides(args.param))
+    print(bench_planner.format_interruptions(report))
+    return 0
+
+
+def cmd_bench_action_cancel(args):
+    from difftraj_ros.bench import planner as bench_planner
+    latencies = bench_planner.bench_action_cancel(n=args.n, seed=args.seed, parameters=_parameter_overrides(args.param))
+    print(bench_planner.format_cancel_latencies("planner/plan_landing action", latencies))
+    return 0
+
+
 def cmd_bench(args):
     from difftraj_ros.studies import bench_scvx as bench
     report = bench.bench_scvx(n=args.n, seed=args.seed, distribution=_distribution(args.distribution),
@@ -470,6 +493,23 @@ def build_parser():
                         "admissible cells) in the same process, side by side (rows[].baseline)")
     b.add_argument("--out", help="write the per-plan results as JSON here")
     b.set_defaults(func=cmd_bench_planner)
+    b = bench_sub.add_parser("reachability", help="3-DoF reachability verdicts against 6-DoF reference solves",
+                             description="The planner's 3-DoF reachability test on N (Table 2 state, random site) "
+                                         "pairs against reference 6-DoF solves: agreement, time, disagreements.")
+    b.add_argument("--n", type=int, default=200, help="number of (state, site) pairs (default 200)")
+    b.add_argument("--seed", type=int, default=0, help="pair stream seed")
+    b.add_argument("--out", help="write the per-pair results as JSON here")
+    b.set_defaults(func=cmd_bench_reachability)
+    b = bench_sub.add_parser("interruptions", help="how promptly a plan stops on a cancel or a deadline (no ROS)")
+    b.add_argument("--n", type=int, default=10, help="number of states (default 10)")
+    b.add_argument("--seed", type=int, default=0, help="state and map stream seed")
+    b.add_argument("--param", action="append", metavar="NAME=VALUE", help="planner parameter override")
+    b.set_defaults(func=cmd_bench_interruptions)
+    b = bench_sub.add_parser("action-cancel", help="cancel latency of the planner/plan_landing action")
+    b.add_argument("--n", type=int, default=10, help="number of goals (default 10)")
+    b.add_argument("--seed", type=int, default=0, help="map and cancel-time seed")
+    b.add_argument("--param", action="append", metavar="NAME=VALUE", help="planner parameter override")
+    b.set_defaults(func=cmd_bench_action_cancel)
     return parser
 
 

@@ -219,6 +219,22 @@ def bench_interruptions(n=10, seed=0, deadlines_s=(0.5, 1.0, 2.0), parameters=No
     return {"cancel_latency_s": latencies, "overrun_s": overruns}
 
 
+def format_cancel_latencies(what, latencies):
+    """One line: median and max of cancel latencies (s)."""
+    if not latencies:
+        return f"{what}: no plan was still running when canceled"
+    return (f"{what}: cancel latency median {1e3 * np.median(latencies):.0f} ms, max {1e3 * max(latencies):.0f} ms "
+            f"({len(latencies)} canceled)")
+
+
+def format_interruptions(report):
+    lines = [format_cancel_latencies("Planner.plan", report["cancel_latency_s"])]
+    for deadline, overruns in report["overrun_s"].items():
+        lines.append(f"deadline {deadline:g} s: overrun median {1e3 * np.median(overruns):+.0f} ms, "
+                     f"max {1e3 * max(overruns):+.0f} ms")
+    return "\n".join(lines)
+
+
 def bench_action_cancel(n=10, seed=0, parameters=None):
     """Cancel latency of the ``planner/plan_landing`` action, s: ``n`` goals from the default state on
     a random map, each canceled at a uniformly random moment of its first second; latency from the

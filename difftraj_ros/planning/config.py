@@ -44,6 +44,8 @@ class PlannerConfig:
     its site with safe boxes up to ``target_width`` wide, warm-started by ``warm_start``) or ``composition``
     (the paper's Algorithm 1: risk-negated samples with the site hidden, ranked, refined at their sites);
     see :mod:`~difftraj_ros.planning.planner`. ``candidates``: diffusion samples per sampling.
+    ``reachability``: screen every site with the 3-DoF test (:mod:`~difftraj_ros.planning.reachability`)
+    before a refinement is spent on it.
     ``glideslope_deg`` (None: off) is both composed into the sampling and imposed on SCvx.
     ``out_of_range``: what to do with a state outside the model's training range (Table 2
     widened by ``range_margin`` of each range's width): ``cold_start`` (skip sampling) or ``reject``.
@@ -52,6 +54,7 @@ class PlannerConfig:
     site_selection: str = "divert"
     target_width: float = 0.3
     warm_start: str = "divert"
+    reachability: bool = True
     candidates: int = 64
     sampler: str = "ddim"
     steps: int = PLANNER_DDIM_STEPS

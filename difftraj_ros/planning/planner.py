@@ -55,6 +55,7 @@ from difftraj_ros.planning.ranking import (
     training_ranges,
     translational_defect,
 )
+from difftraj_ros.planning.reachability import Reachability, grid_near
 from difftraj_ros.planning.sites import targets
 from difftraj_ros.scvx.solver import estimate_t_f, solve
 from difftraj_ros.vehicle.distribution import ProblemDistribution
@@ -347,7 +348,11 @@ class Planner:
                          config.target_width, config.max_refinements, FAILED_SITE_RADIUS)
         if not chosen:
             trail.rejections.append(f"no admissible landing site (risk <= {config.risk_threshold:g})")
+        reach = Reachability(request.problem, t_f_grid=grid_near(divert.solution.t_f if divert.converged else None))
         for number, target in enumerate(chosen, start=1):
+            if config.reachability and not self._reachable(trail, reach, target.anchor):
+                trail.rejections.append(f"target {np.round(target.anchor, 2).tolist()}: unreachable (3-DoF)")
+                continue
             if not self._fits(request, trail):
                 trail.rejections.insert(0, f"deadline {request.deadline_s:g} s: no refinement accepted in time")
                 if not config.cold_start:
@@ -365,6 +370,14 @@ class Planner:
                 return trail.plan(PlanStatus.OK, "", attempt, stage="target", selected=selected)
             trail.rejections.append(f"target {np.round(target.anchor, 2).tolist()}: {attempt.rejection}")
         return None
+
+    @staticmethod
+    def _reachable(trail, reach, site):
+        """The 3-DoF reachability verdict on ``site (2,)`` (:mod:`~difftraj_ros.planning.reachability`), timed."""
+        begin = time.perf_counter()
+        verdict = reach.reachable(site)
+        trail.time_ranking += time.perf_counter() - begin
+        return verdict
 
     def _warm_start(self, request, trail, site, divert, use_model):
         """``(guess (K, 17) or None, selected sample)`` for a refinement landing at ``site (2,)``."""
@@ -426,7 +439,7 @@ class Planner:
         best = int(np.argmin(trail.scores))
         if trail.scores[best] < INADMISSIBLE:
             request.report.best = (best, float(trail.scores[best]))
-        failed_sites = []
+        failed_sites, reach = [], Reachability(request.problem)
         for index in np.argsort(trail.scores, kind="stable"):
             if trail.refinements >= config.max_refinements:
                 break
@@ -436,6 +449,10 @@ class Planner:
             site = config.landing_box.clip(candidates[index, -1, L.R_XY])
             # Candidates near a site where SCvx did not converge pose nearly the same problem and fail alike.
             if any(np.linalg.norm(site - failed) < FAILED_SITE_RADIUS for failed in failed_sites):
+                continue
+            if config.reachability and not self._reachable(trail, reach, site):
+                trail.rejections.append(f"candidate {index}: unreachable (3-DoF)")
+                failed_sites.append(site)
                 continue
             if not self._fits(request, trail):
                 trail.rejections.insert(0, f"deadline {request.deadline_s:g} s: no refinement accepted in time")

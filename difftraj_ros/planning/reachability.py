@@ -6,12 +6,14 @@ slack ``Γ ≥ ‖u‖`` and ``z = ln m``, on ``N`` intervals of a fixed ``t_f``
 interval (exact double-integrator steps)::
 
     r_{k+1} = r_k + Δt v_k + ½ Δt² (u_k + g),   v_{k+1} = v_k + Δt (u_k + g),   z_{k+1} = z_k − α Δt Γ_k
-    ‖u_k‖ ≤ Γ_k,   T_min e^{−z̄_k} (1 − (z_k − z̄_k)) ≤ Γ_k ≤ T_max e^{−z̄_k} (1 − (z_k − z̄_k)),   z_k ≥ ln m_dry
+    ‖u_k‖ ≤ Γ_k,   T_min e^{−z̄_k} (1 − (z_k − z̄_k)) ≤ Γ_k ≤ T_max e^{−z̄_k} (1 − (z_k − z̄_k)),
+    z_k ≥ ln m_dry
     tan γ ‖r_k,xy − site‖ ≤ r_k,z (with a glideslope; else r_k,z ≥ 0),   r_N = (site, 0),   v_N = v_f
 
 with ``z̄_k = ln(m_wet − α T_max t_k)`` (the mass bound's tangent point; the bounds are its first-order
-expansions). A site is *reachable* when this SOCP is feasible for one of the ``T_F_GRID`` final times,
-tried in order (Clarabel's own API, a fresh solver per time; ~1 ms each at N = 15 here). The 6-DoF
+expansions). A site is *reachable* when this SOCP is feasible for one of the final times of a grid
+(``T_F_GRID``, or ``DIVERT_MULTIPLES`` of a known optimum's t_f: :func:`grid_near`), tried in order
+(Clarabel's own API; per final time ~1.6 ms to assemble once, then ~1.5–2 ms a site, at load 5). The 6-DoF
 vehicle must also turn, so a reachable site may still fail in SCvx; an unreachable one cannot succeed
 (up to the grid of final times): the planner spends no refinement on it.
 """
@@ -24,8 +26,16 @@ import scipy.sparse as sp
 
 NODES = 15
 T_F_GRID = (2.0, 3.0, 4.0, 5.5, 7.5)   # final times tried, non-dimensional (Table 2 optima: ~1.8-6)
+# With a known nearby optimum (the divert's t_f*): final times as multiples of it. A site near the free-site
+# optimum needs a little more time than t_f*; the point-mass needs no more than the 6-DoF vehicle.
+DIVERT_MULTIPLES = (1.1, 1.5, 2.2)
 _DIM = 7        # r (3), v (3), z per node
 _CONTROL = 4    # u (3), Γ per interval
+
+
+def grid_near(t_f):
+    """Final times to try for sites near a landing whose optimal time is ``t_f`` (None: ``T_F_GRID``)."""
+    return T_F_GRID if t_f is None else tuple(m * float(t_f) for m in DIVERT_MULTIPLES)
 
 
 class _Rows:

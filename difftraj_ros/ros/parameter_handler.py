@@ -58,6 +58,7 @@ DESCRIPTIONS = {
     "target_width": ("largest width of a target's safe box, m (0: fixed sites)", (0.0, 8.0)),
     "warm_start": ("warm start of a target's refinement: divert (the free-site solution), diffusion or none",
                    None),
+    "reachability": ("screen each landing site with the 3-DoF reachability test before refining it", None),
     "candidates": ("diffusion samples per sampling", (1, 100000)),
     "sampler": ("reverse sampler: ddim or ddpm", None),
     "steps": ("reverse diffusion steps", (1, 10000)),
