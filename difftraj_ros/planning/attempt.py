@@ -65,6 +65,10 @@ def solve_and_check(problem, risk_map, config, stop, guess=None, t_f_guess=None)
     if stop():   # the checks below take tens of milliseconds (the propagation): not after a stop
         return _rejected(solution, site, math.nan, "stopped", stopped=True)
     risk = float(risk_map.lookup(site))
+    if not risk_map.contains(site):   # the cheap verdicts first: the propagation takes tens of milliseconds
+        return _rejected(solution, site, risk, "landing site off the risk map")
+    if risk > config.risk_threshold:
+        return _rejected(solution, site, risk, f"landing risk {risk:.3g} above {config.risk_threshold:g}")
     violations = constraint_violations(problem, solution.trajectory)
     worst = max(violations, key=violations.get)
     if violations[worst] > config.constraint_tolerance:
@@ -75,8 +79,4 @@ def solve_and_check(problem, risk_map, config, stop, guess=None, t_f_guess=None)
         return _rejected(solution, site, risk, str(exc))
     if not error <= config.propagation_tolerance:
         return _rejected(solution, site, risk, f"nonlinear propagation misses by {error:.3g}", error)
-    if not risk_map.contains(site):
-        return _rejected(solution, site, risk, "landing site off the risk map", error)
-    if risk > config.risk_threshold:
-        return _rejected(solution, site, risk, f"landing risk {risk:.3g} above {config.risk_threshold:g}", error)
     return Attempt(solution, site, risk, error, None)
