@@ -48,7 +48,6 @@ from difftraj_ros.planning.config import COLD_START_RESERVE_S, FAILED_SITE_RADIU
 from difftraj_ros.planning.ranking import (
     INADMISSIBLE,
     candidate_scores,
-    fallback_site,
     reachable_cells,
     state_quantities,
     touchdown_inpainting,
@@ -60,6 +59,9 @@ from difftraj_ros.planning.sites import targets
 from difftraj_ros.scvx.solver import estimate_t_f, solve
 from difftraj_ros.vehicle.distribution import ProblemDistribution
 from difftraj_ros.vehicle.problem import Problem
+
+
+COLD_START_CELLS = 5   # admissible cells nearest below the lander the cold start screens for reachability
 
 
 class PlanStatus(enum.IntEnum):
@@ -482,16 +484,24 @@ class Planner:
         return risks, mapped
 
     def _cold_start(self, request, trail):
-        """A cold solve to the admissible cell nearest to the ground point below the lander."""
+        """A cold solve to the admissible cell nearest to the ground point below the lander (of the
+        :data:`COLD_START_CELLS` nearest, the first the reachability test passes)."""
         config = self.config
-        site = fallback_site(request.risk_map, request.problem, config.risk_threshold)
-        if site is None:
-            reason = f"no mapped cell with risk <= {config.risk_threshold:g} inside the glideslope cone"
+        below = request.state[L.R_XY]
+        cells = [t.anchor for t in targets(request.risk_map, request.problem, config.risk_threshold, below, 0.0,
+                                           COLD_START_CELLS, 0.0)]
+        if config.reachability and cells:
+            reach = Reachability(request.problem)
+            cells = [next((c for c in cells if self._reachable(trail, reach, c)), None)]
+            cells = [c for c in cells if c is not None]
+        if not cells:
+            reason = (f"no mapped cell with risk <= {config.risk_threshold:g} inside the glideslope cone"
+                      + (" that the 3-DoF test can reach" if config.reachability else ""))
         elif request.stop():
             return self._stopped(request, trail, "cold-starting")
         else:
             request.report("cold start", 1, 1)
-            attempt = self._solve(request, trail, request.at(site))
+            attempt = self._solve(request, trail, request.at(cells[0]))
             if attempt.stopped:
                 return self._stopped(request, trail, "cold-starting")
             message = "; ".join(trail.rejections)
