@@ -60,7 +60,6 @@ from difftraj_ros.scvx.solver import estimate_t_f, solve
 from difftraj_ros.vehicle.distribution import ProblemDistribution
 from difftraj_ros.vehicle.problem import Problem
 
-
 COLD_START_CELLS = 5   # admissible cells nearest below the lander the cold start screens for reachability
 
 
