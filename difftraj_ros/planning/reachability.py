@@ -9,10 +9,14 @@ interval (exact double-integrator steps)::
     ‖u_k‖ ≤ Γ_k,   T_min e^{−z̄_k} (1 − (z_k − z̄_k)) ≤ Γ_k ≤ T_max e^{−z̄_k} (1 − (z_k − z̄_k)),
     z_k ≥ ln m_dry
     tan γ ‖r_k,xy − site‖ ≤ r_k,z (with a glideslope; else r_k,z ≥ 0),   r_N = (site, 0),   v_N = v_f
+    cos θ_k ‖u_k‖ ≤ e_0 · u_k,   cos φ_k ‖u_k‖ ≤ u_k,z   (where θ_k, φ_k < 90°)
 
 with ``z̄_k = ln(m_wet − α T_max t_k)`` (the mass bound's tangent point; the bounds are its first-order
-expansions). A site is *reachable* when this SOCP is feasible for one of the final times of a grid
-(``T_F_GRID``, or ``DIVERT_MULTIPLES`` of a known optimum's t_f: :func:`grid_near`), tried in order
+expansions). The last line keeps what the attitude allows: the thrust is within the gimbal angle of the
+body axis, which turns at most ω_max, so during interval k it is within ``θ_k = γ_gimbal + ω_max t_{k+1}``
+of the initial body axis ``e_0`` and, as touchdown is upright and at rest, within
+``φ_k = γ_gimbal + ω_max (t_f − t_k)`` of vertical. A site is *reachable* when this SOCP is feasible
+for one of the final times of a grid (``T_F_GRID``, or ``DIVERT_MULTIPLES`` of a known optimum's t_f: :func:`grid_near`), tried in order
 (Clarabel's own API; per final time ~1.6 ms to assemble once, then ~1.5–2 ms a site, at load 5). The 6-DoF
 vehicle must also turn, so a reachable site may still fail in SCvx; an unreachable one cannot succeed
 (up to the grid of final times): the planner spends no refinement on it.
@@ -103,6 +107,7 @@ class Reachability:
         # --- second-order cones: ‖u_k‖ ≤ Γ_k, then the glideslope (r_z, tan (r_xy − site)) ----
         rows.add(iu[:, [3, 0, 1, 2]].reshape(-1, 1), -1.0, 0.0)
         cones += [clarabel.SecondOrderConeT(4)] * N
+        cones += self._pointing(rows, iu, k, dt, t_f)
         site_rows = [np.array([touchdown, touchdown + 1])], [np.eye(2)]
         if p.glideslope_deg is not None:
             tan = math.tan(math.radians(p.glideslope_deg))
@@ -116,6 +121,25 @@ class Reachability:
         where = np.concatenate([r.ravel() for r in site_rows[0]])
         coefs = np.concatenate([c.reshape(-1, 2) for c in site_rows[1]])
         return sp.csc_matrix((n_var, n_var)), q, A, b, cones, (where, coefs)
+
+    def _pointing(self, rows, iu, k, dt, t_f):
+        """The attitude's pointing cones (module docstring) as rows ``(e · u / cos θ, u)``; their cones."""
+        p = self.problem
+        q0 = np.asarray(p.q0 if p.q0 is not None else (1.0, 0.0, 0.0, 0.0), dtype=float)
+        w, x, y, z = q0 / np.linalg.norm(q0)
+        body_axis = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+        gimbal, rate = math.radians(p.gimbal_max_deg), p.w_max
+        from_start = gimbal + rate * (k + 1) * dt   # (N,) bound on the angle from the initial body axis
+        from_touchdown = gimbal + rate * (t_f - k * dt)   # (N,) bound on the angle from vertical
+        cones = []
+        for axis, angles in ((body_axis, from_start), (np.array([0.0, 0.0, 1.0]), from_touchdown)):
+            for interval in np.flatnonzero(angles < 0.5 * math.pi - 1e-6):
+                u = iu[interval, :3]
+                # row 0: −e·u / cos θ; rows 1-3: −u_i (each padded to three entries with zero coefficients)
+                rows.add(np.vstack([u, np.repeat(u[:, None], 3, axis=1)]),
+                         np.vstack([-axis / math.cos(angles[interval]), np.tile([-1.0, 0.0, 0.0], (3, 1))]), 0.0)
+                cones.append(clarabel.SecondOrderConeT(4))
+        return cones
 
     def feasible(self, site, t_f):
         """True when the SOCP of the module docstring is feasible for ``site (2,)`` and ``t_f``."""
