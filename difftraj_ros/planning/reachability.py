@@ -16,8 +16,8 @@ expansions). The last line keeps what the attitude allows: the thrust is within 
 body axis, which turns at most ω_max, so during interval k it is within ``θ_k = γ_gimbal + ω_max t_{k+1}``
 of the initial body axis ``e_0`` and, as touchdown is upright and at rest, within
 ``φ_k = γ_gimbal + ω_max (t_f − t_k)`` of vertical. A site is *reachable* when this SOCP is feasible
-for one of the final times of a grid (``T_F_GRID``, or ``DIVERT_MULTIPLES`` of a known optimum's t_f: :func:`grid_near`), tried in order
-(Clarabel's own API; per final time ~1.6 ms to assemble once, then ~1.5–2 ms a site, at load 5). The 6-DoF
+for one of the final times of a grid (``T_F_GRID``, or ``DIVERT_MULTIPLES`` of a known optimum's t_f:
+:func:`grid_near`), tried in order (Clarabel's own API; per final time ~1.6 ms to assemble once, then ~1.5–2 ms a site, at load 5). The 6-DoF
 vehicle must also turn, so a reachable site may still fail in SCvx; an unreachable one cannot succeed
 (up to the grid of final times): the planner spends no refinement on it.
 """
