@@ -12,14 +12,16 @@ interval (exact double-integrator steps)::
     cos θ_k ‖u_k‖ ≤ e_0 · u_k,   cos φ_k ‖u_k‖ ≤ u_k,z   (where θ_k, φ_k < 90°)
 
 with ``z̄_k = ln(m_wet − α T_max t_k)`` (the mass bound's tangent point; the bounds are its first-order
-expansions). The last line keeps what the attitude allows: the thrust is within the gimbal angle of the
-body axis, which turns at most ω_max, so during interval k it is within ``θ_k = γ_gimbal + ω_max t_{k+1}``
-of the initial body axis ``e_0`` and, as touchdown is upright and at rest, within
-``φ_k = γ_gimbal + ω_max (t_f − t_k)`` of vertical. A site is *reachable* when this SOCP is feasible
-for one of the final times of a grid (``T_F_GRID``, or ``DIVERT_MULTIPLES`` of a known optimum's t_f:
-:func:`grid_near`), tried in order (Clarabel's own API; per final time ~1.6 ms to assemble once, then ~1.5–2 ms a site, at load 5). The 6-DoF
-vehicle must also turn, so a reachable site may still fail in SCvx; an unreachable one cannot succeed
-(up to the grid of final times): the planner spends no refinement on it.
+expansions). The last line keeps what the attitude allows: the thrust is within the gimbal angle of
+the body axis, which turns at most ω_max, so during interval k it is within
+``θ_k = γ_gimbal + ω_max t_{k+1}`` of the initial body axis ``e_0`` and, as touchdown is upright and
+at rest, within ``φ_k = γ_gimbal + ω_max (t_f − t_k)`` of vertical.
+
+A site is *reachable* when this SOCP is feasible for one of the final times of a grid (``T_F_GRID``,
+or ``DIVERT_MULTIPLES`` of a known optimum's t_f: :func:`grid_near`), tried in order (Clarabel's own
+API; per final time the SOCP is assembled once, a site changes only its right-hand side). The 6-DoF
+vehicle's attitude dynamics are only bounded here, so a reachable site may still fail in SCvx; an
+unreachable one cannot succeed (up to the grid of final times): the planner spends no refinement on it.
 """
 
 import math
