@@ -1,7 +1,8 @@
 """The ``difftraj`` command: ``demo``, ``solve``, ``dataset``, ``train``, ``sample``, ``evaluate``, ``bench``,
 ``replay``, ``mcap``.
 
-Each subcommand has ``--help``."""
+Each subcommand has ``--help``. Imports are per command: the module itself loads no torch, cvxpy or
+ROS (``difftraj solve`` without ``--warm-start diffusion`` never does; ``test/test_lazy_imports.py``)."""
 
 import argparse
 import json
@@ -11,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from difftraj_ros.composition.mcmc import CORRECTORS
+from difftraj_ros.composition.choices import CORRECTORS
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.validation import ConfigError, load_yaml, read_mapping
-from difftraj_ros.diffusion.samplers import DEFAULT_DDIM_STEPS, SAMPLERS
+from difftraj_ros.diffusion.choices import DEFAULT_DDIM_STEPS, SAMPLERS
 from difftraj_ros.vehicle.distribution import ProblemDistribution
 from difftraj_ros.vehicle.problem import Problem
 

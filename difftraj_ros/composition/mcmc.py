@@ -34,9 +34,8 @@ import math
 
 import torch
 
+from difftraj_ros.composition.choices import CORRECTORS
 from difftraj_ros.core.validation import as_int, as_scalar
-
-CORRECTORS = ("none", "ula", "mala", "hmc")
 
 
 def energy_and_grad(energy_fn, x, t):

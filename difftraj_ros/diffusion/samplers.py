@@ -32,8 +32,7 @@ unchanged; ``resample = 1`` is the plain sampler (the same draws for the same ge
 
 import torch
 
-SAMPLERS = ("ddpm", "ddim")
-DEFAULT_DDIM_STEPS = 20
+from difftraj_ros.diffusion.choices import DEFAULT_DDIM_STEPS, SAMPLERS
 
 
 def resampling_plan(count, resample=1, jump=1):

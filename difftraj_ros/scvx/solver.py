@@ -36,13 +36,25 @@ import numpy as np
 
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar
-from difftraj_ros.scvx import clarabel_backend  # noqa: F401 (the default backend: its imports, scipy.sparse
-
-#   ~0.2-0.5 s, are paid with the solver's rather than in the first solve)
+from difftraj_ros.scvx.clarabel_backend import ClarabelSubproblem  # the default: loaded with the solver
 from difftraj_ros.scvx.discretization import discretize
 from difftraj_ros.scvx.scaling import Scaling
-from difftraj_ros.scvx.subproblem import BACKENDS, Structure, fuel_cost, make_subproblem
+from difftraj_ros.scvx.subproblem import Structure, fuel_cost
 from difftraj_ros.vehicle.dynamics import LanderDynamics
+
+BACKENDS = ("clarabel", "cvxpy")
+
+
+def make_subproblem(backend, structure, virtual_control_weight):
+    """The sub-problem of ``structure`` for ``backend`` (one of :data:`BACKENDS`).
+
+    The factory lives here, above both backends (which import :mod:`subproblem`), so no module of
+    ``scvx/`` imports one that imports it back.
+    """
+    if backend == "clarabel":
+        return ClarabelSubproblem(structure, virtual_control_weight)
+    from difftraj_ros.scvx.cvxpy_backend import CvxpySubproblem  # cvxpy is slow to import: only here
+    return CvxpySubproblem(structure, virtual_control_weight)
 
 
 @dataclass(frozen=True)

@@ -23,14 +23,15 @@ no hard radius. The only non-convex constraint, ``T_min ≤ ‖u_k‖``, is line
 ``u_k`` meeting it meets the original bound.
 
 Backends: :mod:`clarabel_backend` (the matrices assembled directly, Clarabel's own API: the
-default) and :mod:`cvxpy_backend` (the same problem stated in cvxpy, DPP-compiled once).
+default) and :mod:`cvxpy_backend` (the same problem stated in cvxpy, DPP-compiled once). Both import
+this module; they are chosen by :func:`~difftraj_ros.scvx.solver.make_subproblem`, which this module
+does not import, so ``scvx/`` is a DAG.
 """
 
 from dataclasses import dataclass
 
 import numpy as np
 
-BACKENDS = ("clarabel", "cvxpy")
 # Clarabel's gap and feasibility tolerances in both backends: 1e-7 instead of its 1e-8 takes ~8 % less
 # time per sub-problem, with the same iteration counts and optima on the 66-draw benchmark (README).
 CLARABEL_TOLERANCES = {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}
@@ -86,11 +87,3 @@ def fuel_model(U_ref, sigma_ref):
     g = float(w @ np.linalg.norm(U_ref, axis=1))
     return sigma_ref * w, g, -g * sigma_ref
 
-
-def make_subproblem(backend, structure, virtual_control_weight):
-    """The sub-problem of ``structure`` for ``backend`` (one of :data:`BACKENDS`)."""
-    if backend == "clarabel":
-        from difftraj_ros.scvx.clarabel_backend import ClarabelSubproblem  # imported with the solver already
-        return ClarabelSubproblem(structure, virtual_control_weight)
-    from difftraj_ros.scvx.cvxpy_backend import CvxpySubproblem  # cvxpy is slow to import: only here
-    return CvxpySubproblem(structure, virtual_control_weight)

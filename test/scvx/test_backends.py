@@ -7,7 +7,8 @@ from difftraj_ros.core import layout as L
 from difftraj_ros.scvx import solver as scvx
 from difftraj_ros.scvx.discretization import discretize
 from difftraj_ros.scvx.scaling import Scaling
-from difftraj_ros.scvx.subproblem import Structure, make_subproblem
+from difftraj_ros.scvx.solver import make_subproblem
+from difftraj_ros.scvx.subproblem import Structure
 from difftraj_ros.vehicle.dynamics import LanderDynamics
 from difftraj_ros.vehicle.problem import Problem
 
