@@ -41,40 +41,52 @@ class Discretization:
 
 
 def discretize(dynamics, X, U, sigma, substeps=4):
-    """FOH discretization about ``X (K, 14)``, ``U (K, 3)``, ``σ = t_f``."""
+    """FOH discretization about ``X (K, 14)``, ``U (K, 3)``, ``σ = t_f``, with ``substeps`` RK4 steps
+    per interval.
+
+    The state and the sensitivities are one array ``Y = [P | x] (K−1, 14, 25)``; with the carrier
+    ``[P 0; ∂u 0]``, ``∂u = ∂u/∂(x_k, u_k, u_{k+1}, σ) = [0 | λ⁻ I | λ⁺ I | 0]``, one batched product
+    ``[A | B] @ carrier = A P + B ∂u`` gives every variational right-hand side at once.
+    """
     K = X.shape[0]
     n, p = L.STATE_DIM, L.CONTROL_DIM
-    dtau = 1.0 / (K - 1)
-    u0, u1 = U[:-1], U[1:]
-    # Augmented state per interval: x and the sensitivity block P = [Φ | B⁻ | B⁺ | Σ].
-    x = X[:-1].copy()
-    P = np.zeros((K - 1, n, n + 2 * p + 1))
-    P[:, :, :n] = np.eye(n)
+    c = n + 2 * p + 1                            # columns of P
+    h = 1.0 / (K - 1) / substeps                 # RK4 step in τ
+    fractions = np.arange(2 * substeps + 1) / (2 * substeps)       # λ⁺ at every RK4 stage
+    u_stage = U[:-1] + fractions[:, None, None] * (U[1:] - U[:-1])   # (stages, K−1, 3) FOH thrust
+    Y = np.zeros((K - 1, n, c + 1))
+    Y[:, :, :n] = np.eye(n)
+    Y[:, :, c] = X[:-1]
+    carrier = np.zeros((K - 1, n + p, c + 1))
+    lam_minus, lam_plus = carrier[:, n:, n:n + p], carrier[:, n:, n + p:n + 2 * p]
 
-    def rhs(x, P, s):
-        """Derivatives at fraction ``s`` of the interval (λ⁺ = s)."""
-        u = (1.0 - s) * u0 + s * u1
-        f, A, B = dynamics.f_and_jacobians(x, u)
-        dP = sigma * (A @ P)
-        dP[:, :, n:n + p] += sigma * (1.0 - s) * B
-        dP[:, :, n + p:n + 2 * p] += sigma * s * B
-        dP[:, :, -1] += f
-        return sigma * f, dP
+    def rhs(Y, stage):
+        """``dY/dτ`` at fraction ``s = fractions[stage]`` of the interval (λ⁺ = s, λ⁻ = 1 − s)."""
+        s = fractions[stage]
+        f, D = dynamics.batch(Y[:, :, c], u_stage[stage])
+        carrier[:, :n, :c] = Y[:, :, :c]
+        lam_minus[:] = (1.0 - s) * IDENTITY_3
+        lam_plus[:] = s * IDENTITY_3
+        dY = D @ carrier                         # [σ A P + σ B ∂u | 0] once scaled
+        dY[:, :, c - 1] += f / sigma             # Σ' = σ A Σ + f
+        dY[:, :, c] = f                          # x' = σ f
+        dY *= sigma
+        return dY
 
-    h = 1.0 / substeps
     for i in range(substeps):
-        s = i * h
-        k1x, k1P = rhs(x, P, s)
-        k2x, k2P = rhs(x + 0.5 * h * dtau * k1x, P + 0.5 * h * dtau * k1P, s + 0.5 * h)
-        k3x, k3P = rhs(x + 0.5 * h * dtau * k2x, P + 0.5 * h * dtau * k2P, s + 0.5 * h)
-        k4x, k4P = rhs(x + h * dtau * k3x, P + h * dtau * k3P, s + h)
-        x = x + h * dtau / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
-        P = P + h * dtau / 6.0 * (k1P + 2 * k2P + 2 * k3P + k4P)
+        k1 = rhs(Y, 2 * i)
+        k2 = rhs(Y + 0.5 * h * k1, 2 * i + 1)
+        k3 = rhs(Y + 0.5 * h * k2, 2 * i + 1)
+        k4 = rhs(Y + h * k3, 2 * i + 2)
+        k2 += k3
+        k2 *= 2.0
+        k2 += k1
+        k2 += k4
+        k2 *= h / 6.0
+        Y += k2
+    P, x = Y[:, :, :c], Y[:, :, c].copy()
+    z = x - np.einsum("kij,kj->ki", P, np.concatenate([X[:-1], U[:-1], U[1:], np.full((K - 1, 1), sigma)], axis=1))
+    return Discretization(P[:, :, :n], P[:, :, n:n + p], P[:, :, n + p:n + 2 * p], P[:, :, -1], z, x)
 
-    A = P[:, :, :n]
-    B_minus = P[:, :, n:n + p]
-    B_plus = P[:, :, n + p:n + 2 * p]
-    Sigma = P[:, :, -1]
-    z = (x - np.einsum("kij,kj->ki", A, X[:-1]) - np.einsum("kij,kj->ki", B_minus, u0)
-         - np.einsum("kij,kj->ki", B_plus, u1) - Sigma * sigma)
-    return Discretization(A, B_minus, B_plus, Sigma, z, x)
+
+IDENTITY_3 = np.eye(3)
