@@ -57,12 +57,12 @@ planner:
     scvx:                       # as config/scvx.yaml, but at most 25 iterations (planning/config.py)
       max_iterations: 25
       virtual_control_weight: 1000.0
-      trust_penalty: 0.012
+      trust_penalty: 0.02
       trust_penalty_fuel: 0.3
       escalate_after: 20
       escalate_factor: 4.0
-      tol_step: 0.03
-      tol_defect: 1.0e-05
+      tol_step: 0.05
+      tol_defect: 3.0e-05
       t_f_min: 0.2
       t_f_max: 30.0
       t_f_step: 0.4

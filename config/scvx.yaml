@@ -1,12 +1,12 @@
-# SCvx settings (difftraj_ros.scvx.ScvxSettings). Defaults measured on this package's Table 2 benchmark (README).
+# SCvx settings (difftraj_ros.scvx.ScvxSettings). Defaults measured on this package's Table 2 benchmark (docs/scvx.md).
 max_iterations: 50
 virtual_control_weight: 1000.0    # w_nu, L1 penalty on the scaled virtual control
-trust_penalty: 0.012              # w_Delta, PTR penalty on the scaled step sum_k |(dx^, du^)|^2 + d sigma^2 (minimum time)
+trust_penalty: 0.02               # w_Delta, PTR penalty on the scaled step sum_k |(dx^, du^)|^2 + d sigma^2 (minimum time)
 trust_penalty_fuel: 0.3           # w_Delta for minimum fuel
 escalate_after: 20                # not converged after this many iterations: w_Delta x escalate_factor every 10 (<= x64)
 escalate_factor: 4.0
-tol_step: 3.0e-2                  # stationary when the sub-problem moves no scaled variable by more than this (x nominal/current w_Delta) ...
-tol_defect: 1.0e-5                # ... and converged when the nonlinear defects are below this (else infeasible)
+tol_step: 5.0e-2                  # stationary when the sub-problem moves no scaled variable by more than this (x nominal/current w_Delta) ...
+tol_defect: 3.0e-5                # ... and converged when the nonlinear defects are below this (else infeasible)
 t_f_min: 0.2
 t_f_max: 30.0
 t_f_step: 0.4                     # |t_f - t_f_ref| <= t_f_step * t_f_ref per iteration (damps early overshoots)

@@ -40,6 +40,7 @@ from difftraj_ros.scvx.clarabel_backend import ClarabelSubproblem  # the default
 from difftraj_ros.scvx.discretization import discretize
 from difftraj_ros.scvx.scaling import Scaling
 from difftraj_ros.scvx.subproblem import Structure, fuel_cost
+from difftraj_ros.scvx.time_estimate import initial_t_f
 from difftraj_ros.vehicle.dynamics import LanderDynamics
 
 BACKENDS = ("clarabel", "cvxpy")
@@ -70,12 +71,12 @@ class ScvxSettings:
 
     max_iterations: int = 50
     virtual_control_weight: float = 1e3
-    trust_penalty: float = 0.012
+    trust_penalty: float = 0.02
     trust_penalty_fuel: float = 0.3
     escalate_after: int = 20
     escalate_factor: float = 4.0
-    tol_step: float = 3e-2
-    tol_defect: float = 1e-5
+    tol_step: float = 5e-2
+    tol_defect: float = 3e-5
     t_f_min: float = 0.2
     t_f_max: float = 30.0
     t_f_step: float = 0.4
@@ -151,12 +152,13 @@ def _subproblem(problem, settings):
 def straight_line_guess(problem, t_f=None):
     """Szmuk's initialization: states interpolated between the boundary conditions, hover thrust.
 
-    Returns ``(trajectory (K, 17), t_f)`` with ``t_f = problem.t_f_guess`` unless given (a constant:
-    starting from the optimum's own t_f saved no iterations, README).
+    Returns ``(trajectory (K, 17), t_f)`` with ``t_f`` from :func:`~time_estimate.initial_t_f` unless
+    given (on ``bench scvx --n 100`` it takes the median iterations from 12 to 10 against the constant
+    ``problem.t_f_guess``, docs/scvx.md).
     Attitude is interpolated (then normalized) from q0 to q_f, mass from m_wet to the mass after
     hovering for ``t_f``.
     """
-    t_f = problem.t_f_guess if t_f is None else float(t_f)
+    t_f = initial_t_f(problem) if t_f is None else float(t_f)
     K = problem.K
     s = np.linspace(0.0, 1.0, K)[:, None]
     x0 = problem.x0
@@ -213,9 +215,9 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None, should_sto
     """Solve ``problem`` by SCvx; ``initial_guess`` is a ``(K, 17)`` trajectory (physical units).
 
     Without a guess, :func:`straight_line_guess`. ``t_f_guess`` defaults to the value implied by
-    the guess (:func:`estimate_t_f`), or ``problem.t_f_guess``. ``should_stop()`` (optional) is
-    asked before every iteration; when it returns true the solve ends unconverged with reason
-    ``"stopped"`` (a caller's deadline or cancel request).
+    the guess (:func:`estimate_t_f`), or without a guess :func:`~time_estimate.initial_t_f`.
+    ``should_stop()`` (optional) is asked before every iteration; when it returns true the solve ends
+    unconverged with reason ``"stopped"`` (a caller's deadline or cancel request).
     """
     settings = settings or ScvxSettings()
     start = time.perf_counter()

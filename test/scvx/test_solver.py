@@ -11,6 +11,7 @@ from difftraj_ros.core.validation import ConfigError, load_yaml
 from difftraj_ros.scvx import reference
 from difftraj_ros.scvx import solver as scvx
 from difftraj_ros.scvx.scaling import Scaling
+from difftraj_ros.scvx.time_estimate import initial_t_f
 from difftraj_ros.vehicle import feasibility as F
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 from difftraj_ros.vehicle.problem import Problem
@@ -188,7 +189,7 @@ def test_estimate_t_f_is_exact_for_constant_acceleration():
 def test_straight_line_guess_meets_boundary_conditions():
     problem = Problem()
     Z, t_f = scvx.straight_line_guess(problem)
-    assert Z.shape == (problem.K, L.CHANNELS) and t_f == problem.t_f_guess
+    assert Z.shape == (problem.K, L.CHANNELS) and t_f == initial_t_f(problem)
     np.testing.assert_allclose(Z[0, :L.STATE_DIM], problem.x0)
     np.testing.assert_allclose(Z[-1, L.R], [*problem.landing_site, 0.0])
     np.testing.assert_allclose(Z[-1, L.V], problem.v_f)
