@@ -1,5 +1,5 @@
-"""The ``difftraj`` command: ``demo``, ``solve``, ``dataset``, ``train``, ``sample``, ``evaluate``, ``bench``,
-``replay``, ``mcap``.
+"""The ``difftraj`` command: ``demo``, ``solve``, ``dataset``, ``train``, ``distill``, ``sample``, ``evaluate``,
+``bench``, ``replay``, ``mcap``.
 
 Each subcommand has ``--help``."""
 
@@ -98,6 +98,35 @@ def cmd_train(args):
     val_loss = result["last"].get("val_loss", float("nan"))
     print(f"wrote {args.out} (step {result['steps']}, validation loss {val_loss:.4f}, "
           f"{result['wall_s']:.0f} s of training)")
+    return 0
+
+
+def cmd_distill(args):
+    from difftraj_ros.composition.composed import ComposedSampler
+    from difftraj_ros.diffusion.distillation import DistillConfig, Distiller
+    from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
+    from difftraj_ros.studies.conditions import table2_conditions
+    torch_threads(1)
+    teacher = TrajectoryPipeline.from_file(args.teacher, device=args.device)
+    cache = Path(args.out).with_name(Path(args.out).name + ".teacher.npz")
+    if not cache.is_file():   # teacher samples: Table 2 stream 4 to distill on, held-out stream 1 to validate
+        sets = {}
+        for name, stream, count in (("train", 4, args.samples), ("val", 1, 256)):
+            conditions = table2_conditions(count, seed=stream)
+            samples = ComposedSampler(teacher).sample(count, steps=args.teacher_steps, seed=stream,
+                                                      condition=conditions)
+            sets.update({f"{name}_samples": samples, f"{name}_conditions": conditions})
+            print(f"{count} teacher samples ({args.teacher_steps} DDIM steps) on Table 2 stream {stream}")
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(cache, **sets)
+    data = np.load(cache)
+    config = DistillConfig(steps=args.steps, seed=args.seed)
+    distiller = Distiller(teacher, data["train_samples"], data["train_conditions"], args.out, config,
+                          validation=(data["val_samples"], data["val_conditions"]))
+    result = distiller.run(resume=not args.restart)
+    last = result["last"]
+    print(f"wrote {args.out} (step {result['steps']}, held-out |eps_S - eps_T|^2 {last.get('val_loss', np.nan):.4f}"
+          f" = {last.get('val_relative', np.nan):.3f} of |eps_T|^2, {result['wall_s']:.0f} s)")
     return 0
 
 
@@ -353,6 +382,20 @@ def build_parser():
     p.add_argument("--restart", action="store_true", help="ignore OUT.state.pt and start from step 0")
     p.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("distill", help="distill an eps-network from the energy model (no dataset needed)",
+                       description="Sample the energy TEACHER on Table 2 conditions (cached in OUT.teacher.npz), "
+                                   "then train an eps-parameterized student to match the teacher's eps on noised "
+                                   "samples (diffusion/distillation.py). Resumable as train.")
+    p.add_argument("--out", required=True, help="student model file to write, e.g. eps_student.pt")
+    p.add_argument("--teacher", help="energy model file (default: the bundled model)")
+    p.add_argument("--samples", type=int, default=6000, help="teacher samples to distill on (default 6000)")
+    p.add_argument("--teacher-steps", type=int, default=20, help="DDIM steps of the teacher samples (default 20)")
+    p.add_argument("--steps", type=int, default=10000, help="optimizer steps (default 10000)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--restart", action="store_true", help="ignore OUT.state.pt and start from step 0")
+    p.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
+    p.set_defaults(func=cmd_distill)
 
     p = sub.add_parser("sample", help="sample trajectories from a diffusion model",
                        description="Draw N trajectories from the model and write an N x 20 x 17 float array "
