@@ -1,6 +1,7 @@
 # Training of the trajectory diffusion model (difftraj_ros.diffusion.training.TrainConfig).
 architecture: unet1d          # unet1d (temporal Conv1d U-Net) or unet2d (the paper's Table 4 conv2d U-Net)
-parameterization: energy      # energy: eps = grad_x E (composable); eps: direct eps-prediction (faster)
+parameterization: energy      # energy: eps = grad_x E; eps: direct eps-prediction (2x faster; composes by
+                              # negation too, not by mixture/MALA/HMC; or distill one: difftraj distill)
 widths: [32, 64, 64]          # channels per U-Net level (unet1d: at most 3 levels for K = 20)
 time_dim: 64                  # sinusoidal time-embedding width
 diffusion_steps: 1000         # T of the cosine schedule (s = 0.008)

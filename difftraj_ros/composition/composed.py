@@ -1,25 +1,30 @@
 """Composed sampling set up from ``config/composition.yaml``: glideslope and risk-map negation,
-inpainting and an optional MCMC corrector around the bundled (or any energy) model.
+inpainting and an optional MCMC corrector around a model file (energy or ε).
 
     composed = ComposedSampler(pipeline, CompositionConfig.from_yaml(path),
                                glideslope_deg=30, risk_map=map, inpainting=constraints)
     trajectories = composed.sample(n, seed=0, condition=c)   # c: a problem condition, or None
 
-With nothing to compose, ``sample`` is exactly ``pipeline.sample``. A conditioned model's
-energy is ``Ê_θ(x, t | c)`` in every composition (``ModelEnergy``), guided with the sampler's
-``guidance`` weight w: ``E = (1 + w) E(x | c) − w E(x)`` (classifier-free guidance; default 0,
-measured best in the README; not a ``CompositionConfig`` field, whose sections are the planner's
-ROS parameters).
+``sample`` runs the one reverse loop (``loop.reverse_process``) with the composed score
+``ε = (1 + Σα) ε_model − Σ α_j σ_t ∇E_j`` (``terms.py``; closed-form gradients of the analytic
+terms, ``energies.py``). With an ε-model and no corrector the loop is forward passes only, under
+``torch.inference_mode``; MCMC correctors need energies, so an energy model. A conditioned model
+is ``ε_θ(x, t | c)`` in every composition (``ModelEnergy``), guided with the sampler's ``guidance``
+weight w: ``ε = (1 + w) ε(x | c) − w ε(x)`` (classifier-free guidance; default 0, measured best in
+the README; not a ``CompositionConfig`` field, whose sections are the planner's ROS parameters).
 """
 
 import dataclasses
 
+import numpy as np
 import torch
 
 from difftraj_ros.composition import energies
+from difftraj_ros.composition.loop import reverse_process
 from difftraj_ros.composition.mcmc import CORRECTORS, build_corrector
-from difftraj_ros.composition.terms import TIME_SCALINGS, ModelEnergy, Negation, TrajectoryEnergy, composed_eps
+from difftraj_ros.composition.terms import TIME_SCALINGS, ModelEnergy, Negation, TrajectoryEnergy
 from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar, from_mapping, read_mapping
+from difftraj_ros.diffusion.samplers import build_scheduler, default_steps
 
 
 @dataclasses.dataclass(frozen=True)
@@ -114,48 +119,69 @@ class ComposedSampler:
             glideslope = self.config.glideslope
             negated.append(TrajectoryEnergy(
                 lambda z: energies.glideslope_energy(z, glideslope_deg, glideslope.penalty), pipeline,
-                time_scaling=glideslope.time_scaling))
+                time_scaling=glideslope.time_scaling,
+                grad=lambda z: energies.glideslope_energy_grad(z, glideslope_deg, glideslope.penalty)))
             alphas.append(glideslope.alpha)
         if risk_map is not None:
             risk = self.config.risk   # distinct names: each lambda reads its own term when called
             risk.check_horizon(pipeline.horizon)
-            negated.append(TrajectoryEnergy(
-                lambda z: energies.risk_energy(z, risk_map, risk.nodes, risk.weights, risk.threshold, risk.penalty),
-                pipeline, time_scaling=risk.time_scaling))
+            arguments = (risk_map, risk.nodes, risk.weights, risk.threshold, risk.penalty)
+            negated.append(TrajectoryEnergy(lambda z: energies.risk_energy(z, *arguments), pipeline,
+                                            time_scaling=risk.time_scaling,
+                                            grad=lambda z: energies.risk_energy_grad(z, *arguments)))
             alphas.append(risk.alpha)
         kind = mcmc if mcmc is not None else self.config.mcmc.kind
         as_choice("mcmc", kind, CORRECTORS)
+        if kind != "none" and not pipeline.model.has_energy:
+            raise ConfigError("mcmc", f"the {kind} corrector needs energies; this model predicts ε directly "
+                                      "(use an energy model, or mcmc none)")
         self.negated, self.alphas = negated, alphas
         self.kind = kind
 
-    @property
-    def composes(self):
-        """True when sampling goes through a composed energy (a negated term or an MCMC corrector)."""
-        return bool(self.negated) or self.kind != "none"
-
-    def energy(self, cond=None):
-        """The composed log-density energy ``E_t(x)`` for a batch's condition input ``cond``."""
+    def composed(self, cond=None):
+        """The composed term (energy ``E_t`` and score ``eps``) for a batch's condition input ``cond``."""
         model = ModelEnergy(self.pipeline, cond, self.guidance)
         return Negation(model, self.negated, self.alphas) if self.negated else model
 
     def sample(self, n, sampler="ddim", steps=None, seed=0, batch_size=1000, callback=None, condition=None,
-               use_site=True):
+               use_site=True, should_stop=None):
         """``(n, K, 17)`` physical trajectories of the composed distribution, conditioned on
-        ``condition`` (``(D,)`` or ``(n, D)``; None: unconditional), the site hidden without ``use_site``."""
-        generator = torch.Generator().manual_seed(int(seed) + 1)
+        ``condition`` (``(D,)`` or ``(n, D)``; None: unconditional), the site hidden without ``use_site``.
 
-        def batch_setup(cond):
-            if not self.composes:
-                return None, None
-            energy = self.energy(cond)
+        Reproducible for a ``seed``: batches of ``batch_size`` share one generator, so the result
+        depends only on ``(n, batch_size, seed, sampler, steps)`` and the condition.
+        ``callback(t, x)`` sees the scaled batch before every step and ``(−1, x_0)`` at the end;
+        ``should_stop()`` is asked before every network evaluation: True ends sampling and
+        ``sample`` returns None. The inpainted entries of the result are exact.
+        """
+        if n < 1:
+            raise ValueError(f"n must be >= 1, got {n}")
+        pipeline = self.pipeline
+        generator = torch.Generator().manual_seed(int(seed))
+        mcmc_generator = torch.Generator().manual_seed(int(seed) + 1)
+        scheduler = build_scheduler(sampler, pipeline.schedule)
+        steps = default_steps(sampler, pipeline.schedule) if steps is None else steps
+        known = self.inpainting.known(pipeline) if self.inpainting is not None else None
+        condition = None if condition is None else np.asarray(condition, dtype=float)
+        per_sample = condition is not None and condition.ndim == 2
+        if per_sample and len(condition) != n:
+            raise ValueError(f"{len(condition)} conditions for {n} samples")
+        out = []
+        for start in range(0, n, batch_size):
+            count = min(batch_size, n - start)
+            cond = pipeline.condition_input(condition[start:start + count] if per_sample else condition, count,
+                                            use_site)
+            term = self.composed(cond)
             corrector = None
             if self.kind != "none":
                 options = self.config.mcmc
-                corrector = build_corrector(self.kind, energy, self.pipeline.schedule, generator,
-                                            steps=options.steps, step_scale=options.step_scale,
-                                            t_min_fraction=options.t_min_fraction)
-            return composed_eps(energy, self.pipeline.schedule), corrector
-
-        return self.pipeline.sample(n, sampler=sampler, steps=steps, seed=seed, batch_size=batch_size,
-                                     callback=callback, inpainting=self.inpainting, condition=condition,
-                                     use_site=use_site, guidance=self.guidance, batch_setup=batch_setup)
+                corrector = build_corrector(self.kind, term, pipeline.schedule, mcmc_generator, steps=options.steps,
+                                            step_scale=options.step_scale, t_min_fraction=options.t_min_fraction)
+            x = reverse_process(term.eps, scheduler, (count, pipeline.horizon, pipeline.channels), steps,
+                                generator, pipeline.device, known=known, corrector=corrector, callback=callback,
+                                should_stop=should_stop, forward_only=pipeline.forward_only and corrector is None)
+            if x is None:
+                return None
+            z = pipeline.to_physical(x)
+            out.append(self.inpainting.apply(z) if self.inpainting is not None else z)
+        return np.concatenate(out, axis=0)

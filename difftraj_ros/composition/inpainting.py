@@ -1,8 +1,8 @@
 """Inpainting: the paper's Dirac-delta equality constraints ``z[node, channel] = value``.
 
-Not an energy: the sampler overwrites the constrained (node, channel) entries of the scaled batch
-after every reverse step (``projector``), and ``apply`` writes their exact physical values into the
-returned trajectories. Nodes are counted in ``0..K−1`` of the model's horizon K.
+Not an energy: the sampling loop overwrites the constrained (node, channel) entries of the scaled
+batch after every reverse step (``known``: a ``loop.Known`` mask and values), and ``apply`` writes
+their exact physical values into the returned trajectories. Nodes are counted in ``0..K−1`` of the model's horizon K.
 """
 
 import math
@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from difftraj_ros.composition.loop import Known
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.validation import ConfigError, read_file_data
 
@@ -74,20 +75,16 @@ class Inpainting:
         keys = sorted(values)
         return Inpainting(tuple(k for k, _ in keys), tuple(c for _, c in keys), tuple(values[k] for k in keys))
 
-    def projector(self, pipeline):
-        """``project(x, t)`` for the samplers: the constrained entries of the scaled batch set to the
-        scaled values (the clean values at every step, as Diffuser and the paper)."""
+    def known(self, pipeline):
+        """The constrained entries as a ``loop.Known``: mask and scaled values ``(K, C)`` (the clean
+        values at every step, as Diffuser and the paper)."""
         nodes, channels = list(self.nodes), list(self.channels)
         center, scale = pipeline.scaler.entries(nodes, channels)
-        scaled = (np.asarray(self.values) - center) / scale
-        target = torch.as_tensor(scaled, dtype=torch.float32, device=pipeline.device)
-
-        def project(x, t):
-            x = x.clone()
-            x[:, nodes, channels] = target.to(x.dtype)
-            return x
-
-        return project
+        mask = torch.zeros(pipeline.horizon, pipeline.channels, dtype=torch.bool)
+        values = torch.zeros(pipeline.horizon, pipeline.channels, dtype=torch.float32)
+        mask[nodes, channels] = True
+        values[nodes, channels] = torch.as_tensor((np.asarray(self.values) - center) / scale, dtype=torch.float32)
+        return Known(mask.to(pipeline.device), values.to(pipeline.device))
 
     def apply(self, z):
         """Physical trajectories ``(N, K, C)`` with the constrained entries set exactly."""

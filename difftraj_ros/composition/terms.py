@@ -1,14 +1,21 @@
-"""Inference-time composition: one ε-prediction for the samplers from energy terms, and inpainting.
+"""Inference-time composition: one ε-prediction for the sampling loop from model and energy terms.
 
-Every term is a callable ``term(x, t) -> (B,)``: the log-density energy ``E_t`` of the scaled
-batch ``x (B, K, C)`` at integer step ``t`` (``p_t ∝ exp(−E_t)``). Terms combine as in the paper
-(generalized composition ``p ∝ Π p_i Π c_j Π g_k``):
+Every term has two faces on the scaled batch ``x (B, K, C)`` at integer step ``t``:
 
-    product    E = Σ_i w_i E_i                        p ∝ Π p_i^{w_i}
-    negation   E = (1 + α) E_base − α E_negated       p ∝ p_base^{1+α} / p_negated^{α}
-    mixture    E = −log Σ_i w_i exp(−E_i)             p ∝ Σ_i w_i p_i
+- ``term(x, t) -> (B,)``, the log-density energy ``E_t`` (``p_t ∝ exp(−E_t)``), and
+- ``term.eps(x, t) -> (B, K, C)``, its score in ε units, ``ε = σ_t ∇ₓ E_t`` (``∇ log p_t = −ε / σ_t``).
 
-and ``composed_eps`` returns ``ε(x, t) = σ_t ∇ₓ E(x, t)``, the ε-prediction the samplers expect.
+Terms combine as in the paper (generalized composition ``p ∝ Π p_i Π c_j Π g_k``)::
+
+    product    E = Σ_i w_i E_i                   ε = Σ_i w_i ε_i
+    negation   E = (1 + α) E_base − α E_neg      ε = (1 + α) ε_base − α ε_neg
+    mixture    E = −log Σ_i w_i exp(−E_i)        ε = Σ_i π_i ε_i,  π = softmax_i(log w_i − E_i)
+
+Product and negation (and classifier-free guidance, a negation of the unconditional model) are
+linear in the energies, so their scores are the same linear combinations of the terms' scores:
+an ε-predicting network composes by negation with forward passes only, and the analytic terms
+bring closed-form gradients (``energies.py``). Only the mixture's weights, Metropolis-corrected
+MCMC (``mcmc.py``) and ranking by energy need energy values, i.e. an energy model.
 
 Term scales. The learned model's log-density energy is ``Ê_θ / σ_t`` (``diffusion_model.py``),
 so ``ModelEnergy`` alone reproduces the plain sampler. An analytic energy ``f(z)`` on physical
@@ -39,34 +46,41 @@ def _check_weights(name, weights):
 
 
 class ModelEnergy:
-    """The learned trajectory model as a term: ``E_t = Ê_θ(x, t | c) / σ_t``.
+    """The learned trajectory model as a term: ``ε = ε_θ(x, t | c)``, and for an energy model
+    ``E_t = Ê_θ(x, t | c) / σ_t``.
 
     ``cond``: the pipeline's ``condition_input`` ``(B, D + 2)`` of a conditioned model, or None
-    (unconditional). ``guidance`` w > 0 makes it the classifier-free-guided energy
-    ``((1 + w) Ê_θ(x, t | c) − w Ê_θ(x, t)) / σ_t``, itself a negation composition.
+    (unconditional). ``guidance`` w > 0 makes it the classifier-free-guided term
+    ``ε = (1 + w) ε(x | c) − w ε(x)``, energy ``((1 + w) Ê_θ(x, t | c) − w Ê_θ(x, t)) / σ_t``.
     """
 
     def __init__(self, pipeline, cond=None, guidance=0.0):
-        if not pipeline.model.has_energy:
-            raise TypeError("composition needs an energy-parameterized model; this one predicts ε directly")
-        self.model, self.schedule = pipeline.model, pipeline.schedule
+        self.pipeline, self.model, self.schedule = pipeline, pipeline.model, pipeline.schedule
         self.cond, self.guidance = cond, float(guidance)
 
     def __call__(self, x, t):
+        if not self.model.has_energy:
+            raise TypeError("this model predicts ε directly and has no energy; mixtures, MALA/HMC and energy "
+                            "ranking need an energy-parameterized model")
         return log_density_energy(self.model, x, t, self.schedule, self.cond, self.guidance)
+
+    def eps(self, x, t):
+        return self.pipeline.eps(x, t, self.cond, self.guidance)
 
 
 class TrajectoryEnergy:
     """An analytic energy ``f(z) -> (B,)`` of physical trajectories: ``E_t = w s(t) f(z) / σ_t²``.
 
-    ``z = x · scale + center`` is the robust scaler's inverse, kept differentiable.
+    ``z = x · scale + center`` is the robust scaler's inverse, kept differentiable. Its score is
+    ``ε = σ_t ∇ₓ E_t = (w s(t) / σ_t) ∇_z f(z) ⊙ scale``, with ``grad(z) -> ∇_z f (B, K, C)`` in
+    closed form when given, else by autograd on ``f`` alone (never through a network).
     """
 
-    def __init__(self, fn, pipeline, weight=1.0, time_scaling="constant"):
+    def __init__(self, fn, pipeline, weight=1.0, time_scaling="constant", grad=None):
         if time_scaling not in TIME_SCALINGS:
             raise ValueError(f"unknown time scaling {time_scaling!r}; expected one of {TIME_SCALINGS}")
         (self.weight,) = _check_weights("energy", [weight])
-        self.fn, self.schedule, self.time_scaling = fn, pipeline.schedule, time_scaling
+        self.fn, self.grad, self.schedule, self.time_scaling = fn, grad, pipeline.schedule, time_scaling
         self.center = torch.as_tensor(pipeline.scaler.center, dtype=torch.float32, device=pipeline.device)
         self.scale = torch.as_tensor(pipeline.scaler.scale, dtype=torch.float32, device=pipeline.device)
 
@@ -80,6 +94,17 @@ class TrajectoryEnergy:
         factor = self.weight * self.time_scale(t) / float(self.schedule.sigmas[int(t)]) ** 2
         return factor * self.fn(z)
 
+    def eps(self, x, t):
+        scale = self.scale.to(x.dtype)
+        z = x * scale + self.center.to(x.dtype)
+        if self.grad is not None:
+            grad = self.grad(z)
+        else:
+            with torch.inference_mode(False), torch.enable_grad():
+                z = z.clone().requires_grad_(True)
+                (grad,) = torch.autograd.grad(self.fn(z).sum(), z)
+        return (self.weight * self.time_scale(t) / float(self.schedule.sigmas[int(t)])) * grad * scale
+
 
 class Product:
     def __init__(self, *terms, weights=None):
@@ -88,6 +113,9 @@ class Product:
 
     def __call__(self, x, t):
         return sum(w * term(x, t) for w, term in zip(self.weights, self.terms) if w != 0.0)
+
+    def eps(self, x, t):
+        return sum(w * term.eps(x, t) for w, term in zip(self.weights, self.terms) if w != 0.0)
 
 
 class Negation:
@@ -112,6 +140,13 @@ class Negation:
                 energy = energy - alpha * term(x, t)
         return energy
 
+    def eps(self, x, t):
+        eps = (1.0 + sum(self.alpha)) * self.base.eps(x, t)
+        for alpha, term in zip(self.alpha, self.negated):
+            if alpha != 0.0:
+                eps = eps - alpha * term.eps(x, t)
+        return eps
+
 
 class Mixture:
     def __init__(self, *terms, weights=None):
@@ -121,18 +156,13 @@ class Mixture:
             raise ValueError("mixture needs at least one positive weight")
         self.log_weights = [math.log(w) if w > 0 else -math.inf for w in weights]
 
+    def _log_weights(self, x, t):
+        return torch.stack([lw - term(x, t) for lw, term in zip(self.log_weights, self.terms)], dim=0)
+
     def __call__(self, x, t):
-        stacked = torch.stack([lw - term(x, t) for lw, term in zip(self.log_weights, self.terms)], dim=0)
-        return -torch.logsumexp(stacked, dim=0)
+        return -torch.logsumexp(self._log_weights(x, t), dim=0)
 
-
-def composed_eps(energy, schedule):
-    """``ε(x, t) = σ_t ∇ₓ E(x, t)`` for a composed log-density energy (the samplers' ``eps_fn``)."""
-
-    def eps(x, t):
-        with torch.enable_grad():
-            x = x.detach().requires_grad_(True)
-            (grad,) = torch.autograd.grad(energy(x, t).sum(), x)
-        return float(schedule.sigmas[int(t)]) * grad
-
-    return eps
+    def eps(self, x, t):
+        """``Σ_i π_i ε_i`` with ``π = softmax_i(log w_i − E_i)`` per sample (needs the terms' energies)."""
+        weights = torch.softmax(self._log_weights(x, t), dim=0)
+        return sum(w.view((-1,) + (1,) * (x.dim() - 1)) * term.eps(x, t) for w, term in zip(weights, self.terms))

@@ -12,7 +12,11 @@ Since the score of the noised data is ``∇ log p_t = −ε / σ_t``, the log-de
 E is ``σ_t² E_t``; compositions must combine the ``E_t`` of their terms (``log_density_energy``).
 
 The ε-parameterization reads the same backbone as ``ε_θ = f_θ(x, t)``: one forward pass and no
-double backprop, but no energy, so it cannot be composed by negation.
+double backprop. It has no energy value, but it composes all the same wherever the composition is
+linear in the energies: negation ``(1 + α) E − α E_c``, product ``Σ w_i E_i`` and classifier-free
+guidance have the scores ``(1 + α) ε − α σ_t ∇E_c``, ``Σ w_i ε_i`` and ``(1 + w) ε(x | c) − w ε(x)``
+(``composition/terms.py``). Only a mixture's weights, Metropolis-corrected MCMC and ranking by
+energy need the energy model. An ε student is distilled from the energy model by ``distillation.py``.
 
 A conditioned model (``condition_dim`` > 0, ``conditioning.py``) takes ``cond (B, condition_dim)``
 in every call: ``f_θ(x, t, c)``, ``Ê_θ(x, t | c)``; ``cond=None`` is its unconditional model

@@ -1,13 +1,15 @@
-"""Trajectory generator: a loaded model file + sampler → trajectories in physical units.
+"""A loaded model file: the network's ε-prediction, its scalers and its schedule.
 
-``TrajectoryPipeline.sample`` returns an ``(N, K, 17)`` float64 array in the layout of
-``layout.py`` (non-dimensional physical units, not scaled). ``eps`` is the ε-prediction in the
-model's robust-scaled space, the building block a composition combines with other terms.
+``eps`` is the ε-prediction in the model's robust-scaled space, the building block a composition
+combines with other terms; ``to_scaled`` / ``to_physical`` convert ``(…, K, 17)`` trajectories in
+the layout of ``layout.py`` (non-dimensional physical units). Sampling (the reverse loop, inpainting,
+composition) is :class:`difftraj_ros.composition.composed.ComposedSampler`.
 
-A conditioned model samples ``p(x | c)`` for ``condition`` ``c`` (``(D,)`` for all samples or
-``(N, D)`` one per sample, physical units, ``conditioning.CONDITION_NAMES``); ``use_site=False``
-hides the landing site; ``condition=None`` samples the unconditional model. ``guidance`` w is
+A conditioned model's condition input comes from ``condition_input``: a physical condition ``c``
+(``(D,)`` for all samples or ``(N, D)`` one per sample, ``conditioning.CONDITION_NAMES``);
+``use_site=False`` hides the landing site; None is the unconditional model. ``guidance`` w is
 classifier-free guidance, ``ε = (1 + w) ε(x | c) − w ε(x)`` (two network passes per step).
+An ε-model (``forward_only``) needs one forward pass per ε; an energy model a forward and a backward.
 """
 
 import numpy as np
@@ -16,7 +18,6 @@ import torch
 from difftraj_ros.diffusion.checkpoint import load_model
 from difftraj_ros.diffusion.conditioning import ConditionScaler, condition_input
 from difftraj_ros.diffusion.model import guided_energy
-from difftraj_ros.diffusion.samplers import reverse_sample
 
 
 def default_device():
@@ -36,6 +37,11 @@ class TrajectoryPipeline:
     @property
     def conditioned(self):
         return self.condition_scaler is not None
+
+    @property
+    def forward_only(self):
+        """True for an ε-network: ``eps`` is one forward pass, no autograd (``torch.inference_mode`` safe)."""
+        return not self.model.has_energy
 
     @classmethod
     def from_file(cls, path=None, device=None):
@@ -83,45 +89,3 @@ class TrajectoryPipeline:
     def to_physical(self, x):
         """Scaled tensor → physical float64 numpy."""
         return self.scaler.inverse_transform(x.detach().cpu().double().numpy())
-
-    def sample(self, n, sampler="ddim", steps=None, seed=0, batch_size=1000, eps_fn=None, callback=None,
-               progress=None, corrector=None, inpainting=None, condition=None, use_site=True, guidance=0.0,
-               batch_setup=None):
-        """``n`` trajectories ``(n, K, C)`` in physical units, reproducible for a ``seed``.
-
-        Batches of ``batch_size`` share one generator, so the result depends only on
-        ``(n, batch_size, seed, sampler, steps)`` and the condition. ``eps_fn`` replaces the
-        model's ε (a composition); ``callback(t, x)`` sees the scaled batch at each step;
-        ``progress(k)`` is called with the number of trajectories finished. ``corrector`` is an
-        MCMC corrector (``mcmc.py``); ``inpainting`` an ``composition.Inpainting`` whose entries
-        the returned trajectories meet exactly. ``condition``, ``use_site``, ``guidance``: see the
-        module docstring. ``batch_setup(cond) -> (eps_fn, corrector)`` builds both for each
-        batch's condition input (``cond (B, D + 2)`` or None): how a composition is conditioned.
-        """
-        if n < 1:
-            raise ValueError(f"n must be >= 1, got {n}")
-        generator = torch.Generator().manual_seed(int(seed))
-        project = inpainting.projector(self) if inpainting is not None else None
-        condition = None if condition is None else np.asarray(condition, dtype=float)
-        per_sample = condition is not None and condition.ndim == 2
-        if per_sample and len(condition) != n:
-            raise ValueError(f"{len(condition)} conditions for {n} samples")
-        out = []
-        for start in range(0, n, batch_size):
-            count = min(batch_size, n - start)
-            cond = self.condition_input(condition[start:start + count] if per_sample else condition, count,
-                                        use_site)
-            batch_eps, batch_corrector = eps_fn, corrector
-            if batch_setup is not None:
-                batch_eps, batch_corrector = batch_setup(cond)
-            if batch_eps is None:
-                def batch_eps(x, t, cond=cond):
-                    return self.eps(x, t, cond, guidance)
-            x = reverse_sample(batch_eps, self.schedule, (count, self.horizon, self.channels), sampler=sampler,
-                               steps=steps, generator=generator, device=self.device, callback=callback,
-                               corrector=batch_corrector, project=project)
-            z = self.to_physical(x)
-            out.append(inpainting.apply(z) if inpainting is not None else z)
-            if progress is not None:
-                progress(count)
-        return np.concatenate(out, axis=0)

@@ -1,38 +1,35 @@
-"""Reverse-process samplers: DDPM (the paper's ancestral step) and DDIM (few deterministic steps).
+"""Reverse-process schedulers (the diffusers pattern): ``set_timesteps(count)``, then
+``step(ε̂, t, x, generator) -> x_prev`` once per visited step. The loop that calls them (inpainting,
+composed ε, corrector, stop check) is :func:`difftraj_ros.composition.loop.reverse_process`.
 
-Both take any ε-prediction function ``eps_fn(x, t) -> ε̂`` (``x``: ``(B, ...)`` tensor, ``t``: an
-int step of the schedule), so a composed score plugs in unchanged. Both walk a decreasing
-sequence of schedule steps ``t_0 = sampling_start > t_1 > ... > t_{S−1} = 0`` (see
-``schedule.py`` for why not ``T − 1``) and end at clean data (``ᾱ = 1``). Between consecutive
-steps ``t → p`` (``p = −1`` after the last)::
+A scheduler walks a decreasing sequence of schedule steps ``t_0 = sampling_start > ... > t_{S−1} = 0``
+(``schedule.timesteps``; see ``schedule.py`` for why not ``T − 1``) and ends at clean data: the
+step after ``t`` is ``p = prev_timestep(t)``, ``p = −1`` (``ᾱ = 1``) after the last. With
+``x̂_0 = (x_t − σ_t ε̂) / √ᾱ_t`` (``predicted_x0``)::
 
-    α = ᾱ_t / ᾱ_p,   β = 1 − α
+    DDIM      x_p = √ᾱ_p x̂_0 + √(1 − ᾱ_p − s²) ε̂ + s z,   s = η √β̃,  β̃ = (1 − ᾱ_t/ᾱ_p)(1 − ᾱ_p)/(1 − ᾱ_t)
+    DDPM      DDIM with η = 1: the paper's ancestral step with all T steps, the respaced
+              process of Nichol & Dhariwal with fewer
+    DPM++ 2M  (Lu et al. 2022, DPM-Solver++ multistep, order 2) with λ = log(√ᾱ / σ), h = λ_p − λ_t,
+              r = (λ_t − λ_{t'}) / h for the step t' before t:
+              D = (1 + 1/(2r)) x̂_0(t) − 1/(2r) x̂_0(t'),   x_p = (σ_p/σ_t) x_t + √ᾱ_p (1 − e^{−h}) D;
+              first order (= DDIM, η = 0) at the first and the final step (``lower_order_final``)
 
-    DDPM   x_p = (x_t − β / σ_t · ε̂) / √α + √β̃ z,     β̃ = β (1 − ᾱ_p) / (1 − ᾱ_t)
-    DDIM   x̂_0 = (x_t − σ_t ε̂) / √ᾱ_t
-           x_p = √ᾱ_p x̂_0 + √(1 − ᾱ_p − s²) ε̂ + s z,  s = η √β̃
+Resampling (RePaint, Lugmayr et al. 2022; ``resampling_plan``): on arriving at every ``jump``-th
+visited step the sample is sent back ``jump`` steps by the forward process (``renoise``) and
+denoised again, ``resample − 1`` times::
 
-With all ``T`` steps DDPM is exactly the paper's reverse step; with fewer it is the respaced
-process of Nichol & Dhariwal. DDIM with ``η = 1`` equals DDPM on the same steps.
+    x_{t'} = √(ᾱ_{t'} / ᾱ_t) x_t + √(1 − ᾱ_{t'} / ᾱ_t) z
 
-Two optional hooks act on the sample at its new step ``p ≥ 0`` after every update: a
-``corrector(x, p) -> x`` (MCMC at that noise level, ``mcmc.py``) and then a
-``project(x, p) -> x`` (inpainting overwrites constrained entries). ``project`` is also applied
-to the initial draw and to the returned ``x_0`` (with ``p = −1``).
-
-Resampling (RePaint, Lugmayr et al. 2022) harmonizes inpainted entries with the rest: on arriving
-at every ``jump``-th visited step ``t_i`` (``i = jump, 2 jump, ...``, ``t_i ≥ 0``) the sample is
-sent back ``jump`` steps by the forward process and denoised again, ``resample − 1`` times::
-
-    x_{t_{i−jump}} = √(ᾱ_{t_{i−jump}} / ᾱ_{t_i}) x_{t_i} + √(1 − ᾱ_{t_{i−jump}} / ᾱ_{t_i}) z
-
-followed by ``project`` at the noisier step. With an exact score this leaves every marginal
-unchanged; ``resample = 1`` is the plain sampler (the same draws for the same generator).
+With an exact score this leaves every marginal unchanged. The multistep DPM++ 2M does not resample.
+All noise is drawn from a CPU ``torch.Generator`` and moved to ``x``'s device, so a seed fixes the result.
 """
+
+import math
 
 import torch
 
-SAMPLERS = ("ddpm", "ddim")
+SAMPLERS = ("ddpm", "ddim", "dpmpp2m")
 DEFAULT_DDIM_STEPS = 20
 
 
@@ -57,61 +54,103 @@ def resampling_plan(count, resample=1, jump=1):
     return plan
 
 
-def reverse_sample(eps_fn, schedule, shape, sampler="ddim", steps=None, eta=0.0, generator=None,
-                   device="cpu", dtype=torch.float32, callback=None, corrector=None, project=None,
-                   resample=1, jump=1):
-    """Draw ``x_T ~ N(0, I)`` of ``shape`` and run the reverse process to ``x_0``.
+def normal(like, generator):
+    """``N(0, I)`` of ``like``'s shape and dtype, drawn on the CPU from ``generator``, on ``like``'s device."""
+    return torch.randn(like.shape, generator=generator, dtype=like.dtype).to(like.device)
 
-    ``steps``: number of network evaluations (default: every step from ``sampling_start`` for DDPM,
-    ``DEFAULT_DDIM_STEPS`` for DDIM).
-    ``generator``: a CPU ``torch.Generator``; all noise is drawn from it, so a seed fixes the result.
-    ``callback(t, x)`` is called with the sample at every visited step before the update and
-    with ``(-1, x_0)`` at the end (visited steps repeat with ``resample`` > 1).
-    ``resample``, ``jump``: RePaint resampling (module docstring). Returns ``x_0`` as a tensor on ``device``.
-    """
-    if sampler not in SAMPLERS:
-        raise ValueError(f"unknown sampler {sampler!r}; expected one of {SAMPLERS}")
-    if steps is None:
-        steps = schedule.sampling_start + 1 if sampler == "ddpm" else min(DEFAULT_DDIM_STEPS,
-                                                                           schedule.sampling_start + 1)
-    sequence = schedule.timesteps(steps)
+
+class DDIMScheduler:
+    """DDIM with stochasticity ``eta`` (0: deterministic; 1: DDPM) over a ``NoiseSchedule``."""
+
+    order = 1
+
+    def __init__(self, schedule, eta=0.0):
+        self.schedule, self.eta = schedule, float(eta)
+        self.timesteps = []
+        self._next = {}
+
+    def set_timesteps(self, count):
+        """Visit ``count`` steps (network evaluations), uniform in log-SNR (``schedule.timesteps``)."""
+        self.timesteps = self.schedule.timesteps(count)
+        self._next = dict(zip(self.timesteps, self.timesteps[1:] + [-1]))
+        self.reset()
+
+    def reset(self):
+        """Forget any multistep history (a new batch starts)."""
+
+    def prev_timestep(self, t):
+        """The step after ``t`` in the visited sequence (−1: clean data)."""
+        return self._next[int(t)]
+
+    def alpha_bar(self, t):
+        return float(self.schedule.alpha_bar_at(int(t)))
+
+    def predicted_x0(self, eps, t, x):
+        """``x̂_0 = (x_t − σ_t ε̂) / √ᾱ_t``."""
+        abar = self.alpha_bar(t)
+        return (x - math.sqrt(1.0 - abar) * eps) / math.sqrt(abar)
+
+    def step(self, eps, t, x, generator=None):
+        """``x_p`` from ``x_t`` and ``ε̂`` (module docstring); ``generator`` for the η > 0 noise."""
+        p = self.prev_timestep(t)
+        abar_t, abar_p = self.alpha_bar(t), self.alpha_bar(p)
+        posterior_var = (1.0 - abar_t / abar_p) * (1.0 - abar_p) / (1.0 - abar_t)
+        s = self.eta * math.sqrt(posterior_var)
+        x0 = self.predicted_x0(eps, t, x)
+        x = math.sqrt(abar_p) * x0 + math.sqrt(max(1.0 - abar_p - s * s, 0.0)) * eps
+        return x + s * normal(x, generator) if s > 0 else x   # β̃ = 0 at the last step
+
+    def renoise(self, x, t, to, generator=None):
+        """Forward process from step ``t`` to the noisier ``to`` (RePaint)."""
+        ratio = self.alpha_bar(to) / self.alpha_bar(t)
+        return math.sqrt(ratio) * x + math.sqrt(1.0 - ratio) * normal(x, generator)
+
+
+class DPMSolverScheduler(DDIMScheduler):
+    """DPM-Solver++ (2M), deterministic; first order at the first and the final step."""
+
+    order = 2
+
+    def reset(self):
+        self._last = None   # (λ, x̂_0) of the previous step
+
+    def log_snr_half(self, t):
+        """``λ_t = log(√ᾱ_t / σ_t)``."""
+        abar = self.alpha_bar(t)
+        return 0.5 * math.log(abar / (1.0 - abar))
+
+    def step(self, eps, t, x, generator=None):
+        p = self.prev_timestep(t)
+        x0 = self.predicted_x0(eps, t, x)
+        lam_t = self.log_snr_half(t)
+        last, self._last = self._last, (lam_t, x0)
+        if p < 0:
+            return x0
+        abar_t, abar_p = self.alpha_bar(t), self.alpha_bar(p)
+        h = self.log_snr_half(p) - lam_t
+        d = x0
+        if last is not None:
+            r = (lam_t - last[0]) / h
+            d = (1.0 + 0.5 / r) * x0 - (0.5 / r) * last[1]
+        return math.sqrt((1.0 - abar_p) / (1.0 - abar_t)) * x + math.sqrt(abar_p) * (-math.expm1(-h)) * d
+
+    def renoise(self, x, t, to, generator=None):
+        raise ValueError("the multistep dpmpp2m sampler does not resample; use ddim or ddpm")
+
+
+def build_scheduler(sampler, schedule):
+    """A scheduler by name (``SAMPLERS``) over ``schedule``."""
+    if sampler == "ddim":
+        return DDIMScheduler(schedule)
     if sampler == "ddpm":
-        eta = 1.0
+        return DDIMScheduler(schedule, eta=1.0)
+    if sampler == "dpmpp2m":
+        return DPMSolverScheduler(schedule)
+    raise ValueError(f"unknown sampler {sampler!r}; expected one of {SAMPLERS}")
 
-    def noise():
-        return torch.randn(shape, generator=generator, dtype=dtype).to(device)
 
-    levels = sequence + [-1]
-    x = noise()
-    if project is not None:
-        x = project(x, sequence[0])
-    for i, j in resampling_plan(len(sequence), resample, jump):
-        t, p = levels[i], levels[j]
-        abar_t = float(schedule.alpha_bar_at(t))
-        abar_p = float(schedule.alpha_bar_at(p))
-        if j < i:  # forward re-noising from t to the noisier p
-            x = (abar_p / abar_t) ** 0.5 * x + (1.0 - abar_p / abar_t) ** 0.5 * noise()
-            if project is not None:
-                x = project(x, p)
-            continue
-        if callback is not None:
-            callback(t, x)
-        beta = 1.0 - abar_t / abar_p
-        posterior_var = beta * (1.0 - abar_p) / (1.0 - abar_t)
-        s = eta * posterior_var ** 0.5
-        with torch.enable_grad():
-            eps = eps_fn(x, t).detach()
-        if sampler == "ddpm":
-            x = (x - beta / (1.0 - abar_t) ** 0.5 * eps) / (1.0 - beta) ** 0.5
-        else:
-            x0 = (x - (1.0 - abar_t) ** 0.5 * eps) / abar_t ** 0.5
-            x = abar_p ** 0.5 * x0 + max(1.0 - abar_p - s * s, 0.0) ** 0.5 * eps
-        if s > 0:  # β̃ = 0 at the last step
-            x = x + s * noise()
-        if corrector is not None and p >= 0:
-            x = corrector(x, p)
-        if project is not None:
-            x = project(x, p)
-    if callback is not None:
-        callback(-1, x)
-    return x
+def default_steps(sampler, schedule):
+    """Network evaluations when none are asked for: every step for DDPM, ``DEFAULT_DDIM_STEPS`` otherwise."""
+    if sampler == "ddpm":
+        return schedule.sampling_start + 1
+    return min(DEFAULT_DDIM_STEPS, schedule.sampling_start + 1)

@@ -198,7 +198,7 @@ class Planner:
         """Build the SCvx sub-problem (once per thread; seconds with the cvxpy backend) and run the sampler once."""
         problem = self.config.problem_for(Problem().x0, (0.0, 0.0), self.horizon)
         solve(problem, settings=dataclasses.replace(self.config.scvx, max_iterations=1))
-        self.pipeline.sample(1, sampler=self.config.sampler, steps=2, seed=0)
+        ComposedSampler(self.pipeline).sample(1, sampler=self.config.sampler, steps=2, seed=0)
 
     def check_state(self, state):
         """Reasons ``state (14,)`` cannot be planned from (empty list: fine)."""

@@ -246,7 +246,7 @@ def evaluate_inpainting(pipeline, n=100, seed=0, sampler="ddim", steps=None, way
     start = Inpainting.initial_state(initial_state, pipeline.horizon)
     options = {"sampler": sampler, "steps": steps, "seed": seed,
                **planner_view(pipeline, state_condition(initial_state))}
-    start_only, start_only_s = _timed(pipeline.sample, n, inpainting=start, **options)
+    start_only, start_only_s = _timed(ComposedSampler(pipeline, inpainting=start).sample, n, **options)
     source = "given"
     if waypoint is None:
         waypoint = np.nanmedian(start_only[:, waypoint_node, :2], axis=0)
@@ -259,7 +259,8 @@ def evaluate_inpainting(pipeline, n=100, seed=0, sampler="ddim", steps=None, way
         if t == -1:
             final_batches.append(pipeline.to_physical(x))
 
-    samples, samples_s = _timed(pipeline.sample, n, inpainting=constraints, callback=capture_final, **options)
+    samples, samples_s = _timed(ComposedSampler(pipeline, inpainting=constraints).sample, n,
+                                callback=capture_final, **options)
     report = {"evaluation": "inpainting", "n": int(n), "seed": int(seed), "sampler": sampler, "steps": steps,
               "initial_state": [float(v) for v in initial_state],
               "waypoint": {"node": int(waypoint_node), "r_x": float(waypoint[0]), "r_y": float(waypoint[1]),
@@ -305,7 +306,7 @@ def evaluate_cost(pipeline, config=None, n=100, seed=0, steps=None, sampler="ddi
     With ``out_dir``, writes ``report.json``. Returns the report (see :func:`format_cost_report`).
     """
     config = config or CompositionConfig()
-    pipeline.sample(1, sampler=sampler, steps=steps, seed=seed)
+    ComposedSampler(pipeline, config).sample(1, sampler=sampler, steps=steps, seed=seed)
     view = planner_view(pipeline, state_condition(DEFAULT_INITIAL_STATE))
     rows = []
     for name, composed_sampler in cost_variants(pipeline, config, seed):
@@ -335,7 +336,7 @@ def _timed(sample, n, **options):
 
 def _sample_pair(pipeline, composed_sampler, n, **options):
     """``{"plain": (z, seconds), "composed": (z, seconds)}``: ``n`` samples of each, same ``options``."""
-    return {"plain": _timed(pipeline.sample, n, **options),
+    return {"plain": _timed(ComposedSampler(pipeline).sample, n, **options),
             "composed": _timed(composed_sampler.sample, n, **options)}
 
 

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.core import layout as L
 from difftraj_ros.scvx.discretization import discretize
 from difftraj_ros.scvx.solver import estimate_t_f
@@ -207,7 +208,7 @@ def record_energies(pipeline, n=ENERGY_SAMPLES, seed=0, sampler="ddim", steps=No
         if t >= 0 and (middle is None or abs(t - middle_target) < abs(middle[0] - middle_target)):
             captured["middle"] = (t, x.detach().clone())
 
-    pipeline.sample(n, sampler=sampler, steps=steps, seed=seed, batch_size=n, callback=capture)
+    ComposedSampler(pipeline).sample(n, sampler=sampler, steps=steps, seed=seed, batch_size=n, callback=capture)
     return [_energy_record(pipeline, role, *captured[role]) for role in ("noise", "middle", "sample")]
 
 
@@ -243,8 +244,8 @@ def evaluate_distribution(pipeline, reference, n=1000, seed=0, sampler="ddim", s
         condition = np.asarray(conditions, float)[:len(reference)]
         n = len(reference)
     start = time.perf_counter()
-    samples = pipeline.sample(n, sampler=sampler, steps=steps, seed=seed, callback=count_steps,
-                              condition=condition)
+    samples = ComposedSampler(pipeline).sample(n, sampler=sampler, steps=steps, seed=seed, callback=count_steps,
+                                               condition=condition)
     sample_time_s = time.perf_counter() - start
     scale = pipeline.scaler.unit
     rows = channel_statistics(samples, reference, scale)

@@ -42,9 +42,10 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 from torch import nn
 
+from difftraj_ros.composition.loop import Known, reverse_process
 from difftraj_ros.diffusion.model import TrajectoryDiffusion
 from difftraj_ros.diffusion.networks import TemporalUNet1d
-from difftraj_ros.diffusion.samplers import reverse_sample
+from difftraj_ros.diffusion.samplers import build_scheduler, default_steps
 from difftraj_ros.diffusion.schedule import NoiseSchedule
 
 CLASSES = ("left", "right")
@@ -313,28 +314,22 @@ def sample_diffusion(model, schedule, scaler, starts, nodes=PROBLEM.nodes, seed=
     mask[:, 0, :STATE] = True
     mask[:, -1, :STATE] = True
 
-    def project(x, p):
-        if not noised_inpainting:
-            return torch.where(mask, known, x)
-        abar = float(schedule.alpha_bar_at(p))
-        noised = abar ** 0.5 * known + (1 - abar) ** 0.5 * torch.randn(known.shape, generator=generator)
-        return torch.where(mask, noised, x)
-
     def eps_fn(x, t):
         steps = torch.full((x.shape[0],), t, dtype=torch.long)
         if not reconstruction_weight:
-            with torch.no_grad():
-                return model.eps(x, steps)
+            return model.eps(x, steps)
         abar = float(schedule.alpha_bar_at(t))
         sigma = (1.0 - abar) ** 0.5
-        x = x.detach().requires_grad_(True)
-        eps = model.eps(x, steps)
-        x0 = (x - sigma * eps) / abar ** 0.5
-        (grad,) = torch.autograd.grad((((x0 - known) * mask) ** 2).sum(), x)
+        with torch.enable_grad():
+            x = x.detach().requires_grad_(True)
+            eps = model.eps(x, steps)
+            x0 = (x - sigma * eps) / abar ** 0.5
+            (grad,) = torch.autograd.grad((((x0 - known) * mask) ** 2).sum(), x)
         return eps.detach() + reconstruction_weight * abar / (2.0 * sigma) * grad
 
-    x = reverse_sample(eps_fn, schedule, known.shape, sampler=sampler, steps=sampling_steps, generator=generator,
-                       project=project, resample=resample, jump=jump)
+    steps = default_steps(sampler, schedule) if sampling_steps is None else sampling_steps
+    x = reverse_process(eps_fn, build_scheduler(sampler, schedule), known.shape, steps, generator,
+                        known=Known(mask, known, noised=noised_inpainting), resample=resample, jump=jump)
     return scaler.unscale(x.numpy())
 
 

@@ -7,7 +7,7 @@ import torch
 from difftraj_ros.composition import energies
 from difftraj_ros.composition.composed import ComposedSampler, CompositionConfig
 from difftraj_ros.composition.inpainting import Inpainting
-from difftraj_ros.composition.terms import Mixture, ModelEnergy, Negation, Product, TrajectoryEnergy, composed_eps
+from difftraj_ros.composition.terms import Mixture, ModelEnergy, Negation, Product, TrajectoryEnergy
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
@@ -26,14 +26,22 @@ def quadratic(center):
     return lambda x, t: 0.5 * ((x - center) ** 2).sum(dim=(1, 2))
 
 
+def energy_eps(energy, schedule, x, t):
+    """``σ_t ∇ₓ E(x, t)`` by autograd through everything (the energy form of a composed ε)."""
+    x = x.detach().requires_grad_(True)
+    (grad,) = torch.autograd.grad(energy(x, t).sum(), x)
+    return float(schedule.sigmas[int(t)]) * grad
+
+
 def test_model_energy_alone_is_the_plain_eps(pipeline):
     x = torch.randn(3, 20, 17)
-    eps = composed_eps(ModelEnergy(pipeline), pipeline.schedule)
-    torch.testing.assert_close(eps(x, 17), pipeline.eps(x, 17), rtol=1e-4, atol=1e-5)  # σ·∇(Ê/σ), float32
+    eps = energy_eps(ModelEnergy(pipeline), pipeline.schedule, x, 17)
+    torch.testing.assert_close(eps, pipeline.eps(x, 17), rtol=1e-4, atol=1e-5)  # σ·∇(Ê/σ), float32
+    torch.testing.assert_close(ModelEnergy(pipeline).eps(x, 17), pipeline.eps(x, 17))
 
 
 def test_negation_with_weight_zero_reproduces_the_plain_sampler(pipeline):
-    plain = pipeline.sample(6, steps=8, seed=5)
+    plain = ComposedSampler(pipeline).sample(6, steps=8, seed=5)
     config = CompositionConfig.from_mapping({"glideslope": {"alpha": 0.0}})
     composed = ComposedSampler(pipeline, config, glideslope_deg=30.0).sample(6, steps=8, seed=5)
     np.testing.assert_allclose(composed, plain, rtol=1e-4, atol=1e-5)
@@ -43,7 +51,7 @@ def test_negated_constraint_adds_its_scaled_gradient(pipeline):
     """ε_composed − ε_plain = −α σ_t ∇ₓ(E_c / σ_t²) with E_c the glideslope energy."""
     x, t, alpha = torch.randn(2, 20, 17), 40, 0.3
     constraint = TrajectoryEnergy(lambda z: energies.glideslope_energy(z, 30.0, 10.0), pipeline)
-    composed = composed_eps(Negation(ModelEnergy(pipeline), constraint, alpha), pipeline.schedule)(x, t)
+    composed = energy_eps(Negation(ModelEnergy(pipeline), constraint, alpha), pipeline.schedule, x, t)
     plain = pipeline.eps(x, t)
     xg = x.clone().requires_grad_(True)
     (grad_c,) = torch.autograd.grad(constraint(xg, t).sum(), xg)
@@ -57,7 +65,7 @@ def test_composed_glideslope_and_risk_each_keep_their_own_settings(pipeline):
     risk_map = RiskMap(np.linspace(0.0, 1.0, 64).reshape(8, 8), (-4.0, -4.0), 1.0)
     config = CompositionConfig.from_mapping({"glideslope": {"penalty": 0.03}, "risk": {"penalty": 2.0}})
     sampler = ComposedSampler(pipeline, config, glideslope_deg=30.0, risk_map=risk_map)
-    glideslope, risk = sampler.energy().negated
+    glideslope, risk = sampler.composed().negated
     z = torch.randn(3, 20, 17, dtype=torch.float64)
     torch.testing.assert_close(glideslope.fn(z), energies.glideslope_energy(z, 30.0, 0.03))
     risk_term = config.risk
@@ -105,8 +113,9 @@ def test_inpainted_entries_are_exact_at_every_step(pipeline):
     def check(t, x):
         seen.append(np.abs(x[:, list(constraints.nodes), list(constraints.channels)].numpy() - scaled).max())
 
-    for sampler in ("ddim", "ddpm"):
-        samples = pipeline.sample(5, sampler=sampler, steps=6, seed=1, inpainting=constraints, callback=check)
+    for sampler in ("ddim", "ddpm", "dpmpp2m"):
+        samples = ComposedSampler(pipeline, inpainting=constraints).sample(5, sampler=sampler, steps=6, seed=1,
+                                                                          callback=check)
         assert constraints.max_error(samples) == 0.0
         assert samples[:, 0, L.R].tolist() == [[1.5, -1.0, 3.0]] * 5
     assert max(seen) < 1e-6  # every visited step (float32 scaled values)

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from difftraj_ros.composition.terms import ModelEnergy, Negation, composed_eps
+from difftraj_ros.composition.composed import ComposedSampler
+from difftraj_ros.composition.terms import ModelEnergy, Negation
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.diffusion.checkpoint import FORMAT, ModelFileError, load_model
 from difftraj_ros.diffusion.conditioning import (
@@ -118,7 +119,7 @@ def test_guidance_is_the_negation_composition(film_model):
     torch.testing.assert_close(guided(x, t), expected)
     # ... and its ε is (1 + w) ε(x|c) − w ε(x), as the pipeline's guided ε.
     eps_c, eps_u = pipeline.eps(x, t, cond), pipeline.eps(x, t)
-    torch.testing.assert_close(composed_eps(guided, schedule)(x, t), (1 + w) * eps_c - w * eps_u)
+    torch.testing.assert_close(guided.eps(x, t), (1 + w) * eps_c - w * eps_u)
     torch.testing.assert_close(pipeline.eps(x, t, cond, guidance=w), (1 + w) * eps_c - w * eps_u)
 
 
@@ -127,14 +128,14 @@ def test_conditioned_model_file_round_trip_and_samples(pipeline, conditioned_fil
     info = load_model(conditioned_file)[3]
     assert info["format_version"] == 2 and info["condition"]["names"][0] == "r_x0"
     c0, c1 = conditions_of(2)
-    a = pipeline.sample(3, steps=4, seed=0, condition=c0)
-    b = pipeline.sample(3, steps=4, seed=0, condition=c1)
-    np.testing.assert_array_equal(a, pipeline.sample(3, steps=4, seed=0, condition=c0))
+    a = ComposedSampler(pipeline).sample(3, steps=4, seed=0, condition=c0)
+    b = ComposedSampler(pipeline).sample(3, steps=4, seed=0, condition=c1)
+    np.testing.assert_array_equal(a, ComposedSampler(pipeline).sample(3, steps=4, seed=0, condition=c0))
     assert not np.allclose(a, b)
-    per_sample = pipeline.sample(2, steps=4, seed=0, condition=np.stack([c0, c1]), batch_size=1)
+    per_sample = ComposedSampler(pipeline).sample(2, steps=4, seed=0, condition=np.stack([c0, c1]), batch_size=1)
     assert per_sample.shape == (2, 20, 17) and np.all(np.isfinite(per_sample))
     with pytest.raises(ValueError, match="shape"):
-        pipeline.sample(2, steps=4, condition=np.zeros(5))
+        ComposedSampler(pipeline).sample(2, steps=4, condition=np.zeros(5))
 
 
 def test_version_1_model_files_load_without_a_condition(tiny_model_file, tmp_path):
@@ -146,9 +147,9 @@ def test_version_1_model_files_load_without_a_condition(tiny_model_file, tmp_pat
     torch.save(data, old)
     pipeline = TrajectoryPipeline.from_file(old, device="cpu")
     assert not pipeline.conditioned and pipeline.model.condition_dim == 0
-    assert pipeline.sample(2, steps=3).shape == (2, 20, 17)
+    assert ComposedSampler(pipeline).sample(2, steps=3).shape == (2, 20, 17)
     with pytest.raises(ValueError, match="unconditioned"):
-        pipeline.sample(2, steps=3, condition=condition_vector(Problem()))
+        ComposedSampler(pipeline).sample(2, steps=3, condition=condition_vector(Problem()))
 
 
 def test_non_finite_weights_are_refused(conditioned_file, tmp_path):

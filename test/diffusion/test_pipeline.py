@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from difftraj_ros.cli import main
+from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.core import layout as L
 from difftraj_ros.diffusion.checkpoint import BUNDLED_MODEL
 from difftraj_ros.diffusion.conditioning import condition_vector
@@ -28,7 +29,7 @@ def test_bundled_samples_are_physical_trajectories(bundled):
     assert bundled.conditioned
     # A Table 2 problem (Problem()'s m_dry = 2.2 lies outside the training range [0.1, 2]).
     problem = ProblemDistribution().sample(problem_rng(7, 0))
-    samples = bundled.sample(64, steps=20, seed=0, condition=condition_vector(problem))
+    samples = ComposedSampler(bundled).sample(64, steps=20, seed=0, condition=condition_vector(problem))
     assert samples.shape == (64, 20, L.CHANNELS)
     assert np.all(np.isfinite(samples))
     q_norm = np.linalg.norm(samples[:, :, L.Q], axis=-1)
@@ -39,19 +40,19 @@ def test_bundled_samples_are_physical_trajectories(bundled):
     assert np.mean(np.abs(samples[:, -1, 2]) < 0.2) >= 0.9
     assert np.all(samples[:, :, L.M] > 0)
     # Conditioned: the samples start nearer the problem's initial position than unconditioned ones.
-    prior = bundled.sample(64, steps=20, seed=0)
+    prior = ComposedSampler(bundled).sample(64, steps=20, seed=0)
     def start_error(z):
         return np.median(np.linalg.norm(z[:, 0, L.R] - problem.r0, axis=1))
     assert start_error(samples) < 0.5 * start_error(prior)
 
 
 def test_sampling_is_reproducible_for_a_seed(bundled):
-    a = bundled.sample(4, steps=5, seed=11)
-    b = bundled.sample(4, steps=5, seed=11)
-    c = bundled.sample(4, steps=5, seed=12)
+    a = ComposedSampler(bundled).sample(4, steps=5, seed=11)
+    b = ComposedSampler(bundled).sample(4, steps=5, seed=11)
+    c = ComposedSampler(bundled).sample(4, steps=5, seed=12)
     np.testing.assert_array_equal(a, b)
     assert not np.allclose(a, c)
-    ddpm = bundled.sample(2, sampler="ddpm", steps=10, seed=11)
+    ddpm = ComposedSampler(bundled).sample(2, sampler="ddpm", steps=10, seed=11)
     assert ddpm.shape == (2, 20, L.CHANNELS)
 
 

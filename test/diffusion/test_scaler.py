@@ -5,6 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 from difftraj_ros.diffusion.scaler import NODE_FLOOR, RobustScaler
@@ -74,6 +75,6 @@ def test_a_per_node_model_trains_loads_and_inpaints_exactly(solved_trajectories,
     assert pipeline.scaler.per_node and pipeline.scaler.center.shape == (pipeline.horizon, 17)
     constraints = Inpainting.initial_state(solved_trajectories[0, 0, :14], pipeline.horizon).merged(
         Inpainting.from_entries([{"node": 10, "channel": "r_z", "value": 1.25}], pipeline.horizon))
-    samples = pipeline.sample(4, steps=4, seed=0, inpainting=constraints)
+    samples = ComposedSampler(pipeline, inpainting=constraints).sample(4, steps=4, seed=0)
     assert samples.shape == (4, pipeline.horizon, 17) and np.all(np.isfinite(samples))
     assert constraints.max_error(samples) == 0.0

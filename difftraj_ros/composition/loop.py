@@ -1,0 +1,78 @@
+"""The one reverse-diffusion loop: known entries, composed ε, scheduler step, corrector, stop check.
+
+    x ~ N(0, I);  x ← known(x, t_0)
+    for each move of the plan (``samplers.resampling_plan``):
+        forward re-noising t → t'   x ← scheduler.renoise(x, t, t');  x ← known(x, t')
+        reverse step t → p          stop?  callback(t, x);  ε̂ = eps_fn(x, t)
+                                    x ← scheduler.step(ε̂, t, x);  x ← corrector(x, p) (p ≥ 0);  x ← known(x, p)
+    callback(−1, x_0);  return x_0
+
+``known`` is a :class:`Known` ``(mask, values)``: the entries ``mask`` of every iterate are set
+to ``values`` (scaled units; the clean values at every step, as Diffuser and the paper, or with
+``noised`` the values noised to the step's level, ``√ᾱ_p y + σ_p z``). ``should_stop()`` is asked
+before every network evaluation; when it returns True the loop ends and returns None.
+
+With ``forward_only`` (an ε-network composed with closed-form gradients, no corrector) the loop
+runs under ``torch.inference_mode``: no autograd state at all. Otherwise (an energy model's
+ε = ∇Ê, an MCMC corrector) it runs under ``torch.no_grad`` and those take their gradients inside.
+"""
+
+from dataclasses import dataclass
+
+import torch
+
+from difftraj_ros.diffusion.samplers import normal, resampling_plan
+
+
+@dataclass(frozen=True)
+class Known:
+    """Entries fixed during sampling: ``mask`` bool and ``values`` (scaled), both ``(K, C)`` or ``(B, K, C)``."""
+
+    mask: torch.Tensor
+    values: torch.Tensor
+    noised: bool = False
+
+    def __call__(self, x, t, scheduler, generator=None):
+        """``x`` with the known entries set (noised to step ``t`` with ``noised``; ``t = −1``: clean)."""
+        values = self.values.to(x.dtype)
+        if self.noised and t >= 0:
+            abar = scheduler.alpha_bar(t)
+            values = abar ** 0.5 * values + (1.0 - abar) ** 0.5 * normal(torch.broadcast_to(values, x.shape),
+                                                                          generator)
+        return torch.where(self.mask, values, x)
+
+
+def reverse_process(eps_fn, scheduler, shape, steps, generator=None, device="cpu", dtype=torch.float32,
+                    known=None, corrector=None, callback=None, should_stop=None, resample=1, jump=1,
+                    forward_only=False):
+    """Draw ``x_T ~ N(0, I)`` of ``shape`` and run the reverse process to ``x_0`` (module docstring).
+
+    ``eps_fn(x, t) -> ε̂`` (``x (B, ...)``, ``t`` an int step); ``scheduler`` from
+    ``samplers.build_scheduler``, ``steps`` its network evaluations; ``generator`` a CPU
+    ``torch.Generator`` for all noise; ``corrector(x, p) -> x`` (``mcmc.py``); ``callback(t, x)``
+    with the sample before every reverse step and ``(−1, x_0)`` at the end; ``resample``, ``jump``:
+    RePaint resampling. Returns ``x_0`` on ``device``, or None when ``should_stop()`` said so.
+    """
+    scheduler.set_timesteps(steps)
+    levels = scheduler.timesteps + [-1]
+    with torch.inference_mode() if forward_only else torch.no_grad():
+        x = normal(torch.empty(shape, dtype=dtype, device=device), generator)
+        if known is not None:
+            x = known(x, levels[0], scheduler, generator)
+        for i, j in resampling_plan(len(scheduler.timesteps), resample, jump):
+            t, p = levels[i], levels[j]
+            if j < i:
+                x = scheduler.renoise(x, t, p, generator)
+            else:
+                if should_stop is not None and should_stop():
+                    return None
+                if callback is not None:
+                    callback(t, x)
+                x = scheduler.step(eps_fn(x, t), t, x, generator)
+                if corrector is not None and p >= 0:
+                    x = corrector(x, p)
+            if known is not None:
+                x = known(x, p, scheduler, generator)
+        if callback is not None:
+            callback(-1, x)
+    return x
