@@ -120,13 +120,14 @@ def cmd_distill(args):
         cache.parent.mkdir(parents=True, exist_ok=True)
         np.savez(cache, **sets)
     data = np.load(cache)
-    config = DistillConfig(steps=args.steps, seed=args.seed)
+    config = DistillConfig(steps=args.steps, seed=args.seed, parameterization=args.parameterization,
+                           warmup_steps=0 if args.init else DistillConfig.warmup_steps)
     distiller = Distiller(teacher, data["train_samples"], data["train_conditions"], args.out, config,
-                          validation=(data["val_samples"], data["val_conditions"]))
+                          validation=(data["val_samples"], data["val_conditions"]), init=args.init)
     result = distiller.run(resume=not args.restart)
     last = result["last"]
-    print(f"wrote {args.out} (step {result['steps']}, held-out |eps_S - eps_T|^2 {last.get('val_loss', np.nan):.4f}"
-          f" = {last.get('val_relative', np.nan):.3f} of |eps_T|^2, {result['wall_s']:.0f} s)")
+    print(f"wrote {args.out} (step {result['steps']}, held-out loss {last.get('val_loss', np.nan):.4f}, "
+          f"|eps_S - eps_T|^2 = {last.get('val_relative', np.nan):.3f} of |eps_T|^2, {result['wall_s']:.0f} s)")
     return 0
 
 
@@ -392,6 +393,8 @@ def build_parser():
     p.add_argument("--samples", type=int, default=6000, help="teacher samples to distill on (default 6000)")
     p.add_argument("--teacher-steps", type=int, default=20, help="DDIM steps of the teacher samples (default 20)")
     p.add_argument("--steps", type=int, default=10000, help="optimizer steps (default 10000)")
+    p.add_argument("--parameterization", choices=("v", "eps"), default="v", help="student output (default v)")
+    p.add_argument("--init", help="model file of the same network to start from (no warm-up then)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--restart", action="store_true", help="ignore OUT.state.pt and start from step 0")
     p.add_argument("--device", help="torch device (default: cuda if available, else cpu)")

@@ -30,6 +30,7 @@ FORMAT = "difftraj_ros.model"
 FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)
 BUNDLED_MODEL = Path(__file__).resolve().parents[1] / "models" / "default.pt"
+BUNDLED_STUDENT = BUNDLED_MODEL.with_name("eps_student.pt")   # forward-only, distilled from BUNDLED_MODEL
 MODEL_KEYS = ("architecture", "parameterization", "horizon", "channels", "widths", "time_dim")
 OPTIONAL_MODEL_KEYS = {"condition_dim": 0}   # absent in version 1 files
 
@@ -97,7 +98,7 @@ def load_model(path=None, device="cpu"):
     try:
         config = {key: data["model"][key] for key in MODEL_KEYS}
         config.update({key: data["model"].get(key, default) for key, default in OPTIONAL_MODEL_KEYS.items()})
-        model = build_model(**config)
+        model = build_model(**config, diffusion_steps=data["diffusion_steps"])
         scaler = RobustScaler.from_dict(data["scaler"])
         schedule = NoiseSchedule(data["diffusion_steps"])
         condition = data.get("condition")

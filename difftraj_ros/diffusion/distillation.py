@@ -1,11 +1,18 @@
 """Distilling an ε-network from the energy model: forward passes only at sampling time.
 
 The energy teacher's ε-prediction is a gradient, ``ε_T(x, t | c) = ∇ₓ Ê_T(x, t | c)`` (one forward
-and one backward pass, ``model.py``). The student is an ε-parameterized network of the teacher's
-architecture, trained to match it pointwise on noised teacher samples::
+and one backward pass, ``model.py``). The student is a forward-only network of the teacher's
+architecture (``parameterization`` ``"v"`` by default, or ``"eps"``), trained to match it pointwise
+on noised teacher samples, in the units of the v-prediction::
 
-    x_t = √ᾱ_t x_0 + σ_t z,    x_0 ~ teacher samples,  t ~ U{0..T−1},  z ~ N(0, I)
-    L   = mean ‖ε_S(x_t, t | c̃) − ε_T(x_t, t | c̃)‖²
+    x_t = √ᾱ_t x_0 + σ_t z,    x_0 ~ teacher samples,  t ~ U{0..sampling_start},  z ~ N(0, I)
+    L   = mean ‖ε_S(x_t, t | c̃) − ε_T(x_t, t | c̃)‖² / ᾱ_t      (= ‖v_S − v_T‖²; "eps": no 1/ᾱ_t)
+
+The ``1/ᾱ_t`` weight is the error of the denoised estimate ``x̂_0`` (``σ_t/√ᾱ_t`` per unit of ε)
+plus the ε error, so the noisiest steps, which a few-step sampler takes first, are matched as
+closely as the rest; steps above ``sampling_start`` (never sampled, ``schedule.py``) are not
+drawn. Measured at 2,250 steps with the plain ε loss and an ε student: ε relative error 1.5 %
+at ``sampling_start`` but ``x̂_0`` off by 11 IQR there (0.06 at t = 91).
 
 with the teacher's conditioning interface (its ``ConditionScaler``, ``condition_input`` and the
 training dropout of the whole condition / the site alone, ``conditioning.drop_masks``), its robust
@@ -29,7 +36,7 @@ import torch
 from tqdm import tqdm
 
 from difftraj_ros.core import layout as L
-from difftraj_ros.core.validation import ConfigError, as_int, as_scalar
+from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar
 from difftraj_ros.diffusion.checkpoint import ModelFileError, read_checkpoint, save_model
 from difftraj_ros.diffusion.conditioning import condition_input, drop_masks
 from difftraj_ros.diffusion.model import build_model
@@ -53,10 +60,12 @@ class DistillConfig:
     inpaint_fraction: float = 0.5
     validation_every: int = 250
     checkpoint_every: int = 250
+    parameterization: str = "v"
     seed: int = 0
     threads: int = 1
 
     def __post_init__(self):
+        as_choice("parameterization", self.parameterization, ("eps", "v"))
         for name in ("steps", "batch_size", "validation_every", "checkpoint_every"):
             as_int(name, getattr(self, name), 1)
         as_int("seed", self.seed, 0)
@@ -91,10 +100,11 @@ class Distiller:
 
     ``teacher``: a conditioned energy ``TrajectoryPipeline``; ``samples (N, K, C)`` physical
     teacher samples and ``conditions (N, D)`` their physical conditions; ``validation`` an optional
-    ``(samples, conditions)`` pair held out for the validation loss (fixed t and noise).
+    ``(samples, conditions)`` pair held out for the validation loss (fixed t and noise); ``init``
+    an optional model file of the same network whose weights the student starts from.
     """
 
-    def __init__(self, teacher, samples, conditions, out, config=None, validation=None):
+    def __init__(self, teacher, samples, conditions, out, config=None, validation=None, init=None):
         self.config = config = config or DistillConfig()
         if not (teacher.model.has_energy and teacher.conditioned):
             raise ConfigError("teacher", "distillation needs a conditioned energy model")
@@ -104,9 +114,13 @@ class Distiller:
         self.teacher, self.out, self.device = teacher, Path(out), teacher.device
         self.state_path = self.out.with_name(self.out.name + ".state.pt")
         info = teacher.info
-        self.model_config = dict(info["model"], parameterization="eps")
-        self.student = build_model(**self.model_config).to(self.device)
-        self.ema = build_model(**self.model_config).to(self.device)
+        self.model_config = dict(info["model"], parameterization=config.parameterization)
+        steps = teacher.schedule.train_steps
+        self.student = build_model(**self.model_config, diffusion_steps=steps).to(self.device)
+        self.ema = build_model(**self.model_config, diffusion_steps=steps).to(self.device)
+        self.init = str(init) if init is not None else None
+        if init is not None:
+            self.student.load_state_dict(read_checkpoint(init)["state_dict"])
         self.ema.load_state_dict(self.student.state_dict())
         self.ema.eval()
         self.optimizer = torch.optim.Adam(self.student.parameters(), lr=config.learning_rate)
@@ -130,7 +144,7 @@ class Distiller:
         """Held-out ``(x_t, t, cond, ε_T)`` with the fully conditioned model, fixed draws."""
         x0, cond = self._tensors(*validation)
         gen = torch.Generator().manual_seed(self.config.seed + 1)
-        t = torch.randint(0, self.teacher.schedule.train_steps, (len(x0),), generator=gen).to(self.device)
+        t = torch.randint(0, self.teacher.schedule.sampling_start + 1, (len(x0),), generator=gen).to(self.device)
         x_t = self.teacher.schedule.add_noise(x0, torch.randn(x0.shape, generator=gen).to(self.device), t)
         flags = torch.ones(len(x0), dtype=torch.bool, device=self.device)
         cond = condition_input(cond, flags, flags)
@@ -140,7 +154,7 @@ class Distiller:
 
     # --- state -----------------------------------------------------------------------------------
     def _fingerprint(self):
-        return {"config": dataclasses.asdict(self.config), "n_samples": int(len(self.x0)),
+        return {"config": dataclasses.asdict(self.config), "n_samples": int(len(self.x0)), "init": self.init,
                 "teacher": self.teacher.info.get("training", {}).get("config")}
 
     def provenance(self):
@@ -148,7 +162,8 @@ class Distiller:
         return {"distilled_from": self.teacher.info.get("source", "energy teacher"),
                 "teacher_training": {k: v for k, v in self.teacher.info.get("training", {}).items()
                                      if k != "history"},
-                "n_samples": int(len(self.x0)), "steps": self.step, "config": dataclasses.asdict(self.config),
+                "n_samples": int(len(self.x0)), "init": self.init, "steps": self.step,
+                "config": dataclasses.asdict(self.config),
                 "wall_s": round(self.wall_s, 1), "last": last, "history": self.history}
 
     def save_state(self):
@@ -182,7 +197,7 @@ class Distiller:
         """One training batch ``(x_t, t, cond, ε_T)`` (module docstring)."""
         cfg, gen = self.config, self.generator
         index = torch.randint(0, len(self.x0), (cfg.batch_size,), generator=gen).to(self.device)
-        t = torch.randint(0, self.teacher.schedule.train_steps, (cfg.batch_size,), generator=gen).to(self.device)
+        t = torch.randint(0, self.teacher.schedule.sampling_start + 1, (cfg.batch_size,), generator=gen).to(self.device)
         noise = torch.randn((cfg.batch_size,) + tuple(self.x0.shape[1:]), generator=gen).to(self.device)
         x0 = self.x0[index]
         x_t = self.teacher.schedule.add_noise(x0, noise, t)
@@ -192,12 +207,19 @@ class Distiller:
         cond = condition_input(self.cond[index], use_condition.to(self.device), use_site.to(self.device))
         return x_t, t, cond, self.teacher.model.eps(x_t, t, cond).detach()
 
+    def loss(self, model, x_t, t, cond, target):
+        """``mean ‖ε_S − ε_T‖² / ᾱ_t`` for a v student, without the weight for an ε one (module docstring)."""
+        error = ((model.eps(x_t, t, cond) - target) ** 2).mean(dim=(1, 2))
+        if self.config.parameterization == "eps":
+            return error.mean()
+        return (error / self.teacher.schedule.alpha_bar_at(t).to(x_t.dtype).to(self.device)).mean()
+
     def train_step(self):
         x_t, t, cond, target = self.batch()
         for group in self.optimizer.param_groups:
             group["lr"] = self.config.learning_rate_at(self.step)
         self.student.train()
-        loss = ((self.student.eps(x_t, t, cond) - target) ** 2).mean()
+        loss = self.loss(self.student, x_t, t, cond, target)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.student.parameters(), self.config.grad_clip)
@@ -210,15 +232,14 @@ class Distiller:
         return float(loss.detach())
 
     def validation_loss(self):
-        """``(mean ‖ε_S − ε_T‖², that / mean ‖ε_T‖²)`` of the EMA student on the held-out set."""
+        """``(loss, mean ‖ε_S − ε_T‖² / mean ‖ε_T‖²)`` of the EMA student on the held-out set."""
         if self.val is None:
             return math.nan, math.nan
         x_t, t, cond, target = self.val
         with torch.inference_mode():
-            eps = torch.cat([self.ema.eps(x_t[i:i + 256], t[i:i + 256], cond[i:i + 256])
-                             for i in range(0, len(x_t), 256)])
-        error = float(((eps - target) ** 2).mean())
-        return error, error / float((target ** 2).mean())
+            eps = self.ema.eps(x_t, t, cond)
+            loss = float(self.loss(self.ema, x_t, t, cond, target))
+        return loss, float(((eps - target) ** 2).mean() / (target ** 2).mean())
 
     def run(self, resume=True, progress=True):
         """Distill to ``config.steps``; returns the provenance written into the model file."""

@@ -18,6 +18,14 @@ guidance have the scores ``(1 + α) ε − α σ_t ∇E_c``, ``Σ w_i ε_i`` and
 (``composition/terms.py``). Only a mixture's weights, Metropolis-corrected MCMC and ranking by
 energy need the energy model. An ε student is distilled from the energy model by ``distillation.py``.
 
+The v-parameterization (Salimans & Ho 2022) reads it as ``v_θ = f_θ(x, t) ≈ √ᾱ_t ε − σ_t x_0``::
+
+    ε_θ = σ_t x + √ᾱ_t v_θ,     x̂_0 = √ᾱ_t x − σ_t v_θ
+
+so an error δ in the network output moves ``x̂_0`` by ``σ_t δ`` at every noise level, where an
+ε-network's error moves it by ``(σ_t / √ᾱ_t) δ`` (×100 at ``sampling_start``): what a few-step
+sampler's first steps need. It is a forward-only ε-model like ``"eps"`` (``has_energy`` False).
+
 A conditioned model (``condition_dim`` > 0, ``conditioning.py``) takes ``cond (B, condition_dim)``
 in every call: ``f_θ(x, t, c)``, ``Ê_θ(x, t | c)``; ``cond=None`` is its unconditional model
 (the condition dropped, as in training). Classifier-free guidance with weight ``w`` is, in the
@@ -29,19 +37,23 @@ import torch
 from torch import nn
 
 from difftraj_ros.diffusion.networks import build_network
+from difftraj_ros.diffusion.schedule import NoiseSchedule
 
-PARAMETERIZATIONS = ("energy", "eps")
+PARAMETERIZATIONS = ("energy", "eps", "v")
 
 
 class TrajectoryDiffusion(nn.Module):
-    """``parameterization`` ``"energy"`` or ``"eps"``; ``network`` a ``networks`` backbone."""
+    """``parameterization`` ``"energy"``, ``"eps"`` or ``"v"``; ``network`` a ``networks`` backbone;
+    ``diffusion_steps`` T of the schedule (``"v"`` reads ᾱ_t from it)."""
 
-    def __init__(self, network, parameterization="energy"):
+    def __init__(self, network, parameterization="energy", diffusion_steps=1000):
         super().__init__()
         if parameterization not in PARAMETERIZATIONS:
             raise ValueError(f"unknown parameterization {parameterization!r}; expected one of {PARAMETERIZATIONS}")
         self.network = network
         self.parameterization = parameterization
+        if parameterization == "v":   # not in the state dict: it follows from diffusion_steps
+            self.register_buffer("alpha_bar", NoiseSchedule(diffusion_steps).alpha_bar.float(), persistent=False)
 
     @property
     def has_energy(self):
@@ -64,6 +76,9 @@ class TrajectoryDiffusion(nn.Module):
 
     def eps(self, x, t, cond=None, create_graph=False):
         """ε-prediction, shape of ``x``; ``create_graph`` keeps the graph for double backprop."""
+        if self.parameterization == "v":
+            abar = self.alpha_bar[t].to(x.dtype).view(-1, *(1,) * (x.dim() - 1))
+            return (1 - abar).sqrt() * x + abar.sqrt() * self.network(x, t, cond)
         if not self.has_energy:
             return self.network(x, t, cond)
         with torch.enable_grad():
@@ -97,6 +112,6 @@ def log_density_energy(model, x, t, schedule, cond=None, guidance=0.0):
 
 
 def build_model(architecture="unet1d", parameterization="energy", horizon=20, channels=17, widths=None,
-                time_dim=None, condition_dim=0):
+                time_dim=None, condition_dim=0, diffusion_steps=1000):
     return TrajectoryDiffusion(build_network(architecture, horizon, channels, widths, time_dim, condition_dim),
-                               parameterization)
+                               parameterization, diffusion_steps)

@@ -129,8 +129,8 @@ class Trainer:
                 raise ConfigError("conditions", f"expected finite ({len(trajectories)}, D), got {conditions.shape}")
         condition_dim = conditions.shape[1] + FLAGS if conditioned else 0
         self.model_config = config.model_config(horizon, channels, condition_dim)
-        self.model = build_model(**self.model_config).to(device)
-        self.ema = build_model(**self.model_config).to(device)
+        self.model = build_model(**self.model_config, diffusion_steps=config.diffusion_steps).to(device)
+        self.ema = build_model(**self.model_config, diffusion_steps=config.diffusion_steps).to(device)
         self.ema.load_state_dict(self.model.state_dict())
         self.ema.eval()
         self.schedule = NoiseSchedule(config.diffusion_steps)
