@@ -107,11 +107,14 @@ class CompositionConfig:
 
 class ComposedSampler:
     """A pipeline plus the composition asked for; ``mcmc`` overrides the config's kind;
-    ``guidance`` is the classifier-free guidance weight w ≥ 0 of a conditioned model."""
+    ``guidance`` is the classifier-free guidance weight w ≥ 0 of a conditioned model;
+    ``projection`` an optional projection of the denoised estimate (``projection.DenoisedProjection``),
+    applied at every step on top of (or, with ``glideslope_deg=None``, instead of) the negation."""
 
     def __init__(self, pipeline, config=None, glideslope_deg=None, risk_map=None, inpainting=None, mcmc=None,
-                 guidance=0.0):
+                 guidance=0.0, projection=None):
         self.pipeline, self.config = pipeline, config or CompositionConfig()
+        self.projection = projection
         self.guidance = as_scalar("guidance", guidance, 0.0)
         self.inpainting = inpainting
         negated, alphas = [], []
@@ -179,7 +182,8 @@ class ComposedSampler:
                                             step_scale=options.step_scale, t_min_fraction=options.t_min_fraction)
             x = reverse_process(term.eps, scheduler, (count, pipeline.horizon, pipeline.channels), steps,
                                 generator, pipeline.device, known=known, corrector=corrector, callback=callback,
-                                should_stop=should_stop, forward_only=pipeline.forward_only and corrector is None)
+                                should_stop=should_stop, forward_only=pipeline.forward_only and corrector is None,
+                                denoised=self.projection)
             if x is None:
                 return None
             z = pipeline.to_physical(x)

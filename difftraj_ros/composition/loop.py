@@ -4,6 +4,7 @@
     for each move of the plan (``samplers.resampling_plan``):
         forward re-noising t → t'   x ← scheduler.renoise(x, t, t');  x ← known(x, t')
         reverse step t → p          stop?  callback(t, x);  ε̂ = eps_fn(x, t)
+                                    (denoised: ε̂ ← (x − √ᾱ_t P(x̂_0(ε̂))) / σ_t,  ``projection.py``)
                                     x ← scheduler.step(ε̂, t, x);  x ← corrector(x, p) (p ≥ 0);  x ← known(x, p)
     callback(−1, x_0);  return x_0
 
@@ -44,14 +45,15 @@ class Known:
 
 def reverse_process(eps_fn, scheduler, shape, steps, generator=None, device="cpu", dtype=torch.float32,
                     known=None, corrector=None, callback=None, should_stop=None, resample=1, jump=1,
-                    forward_only=False):
+                    forward_only=False, denoised=None):
     """Draw ``x_T ~ N(0, I)`` of ``shape`` and run the reverse process to ``x_0`` (module docstring).
 
     ``eps_fn(x, t) -> ε̂`` (``x (B, ...)``, ``t`` an int step); ``scheduler`` from
     ``samplers.build_scheduler``, ``steps`` its network evaluations; ``generator`` a CPU
     ``torch.Generator`` for all noise; ``corrector(x, p) -> x`` (``mcmc.py``); ``callback(t, x)``
     with the sample before every reverse step and ``(−1, x_0)`` at the end; ``resample``, ``jump``:
-    RePaint resampling. Returns ``x_0`` on ``device``, or None when ``should_stop()`` said so.
+    RePaint resampling; ``denoised(x̂_0) -> x̂_0'`` a projection of the denoised estimate. Returns
+    ``x_0`` on ``device``, or None when ``should_stop()`` said so.
     """
     scheduler.set_timesteps(steps)
     levels = scheduler.timesteps + [-1]
@@ -68,7 +70,10 @@ def reverse_process(eps_fn, scheduler, shape, steps, generator=None, device="cpu
                     return None
                 if callback is not None:
                     callback(t, x)
-                x = scheduler.step(eps_fn(x, t), t, x, generator)
+                eps = eps_fn(x, t)
+                if denoised is not None:
+                    eps = scheduler.eps_from_x0(denoised(scheduler.predicted_x0(eps, t, x)), t, x)
+                x = scheduler.step(eps, t, x, generator)
                 if corrector is not None and p >= 0:
                     x = corrector(x, p)
             if known is not None:

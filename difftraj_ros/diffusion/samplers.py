@@ -90,6 +90,11 @@ class DDIMScheduler:
         abar = self.alpha_bar(t)
         return (x - math.sqrt(1.0 - abar) * eps) / math.sqrt(abar)
 
+    def eps_from_x0(self, x0, t, x):
+        """The ε that makes ``x0`` the denoised estimate of ``x_t``: ``(x_t − √ᾱ_t x̂_0) / σ_t``."""
+        abar = self.alpha_bar(t)
+        return (x - math.sqrt(abar) * x0) / math.sqrt(1.0 - abar)
+
     def step(self, eps, t, x, generator=None):
         """``x_p`` from ``x_t`` and ``ε̂`` (module docstring); ``generator`` for the η > 0 noise."""
         p = self.prev_timestep(t)

@@ -1,0 +1,74 @@
+"""Constraints by construction: closed-form projection of the denoised estimate x̂₀.
+
+At every reverse step the loop (``loop.reverse_process``) forms ``x̂_0 = (x_t − σ_t ε̂) / √ᾱ_t``,
+projects it, and steps with the ε that the projected estimate implies,
+``ε' = (x_t − √ᾱ_t P(x̂_0)) / σ_t`` (Projected Diffusion Models, Christopher et al. 2024, on x̂₀ rather
+than x_t). ``P`` acts on physical trajectories ``z (B, K, 17)``:
+
+- glideslope, per node ``k < K − 1`` with the apex at the sample's own landing node:
+  ``d = r_k − r_K``, cone ``‖d_xy‖ ≤ c d_z`` with ``c = cot(γ + tightening)``; outside it, with
+  ``a = ‖d_xy‖`` and ``β = (c a + d_z) / (1 + c²)``: ``d ← 0`` if ``β ≤ 0``, else
+  ``d_xy ← d_xy c β / a``, ``d_z ← β`` (the nearest point of the cone, Euclidean in ``d``).
+  Nodes inside the cone make every straight segment inside (the cone is convex).
+- thrust bounds, per node: ``T ← T · clip(‖T‖, T_min, T_max) / ‖T‖``.
+
+Entries the inpainting fixes are reset after the step as before, so a projected node 0 that the
+inpainting holds stays at its state.
+"""
+
+import math
+
+import torch
+
+from difftraj_ros.core import layout as L
+
+NORM_FLOOR = 1e-12
+
+
+def project_glideslope(z, glideslope_deg, tightening_deg=0.0):
+    """``z (B, K, C)`` with nodes ``0..K−2`` moved onto the glideslope cone of node ``K − 1``."""
+    angle = glideslope_deg + tightening_deg
+    if not 0.0 <= angle < 90.0:
+        raise ValueError(f"glideslope angle plus tightening must be in [0, 90) degrees, got {angle}")
+    c = 1.0 / math.tan(math.radians(angle)) if angle > 0 else math.inf
+    apex = z[:, -1:, L.R]
+    d = z[:, :-1, L.R] - apex
+    a = torch.linalg.vector_norm(d[..., :2], dim=-1)
+    if math.isinf(c):   # a 0° cone is the half-space d_z ≥ 0
+        projected = torch.cat([d[..., :2], d[..., 2:].clamp(min=0.0)], dim=-1)
+    else:
+        beta = ((c * a + d[..., 2]) / (1.0 + c * c)).clamp(min=0.0)
+        lateral = d[..., :2] * (c * beta / a.clamp(min=NORM_FLOOR))[..., None]
+        projected = torch.cat([lateral, beta[..., None]], dim=-1)
+        inside = a <= c * d[..., 2]
+        projected = torch.where(inside[..., None], d, projected)
+    z = z.clone()
+    z[:, :-1, L.R] = apex + projected
+    return z
+
+
+def project_thrust(z, T_min, T_max):
+    """``z (B, K, C)`` with every thrust vector's norm clipped to ``[T_min, T_max]``."""
+    thrust = z[..., L.T]
+    norm = torch.linalg.vector_norm(thrust, dim=-1, keepdim=True)
+    z = z.clone()
+    z[..., L.T] = thrust * (norm.clamp(T_min, T_max) / norm.clamp(min=NORM_FLOOR))
+    return z
+
+
+class DenoisedProjection:
+    """``P(x̂_0)`` on the pipeline's scaled batch: glideslope (``glideslope_deg``, None: off) and thrust
+    bounds (``thrust_bounds`` ``(T_min, T_max)``, None: off), in physical units (module docstring)."""
+
+    def __init__(self, pipeline, glideslope_deg=None, thrust_bounds=None, tightening_deg=0.0):
+        self.glideslope_deg, self.thrust_bounds, self.tightening_deg = glideslope_deg, thrust_bounds, tightening_deg
+        self.center = torch.as_tensor(pipeline.scaler.center, dtype=torch.float32, device=pipeline.device)
+        self.scale = torch.as_tensor(pipeline.scaler.scale, dtype=torch.float32, device=pipeline.device)
+
+    def __call__(self, x0):
+        z = x0 * self.scale.to(x0.dtype) + self.center.to(x0.dtype)
+        if self.glideslope_deg is not None:
+            z = project_glideslope(z, self.glideslope_deg, self.tightening_deg)
+        if self.thrust_bounds is not None:
+            z = project_thrust(z, *self.thrust_bounds)
+        return (z - self.center.to(x0.dtype)) / self.scale.to(x0.dtype)
