@@ -156,10 +156,6 @@ class Stop:
         return PlanStatus.CANCELED if self.canceled() else PlanStatus.TIMEOUT
 
 
-class _Stopped(Exception):
-    """Ends a sampling loop from its step callback (caught in :meth:`Planner._sample`)."""
-
-
 class Reporter:
     """Sends :class:`Progress` to a plan's ``progress`` callback (None: nowhere)."""
 
@@ -235,7 +231,7 @@ class Planner:
         once = dataclasses.replace(self.config.scvx, max_iterations=1)
         for structure in (problem, problem.replace(landing_site=None)):
             solve(structure, settings=once)
-        self.pipeline.sample(1, sampler=self.config.sampler, steps=2, seed=0)
+        ComposedSampler(self.pipeline).sample(1, sampler=self.config.sampler, steps=2, seed=0)
 
     # --- input checks -------------------------------------------------------------------------
 
@@ -406,18 +402,14 @@ class Planner:
         visited = iter(range(1, config.steps + 2))
 
         def each_step(t, x):
-            if request.stop():
-                raise _Stopped
-            request.report("sampling", min(next(visited), config.steps), config.steps)
+            if t >= 0:
+                request.report("sampling", min(next(visited), config.steps), config.steps)
 
         begin = time.perf_counter()
         sampler = ComposedSampler(self.pipeline, config.composition, glideslope_deg=config.glideslope_deg,
                                   risk_map=risk_map, inpainting=inpainting)
-        try:
-            samples = sampler.sample(config.candidates, sampler=config.sampler, steps=config.steps, seed=request.seed,
-                                     callback=each_step, condition=condition, use_site=use_site)
-        except _Stopped:
-            samples = None
+        samples = sampler.sample(config.candidates, sampler=config.sampler, steps=config.steps, seed=request.seed,
+                                 callback=each_step, condition=condition, use_site=use_site, should_stop=request.stop)
         trail.time_sampling += time.perf_counter() - begin
         return samples
 
