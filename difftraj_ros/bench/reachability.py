@@ -3,8 +3,9 @@
 For ``n`` (state, site) pairs — Table 2 initial states with the planner's vehicle (wet mass of the
 planner's default ``Problem``), sites uniform over the landing box, the planner's glideslope — the
 verdict of :class:`~difftraj_ros.planning.reachability.Reachability` (generic final-time grid) is
-compared with :func:`~difftraj_ros.scvx.reference.reference_solve` of the fixed-site 6-DoF problem
-(reachable: it converged and the nonlinear propagation lands within the planner's tolerance).
+compared with :func:`~difftraj_ros.scvx.reference.reference_solve` of the fixed-site 6-DoF problem,
+one run (a verdict on feasibility, not optimality: restarts only polish a feasible answer); reachable:
+it converged and the nonlinear propagation lands within the planner's tolerance.
 """
 
 import time
@@ -35,7 +36,7 @@ def bench_reachability(n=200, seed=0, config=None):
         start = time.perf_counter()
         verdict = Reachability(problem).reachable(site)
         elapsed = time.perf_counter() - start
-        best = reference_solve(problem, settings=config.scvx)
+        best = reference_solve(problem, restarts=0, settings=config.scvx)
         feasible = bool(best.converged
                         and final_error(problem, best.trajectory, best.t_f) <= config.propagation_tolerance)
         rows.append({"index": index, "state": state.tolist(), "site": site.tolist(), "reachable": bool(verdict),
