@@ -40,7 +40,7 @@ def cmd_solve(args):
         if guess.shape != (problem.K, L.CHANNELS):
             raise ConfigError(args.guess, f"guess must be a ({problem.K}, {L.CHANNELS}) array, got {guess.shape}")
     elif args.warm_start == "diffusion":
-        from difftraj_ros.studies.diffusion_guess import GUESS_STEPS, cli_guess
+        from difftraj_ros.planning.warm_start import GUESS_STEPS, cli_guess
         args.steps = GUESS_STEPS if args.steps is None else args.steps
         guess, guess_time_s = cli_guess(problem, args.model, args.device, args.samples, args.criterion, args.steps)
     if args.reference:
@@ -381,7 +381,7 @@ def build_parser():
     p.add_argument("--samples", type=int, default=8, help="diffusion samples for --warm-start diffusion (default 8)")
     p.add_argument("--criterion", choices=("defect", "energy"), default="defect",
                    help="best-of-N ranking: translational dynamics defect or model energy (default defect)")
-    p.add_argument("--steps", type=int, help="DDIM steps per sample (default: diffusion_guess.GUESS_STEPS, 10)")
+    p.add_argument("--steps", type=int, help="DDIM steps per sample (default: warm_start.GUESS_STEPS, 10)")
     _model_options(p)
     p.set_defaults(func=cmd_solve)
 

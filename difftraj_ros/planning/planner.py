@@ -42,7 +42,6 @@ import numpy as np
 from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.core import layout as L
-from difftraj_ros.diffusion.conditioning import condition_vector
 from difftraj_ros.planning.attempt import solve_and_check
 from difftraj_ros.planning.config import COLD_START_RESERVE_S, FAILED_SITE_RADIUS, PlannerConfig
 from difftraj_ros.planning.ranking import (
@@ -56,6 +55,7 @@ from difftraj_ros.planning.ranking import (
 )
 from difftraj_ros.planning.reachability import Reachability, grid_near
 from difftraj_ros.planning.sites import targets
+from difftraj_ros.planning.warm_start import boundary_inpainting, problem_condition
 from difftraj_ros.scvx.solver import estimate_t_f, solve
 from difftraj_ros.vehicle.distribution import ProblemDistribution
 from difftraj_ros.vehicle.problem import Problem
@@ -384,16 +384,14 @@ class Planner:
         if kind != "diffusion" or not use_model:
             return None, -1
         problem = request.at(site)
-        inpainting = Inpainting.initial_state(request.state, self.horizon).merged(
-            touchdown_inpainting(problem, self.horizon, with_site=True))
-        condition = condition_vector(problem) if self.pipeline.conditioned else None
-        samples = self._sample(request, trail, inpainting, condition, use_site=True, risk_map=None)
+        samples = self._sample(request, trail, boundary_inpainting(problem, self.horizon),
+                               problem_condition(self.pipeline, problem), use_site=True, risk_map=None)
         if samples is None:
             return None, -1
         trail.samples = samples
         trail.sample_risks = request.risk_map.lookup(samples[:, -1, L.R_XY])
-        trail.scores = translational_defect(samples)
-        best = int(np.nanargmin(np.where(np.isfinite(trail.scores), trail.scores, np.inf)))
+        trail.scores = translational_defect(samples, problem.g)
+        best = int(np.argmin(np.where(np.isfinite(trail.scores), trail.scores, np.inf)))   # closest to feasible
         return samples[best], best
 
     def _sample(self, request, trail, inpainting, condition, use_site, risk_map):
@@ -419,7 +417,7 @@ class Planner:
         inpainting = Inpainting.initial_state(request.state, self.horizon).merged(
             touchdown_inpainting(request.problem, self.horizon))
         # A conditioned model sees this state and vehicle; the site stays hidden (the risk negation picks it).
-        condition = condition_vector(request.problem) if self.pipeline.conditioned else None
+        condition = problem_condition(self.pipeline, request.problem)
         candidates = self._sample(request, trail, inpainting, condition, use_site=False, risk_map=request.risk_map)
         if candidates is None:
             return self._stopped(request, trail, "sampling")

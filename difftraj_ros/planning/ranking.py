@@ -47,11 +47,10 @@ def reachable(start, site, glideslope_deg):
     return glideslope_excess(lowered, apex, math.tan(math.radians(glideslope_deg))) <= 0.0
 
 
-def touchdown_inpainting(problem, horizon, with_site=False):
-    """The last node's altitude, velocity, attitude and rate fixed to touchdown; the site's x, y too
-    ``with_site`` (else free)."""
+def touchdown_inpainting(problem, horizon):
+    """The last node's altitude, velocity, attitude and rate fixed to touchdown (site x, y free)."""
     final = problem.final_state()
-    channels = range(0 if with_site else L.TOUCHDOWN.start, L.TOUCHDOWN.stop)
+    channels = range(L.TOUCHDOWN.start, L.TOUCHDOWN.stop)
     return Inpainting.from_entries([{"node": horizon - 1, "channel": c, "value": float(final[c])}
                                     for c in channels], horizon)
 

@@ -39,11 +39,6 @@ def training_set(path, conditioned=True):
     return trajectories, conditions
 
 
-def problem_condition(pipeline, problem):
-    """The problem's condition ``(20,)`` for a conditioned pipeline, None for an unconditioned one."""
-    return condition_vector(problem) if pipeline.conditioned else None
-
-
 def table2_conditions(n, seed=COMPOSITION_SEED):
     """Conditions ``(n, 20)`` of the first ``n`` Table 2 draws of stream ``seed``."""
     distribution = ProblemDistribution()

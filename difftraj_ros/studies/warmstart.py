@@ -3,10 +3,10 @@
 On held-out Table 2 problems (landing site given), SCvx is solved from four initializations:
 
 - ``cold``: Szmuk's straight line (``scvx.straight_line_guess``);
-- ``diffusion``: one sample of the model conditioned on the problem (``diffusion_guess``) and
+- ``diffusion``: one sample of the model conditioned on the problem (``planning.warm_start``) and
   inpainted to its initial state (node 0) and touchdown state (node K−1, all but the mass);
 - ``best_of_n``: the best of N such samples by the lowest translational dynamics defect
-  (``diffusion_guess.rank_samples``, the default of ``difftraj solve --warm-start diffusion``);
+  (``planning.warm_start.rank_samples``, the default of ``difftraj solve --warm-start diffusion``);
 - ``best_of_n_energy``: the best of the same N samples by the lowest model energy Ê_θ(x, 0 | c);
 - ``regression``: a feed-forward network trained on the same dataset to map the problem's
   parameters to its solution (``RegressionBaseline``, the mapping the paper argues against).
@@ -26,10 +26,9 @@ from tqdm import tqdm
 
 from difftraj_ros.diffusion.conditioning import condition_vector
 from difftraj_ros.diffusion.scaler import RobustScaler
+from difftraj_ros.planning.warm_start import candidates, problem_condition, rank_samples
 from difftraj_ros.scvx.solver import solve
 from difftraj_ros.studies import figures
-from difftraj_ros.studies.conditions import problem_condition
-from difftraj_ros.studies.diffusion_guess import candidates, rank_samples
 from difftraj_ros.studies.evaluation import json_safe
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 from difftraj_ros.vehicle.problem import Problem

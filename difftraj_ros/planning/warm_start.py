@@ -1,6 +1,7 @@
 """Diffusion warm starts for SCvx: conditioned samples of one problem, ranked, the best returned.
 
-The paper's use case (``difftraj solve PROBLEM.json --warm-start diffusion --samples N``):
+The paper's use case (``difftraj solve PROBLEM.json --warm-start diffusion --samples N``, and the
+planner's ``warm_start: diffusion``):
 
 1. draw N samples of the model conditioned on the problem's parameters (``condition_vector``;
    an unconditioned model samples its prior), with node 0 inpainted to the initial state and
@@ -25,13 +26,18 @@ import torch
 from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.diffusion.conditioning import condition_vector
 from difftraj_ros.planning.ranking import translational_defect
-from difftraj_ros.studies.conditions import problem_condition
 
 GUESS_CRITERIA = ("defect", "energy")
 # DDIM steps per guess. Measured (evaluate warmstart --n 100, bundled model): best of 8 by defect
 # with 10 steps took 7 SCvx iterations (cold 15) and a 0.26 s guess; with 20 steps 8 and 0.54 s.
 GUESS_STEPS = 10
+
+
+def problem_condition(pipeline, problem):
+    """The problem's condition ``(20,)`` for a conditioned pipeline, None for an unconditioned one."""
+    return condition_vector(problem) if pipeline.conditioned else None
 
 
 def boundary_inpainting(problem, horizon):

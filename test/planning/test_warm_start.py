@@ -1,4 +1,4 @@
-"""Diffusion warm starts (difftraj_ros.studies.diffusion_guess) and `difftraj solve --warm-start diffusion`."""
+"""Diffusion warm starts (difftraj_ros.planning.warm_start) and `difftraj solve --warm-start diffusion`."""
 
 import json
 
@@ -12,8 +12,8 @@ from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.diffusion.conditioning import CONDITION_DIM, condition_vector
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 from difftraj_ros.diffusion.training import TrainConfig, Trainer
+from difftraj_ros.planning.warm_start import boundary_inpainting, diffusion_guess, rank_samples
 from difftraj_ros.studies.conditions import training_set
-from difftraj_ros.studies.diffusion_guess import boundary_inpainting, diffusion_guess, rank_samples
 from difftraj_ros.vehicle.problem import Problem
 
 # 200 steps: enough for the 7 trajectories that a warm start from the tiny model converges.
