@@ -258,10 +258,9 @@ class Planner:
         return [f"{name} = {values[name]:.3g} not in [{low:.3g}, {high:.3g}]"
                 for name, (low, high) in self.training_ranges.items() if not low <= values[name] <= high]
 
-    def uncovered(self, state, risk_map):
-        """Why ``risk_map`` holds no landing site reachable from ``state (14,)`` (None: it does):
-        no mapped cell lies in the landing box and, with a glideslope, under the start's cone."""
-        problem = self.config.problem_for(state, (0.0, 0.0), self.horizon)
+    def uncovered(self, problem, risk_map):
+        """Why ``risk_map`` holds no landing site reachable in ``problem`` (None: it does): no mapped
+        cell lies in the landing box and, with a glideslope, under the start's cone."""
         if reachable_cells(risk_map, problem)[1].any():
             return None
         x_min, x_max, y_min, y_max = risk_map.extent
@@ -286,16 +285,16 @@ class Planner:
         if problems:
             return Plan(PlanStatus.INVALID_INPUT, "; ".join(problems))
         state = np.asarray(state, dtype=float)
-        uncovered = self.uncovered(state, risk_map)
+        problem = config.problem_for(state, (0.0, 0.0), self.horizon)
+        uncovered = self.uncovered(problem, risk_map)
         if uncovered:
             return Plan(PlanStatus.FAILED, uncovered)
         outside = self.out_of_range(state)
         note = "state outside the model's training range (" + "; ".join(outside) + ")" if outside else ""
         if outside and config.out_of_range == "reject":
             return Plan(PlanStatus.INVALID_INPUT, note)
-        request = PlanRequest(state, risk_map, config.problem_for(state, (0.0, 0.0), self.horizon),
-                              config.seed if seed is None else int(seed), Stop(start + deadline_s, should_stop),
-                              Reporter(start, progress), deadline_s)
+        request = PlanRequest(state, risk_map, problem, config.seed if seed is None else int(seed),
+                              Stop(start + deadline_s, should_stop), Reporter(start, progress), deadline_s)
         trail = Trail()
         if config.site_selection == "divert":
             plan = self._divert_and_targets(request, trail, use_model=not outside)
