@@ -20,8 +20,10 @@ at rest, within ``φ_k = γ_gimbal + ω_max (t_f − t_k)`` of vertical.
 A site is *reachable* when this SOCP is feasible for one of the final times of a grid (``T_F_GRID``,
 or ``DIVERT_MULTIPLES`` of a known optimum's t_f: :func:`grid_near`), tried in order (Clarabel's own
 API; per final time the SOCP is assembled once, a site changes only its right-hand side). The 6-DoF
-vehicle's attitude dynamics are only bounded here, so a reachable site may still fail in SCvx; an
-unreachable one cannot succeed (up to the grid of final times): the planner spends no refinement on it.
+vehicle's attitude dynamics are only bounded here, so the upper thrust bound is ``THRUST_MARGIN``
+``T_max`` (measured: with the full ``T_max`` the test is a relaxation of the 6-DoF problem up to the
+grid of final times, but calls 13.5 % of random sites reachable that SCvx cannot land on). The planner
+spends no refinement on a site the test rejects.
 """
 
 import math
@@ -35,6 +37,11 @@ T_F_GRID = (2.0, 3.0, 4.0, 5.5, 7.5)   # final times tried, non-dimensional (Tab
 # With a known nearby optimum (the divert's t_f*): final times as multiples of it. A site near the free-site
 # optimum needs a little more time than t_f*; the point-mass needs no more than the 6-DoF vehicle.
 DIVERT_MULTIPLES = (1.1, 1.5, 2.2)
+# The upper thrust bound the point mass may use, as a fraction of T_max: the 6-DoF vehicle spends thrust
+# on turning. `bench reachability --n 200` (seed 0) against 6-DoF reference solves: agreement 86.5 % at
+# 1.0 (27 sites called reachable that the 6-DoF solver cannot land on, none the other way), 92.5 % at
+# 0.8 (11 and 4), 93 % at 0.75 (6 and 8); plateau.
+THRUST_MARGIN = 0.8
 _DIM = 7        # r (3), v (3), z per node
 _CONTROL = 4    # u (3), Γ per interval
 
@@ -70,8 +77,9 @@ class Reachability:
     ``r0``, ``v0``, ``m_wet``, thrust bounds, ``alpha_m``, ``g``, ``v_f`` and glideslope). The SOCP of each
     final time is assembled once; a site only changes its right-hand side."""
 
-    def __init__(self, problem, nodes=NODES, t_f_grid=T_F_GRID):
+    def __init__(self, problem, nodes=NODES, t_f_grid=T_F_GRID, thrust_margin=THRUST_MARGIN):
         self.problem, self.N, self.t_f_grid = problem, int(nodes), tuple(t_f_grid)
+        self.T_max = thrust_margin * problem.T_max
         self.settings = clarabel.DefaultSettings()
         self.settings.verbose = False
         self.settings.max_iter = 50
@@ -97,8 +105,8 @@ class Reachability:
         touchdown = rows.add(ix[N, :6][:, None], 1.0, np.concatenate([[0.0, 0.0, 0.0], p.v_f]))
         n_zero = rows.count
         # --- non-negative cone: thrust bounds about z̄_k, dry mass, altitude without a glideslope
-        m_bound = np.maximum(p.m_wet - alpha * p.T_max * k * dt, p.m_dry)
-        z_bar, upper, lower = np.log(m_bound), p.T_max / m_bound, p.T_min / m_bound
+        m_bound = np.maximum(p.m_wet - alpha * self.T_max * k * dt, p.m_dry)
+        z_bar, upper, lower = np.log(m_bound), self.T_max / m_bound, p.T_min / m_bound
         gamma_z = np.stack([iu[k, 3], ix[k, 6]], axis=-1)
         rows.add(gamma_z, np.stack([np.ones(N), upper], axis=-1), upper * (1.0 + z_bar))      # Γ ≤ upper (1 − (z − z̄))
         rows.add(gamma_z, np.stack([-np.ones(N), -lower], axis=-1), -lower * (1.0 + z_bar))   # Γ ≥ lower (1 − (z − z̄))

@@ -10,13 +10,15 @@ from difftraj_ros.vehicle.problem import Problem
 
 
 def test_sites_the_6dof_solver_reaches_are_reachable():
-    """A converged, propagated 6-DoF solution is a feasible 3-DoF trajectory (the test relaxes the attitude)."""
+    """A converged, propagated 6-DoF solution is a feasible 3-DoF trajectory: with the full thrust the
+    test relaxes the 6-DoF problem."""
     config = PlannerConfig()
     for site in [(0.0, 0.0), (1.5, 2.5), (-1.0, 0.5)]:
         problem = config.problem_for(Problem().x0, site)
         solution = solve(problem, settings=config.scvx)
         assert solution.converged and final_error(problem, solution.trajectory, solution.t_f) <= 1e-3
-        assert Reachability(problem).reachable(site)
+        assert Reachability(problem, thrust_margin=1.0).reachable(site)
+        assert Reachability(problem).reachable(site)     # easy sites stay reachable with the thrust margin
 
 
 def test_sites_outside_the_glideslope_cone_of_the_start_are_unreachable():
