@@ -1,15 +1,17 @@
 """The planner node's inputs: polled keep-last subscriptions, validation on take, staleness.
 
 Flood-proof by construction: the two input subscriptions belong to a :class:`PolledGroup`, so
-the executor never waits on them and never runs Python for a message; DDS keeps the newest one
-(depth 1, keep last) and :meth:`InputCache.take` reads it when a plan starts (and on the node's
-poll timer). A 1 kHz ``lander/state`` stream therefore costs the planning thread nothing but
-the DDS threads' work, and a plan always judges the newest state.
+the executor never waits on them and never runs Python for a message; DDS keeps the newest
+messages (state: the last :data:`STATE_DEPTH`, best effort; map: the last one, transient local)
+and :meth:`InputCache.take` reads them when a plan starts and on the node's poll timer. A 1 kHz
+``lander/state`` stream therefore costs the planning thread nothing but the DDS threads' work,
+and a plan always judges the newest valid state.
 
-A taken message is validated once (:func:`check_state`, :func:`check_risk_map`); a valid one
-replaces the input's value, a rejected one is counted (:mod:`rejections`) and remembered, so
-"no valid risk map" can say why. The same :func:`check_state` judges an action goal's state.
-Times are node-clock nanoseconds; stamps are judged against the node clock.
+Taken messages are judged newest first (:func:`check_state`, :func:`check_risk_map`): the first
+valid one replaces the input's value; each invalid one newer than it is counted
+(:mod:`rejections`) and remembered, so "no valid risk map" can say why. The same
+:func:`check_state` judges an action goal's state. Times are node-clock nanoseconds; stamps are
+judged against the node clock.
 """
 
 import threading
@@ -27,8 +29,10 @@ from difftraj_ros.ros.rejections import RejectionCounter
 
 STATE = "lander state"
 RISK_MAP = "risk map"
-# The newest state only: an IMU-rate stream must not queue (reliable, so a single message is kept too).
-STATE_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
+# A state stream may run at IMU rate: keep only the last few messages (best effort, as sensor data),
+# so a take finds the newest valid one even when the stream interleaves invalid messages.
+STATE_DEPTH = 10
+STATE_QOS = QoSProfile(depth=STATE_DEPTH, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 class PolledGroup(CallbackGroup):
@@ -102,16 +106,28 @@ class InputCache:
         return self._taken.get(what)
 
     def take(self):
-        """Read the newest message of each input (if one arrived) and validate it."""
+        """Read the messages queued on each input and keep the newest valid one.
+
+        Messages are judged newest first: each invalid one newer than the newest valid one is a
+        counted rejection; messages older than a valid one are superseded, never judged.
+        """
         reports = []
         with self._lock:
             for what, subscription in self.subscriptions.items():
-                with subscription.handle:
-                    taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
-                if taken is not None:
-                    report = self._accept(what, taken[0], self._node.get_clock().now().nanoseconds)
+                queued = []
+                while len(queued) < STATE_DEPTH:
+                    with subscription.handle:
+                        taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+                    if taken is None:
+                        break
+                    queued.append(taken[0])
+                now = self._node.get_clock().now().nanoseconds
+                for msg in reversed(queued):
+                    accepted, report = self._accept(what, msg, now)
                     if report is not None:
                         reports.append(report)
+                    if accepted:
+                        break
         for report in reports:
             self._report(report)
 
@@ -120,13 +136,14 @@ class InputCache:
         with self._lock:
             current = self._taken.get(RISK_MAP)
             if current is not None:
-                self._accept(RISK_MAP, current.msg, current.arrival_ns)
+                self._accept(RISK_MAP, current.msg, current.arrival_ns)   # a rejection is counted and reported later
 
     def due_reports(self):
         """Rejection reports whose period has passed (for the node's timer)."""
         return self.rejections.due()
 
     def _accept(self, what, msg, arrival_ns):
+        """Judge one message: ``(accepted, rejection report to publish now or None)``."""
         settings = self._settings()
         try:
             if what == STATE:
@@ -135,10 +152,10 @@ class InputCache:
                 value = check_risk_map(msg, settings.frame_id, settings.unknown_risk)
         except conversions.InvalidMessage as exc:
             self._rejected[what] = str(exc)
-            return self.rejections.reject(what, str(exc))
+            return False, self.rejections.reject(what, str(exc))
         self._taken[what] = Taken(msg, value, arrival_ns)
         self._rejected.pop(what, None)
-        return None
+        return True, None
 
     def blocked(self, goal_state=False):
         """Why the inputs cannot be planned from now: ``(PlanStatus, reason)``, or None.

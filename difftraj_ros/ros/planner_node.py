@@ -28,6 +28,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import torch
 from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
@@ -165,7 +166,9 @@ class PlannerNode(LifecycleNode):
         self.outputs = PlanOutputs(self, self.settings.frame_id, NODE_NAME)
         self._service = self.create_service(Trigger, names.PLAN_SERVICE, self._on_plan_request)
         self._action = PlanLandingServer(self)
-        self._poll_timer = self.create_timer(POLL_PERIOD_S, self._poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # its own group: on a multi-threaded executor the inputs are polled while a plan runs
+        self._poll_timer = self.create_timer(POLL_PERIOD_S, self._poll, clock=Clock(clock_type=ClockType.STEADY_TIME),
+                                             callback_group=MutuallyExclusiveCallbackGroup())
         self._start_timer()
         return TransitionCallbackReturn.SUCCESS
 

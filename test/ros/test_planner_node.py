@@ -2,6 +2,7 @@
 bad input, MCAP log. One Context per test on a reserved domain with discovery off (ros_support)."""
 
 import re
+import time
 
 import numpy as np
 import pytest
@@ -222,3 +223,27 @@ def test_candidates_can_be_left_out_of_the_log(executor, ros_context, bundled_pi
     with open(log, "rb") as stream:
         topics = {m.channel.topic for m in read_ros2_messages(stream)}
     assert "/planner/trajectory" in topics and "/planner/plan_candidates" not in topics
+
+
+def test_a_plan_takes_the_newest_valid_state_of_a_burst_and_counts_only_the_newer_invalid_ones(harness,
+                                                                                           obstacle_map):
+    harness.send_map(obstacle_map)
+    sent = []
+    for i in range(30):   # an interleaved stream faster than anything takes it: valid, invalid, valid, ...
+        sent.append(harness.send_state(_state_msg(harness, **({"position.x": float("nan")} if i % 2 else {}))))
+    time.sleep(0.3)   # DDS delivers them to the queues; without a spin the poll timer takes nothing
+    assert harness.planner.state is None
+    plan = harness.planner.plan_now()
+    assert plan.status.accepted, plan.message
+    assert harness.planner.state_msg.header.stamp == sent[-2].header.stamp   # the newest valid one
+    assert harness.planner.rejections.totals() == {"lander state": 1}       # only the invalid one after it
+
+
+def test_a_rejected_map_is_named_as_the_reason_no_plan_can_start(harness, obstacle_map):
+    harness.send_state()
+    harness.send_map(_map_msg(harness, obstacle_map, **{"info.width": 79}))
+    harness.settle()
+    response = harness.request_plan()
+    assert not response.success and "NO_INPUT" in response.message
+    assert "no valid risk map: the last one received was rejected" in response.message
+    assert "received yet" not in response.message and "size" in response.message
