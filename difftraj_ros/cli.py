@@ -13,7 +13,7 @@ import numpy as np
 
 from difftraj_ros.composition.mcmc import CORRECTORS
 from difftraj_ros.core import layout as L
-from difftraj_ros.core.validation import ConfigError, load_yaml, read_mapping
+from difftraj_ros.core.validation import ConfigError, as_int, load_yaml, read_mapping
 from difftraj_ros.diffusion.samplers import DEFAULT_DDIM_STEPS, SAMPLERS
 from difftraj_ros.vehicle.distribution import ProblemDistribution
 from difftraj_ros.vehicle.problem import Problem
@@ -274,6 +274,9 @@ def cmd_bench(args):
 def _model_options(parser):
     parser.add_argument("--model", help="model file (default: the bundled model)")
     parser.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
+    parser.add_argument("--threads", type=int, default=1, metavar="N",
+                        help="torch threads for sampling (default 1, as the planner: on a loaded machine a "
+                             "second thread mostly waits for a busy core)")
 
 
 def _sampler_options(parser):
@@ -472,6 +475,8 @@ def build_parser():
 def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
+        if getattr(args, "threads", None) is not None:
+            torch_threads(as_int("--threads", args.threads, 1))
         return args.func(args)
     except (ValueError, OSError) as exc:  # ConfigError, ModelFileError, bad composition, file errors
         print(f"difftraj {args.command}: error: {exc}", file=sys.stderr)
