@@ -57,10 +57,10 @@ setup(
     entry_points={
         'console_scripts': [
             'difftraj = difftraj_ros.cli:main',
-            'planner = difftraj_ros.ros.planner_node:main',
-            'replay = difftraj_ros.ros.replay:main',
-            'risk_map_publisher = difftraj_ros.ros.risk_map_publisher:main',
-            'lander_state_publisher = difftraj_ros.ros.lander_state_publisher:main',
+            'planner = difftraj_ros.ros.entry_points:planner',
+            'replay = difftraj_ros.ros.entry_points:replay',
+            'risk_map_publisher = difftraj_ros.ros.entry_points:risk_map_publisher',
+            'lander_state_publisher = difftraj_ros.ros.entry_points:lander_state_publisher',
         ],
     },
 )

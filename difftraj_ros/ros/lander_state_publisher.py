@@ -28,7 +28,7 @@ from difftraj_ros.core import layout
 from difftraj_ros.core.validation import ConfigError, as_scalar
 from difftraj_ros.ros.conversions import state_to_msg
 from difftraj_ros.ros.interfaces import DEPTH, LANDER_STATE
-from difftraj_ros.ros.runner import run_node
+from difftraj_ros.ros.runner import node_help, run_node
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 from difftraj_ros.vehicle.problem import Problem
 
@@ -95,7 +95,7 @@ class LanderStatePublisher(Node):
 def main(argv=None):
     """Console script ``lander_state_publisher [--ros-args -p name:=value]``: runs until SIGINT or SIGTERM (exit 0);
     bad parameters exit 2 (:func:`node_runner.run_node`)."""
-    return run_node(LanderStatePublisher, argv)
+    return run_node(LanderStatePublisher, argv, help_text=lambda: node_help("lander_state_publisher", __doc__))
 
 
 if __name__ == "__main__":

@@ -93,6 +93,17 @@ def describe(name):
     return descriptor
 
 
+def parameter_help():
+    """One line per planner parameter: name, default, description and range (for ``planner --help``)."""
+    lines = ["parameters (-p NAME:=VALUE; all with their defaults in config/planner.yaml):"]
+    for name, value in default_parameters().items():
+        descriptor = describe(name)
+        bounds = descriptor.integer_range or descriptor.floating_point_range
+        limits = f" [{bounds[0].from_value:g}, {bounds[0].to_value:g}]" if bounds else ""
+        lines.append(f"  {name} = {value!r}: {descriptor.description}{limits}")
+    return "\n".join(lines)
+
+
 @dataclass(frozen=True)
 class Configuration:
     """A validated parameter set: node settings, planner config and the model they run with."""
@@ -108,6 +119,15 @@ def check_model(pipeline, config, where="model_path"):
         if torch.is_floating_point(tensor) and not bool(torch.isfinite(tensor).all()):
             raise ConfigError(where, f"the model has non-finite weights ({name})")
     config.composition.risk.check_horizon(pipeline.horizon)
+
+
+def first_sentence(text, start=60, limit=240):
+    """``text`` on one line, up to the first sentence end after ``start`` characters (at most ``limit``)."""
+    text = " ".join(text.split())
+    end = text.find(". ", start)
+    if 0 <= end < limit:
+        return text[:end + 1]
+    return text if len(text) <= limit else text[:limit - 1] + "…"
 
 
 class ParameterHandler:
@@ -146,7 +166,10 @@ class ParameterHandler:
         elif self._injected is not None and settings.model_path == NodeSettings.model_path:
             pipeline = self._injected
         else:
-            pipeline = TrajectoryPipeline.from_file(settings.model_path or None)
+            try:
+                pipeline = TrajectoryPipeline.from_file(settings.model_path or None)
+            except ModelFileError as exc:   # torch's own reasons run to paragraphs: keep the first sentence
+                raise ConfigError("model_path", first_sentence(str(exc))) from exc
         check_model(pipeline, config)
         return Configuration(settings, config, pipeline)
 
@@ -176,7 +199,9 @@ def check_arguments(argv, node_name, owned):
 
     Raises :class:`ConfigError` (one line) for an unreadable or malformed parameter file, a file
     with no section that applies to the node (``/ns/name``, ``name``, ``/**``, wildcards), a name
-    in a section for exactly this node that the node does not own, or an unknown ``-p`` name.
+    in a section for exactly this node that the node does not own, a name in a shared (wildcard)
+    section within two edits of one it owns (a misspelling: other names there may be other
+    nodes'), a ``-p`` rule without a value, or an unknown ``-p`` name.
     ``__node``/``__ns`` remappings are honoured.
     """
     ros_args = _ros_arguments(argv)
@@ -192,10 +217,13 @@ def check_arguments(argv, node_name, owned):
     for path in ros_args["params_file"]:
         _check_parameter_file(path, fqn, known)
     for rule in ros_args["param"]:
-        target, _, _value = rule.partition(":=")
+        target, _, value = rule.partition(":=")
         node, _, param = target.rpartition(":")
         if node and not _applies(node, fqn):
             continue
+        if not value:
+            raise ConfigError(param, f"-p {rule} has no value (rcl cannot parse it); an empty string is "
+                                     f"-p {target}:=''")
         if not _is_known(param, known):
             raise ConfigError(param, f"-p {rule}: unknown parameter of node {fqn}; {_hint(param, known)}")
 
@@ -233,11 +261,17 @@ def _check_parameter_file(path, fqn, known):
     if not applying:
         raise ConfigError(str(path), f"no section for node {fqn} (sections: {', '.join(map(str, data))})")
     for key, parameters in applying:
-        if "*" in key:
-            continue   # a wildcard section may carry other nodes' parameters
         for name in _flatten(parameters):
-            if not _is_known(name, known):
+            if _is_known(name, known):
+                continue
+            if "*" not in key:
                 raise ConfigError(str(path), f"{key}: unknown parameter {name!r} of node {fqn}; {_hint(name, known)}")
+            # A shared (wildcard) section carries other nodes' parameters too; a near-miss of ours is a misspelling.
+            close = [k for k in sorted(known) if _similar(name, k)]
+            if close:
+                raise ConfigError(str(path), f"{key}: {name!r} is not a parameter of node {fqn}; did you mean "
+                                             f"{close[0]!r}? (a shared section may hold other nodes' names, "
+                                             f"but not near-misses of this node's)")
 
 
 def _applies(key, fqn):

@@ -40,15 +40,19 @@ from difftraj_ros.planning.planner import Plan, Planner, PlanStatus
 from difftraj_ros.ros import conversions
 from difftraj_ros.ros import interfaces as names
 from difftraj_ros.ros.inputs import RISK_MAP, STATE, InputCache, check_state
-from difftraj_ros.ros.parameter_handler import ParameterHandler, check_arguments
+from difftraj_ros.ros.parameter_handler import ParameterHandler, check_arguments, parameter_help
 from difftraj_ros.ros.parameters import default_parameters
 from difftraj_ros.ros.plan_log import PlanLog
 from difftraj_ros.ros.plan_outputs import PlanOutputs
 from difftraj_ros.ros.plan_request import Attempt, PlanRequest
 from difftraj_ros.ros.planner_action import PlanLandingServer
-from difftraj_ros.ros.runner import run_node
+from difftraj_ros.ros.runner import node_help, run_node
 
 NODE_NAME = names.PLANNER_NODE
+USAGE = ("The planner node: lander/state (difftraj_msgs/LanderState) and landing/risk_map (nav_msgs/OccupancyGrid)\n"
+         "in, planner/trajectory, planner/status, planner/path, planner/candidates, /diagnostics out; plans on\n"
+         "the planner/plan service, the planner/plan_landing action and the replan timer; logs to MCAP.\n"
+         "Lifecycle: planner/change_state. Documentation: docs/planner_node.md.")
 POLL_PERIOD_S = 0.1           # steady timer: take the newest inputs, report due rejections
 CLOCK_WARNING_PERIOD_S = 1.0  # how often /diagnostics says that no /clock has arrived
 CONFIGURE_ERRORS = (ConfigError, ModelFileError, ValueError, TypeError, OSError)
@@ -395,7 +399,8 @@ class PlannerNode(LifecycleNode):
 def main(argv=None):
     """Console script ``planner [--ros-args -p name:=value --params-file FILE]``; exit 2 on a bad start."""
     return run_node(PlannerNode, argv, check=lambda args: check_arguments(args, NODE_NAME, default_parameters()),
-                    executor_factory=lambda context: MultiThreadedExecutor(num_threads=3, context=context))
+                    executor_factory=lambda context: MultiThreadedExecutor(num_threads=3, context=context),
+                    help_text=lambda: node_help(NODE_NAME, USAGE, parameter_help()))
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ from difftraj_ros.core.risk_map import RiskMap, load_obstacles, load_risk_map, r
 from difftraj_ros.core.validation import ConfigError, as_scalar
 from difftraj_ros.ros.conversions import risk_map_to_msg
 from difftraj_ros.ros.interfaces import MAP_QOS, RISK_MAP
-from difftraj_ros.ros.runner import run_node
+from difftraj_ros.ros.runner import node_help, run_node
 
 
 class RiskMapPublisher(Node):
@@ -80,7 +80,7 @@ class RiskMapPublisher(Node):
 def main(argv=None):
     """Console script ``risk_map_publisher [--ros-args -p name:=value]``: runs until SIGINT or SIGTERM (exit 0);
     bad parameters exit 2 (:func:`node_runner.run_node`)."""
-    return run_node(RiskMapPublisher, argv)
+    return run_node(RiskMapPublisher, argv, help_text=lambda: node_help("risk_map_publisher", __doc__))
 
 
 if __name__ == "__main__":

@@ -22,17 +22,28 @@ from difftraj_ros.core.validation import ConfigError
 STARTUP_ERRORS = (ConfigError, ParameterException, ValueError, OSError)
 
 
-def run_node(factory, argv=None, parse_args=None, check=None, executor_factory=SingleThreadedExecutor):
+def wants_help(argv):
+    """Whether ``-h``/``--help`` is among the arguments before ``--ros-args``."""
+    user = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
+    return any(arg in ("-h", "--help") for arg in user)
+
+
+def run_node(factory, argv=None, parse_args=None, check=None, executor_factory=SingleThreadedExecutor,
+             help_text=None):
     """Create ``factory(context=..., [options])`` and spin it until a signal or ``node.finished``.
 
     ``argv``: the arguments after the program name (default ``sys.argv[1:]``); ROS arguments
     (``--ros-args ...``) go to rclpy, the rest to ``parse_args`` (a callable returning options
     passed as ``options=``), if given. ``check(argv)`` (optional) may raise ConfigError before
     rclpy reads the arguments (bad parameter files). ``executor_factory(context)`` makes the
-    executor. Returns the exit code: 0, or 2 when the node refuses its parameters or files at
-    startup (the reason is printed on one line).
+    executor. ``help_text()`` is printed for ``-h``/``--help`` (exit 0, no ROS started). Returns the
+    exit code: 0, or 2 when the node refuses its parameters or files at startup (the reason is
+    printed on one line).
     """
     argv = sys.argv[1:] if argv is None else list(argv)
+    if wants_help(argv):
+        print(help_text() if help_text is not None else "usage: [--ros-args -p name:=value ...]")
+        return 0
     if check is not None:   # before rcl parses the arguments (it reads the parameter files)
         try:
             check(argv)
@@ -73,6 +84,12 @@ def run_node(factory, argv=None, parse_args=None, check=None, executor_factory=S
         context.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+def node_help(program, doc, parameters=""):
+    """``--help`` text of a node's console script: usage, its module docstring, ``parameters``."""
+    usage = f"usage: {program} [-h] [--ros-args [-p NAME:=VALUE ...] [--params-file FILE] [-r FROM:=TO ...]]"
+    return "\n\n".join(part for part in (usage, doc.strip(), parameters) if part)
 
 
 @contextmanager

@@ -204,6 +204,26 @@ def test_the_planner_executable_stops_cleanly_on_a_signal(domain, tmp_path, sig)
     assert list(read_messages(log)) == []   # no inputs, no plans: a complete, empty log
 
 
+@pytest.mark.parametrize("delay_s", [0.3, 0.8, 1.5, 3.0])
+def test_sigint_at_any_moment_of_startup_exits_0_with_at_most_one_line(domain, tmp_path, delay_s):
+    # as the installed console script runs it (setup.py: planner = difftraj_ros.ros.entry_points:planner)
+    process = start(["-m", "difftraj_ros.ros.entry_points", "planner", "--ros-args",
+                     "-p", f"mcap_dir:={tmp_path / 'log'}", "-p", "replan_rate_hz:=0.0"], domain, tmp_path, "planner")
+    time.sleep(delay_s)
+    process.send_signal(signal.SIGINT)
+    code = finish(process, 60.0)
+    out, err = output(process)
+    assert code == 0 and "Traceback" not in err and len((out + err).strip().splitlines()) <= 1, (code, out, err)
+
+
+@pytest.mark.parametrize("script", ["planner", "replay", "risk_map_publisher", "lander_state_publisher"])
+def test_every_console_script_has_help(domain, tmp_path, script):
+    process = start(["-m", "difftraj_ros.ros.entry_points", script, "--help"], domain, tmp_path, script)
+    assert finish(process, 60.0) == 0, output(process)
+    out, err = output(process)
+    assert out.startswith("usage: ") and not err, (out, err)
+
+
 # --- 3. bad parameters at startup ----------------------------------------------------------------
 
 @pytest.mark.parametrize("parameter", ["candidates:=0", "sampler:=euler", "mcap_dir:="])
@@ -215,6 +235,19 @@ def test_the_planner_executable_refuses_bad_parameters(domain, tmp_path, paramet
     name = parameter.split(":=")[0]
     assert name in err and err.count("\n") == 1 and err.startswith("error: "), err   # one line
     assert not list(tmp_path.glob("log/*.mcap"))   # refused before opening a log
+
+
+@pytest.mark.parametrize("content", [b"not a model", None], ids=["text", "truncated"])
+def test_a_bad_model_file_ends_startup_with_one_short_line(domain, tmp_path, content):
+    model = tmp_path / "model.pt"
+    bundled = REPO / "difftraj_ros" / "models" / "default.pt"
+    model.write_bytes(content if content is not None else bundled.read_bytes()[:3000])
+    process = start(["-m", "difftraj_ros.ros.planner_node", "--ros-args", "-p", f"model_path:={model}",
+                     "-p", f"mcap_dir:={tmp_path / 'log'}"], domain, tmp_path, "planner")
+    assert finish(process, 60.0) == 2, output(process)
+    _, err = output(process)
+    assert err.startswith("error: model_path: ") and str(model) in err and err.count("\n") == 1, err
+    assert len(err) <= 300, err   # not torch's paragraph
 
 
 @pytest.mark.parametrize("text, expected", [

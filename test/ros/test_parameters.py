@@ -78,6 +78,9 @@ def check(tmp_path, text, *extra):
     ("- just a list\n", (), "not a ROS parameter file"),
     ("/ns/planner:\n  ros__parameters: {candidates: 8}\n", (), "no section for node /planner"),
     ("planner:\n  ros__parameters: {candidates: 8}\n", ("-p", "deadine_s:=1.0"), "deadine_s.*did you mean"),
+    ("/**:\n  ros__parameters: {candidtes: 8}\n", (), "'candidtes' is not a parameter.*did you mean 'candidates'"),
+    ("/**/planner:\n  ros__parameters: {scvx: {max_iteratons: 5}}\n", (), "did you mean 'scvx.max_iterations'"),
+    ("planner:\n  ros__parameters: {candidates: 8}\n", ("-p", "mcap_dir:="), "mcap_dir.*has no value"),
 ])
 def test_bad_parameter_files_and_names_are_refused_in_one_line(tmp_path, text, extra, match):
     with pytest.raises(ConfigError, match=match) as info:
@@ -87,7 +90,7 @@ def test_bad_parameter_files_and_names_are_refused_in_one_line(tmp_path, text, e
 
 def test_valid_parameter_files_pass(tmp_path):
     check(tmp_path, "planner:\n  ros__parameters: {candidates: 8, use_sim_time: true, scvx: {max_iterations: 5}}\n")
-    check(tmp_path, "/**:\n  ros__parameters: {anything_for_other_nodes: 1}\n")
+    check(tmp_path, "/**:\n  ros__parameters: {anything_for_other_nodes: 1, rate_hz: 2.0}\n")   # other nodes' names
     check(tmp_path, "/ns/planner:\n  ros__parameters: {candidates: 8}\n", "-r", "__ns:=/ns")
     check(tmp_path, "lander:\n  ros__parameters: {candidates: 8}\n", "-r", "__node:=lander")
     check(tmp_path, "/**/planner:\n  ros__parameters: {candidates: 8}\nother:\n  ros__parameters: {x: 1}\n",

@@ -1,0 +1,37 @@
+"""The console scripts' entry points: each imports its module only when run, so a Ctrl-C at any
+moment of startup (even inside ``import torch``) ends the program quietly with exit code 0.
+
+Once a node runs, :func:`~difftraj_ros.ros.runner.run_node` handles SIGINT and SIGTERM itself
+(finish the callback in flight, close the log, exit 0).
+"""
+
+import importlib
+import sys
+
+
+def _run(module):
+    try:
+        return importlib.import_module(module).main()
+    except KeyboardInterrupt:   # before the node's own signal handling is in place
+        return 0
+
+
+def planner():
+    return _run("difftraj_ros.ros.planner_node")
+
+
+def replay():
+    return _run("difftraj_ros.ros.replay")
+
+
+def risk_map_publisher():
+    return _run("difftraj_ros.ros.risk_map_publisher")
+
+
+def lander_state_publisher():
+    return _run("difftraj_ros.ros.lander_state_publisher")
+
+
+if __name__ == "__main__":   # python -m difftraj_ros.ros.entry_points NAME [ARGS...]
+    name = sys.argv.pop(1)
+    raise SystemExit(globals()[name]())
