@@ -17,18 +17,23 @@ unreadable or malformed file ends startup with one line naming it instead of bei
 a traceback from rcl).
 """
 
-import fnmatch
 from dataclasses import dataclass
 
 import torch
-import yaml
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
 
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.diffusion.checkpoint import ModelFileError
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
-from difftraj_ros.ros.parameters import NodeSettings, default_parameters, from_parameters
+from difftraj_ros.ros.parameters import (
+    NodeSettings,
+    applies,
+    default_parameters,
+    flatten,
+    from_parameters,
+    read_parameter_file,
+)
 
 # Names rclpy (not this node) declares or interprets; they may appear in this node's section.
 ROS_NAMES = ("use_sim_time", "start_type_description_service")
@@ -219,7 +224,7 @@ def check_arguments(argv, node_name, owned):
     for rule in ros_args["param"]:
         target, _, value = rule.partition(":=")
         node, _, param = target.rpartition(":")
-        if node and not _applies(node, fqn):
+        if node and not applies(node, fqn):
             continue
         if not value:
             raise ConfigError(param, f"-p {rule} has no value (rcl cannot parse it); an empty string is "
@@ -244,24 +249,12 @@ def _ros_arguments(argv):
 
 
 def _check_parameter_file(path, fqn, known):
-    try:
-        with open(path) as file:
-            data = yaml.safe_load(file)
-    except (OSError, yaml.YAMLError) as exc:
-        reason = str(exc).splitlines()[0] if isinstance(exc, OSError) else " ".join(str(exc).split())
-        raise ConfigError(str(path), f"cannot read parameter file: {reason}") from exc
-    if not isinstance(data, dict):
-        raise ConfigError(str(path), "not a ROS parameter file: expected a mapping of node names")
-    applying = []
-    for key, section in data.items():
-        if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
-            raise ConfigError(str(path), f"section {key!r}: expected '{key}: ros__parameters: {{...}}'")
-        if _applies(str(key), fqn):
-            applying.append((str(key), section["ros__parameters"]))
+    sections = read_parameter_file(path)
+    applying = [(key, parameters) for key, parameters in sections.items() if applies(key, fqn)]
     if not applying:
-        raise ConfigError(str(path), f"no section for node {fqn} (sections: {', '.join(map(str, data))})")
+        raise ConfigError(str(path), f"no section for node {fqn} (sections: {', '.join(sections)})")
     for key, parameters in applying:
-        for name in _flatten(parameters):
+        for name in flatten(parameters):
             if _is_known(name, known):
                 continue
             if "*" not in key:
@@ -272,22 +265,6 @@ def _check_parameter_file(path, fqn, known):
                 raise ConfigError(str(path), f"{key}: {name!r} is not a parameter of node {fqn}; did you mean "
                                              f"{close[0]!r}? (a shared section may hold other nodes' names, "
                                              f"but not near-misses of this node's)")
-
-
-def _applies(key, fqn):
-    """Whether parameter-file node key ``key`` (``/ns/name``, ``name``, ``/**``, ``/**/name``) names ``fqn``."""
-    if "*" in key:
-        pattern = key if key.startswith("/") else "/" + key
-        return fnmatch.fnmatchcase(fqn, pattern.replace("/**", "*")) or fnmatch.fnmatchcase(fqn, pattern)
-    return key in (fqn, fqn.lstrip("/")) or (key == fqn.rsplit("/", 1)[-1] and fqn.count("/") == 1)
-
-
-def _flatten(mapping, prefix=""):
-    for key, value in mapping.items():
-        if isinstance(value, dict):
-            yield from _flatten(value, f"{prefix}{key}.")
-        else:
-            yield f"{prefix}{key}"
 
 
 def _is_known(name, known):

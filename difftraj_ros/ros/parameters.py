@@ -7,6 +7,7 @@ ROS has no null: ``glideslope_deg: 0.0`` turns the glideslope off.
 """
 
 import dataclasses
+import fnmatch
 import math
 from dataclasses import dataclass
 
@@ -144,29 +145,53 @@ def from_parameters(params):
     return node, config
 
 
-def load_parameter_file(path, node_name="planner"):
-    """Flat parameters of ``node_name`` (or ``/**``) from a ROS parameter YAML file."""
+def read_parameter_file(path):
+    """``{node key: ros__parameters mapping}`` of a ROS parameter YAML file; ConfigError (one line) if it
+    cannot be read, is malformed, or a section is not ``key: ros__parameters: {...}``."""
     try:
         with open(path) as file:
-            data = yaml.safe_load(file) or {}
+            data = yaml.safe_load(file)
     except (OSError, yaml.YAMLError) as exc:
-        raise ConfigError(str(path), f"cannot read parameter file: {exc}") from exc
-    section = None
-    for key in (node_name, "/" + node_name, "/**"):
-        if isinstance(data.get(key), dict):
-            section = data[key].get("ros__parameters")
-            break
-    if not isinstance(section, dict):
-        raise ConfigError(str(path), f"no '{node_name}: ros__parameters:' section")
-    return _flatten_mapping(section)
+        reason = str(exc).splitlines()[0] if isinstance(exc, OSError) else " ".join(str(exc).split())
+        raise ConfigError(str(path), f"cannot read parameter file: {reason}") from exc
+    if not isinstance(data, dict):
+        raise ConfigError(str(path), "not a ROS parameter file: expected a mapping of node names")
+    sections = {}
+    for key, section in data.items():
+        if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
+            raise ConfigError(str(path), f"section {key!r}: expected '{key}: ros__parameters: {{...}}'")
+        sections[str(key)] = section["ros__parameters"]
+    return sections
 
 
-def _flatten_mapping(mapping, prefix=""):
+def applies(key, fqn):
+    """Whether parameter-file node key ``key`` (``/ns/name``, ``name``, ``/**``, ``/**/name``) names
+    the node of fully qualified name ``fqn`` (``/ns/name``)."""
+    if "*" in key:
+        pattern = key if key.startswith("/") else "/" + key
+        return fnmatch.fnmatchcase(fqn, pattern.replace("/**", "*")) or fnmatch.fnmatchcase(fqn, pattern)
+    return key in (fqn, fqn.lstrip("/")) or (key == fqn.rsplit("/", 1)[-1] and fqn.count("/") == 1)
+
+
+def flatten(mapping, prefix=""):
+    """``{dotted name: value}`` of a nested ``ros__parameters`` mapping."""
     out = {}
     for key, value in mapping.items():
         if isinstance(value, dict):
-            out.update(_flatten_mapping(value, f"{prefix}{key}."))
+            out.update(flatten(value, f"{prefix}{key}."))
         else:
             out[f"{prefix}{key}"] = value
     return out
 
+
+def load_parameter_file(path, fqn="/planner"):
+    """Flat parameters for node ``fqn`` from a ROS parameter file: every section that applies, in file
+    order (later ones override, as rcl applies them)."""
+    sections = read_parameter_file(path)
+    applying = [parameters for key, parameters in sections.items() if applies(key, fqn)]
+    if not applying:
+        raise ConfigError(str(path), f"no section for node {fqn} (sections: {', '.join(sections)})")
+    out = {}
+    for parameters in applying:
+        out.update(flatten(parameters))
+    return out

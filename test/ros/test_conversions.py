@@ -245,3 +245,13 @@ def test_lander_state_default_is_rejected():
     """A default LanderState (mass 0) must not pass as a state."""
     with pytest.raises(InvalidMessage, match="mass"):
         state_from_msg(LanderState())
+
+
+def test_plan_status_is_the_trajectory_message_status_constants():
+    from difftraj_msgs.msg import Trajectory
+
+    from difftraj_ros.planning.planner import PlanStatus
+
+    constants = {name[len("STATUS_"):]: getattr(Trajectory, name) for name in dir(Trajectory)
+                 if name.startswith("STATUS_")}
+    assert constants == {status.name: status.value for status in PlanStatus}

@@ -56,7 +56,7 @@ def test_bad_parameters_are_rejected_by_name(changes, name):
 def test_a_parameter_file_without_the_node_section_is_rejected(tmp_path):
     path = tmp_path / "other.yaml"
     path.write_text("other_node:\n  ros__parameters: {candidates: 8}\n")
-    with pytest.raises(ConfigError, match="planner"):
+    with pytest.raises(ConfigError, match="no section for node /planner"):
         load_parameter_file(path)
     path.write_text("/**:\n  ros__parameters:\n    scvx: {max_iterations: 5}\n")
     assert load_parameter_file(path) == {"scvx.max_iterations": 5}
