@@ -27,6 +27,7 @@ from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.diffusion.checkpoint import ModelFileError
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 from difftraj_ros.ros.parameters import (
+    NODE_METADATA,
     NodeSettings,
     applies,
     default_parameters,
@@ -39,25 +40,9 @@ from difftraj_ros.ros.parameters import (
 ROS_NAMES = ("use_sim_time", "start_type_description_service")
 ROS_PREFIXES = ("qos_overrides.",)
 
-# name: (description with units, (low, high) range or None)
+# The planner configuration's parameters: (description with units, (low, high) range or None).
+# The node's own (NodeSettings) carry theirs as field metadata (parameters.NODE_METADATA).
 DESCRIPTIONS = {
-    "model_path": ("diffusion model checkpoint (.pt); '' = the bundled model", None),
-    "replan_rate_hz": ("plans per second while both inputs are fresh (node clock); 0 = only on request", (0.0, 100.0)),
-    "state_timeout_s": ("a lander state whose stamp is older than this (node clock, s) is stale; 0 = never",
-                        (0.0, 1e6)),
-    "risk_map_timeout_s": ("same for the risk map, s; 0 = never (maps are latched)", (0.0, 1e6)),
-    "mcap_dir": ("one MCAP log per run in this directory; '' = no log", None),
-    "log_candidates": ("also log every candidate (PlanCandidates, ~190 of the ~205 KiB per plan)", None),
-    "frame_id": ("inertial frame (z up) expected on inputs and used on outputs", None),
-    "torch_threads": ("torch intra-op threads for sampling", (1, 256)),
-    "unknown_risk": ("risk of unmapped terrain (off the map, OccupancyGrid -1 cells), 0..1", (0.0, 1.0)),
-    "autostart": ("configure and activate at startup; false: wait for planner/change_state (read only at startup)",
-                  None),
-    "log_split_size_mib": ("start a new log file before one grows past this size, MiB (0 = never; else >= 1)",
-                           (0.0, 1e7)),
-    "log_split_duration_s": ("start a new log file when one spans this long, node clock s (0 = never)",
-                             (0.0, 1e9)),
-    "log_max_files": ("log files of one run kept, the oldest removed (0 = all)", (0, 1000000)),
     "candidates": ("diffusion samples per plan", (1, 100000)),
     "sampler": ("reverse sampler: ddim or ddpm", None),
     "steps": ("reverse diffusion steps", (1, 10000)),
@@ -84,7 +69,8 @@ SECTIONS = {"vehicle.": "vehicle (Problem field, non-dimensional units, angles i
 
 def describe(name):
     """The :class:`ParameterDescriptor` of parameter ``name``: description and, where bounded, range."""
-    text, bounds = DESCRIPTIONS.get(name, (None, None))
+    metadata = NODE_METADATA.get(name)
+    text, bounds = (metadata["description"], metadata["range"]) if metadata else DESCRIPTIONS.get(name, (None, None))
     if text is None:
         section = next(label for prefix, label in SECTIONS.items() if name.startswith(prefix))
         text = f"{section}: {name.split('.', 1)[1]}"
@@ -107,6 +93,17 @@ def parameter_help():
         limits = f" [{bounds[0].from_value:g}, {bounds[0].to_value:g}]" if bounds else ""
         lines.append(f"  {name} = {value!r}: {descriptor.description}{limits}")
     return "\n".join(lines)
+
+
+def parameter_table():
+    """The Markdown table of every planner parameter (docs/planner_node.md holds it; a test compares)."""
+    rows = ["| parameter | default | description | range |", "|---|---|---|---|"]
+    for name, value in default_parameters().items():
+        descriptor = describe(name)
+        bounds = descriptor.integer_range or descriptor.floating_point_range
+        limits = f"{bounds[0].from_value:g} … {bounds[0].to_value:g}" if bounds else ""
+        rows.append(f"| `{name}` | `{value!r}` | {descriptor.description} | {limits} |")
+    return "\n".join(rows)
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ ROS has no null: ``glideslope_deg: 0.0`` turns the glideslope off.
 import dataclasses
 import fnmatch
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import yaml
 
@@ -22,36 +22,40 @@ from difftraj_ros.vehicle.problem import Problem
 MIN_SPLIT_SIZE_MIB = 1.0
 
 
+def parameter(default, description, low=None, high=None):
+    """A settings field with its ROS parameter metadata: ``description`` (with units) and the
+    ``(low, high)`` range the descriptor advertises (None: unbounded)."""
+    bounds = None if low is None else (low, high)
+    return field(default=default, metadata={"description": description, "range": bounds})
+
+
 @dataclass(frozen=True)
 class NodeSettings:
-    """What the node does around the planner.
+    """What the node does around the planner; each field's metadata is its ROS parameter
+    description and range (the single source of the descriptors and of ``planner --help``).
 
-    ``replan_rate_hz``: plans per second while both inputs are fresh (0: only on the
-    ``planner/plan`` service). ``state_timeout_s`` / ``risk_map_timeout_s``: an input whose
-    header stamp is older than this is stale (0: never). ``mcap_dir``: where each run's MCAP log
-    goes ('' = no log); ``log_candidates``: also log every candidate (PlanCandidates, ~190 KiB of
-    the ~205 KiB a plan takes). ``model_path``: '' = the bundled model. ``unknown_risk`` in
-    [0, 1]: the risk of unmapped terrain (off the map, or OccupancyGrid −1 cells); a site off the
-    map is never admissible whatever this value. ``autostart``: configure and activate the
-    lifecycle node at construction (false: wait for ``planner/change_state``).
-    ``log_split_size_mib`` / ``log_split_duration_s``: start a new log file before one grows past
-    this size (MiB) or spans this long (node clock, s); 0 = never. ``log_max_files``: log files of
-    one run kept, the oldest removed (0 = all).
+    ``unknown_risk``: a site off the map is never admissible whatever this value.
     """
 
-    model_path: str = ""
-    replan_rate_hz: float = 1.0
-    state_timeout_s: float = 1.0
-    risk_map_timeout_s: float = 0.0
-    mcap_dir: str = "log/difftraj"
-    log_candidates: bool = True
-    frame_id: str = "map"
-    torch_threads: int = 1
-    unknown_risk: float = 1.0
-    autostart: bool = True
-    log_split_size_mib: float = 512.0
-    log_split_duration_s: float = 3600.0
-    log_max_files: int = 0
+    model_path: str = parameter("", "diffusion model checkpoint (.pt); '' = the bundled model")
+    replan_rate_hz: float = parameter(1.0, "plans per second while both inputs are fresh (node clock); "
+                                           "0 = only on request", 0.0, 100.0)
+    state_timeout_s: float = parameter(1.0, "a lander state whose stamp is older than this (node clock, s) is "
+                                            "stale; 0 = never", 0.0, 1e6)
+    risk_map_timeout_s: float = parameter(0.0, "same for the risk map, s; 0 = never (maps are latched)", 0.0, 1e6)
+    mcap_dir: str = parameter("log/difftraj", "MCAP log files in this directory; '' = no log")
+    log_candidates: bool = parameter(True, "also log every candidate (PlanCandidates, ~190 of the ~205 KiB per plan)")
+    frame_id: str = parameter("map", "inertial frame (z up) expected on inputs and used on outputs")
+    torch_threads: int = parameter(1, "torch intra-op threads for sampling", 1, 256)
+    unknown_risk: float = parameter(1.0, "risk of unmapped terrain (off the map, OccupancyGrid -1 cells), 0..1",
+                                    0.0, 1.0)
+    autostart: bool = parameter(True, "configure and activate at startup; false: wait for planner/change_state "
+                                      "(read only at startup)")
+    log_split_size_mib: float = parameter(512.0, "start a new log file before one grows past this size, MiB "
+                                                 "(0 = never; else >= 1)", 0.0, 1e7)
+    log_split_duration_s: float = parameter(3600.0, "start a new log file when one spans this long, node clock s "
+                                                    "(0 = never)", 0.0, 1e9)
+    log_max_files: int = parameter(0, "log files of one run kept, the oldest removed (0 = all)", 0, 1000000)
 
     def __post_init__(self):
         for name in ("replan_rate_hz", "state_timeout_s", "risk_map_timeout_s", "log_split_duration_s"):
@@ -77,6 +81,7 @@ class NodeSettings:
 
 
 NODE_FIELDS = tuple(f.name for f in dataclasses.fields(NodeSettings))
+NODE_METADATA = {f.name: f.metadata for f in dataclasses.fields(NodeSettings)}
 
 
 def default_parameters():

@@ -7,7 +7,7 @@ import pytest
 
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.planning.config import REFINEMENT_SCVX
-from difftraj_ros.ros.parameter_handler import check_arguments
+from difftraj_ros.ros.parameter_handler import check_arguments, describe, parameter_help, parameter_table
 from difftraj_ros.ros.parameters import (
     NodeSettings,
     default_parameters,
@@ -99,3 +99,37 @@ def test_valid_parameter_files_pass(tmp_path):
     with pytest.raises(ConfigError, match="missing.yaml"):
         check_arguments(["--ros-args", "--params-file", str(tmp_path / "missing.yaml")], "planner",
                         default_parameters())
+
+
+# --- parameter metadata: one source for descriptors, --help and the documentation ------------------
+
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "planner_node.md"
+
+
+def test_every_parameter_has_a_description_and_the_ends_of_its_range_are_valid():
+    for name, default in default_parameters().items():
+        descriptor = describe(name)
+        assert descriptor.description, name
+        bounds = descriptor.integer_range or descriptor.floating_point_range
+        if bounds:   # the descriptor's range and the validation agree on its ends
+            low, high = bounds[0].from_value, bounds[0].to_value
+            assert low <= default <= high, name
+            for value in (low, high):
+                from_parameters({name: type(default)(value)})
+
+
+def test_node_settings_metadata_is_what_the_descriptors_advertise():
+    for f in dataclasses.fields(NodeSettings):
+        descriptor = describe(f.name)
+        assert descriptor.description == f.metadata["description"]
+        bounds = descriptor.integer_range or descriptor.floating_point_range
+        assert (None if not bounds else (bounds[0].from_value, bounds[0].to_value)) == f.metadata["range"]
+
+
+def test_the_documentation_table_and_help_are_generated_from_the_declarations():
+    start, end = "<!-- parameters -->\n", "\n<!-- /parameters -->"
+    text = DOCS.read_text()
+    table = text[text.index(start) + len(start):text.index(end)]
+    assert table == parameter_table(), "docs/planner_node.md: paste parameter_table() between the markers"
+    help_text = parameter_help()
+    assert all(f"  {name} = " in help_text for name in default_parameters())
