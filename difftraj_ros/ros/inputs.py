@@ -69,7 +69,8 @@ def _check_frame(what, msg, frame_id):
 
 @dataclass(frozen=True)
 class Taken:
-    """A valid input: the message, its converted value and its arrival time (node clock ns)."""
+    """A valid input: the message, its converted value and its arrival time (node clock ns; DDS's
+    reception time, so a message that waited in the queue keeps the time it came)."""
 
     msg: object
     value: object
@@ -120,16 +121,22 @@ class InputCache:
                         taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
                     if taken is None:
                         break
-                    queued.append(taken[0])
-                now = self._node.get_clock().now().nanoseconds
-                for msg in reversed(queued):
-                    accepted, report = self._accept(what, msg, now)
+                    queued.append(taken)
+                for msg, info in reversed(queued):
+                    accepted, report = self._accept(what, msg, self._arrival_ns(info))
                     if report is not None:
                         reports.append(report)
                     if accepted:
                         break
         for report in reports:
             self._report(report)
+
+    def _arrival_ns(self, info):
+        """When a message arrived, node clock ns: DDS's reception time (system clock) unless the node
+        follows /clock, then the node's now."""
+        clock = self._node.get_clock()
+        received = info.get("received_timestamp") or 0
+        return received if received and not clock.ros_time_is_active else clock.now().nanoseconds
 
     def revalidate_map(self):
         """Convert the current map again (after ``unknown_risk`` changed)."""

@@ -117,7 +117,7 @@ class PlannerNode(LifecycleNode):
 
     @property
     def state_received_ns(self):
-        """When the latest valid lander state was taken, node clock ns (None: none yet)."""
+        """When the latest valid lander state arrived, node clock ns (None: none yet)."""
         return self._latest(STATE, "arrival_ns")
 
     @property

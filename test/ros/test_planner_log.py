@@ -7,7 +7,7 @@ import numpy as np
 from difftraj_msgs.msg import LanderState
 from log_readers import read_everywhere
 from nav_msgs.msg import OccupancyGrid
-from planner_harness import FAST
+from planner_harness import FAST, Harness
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from ros_support import spin_until
@@ -47,7 +47,10 @@ def test_a_map_received_before_the_state_is_logged_in_order(harness, obstacle_ma
     assert topics.count("/planner/trajectory") == 2
 
 
-def test_a_state_that_arrives_during_a_plan_is_logged_in_order(harness, obstacle_map, tmp_path):
+def test_a_state_that_arrives_during_a_plan_is_logged_in_order(executor, ros_context, bundled_pipeline, obstacle_map,
+                                                               tmp_path):
+    # no staleness limit: on a loaded machine the first plan may outlast the state's 1 s
+    harness = Harness(executor, ros_context, bundled_pipeline, tmp_path, state_timeout_s=0.0)
     harness.send_map(obstacle_map)
     harness.send_state()
     harness.settle()
