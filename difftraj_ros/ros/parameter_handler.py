@@ -17,42 +17,32 @@ unreadable or malformed file ends startup with one line naming it instead of bei
 a traceback from rcl).
 """
 
-import fnmatch
 from dataclasses import dataclass
 
 import torch
-import yaml
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
 
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.diffusion.checkpoint import ModelFileError
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
-from difftraj_ros.ros.parameters import NodeSettings, default_parameters, from_parameters
+from difftraj_ros.ros.parameters import (
+    NODE_METADATA,
+    NodeSettings,
+    applies,
+    default_parameters,
+    flatten,
+    from_parameters,
+    read_parameter_file,
+)
 
 # Names rclpy (not this node) declares or interprets; they may appear in this node's section.
 ROS_NAMES = ("use_sim_time", "start_type_description_service")
 ROS_PREFIXES = ("qos_overrides.",)
 
-# name: (description with units, (low, high) range or None)
+# The planner configuration's parameters: (description with units, (low, high) range or None).
+# The node's own (NodeSettings) carry theirs as field metadata (parameters.NODE_METADATA).
 DESCRIPTIONS = {
-    "model_path": ("diffusion model checkpoint (.pt); '' = the bundled model", None),
-    "replan_rate_hz": ("plans per second while both inputs are fresh (node clock); 0 = only on request", (0.0, 100.0)),
-    "state_timeout_s": ("a lander state whose stamp is older than this (node clock, s) is stale; 0 = never",
-                        (0.0, 1e6)),
-    "risk_map_timeout_s": ("same for the risk map, s; 0 = never (maps are latched)", (0.0, 1e6)),
-    "mcap_dir": ("one MCAP log per run in this directory; '' = no log", None),
-    "log_candidates": ("also log every candidate (PlanCandidates, ~190 of the ~205 KiB per plan)", None),
-    "frame_id": ("inertial frame (z up) expected on inputs and used on outputs", None),
-    "torch_threads": ("torch intra-op threads for sampling", (1, 256)),
-    "unknown_risk": ("risk of unmapped terrain (off the map, OccupancyGrid -1 cells), 0..1", (0.0, 1.0)),
-    "autostart": ("configure and activate at startup; false: wait for planner/change_state (read only at startup)",
-                  None),
-    "log_split_size_mib": ("start a new log file before one grows past this size, MiB (0 = never; else >= 1)",
-                           (0.0, 1e7)),
-    "log_split_duration_s": ("start a new log file when one spans this long, node clock s (0 = never)",
-                             (0.0, 1e9)),
-    "log_max_files": ("log files of one run kept, the oldest removed (0 = all)", (0, 1000000)),
     "site_selection": ("divert (free-site SCvx first, then safe boxes nearest its site) or composition (the "
                        "paper's Algorithm 1: risk-negated samples, ranked, refined)", None),
     "target_width": ("largest width of a target's safe box, m (0: fixed sites)", (0.0, 8.0)),
@@ -60,7 +50,7 @@ DESCRIPTIONS = {
                    None),
     "reachability": ("screen each landing site with the 3-DoF reachability test before refining it", None),
     "candidates": ("diffusion samples per sampling", (1, 100000)),
-    "sampler": ("reverse sampler: ddim or ddpm", None),
+    "sampler": ("reverse sampler: ddim, ddpm or dpmpp2m", None),
     "steps": ("reverse diffusion steps", (1, 10000)),
     "seed": ("sampling seed: the same inputs give the same plan", (0, 2**31 - 1)),
     "max_refinements": ("candidates refined with SCvx before the cold start", (1, 1000)),
@@ -85,7 +75,8 @@ SECTIONS = {"vehicle.": "vehicle (Problem field, non-dimensional units, angles i
 
 def describe(name):
     """The :class:`ParameterDescriptor` of parameter ``name``: description and, where bounded, range."""
-    text, bounds = DESCRIPTIONS.get(name, (None, None))
+    metadata = NODE_METADATA.get(name)
+    text, bounds = (metadata["description"], metadata["range"]) if metadata else DESCRIPTIONS.get(name, (None, None))
     if text is None:
         section = next(label for prefix, label in SECTIONS.items() if name.startswith(prefix))
         text = f"{section}: {name.split('.', 1)[1]}"
@@ -97,6 +88,28 @@ def describe(name):
         else:
             descriptor.floating_point_range = [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
     return descriptor
+
+
+def parameter_help():
+    """One line per planner parameter: name, default, description and range (for ``planner --help``)."""
+    lines = ["parameters (-p NAME:=VALUE; all with their defaults in config/planner.yaml):"]
+    for name, value in default_parameters().items():
+        descriptor = describe(name)
+        bounds = descriptor.integer_range or descriptor.floating_point_range
+        limits = f" [{bounds[0].from_value:g}, {bounds[0].to_value:g}]" if bounds else ""
+        lines.append(f"  {name} = {value!r}: {descriptor.description}{limits}")
+    return "\n".join(lines)
+
+
+def parameter_table():
+    """The Markdown table of every planner parameter (docs/planner_node.md holds it; a test compares)."""
+    rows = ["| parameter | default | description | range |", "|---|---|---|---|"]
+    for name, value in default_parameters().items():
+        descriptor = describe(name)
+        bounds = descriptor.integer_range or descriptor.floating_point_range
+        limits = f"{bounds[0].from_value:g} … {bounds[0].to_value:g}" if bounds else ""
+        rows.append(f"| `{name}` | `{value!r}` | {descriptor.description} | {limits} |")
+    return "\n".join(rows)
 
 
 @dataclass(frozen=True)
@@ -114,6 +127,15 @@ def check_model(pipeline, config, where="model_path"):
         if torch.is_floating_point(tensor) and not bool(torch.isfinite(tensor).all()):
             raise ConfigError(where, f"the model has non-finite weights ({name})")
     config.composition.risk.check_horizon(pipeline.horizon)
+
+
+def first_sentence(text, start=60, limit=240):
+    """``text`` on one line, up to the first sentence end after ``start`` characters (at most ``limit``)."""
+    text = " ".join(text.split())
+    end = text.find(". ", start)
+    if 0 <= end < limit:
+        return text[:end + 1]
+    return text if len(text) <= limit else text[:limit - 1] + "…"
 
 
 class ParameterHandler:
@@ -152,7 +174,10 @@ class ParameterHandler:
         elif self._injected is not None and settings.model_path == NodeSettings.model_path:
             pipeline = self._injected
         else:
-            pipeline = TrajectoryPipeline.from_file(settings.model_path or None)
+            try:
+                pipeline = TrajectoryPipeline.from_file(settings.model_path or None)
+            except ModelFileError as exc:   # torch's own reasons run to paragraphs: keep the first sentence
+                raise ConfigError("model_path", first_sentence(str(exc))) from exc
         check_model(pipeline, config)
         return Configuration(settings, config, pipeline)
 
@@ -182,7 +207,9 @@ def check_arguments(argv, node_name, owned):
 
     Raises :class:`ConfigError` (one line) for an unreadable or malformed parameter file, a file
     with no section that applies to the node (``/ns/name``, ``name``, ``/**``, wildcards), a name
-    in a section for exactly this node that the node does not own, or an unknown ``-p`` name.
+    in a section for exactly this node that the node does not own, a name in a shared (wildcard)
+    section within two edits of one it owns (a misspelling: other names there may be other
+    nodes'), a ``-p`` rule without a value, or an unknown ``-p`` name.
     ``__node``/``__ns`` remappings are honoured.
     """
     ros_args = _ros_arguments(argv)
@@ -198,10 +225,13 @@ def check_arguments(argv, node_name, owned):
     for path in ros_args["params_file"]:
         _check_parameter_file(path, fqn, known)
     for rule in ros_args["param"]:
-        target, _, _value = rule.partition(":=")
+        target, _, value = rule.partition(":=")
         node, _, param = target.rpartition(":")
-        if node and not _applies(node, fqn):
+        if node and not applies(node, fqn):
             continue
+        if not value:
+            raise ConfigError(param, f"-p {rule} has no value (rcl cannot parse it); an empty string is "
+                                     f"-p {target}:=''")
         if not _is_known(param, known):
             raise ConfigError(param, f"-p {rule}: unknown parameter of node {fqn}; {_hint(param, known)}")
 
@@ -222,44 +252,22 @@ def _ros_arguments(argv):
 
 
 def _check_parameter_file(path, fqn, known):
-    try:
-        with open(path) as file:
-            data = yaml.safe_load(file)
-    except (OSError, yaml.YAMLError) as exc:
-        reason = str(exc).splitlines()[0] if isinstance(exc, OSError) else " ".join(str(exc).split())
-        raise ConfigError(str(path), f"cannot read parameter file: {reason}") from exc
-    if not isinstance(data, dict):
-        raise ConfigError(str(path), "not a ROS parameter file: expected a mapping of node names")
-    applying = []
-    for key, section in data.items():
-        if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
-            raise ConfigError(str(path), f"section {key!r}: expected '{key}: ros__parameters: {{...}}'")
-        if _applies(str(key), fqn):
-            applying.append((str(key), section["ros__parameters"]))
+    sections = read_parameter_file(path)
+    applying = [(key, parameters) for key, parameters in sections.items() if applies(key, fqn)]
     if not applying:
-        raise ConfigError(str(path), f"no section for node {fqn} (sections: {', '.join(map(str, data))})")
+        raise ConfigError(str(path), f"no section for node {fqn} (sections: {', '.join(sections)})")
     for key, parameters in applying:
-        if "*" in key:
-            continue   # a wildcard section may carry other nodes' parameters
-        for name in _flatten(parameters):
-            if not _is_known(name, known):
+        for name in flatten(parameters):
+            if _is_known(name, known):
+                continue
+            if "*" not in key:
                 raise ConfigError(str(path), f"{key}: unknown parameter {name!r} of node {fqn}; {_hint(name, known)}")
-
-
-def _applies(key, fqn):
-    """Whether parameter-file node key ``key`` (``/ns/name``, ``name``, ``/**``, ``/**/name``) names ``fqn``."""
-    if "*" in key:
-        pattern = key if key.startswith("/") else "/" + key
-        return fnmatch.fnmatchcase(fqn, pattern.replace("/**", "*")) or fnmatch.fnmatchcase(fqn, pattern)
-    return key in (fqn, fqn.lstrip("/")) or (key == fqn.rsplit("/", 1)[-1] and fqn.count("/") == 1)
-
-
-def _flatten(mapping, prefix=""):
-    for key, value in mapping.items():
-        if isinstance(value, dict):
-            yield from _flatten(value, f"{prefix}{key}.")
-        else:
-            yield f"{prefix}{key}"
+            # A shared (wildcard) section carries other nodes' parameters too; a near-miss of ours is a misspelling.
+            close = [k for k in sorted(known) if _similar(name, k)]
+            if close:
+                raise ConfigError(str(path), f"{key}: {name!r} is not a parameter of node {fqn}; did you mean "
+                                             f"{close[0]!r}? (a shared section may hold other nodes' names, "
+                                             f"but not near-misses of this node's)")
 
 
 def _is_known(name, known):

@@ -7,7 +7,7 @@ import pytest
 
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.planning.config import REFINEMENT_SCVX
-from difftraj_ros.ros.parameter_handler import check_arguments
+from difftraj_ros.ros.parameter_handler import check_arguments, describe, parameter_help, parameter_table
 from difftraj_ros.ros.parameters import (
     NodeSettings,
     default_parameters,
@@ -56,7 +56,7 @@ def test_bad_parameters_are_rejected_by_name(changes, name):
 def test_a_parameter_file_without_the_node_section_is_rejected(tmp_path):
     path = tmp_path / "other.yaml"
     path.write_text("other_node:\n  ros__parameters: {candidates: 8}\n")
-    with pytest.raises(ConfigError, match="planner"):
+    with pytest.raises(ConfigError, match="no section for node /planner"):
         load_parameter_file(path)
     path.write_text("/**:\n  ros__parameters:\n    scvx: {max_iterations: 5}\n")
     assert load_parameter_file(path) == {"scvx.max_iterations": 5}
@@ -78,6 +78,9 @@ def check(tmp_path, text, *extra):
     ("- just a list\n", (), "not a ROS parameter file"),
     ("/ns/planner:\n  ros__parameters: {candidates: 8}\n", (), "no section for node /planner"),
     ("planner:\n  ros__parameters: {candidates: 8}\n", ("-p", "deadine_s:=1.0"), "deadine_s.*did you mean"),
+    ("/**:\n  ros__parameters: {candidtes: 8}\n", (), "'candidtes' is not a parameter.*did you mean 'candidates'"),
+    ("/**/planner:\n  ros__parameters: {scvx: {max_iteratons: 5}}\n", (), "did you mean 'scvx.max_iterations'"),
+    ("planner:\n  ros__parameters: {candidates: 8}\n", ("-p", "mcap_dir:="), "mcap_dir.*has no value"),
 ])
 def test_bad_parameter_files_and_names_are_refused_in_one_line(tmp_path, text, extra, match):
     with pytest.raises(ConfigError, match=match) as info:
@@ -87,7 +90,7 @@ def test_bad_parameter_files_and_names_are_refused_in_one_line(tmp_path, text, e
 
 def test_valid_parameter_files_pass(tmp_path):
     check(tmp_path, "planner:\n  ros__parameters: {candidates: 8, use_sim_time: true, scvx: {max_iterations: 5}}\n")
-    check(tmp_path, "/**:\n  ros__parameters: {anything_for_other_nodes: 1}\n")
+    check(tmp_path, "/**:\n  ros__parameters: {anything_for_other_nodes: 1, rate_hz: 2.0}\n")   # other nodes' names
     check(tmp_path, "/ns/planner:\n  ros__parameters: {candidates: 8}\n", "-r", "__ns:=/ns")
     check(tmp_path, "lander:\n  ros__parameters: {candidates: 8}\n", "-r", "__node:=lander")
     check(tmp_path, "/**/planner:\n  ros__parameters: {candidates: 8}\nother:\n  ros__parameters: {x: 1}\n",
@@ -96,3 +99,37 @@ def test_valid_parameter_files_pass(tmp_path):
     with pytest.raises(ConfigError, match="missing.yaml"):
         check_arguments(["--ros-args", "--params-file", str(tmp_path / "missing.yaml")], "planner",
                         default_parameters())
+
+
+# --- parameter metadata: one source for descriptors, --help and the documentation ------------------
+
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "planner_node.md"
+
+
+def test_every_parameter_has_a_description_and_the_ends_of_its_range_are_valid():
+    for name, default in default_parameters().items():
+        descriptor = describe(name)
+        assert descriptor.description, name
+        bounds = descriptor.integer_range or descriptor.floating_point_range
+        if bounds:   # the descriptor's range and the validation agree on its ends
+            low, high = bounds[0].from_value, bounds[0].to_value
+            assert low <= default <= high, name
+            for value in (low, high):
+                from_parameters({name: type(default)(value)})
+
+
+def test_node_settings_metadata_is_what_the_descriptors_advertise():
+    for f in dataclasses.fields(NodeSettings):
+        descriptor = describe(f.name)
+        assert descriptor.description == f.metadata["description"]
+        bounds = descriptor.integer_range or descriptor.floating_point_range
+        assert (None if not bounds else (bounds[0].from_value, bounds[0].to_value)) == f.metadata["range"]
+
+
+def test_the_documentation_table_and_help_are_generated_from_the_declarations():
+    start, end = "<!-- parameters -->\n", "\n<!-- /parameters -->"
+    text = DOCS.read_text()
+    table = text[text.index(start) + len(start):text.index(end)]
+    assert table == parameter_table(), "docs/planner_node.md: paste parameter_table() between the markers"
+    help_text = parameter_help()
+    assert all(f"  {name} = " in help_text for name in default_parameters())
