@@ -4,7 +4,7 @@
     for each move of the plan (``samplers.resampling_plan``):
         forward re-noising t → t'   x ← scheduler.renoise(x, t, t');  x ← known(x, t')
         reverse step t → p          stop?  callback(t, x);  ε̂ = eps_fn(x, t)
-                                    (denoised: ε̂ ← (x − √ᾱ_t P(x̂_0(ε̂))) / σ_t,  ``projection.py``)
+                                    (denoised: ε̂ ← (x − √ᾱ_t P(known(x̂_0(ε̂)))) / σ_t,  ``projection.py``)
                                     x ← scheduler.step(ε̂, t, x);  x ← corrector(x, p) (p ≥ 0);  x ← known(x, p)
     callback(−1, x_0);  return x_0
 
@@ -71,8 +71,9 @@ def reverse_process(eps_fn, scheduler, shape, steps, generator=None, device="cpu
                 if callback is not None:
                     callback(t, x)
                 eps = eps_fn(x, t)
-                if denoised is not None:
-                    eps = scheduler.eps_from_x0(denoised(scheduler.predicted_x0(eps, t, x)), t, x)
+                if denoised is not None:   # P sees the known entries' clean values (the apex's height, node 0)
+                    x0 = scheduler.predicted_x0(eps, t, x)
+                    eps = scheduler.eps_from_x0(denoised(x0 if known is None else known(x0, -1, scheduler)), t, x)
                 x = scheduler.step(eps, t, x, generator)
                 if corrector is not None and p >= 0:
                     x = corrector(x, p)

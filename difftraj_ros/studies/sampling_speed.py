@@ -6,7 +6,7 @@ touchdown, glideslope and risk-map negation composed (``ComposedSampler``). Requ
 ``bench planner``: Table 2 initial states with the planner's vehicle (wet mass ``Problem().m_wet``)
 over a random 4-obstacle Algorithm-1 map each.
 
-- :func:`sampling_grid`: per model, candidates × steps, the median warm wall time of one
+- :func:`sampling_grid`: per model and candidates × steps, the median warm wall time of one
   ``sample`` call, the share of glideslope-violating segments, the share of candidates the
   ranking admits, and the best admissible candidate's landing risk.
 - :func:`planner_rows`: whole plans (``Planner.plan``) per model and setting: acceptance, latency,
@@ -33,6 +33,7 @@ import torch
 from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.composition.energies import glideslope_violated
 from difftraj_ros.composition.inpainting import Inpainting
+from difftraj_ros.composition.projection import DenoisedProjection
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
 from difftraj_ros.diffusion.conditioning import condition_vector
@@ -56,48 +57,60 @@ def planner_requests(n, seed=0):
     return requests
 
 
-def planner_sampler(pipeline, config, state, risk_map):
-    """``(ComposedSampler, condition options)`` exactly as the planner samples its candidates."""
+def planner_sampler(pipeline, config, state, risk_map, projection=False):
+    """``(ComposedSampler, condition options)`` exactly as the planner samples its candidates; with
+    ``projection`` also projecting x̂₀ onto the glideslope cone and the thrust bounds."""
     problem = config.problem_for(state, (0, 0), pipeline.horizon)
     horizon = pipeline.horizon
     inpainting = Inpainting.initial_state(state, horizon).merged(touchdown_inpainting(problem, horizon))
+    projector = (DenoisedProjection(pipeline, config.glideslope_deg, (problem.T_min, problem.T_max))
+                 if projection else None)
     sampler = ComposedSampler(pipeline, config.composition, glideslope_deg=config.glideslope_deg, risk_map=risk_map,
-                              inpainting=inpainting)
+                              inpainting=inpainting, projection=projector)
     return sampler, {"condition": condition_vector(problem) if pipeline.conditioned else None, "use_site": False}
 
 
-def sampling_grid(pipeline, requests, candidates=(8, 16, 32, 64), steps=(2, 3, 5, 10), sampler="ddim",
-                  config=None):
-    """One row per ``(candidates, steps)``: median / p90 wall seconds of a warm ``sample`` call over
-    ``requests``, glideslope-violating segment share, admitted share, best admitted risk (mean)."""
+def sampling_grid(models, requests, candidates=(8, 16, 32, 64), steps=(2, 3, 5, 10), sampler="ddim",
+                  config=None, projection=False):
+    """One row per ``(model, candidates, steps)`` for ``models`` ``{name: pipeline}``, timed
+    alternately on each request (so a changing machine load hits every model alike): median / p90
+    wall ms of a warm ``sample`` call, glideslope-violating segment share, admitted share (the
+    ranking's admissibility), mean landing risk of the best admitted candidate."""
     config = config or PlannerConfig()
     gravity = Problem().g
     rows = []
     for count in candidates:
         for step_count in steps:
-            times, violated, admitted, best = [], [], [], []
+            cells = {name: {"times": [], "violated": [], "admitted": [], "best": []} for name in models}
             for index, (state, risk_map) in enumerate(requests):
-                composed, options = planner_sampler(pipeline, config, state, risk_map)
-                if index == 0:   # warm: one-off allocations are not charged to the first request
-                    composed.sample(count, sampler=sampler, steps=step_count, seed=index, **options)
-                start = time.perf_counter()
-                z = composed.sample(count, sampler=sampler, steps=step_count, seed=index, **options)
-                times.append(time.perf_counter() - start)
-                violated.append(glideslope_violated(torch.as_tensor(z), config.glideslope_deg).double().mean())
-                sites = z[:, -1, L.R_XY]
-                finite = np.all(np.isfinite(sites), axis=1)
-                risks = np.ones(len(z))
-                risks[finite] = risk_map.lookup(sites[finite])
-                mapped = np.zeros(len(z), dtype=bool)
-                mapped[finite] = risk_map.contains(sites[finite])
-                scores = candidate_scores(z, risks, config, gravity, mapped=mapped)
-                admitted.append(float(np.mean(scores < INADMISSIBLE)))
-                best.append(float(risks[np.argmin(scores)]) if scores.min() < INADMISSIBLE else math.nan)
-            rows.append({"candidates": count, "steps": step_count, "sampler": sampler,
-                         "p50_ms": 1e3 * float(np.median(times)), "p90_ms": 1e3 * float(np.percentile(times, 90)),
-                         "glideslope_violating_share": float(np.mean(violated)),
-                         "admitted_share": float(np.mean(admitted)), "best_risk_mean": float(np.nanmean(best))
-                         if np.isfinite(best).any() else math.nan})
+                for name, pipeline in models.items():
+                    composed, options = planner_sampler(pipeline, config, state, risk_map, projection)
+                    if index == 0:   # warm: one-off allocations are not charged to the first request
+                        composed.sample(count, sampler=sampler, steps=step_count, seed=index, **options)
+                    start = time.perf_counter()
+                    z = composed.sample(count, sampler=sampler, steps=step_count, seed=index, **options)
+                    cell = cells[name]
+                    cell["times"].append(time.perf_counter() - start)
+                    cell["violated"].append(
+                        float(glideslope_violated(torch.as_tensor(z), config.glideslope_deg).double().mean()))
+                    sites = z[:, -1, L.R_XY]
+                    finite = np.all(np.isfinite(sites), axis=1)
+                    risks = np.ones(len(z))
+                    risks[finite] = risk_map.lookup(sites[finite])
+                    mapped = np.zeros(len(z), dtype=bool)
+                    mapped[finite] = risk_map.contains(sites[finite])
+                    scores = candidate_scores(z, risks, config, gravity, mapped=mapped)
+                    cell["admitted"].append(float(np.mean(scores < INADMISSIBLE)))
+                    if scores.min() < INADMISSIBLE:
+                        cell["best"].append(float(risks[np.argmin(scores)]))
+            for name, cell in cells.items():
+                rows.append({"model": name, "candidates": count, "steps": step_count, "sampler": sampler,
+                             "projection": projection, "p50_ms": 1e3 * float(np.median(cell["times"])),
+                             "p90_ms": 1e3 * float(np.percentile(cell["times"], 90)),
+                             "glideslope_violating_share": float(np.mean(cell["violated"])),
+                             "admitted_share": float(np.mean(cell["admitted"])),
+                             "best_risk_mean": float(np.mean(cell["best"])) if cell["best"] else math.nan,
+                             "load": os.getloadavg()[0]})
     return rows
 
 
@@ -168,8 +181,10 @@ def main(argv=None):
     report = {"load_before": os.getloadavg(), "threads": torch.get_num_threads()}
     if not args.skip_grid:
         requests = planner_requests(args.requests, seed=0)
-        report["grid"] = {name: sampling_grid(model, requests) for name, model in models.items()}
-        report["grid_dpmpp2m_student"] = sampling_grid(models["student"], requests, steps=(2, 3, 5), sampler="dpmpp2m")
+        report["grid"] = sampling_grid(models, requests)
+        report["grid_projection"] = sampling_grid(models, requests, projection=True)
+        report["grid_dpmpp2m"] = sampling_grid(models, requests, candidates=(16, 64), steps=(3, 5, 10),
+                                               sampler="dpmpp2m")
         report["load_after_grid"] = os.getloadavg()
     if args.plans:
         requests = planner_requests(args.plans, seed=11)
