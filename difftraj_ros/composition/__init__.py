@@ -1,3 +1,4 @@
-"""Composition at inference time: energy terms (product, negation, mixture), inpainting, constraint
-energies, MCMC correctors and the config-driven composed sampler. Depends on core and diffusion.
+"""Composition at inference time: model and energy terms in energy and score form (product, negation,
+mixture), inpainting, constraint energies and projections, MCMC correctors, the one sampling loop and
+the config-driven composed sampler. Depends on core and diffusion.
 """
