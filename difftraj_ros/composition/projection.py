@@ -11,6 +11,12 @@ than x_t). ``P`` acts on physical trajectories ``z (B, K, 17)``:
   ``d_xy ← d_xy c β / a``, ``d_z ← β`` (the nearest point of the cone, Euclidean in ``d``).
   Nodes inside the cone make every straight segment inside (the cone is convex).
 - thrust bounds, per node: ``T ← T · clip(‖T‖, T_min, T_max) / ‖T‖``.
+- the landing site (optional, before the cone): into the landing box (a clamp of the last node's
+  ``r_xy``), then into the disc of sites whose cone holds the start (node 0, which the inpainting
+  fixes): ``‖site − r_0,xy‖ ≤ h r_0,z / tan γ`` (``h``: the planner's cone margin), by moving the
+  site radially towards ``r_0,xy``. One pass (box, then disc) is not the exact projection onto
+  their intersection, but it ends in both when the start lies over the box (the segment from a
+  box point to the start stays in the box).
 
 Entries the inpainting fixes are reset after the step as before, so a projected node 0 that the
 inpainting holds stays at its state.
@@ -47,6 +53,23 @@ def project_glideslope(z, glideslope_deg, tightening_deg=0.0):
     return z
 
 
+def project_site(z, glideslope_deg, box=None, height_factor=1.0):
+    """``z (B, K, C)`` with the landing node's ``r_xy`` clamped into ``box`` ``(x_min, x_max, y_min, y_max)``
+    (None: no box), then moved into the disc whose glideslope cone holds node 0 (module docstring)."""
+    z = z.clone()
+    site = z[:, -1, L.R_XY]
+    if box is not None:
+        x_min, x_max, y_min, y_max = box
+        site = torch.stack([site[:, 0].clamp(x_min, x_max), site[:, 1].clamp(y_min, y_max)], dim=-1)
+    start = z[:, 0, L.R]
+    radius = (height_factor * (start[:, 2] - z[:, -1, L.R_Z])).clamp(min=0.0) / math.tan(math.radians(glideslope_deg))
+    offset = site - start[:, :2]
+    distance = torch.linalg.vector_norm(offset, dim=-1)
+    shrink = (radius / distance.clamp(min=NORM_FLOOR)).clamp(max=1.0)
+    z[:, -1, L.R_XY] = start[:, :2] + offset * shrink[:, None]
+    return z
+
+
 def project_thrust(z, T_min, T_max):
     """``z (B, K, C)`` with every thrust vector's norm clipped to ``[T_min, T_max]``."""
     thrust = z[..., L.T]
@@ -57,16 +80,23 @@ def project_thrust(z, T_min, T_max):
 
 
 class DenoisedProjection:
-    """``P(x̂_0)`` on the pipeline's scaled batch: glideslope (``glideslope_deg``, None: off) and thrust
-    bounds (``thrust_bounds`` ``(T_min, T_max)``, None: off), in physical units (module docstring)."""
+    """``P(x̂_0)`` on the pipeline's scaled batch: glideslope (``glideslope_deg``, None: off), thrust
+    bounds (``thrust_bounds`` ``(T_min, T_max)``, None: off) and, with ``site``, the landing site
+    (``landing_box`` and the cone margin ``height_factor``, ``project_site``), in physical units."""
 
-    def __init__(self, pipeline, glideslope_deg=None, thrust_bounds=None, tightening_deg=0.0):
+    def __init__(self, pipeline, glideslope_deg=None, thrust_bounds=None, tightening_deg=0.0, site=False,
+                 landing_box=None, height_factor=1.0):
         self.glideslope_deg, self.thrust_bounds, self.tightening_deg = glideslope_deg, thrust_bounds, tightening_deg
+        self.site, self.landing_box, self.height_factor = site, landing_box, height_factor
+        if site and glideslope_deg is None:
+            raise ValueError("projecting the landing site needs a glideslope angle")
         self.center = torch.as_tensor(pipeline.scaler.center, dtype=torch.float32, device=pipeline.device)
         self.scale = torch.as_tensor(pipeline.scaler.scale, dtype=torch.float32, device=pipeline.device)
 
     def __call__(self, x0):
         z = x0 * self.scale.to(x0.dtype) + self.center.to(x0.dtype)
+        if self.site:
+            z = project_site(z, self.glideslope_deg, self.landing_box, self.height_factor)
         if self.glideslope_deg is not None:
             z = project_glideslope(z, self.glideslope_deg, self.tightening_deg)
         if self.thrust_bounds is not None:

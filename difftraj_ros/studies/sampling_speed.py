@@ -38,7 +38,7 @@ from difftraj_ros.core import layout as L
 from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
 from difftraj_ros.diffusion.conditioning import condition_vector
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
-from difftraj_ros.planning.config import PlannerConfig
+from difftraj_ros.planning.config import CONE_MARGIN, PlannerConfig
 from difftraj_ros.planning.planner import Planner
 from difftraj_ros.planning.ranking import INADMISSIBLE, candidate_scores, touchdown_inpainting
 from difftraj_ros.studies.conditions import table2_conditions
@@ -59,12 +59,14 @@ def planner_requests(n, seed=0):
 
 def planner_sampler(pipeline, config, state, risk_map, projection=False):
     """``(ComposedSampler, condition options)`` exactly as the planner samples its candidates; with
-    ``projection`` also projecting x̂₀ onto the glideslope cone and the thrust bounds."""
+    ``projection`` True also projecting x̂₀ onto the glideslope cone and the thrust bounds, with
+    ``"site"`` also its landing site into the landing box and the start's reachable disc."""
     problem = config.problem_for(state, (0, 0), pipeline.horizon)
     horizon = pipeline.horizon
     inpainting = Inpainting.initial_state(state, horizon).merged(touchdown_inpainting(problem, horizon))
-    projector = (DenoisedProjection(pipeline, config.glideslope_deg, (problem.T_min, problem.T_max))
-                 if projection else None)
+    projector = (DenoisedProjection(pipeline, config.glideslope_deg, (problem.T_min, problem.T_max),
+                                    site=projection == "site", landing_box=tuple(config.landing_box),
+                                    height_factor=CONE_MARGIN) if projection else None)
     sampler = ComposedSampler(pipeline, config.composition, glideslope_deg=config.glideslope_deg, risk_map=risk_map,
                               inpainting=inpainting, projection=projector)
     return sampler, {"condition": condition_vector(problem) if pipeline.conditioned else None, "use_site": False}
@@ -183,6 +185,7 @@ def main(argv=None):
         requests = planner_requests(args.requests, seed=0)
         report["grid"] = sampling_grid(models, requests)
         report["grid_projection"] = sampling_grid(models, requests, projection=True)
+        report["grid_projection_site"] = sampling_grid(models, requests, projection="site")
         report["grid_dpmpp2m"] = sampling_grid(models, requests, candidates=(16, 64), steps=(3, 5, 10),
                                                sampler="dpmpp2m")
         report["load_after_grid"] = os.getloadavg()

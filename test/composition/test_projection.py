@@ -9,7 +9,7 @@ import torch
 from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.composition.energies import glideslope_violated
 from difftraj_ros.composition.inpainting import Inpainting
-from difftraj_ros.composition.projection import DenoisedProjection, project_glideslope, project_thrust
+from difftraj_ros.composition.projection import DenoisedProjection, project_glideslope, project_site, project_thrust
 from difftraj_ros.core import layout as L
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 
@@ -65,3 +65,20 @@ def test_projected_sampling_lands_inside_the_cone_and_keeps_the_inpainting(tiny_
     assert float(excess.max()) < 1e-3
     norm = np.linalg.norm(z[:, :, L.T], axis=-1)
     assert norm.min() > 0.6 - 1e-3 and norm.max() < 1.2 + 1e-3
+
+
+def test_site_projection_lands_in_the_box_and_in_the_start_cone():
+    z = random_trajectories()
+    z[:, 0, L.R] = torch.tensor([1.0, -2.0, 2.0], dtype=torch.float64)
+    z[:, -1, :2] = torch.rand(len(z), 2, dtype=torch.float64) * 16 - 8
+    z[:, -1, L.R_Z] = 0.0
+    box = (-4.0, 4.0, -4.0, 4.0)
+    p = project_site(z, 30.0, box, height_factor=0.9)
+    site = p[:, -1, :2]
+    radius = 0.9 * 2.0 / math.tan(math.radians(30.0))
+    assert float(torch.linalg.vector_norm(site - p[:, 0, :2], dim=-1).max()) <= radius + 1e-12
+    assert float(site.abs().max()) <= 4.0 + 1e-12   # moved towards a start inside the box: stays inside
+    unchanged = (z[:, -1, :2].abs().max(dim=1).values <= 4.0) & (
+        torch.linalg.vector_norm(z[:, -1, :2] - z[:, 0, :2], dim=-1) <= radius)
+    torch.testing.assert_close(site[unchanged], z[:, -1, :2][unchanged])
+    torch.testing.assert_close(p[:, :-1], z[:, :-1])
