@@ -25,7 +25,7 @@ planner:
     warm_start: divert          # a target's warm start: divert (the free-site solution), diffusion or none
     reachability: true          # screen each site with the 3-DoF reachability SOCP before refining it
     candidates: 64              # diffusion samples per sampling
-    sampler: ddim               # ddim or ddpm
+    sampler: ddim               # ddim, ddpm or dpmpp2m
     steps: 10                   # reverse steps
     seed: 0                     # sampling seed: the same inputs give the same plan
     max_refinements: 4          # candidates refined with SCvx before the cold start
