@@ -24,6 +24,7 @@ planner:
     target_width: 0.3           # largest width of a target's safe box (0 = fixed sites)
     warm_start: divert          # a target's warm start: divert (the free-site solution), diffusion or none
     reachability: true          # screen each site with the 3-DoF reachability SOCP before refining it
+    projection: false           # also project denoised estimates onto the glideslope, thrust bounds and box
     candidates: 64              # diffusion samples per sampling
     sampler: ddim               # ddim, ddpm or dpmpp2m
     steps: 10                   # reverse steps

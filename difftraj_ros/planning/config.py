@@ -45,7 +45,9 @@ class PlannerConfig:
     (the paper's Algorithm 1: risk-negated samples with the site hidden, ranked, refined at their sites);
     see :mod:`~difftraj_ros.planning.planner`. ``candidates``: diffusion samples per sampling.
     ``reachability``: screen every site with the 3-DoF test (:mod:`~difftraj_ros.planning.reachability`)
-    before a refinement is spent on it.
+    before a refinement is spent on it. ``projection``: project every denoised estimate onto the
+    glideslope cone, the thrust bounds and (site hidden) the landing box
+    (:class:`~difftraj_ros.composition.projection.DenoisedProjection`) besides the negation.
     ``glideslope_deg`` (None: off) is both composed into the sampling and imposed on SCvx.
     ``out_of_range``: what to do with a state outside the model's training range (Table 2
     widened by ``range_margin`` of each range's width): ``cold_start`` (skip sampling) or ``reject``.
@@ -55,6 +57,7 @@ class PlannerConfig:
     target_width: float = 0.3
     warm_start: str = "divert"
     reachability: bool = True
+    projection: bool = False
     candidates: int = 64
     sampler: str = "ddim"
     steps: int = PLANNER_DDIM_STEPS

@@ -41,6 +41,7 @@ import numpy as np
 
 from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.composition.inpainting import Inpainting
+from difftraj_ros.composition.projection import DenoisedProjection
 from difftraj_ros.core import layout as L
 from difftraj_ros.planning.attempt import solve_and_check
 from difftraj_ros.planning.config import COLD_START_RESERVE_S, FAILED_SITE_RADIUS, PlannerConfig
@@ -403,8 +404,14 @@ class Planner:
                 request.report("sampling", min(next(visited), config.steps), config.steps)
 
         begin = time.perf_counter()
+        projection = None
+        if config.projection:   # the denoised estimate projected onto the glideslope, thrust bounds and box
+            p = request.problem
+            projection = DenoisedProjection(self.pipeline, config.glideslope_deg, (p.T_min, p.T_max),
+                                            site=not use_site and config.glideslope_deg is not None,
+                                            landing_box=tuple(config.landing_box))
         sampler = ComposedSampler(self.pipeline, config.composition, glideslope_deg=config.glideslope_deg,
-                                  risk_map=risk_map, inpainting=inpainting)
+                                  risk_map=risk_map, inpainting=inpainting, projection=projection)
         samples = sampler.sample(config.candidates, sampler=config.sampler, steps=config.steps, seed=request.seed,
                                  callback=each_step, condition=condition, use_site=use_site, should_stop=request.stop)
         trail.time_sampling += time.perf_counter() - begin

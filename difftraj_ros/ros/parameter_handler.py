@@ -49,6 +49,8 @@ DESCRIPTIONS = {
     "warm_start": ("warm start of a target's refinement: divert (the free-site solution), diffusion or none",
                    None),
     "reachability": ("screen each landing site with the 3-DoF reachability test before refining it", None),
+    "projection": ("also project each denoised estimate onto the glideslope cone, thrust bounds and landing box",
+                   None),
     "candidates": ("diffusion samples per sampling", (1, 100000)),
     "sampler": ("reverse sampler: ddim, ddpm or dpmpp2m", None),
     "steps": ("reverse diffusion steps", (1, 10000)),

@@ -286,3 +286,13 @@ def test_candidates_near_a_failed_site_are_skipped(bundled_pipeline, obstacle_ma
     plan = Planner(bundled_pipeline, config).plan(Problem().x0, obstacle_map)
     assert not plan.status.accepted and plan.refinements == refinements, plan.message
     assert plan.message.count("did not converge") == refinements
+
+
+def test_projected_candidates_keep_the_thrust_bounds_and_the_landing_box(bundled_pipeline, obstacle_map):
+    config = PlannerConfig(**{**SMALL, "projection": True, "max_refinements": 1})
+    plan = Planner(bundled_pipeline, config).plan(Problem().x0, obstacle_map)
+    thrust = np.linalg.norm(plan.candidates[:, :, L.T], axis=-1)
+    problem = Problem()
+    assert thrust.min() >= problem.T_min - 1e-6 and thrust.max() <= problem.T_max + 1e-6
+    assert config.landing_box.contains(plan.candidates[:, -1, 0:2]).all()
+    assert np.abs(plan.candidates[:, 0, :L.STATE_DIM] - problem.x0).max() == 0.0   # inpainting still exact
