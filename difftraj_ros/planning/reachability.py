@@ -20,10 +20,10 @@ at rest, within ``φ_k = γ_gimbal + ω_max (t_f − t_k)`` of vertical.
 A site is *reachable* when this SOCP is feasible for one of the final times of a grid (``T_F_GRID``,
 or ``DIVERT_MULTIPLES`` of a known optimum's t_f: :func:`grid_near`), tried in order (Clarabel's own
 API; per final time the SOCP is assembled once, a site changes only its right-hand side). The 6-DoF
-vehicle's attitude dynamics are only bounded here, so the upper thrust bound is ``THRUST_MARGIN``
-``T_max`` (measured: with the full ``T_max`` the test is a relaxation of the 6-DoF problem up to the
-grid of final times, but calls 13.5 % of random sites reachable that SCvx cannot land on). The planner
-spends no refinement on a site the test rejects.
+vehicle's attitude dynamics are only bounded here: with the full ``T_max`` (``THRUST_MARGIN``) the
+test is a relaxation of the 6-DoF problem up to the grid of final times, so a rejected site cannot be
+landed on and the planner spends no refinement on it, while 13.5 % of random sites pass that SCvx
+cannot land on.
 """
 
 import math
@@ -37,11 +37,13 @@ T_F_GRID = (2.0, 3.0, 4.0, 5.5, 7.5)   # final times tried, non-dimensional (Tab
 # With a known nearby optimum (the divert's t_f*): final times as multiples of it. A site near the free-site
 # optimum needs a little more time than t_f*; the point-mass needs no more than the 6-DoF vehicle.
 DIVERT_MULTIPLES = (1.1, 1.5, 2.2)
-# The upper thrust bound the point mass may use, as a fraction of T_max: the 6-DoF vehicle spends thrust
-# on turning. `bench reachability --n 200` (seed 0) against 6-DoF reference solves: agreement 86.5 % at
-# 1.0 (27 sites called reachable that the 6-DoF solver cannot land on, none the other way), 92.5 % at
-# 0.8 (11 and 4), 93 % at 0.75 (6 and 8); plateau.
-THRUST_MARGIN = 0.8
+# The upper thrust bound the point mass may use, as a fraction of T_max. `bench reachability --n 200`
+# (seed 0) against 6-DoF reference solves: agreement 86.5 % at 1.0 (27 sites called reachable that the
+# 6-DoF solver cannot land on, none the other way), 92.5 % at 0.8 (11 and 4; on 100 held-out pairs,
+# seed 1: 97 %, 1 and 2), 93 % at 0.75 (6 and 8). Below 1 the test is no longer a relaxation and
+# rejects sites SCvx can land on (side by side on 24 requests: one plan the baseline made was lost), so
+# the planner keeps 1.0: a wrong "reachable" costs one refinement, a wrong "unreachable" a plan.
+THRUST_MARGIN = 1.0
 _DIM = 7        # r (3), v (3), z per node
 _CONTROL = 4    # u (3), Γ per interval
 

@@ -10,15 +10,13 @@ from difftraj_ros.vehicle.problem import Problem
 
 
 def test_sites_the_6dof_solver_reaches_are_reachable():
-    """A converged, propagated 6-DoF solution is a feasible 3-DoF trajectory: with the full thrust the
-    test relaxes the 6-DoF problem."""
+    """A converged, propagated 6-DoF solution is a feasible 3-DoF trajectory (the test relaxes the 6-DoF problem)."""
     config = PlannerConfig()
     for site in [(0.0, 0.0), (1.5, 2.5), (-1.0, 0.5)]:
         problem = config.problem_for(Problem().x0, site)
         solution = solve(problem, settings=config.scvx)
         assert solution.converged and final_error(problem, solution.trajectory, solution.t_f) <= 1e-3
-        assert Reachability(problem, thrust_margin=1.0).reachable(site)
-        assert Reachability(problem).reachable(site)     # easy sites stay reachable with the thrust margin
+        assert Reachability(problem).reachable(site)
 
 
 def test_sites_outside_the_glideslope_cone_of_the_start_are_unreachable():
@@ -31,6 +29,14 @@ def test_a_vehicle_that_cannot_hover_reaches_nothing():
     weak = Problem(T_max=2.5, glideslope_deg=30.0)   # T/W = 2.5 / 3 < 1: it cannot stop at touchdown speed
     assert weak.thrust_to_weight < 1.0
     assert not Reachability(weak).reachable((0.0, 0.0))
+
+
+def test_a_thrust_margin_makes_the_test_stricter():
+    problem = PlannerConfig().problem_for(Problem().x0, (0.0, 0.0))
+    sites = [(x, y) for x in (-3.0, -1.0, 1.0, 3.0) for y in (-3.0, 0.0, 3.0)]
+    full = [Reachability(problem).reachable(s) for s in sites]
+    tight = [Reachability(problem, thrust_margin=0.6).reachable(s) for s in sites]
+    assert all(f or not t for f, t in zip(full, tight)) and sum(tight) < sum(full)
 
 
 def test_the_grid_near_an_optimum_scales_its_time():
