@@ -71,7 +71,8 @@ def plot_plan(risk_map, plan, threshold, glideslope_deg, path):
                   linewidth=0.5)
     top.set_xlim(extent[:2])
     top.set_ylim(extent[2:])
-    top.set_title(f"{plan.status.name}: {len(plan.candidates)} candidates, landing risk {plan.landing_risk:.3f}",
+    stage = f" from the {plan.stage}" if plan.stage else ""
+    top.set_title(f"{plan.status.name}{stage}: {len(plan.candidates)} candidates, landing risk {plan.landing_risk:.3f}",
                   fontsize="medium")
     top.set_xlabel("x (non-dimensional)")
     top.set_ylabel("y (non-dimensional)")

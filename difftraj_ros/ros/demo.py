@@ -98,8 +98,8 @@ def format_summary(result):
             f"propagation error {plan.propagation_error:.2e}",
         ]
     lines += [
-        f"candidates    {len(plan.candidates)} sampled, {plan.refinements} refined"
-        + (f", plan from candidate {plan.selected}" if plan.selected >= 0 else ""),
+        f"stage         {plan.stage or '-'}; candidates {len(plan.candidates)} sampled, {plan.refinements} "
+        "SCvx solves" + (f", plan from candidate {plan.selected}" if plan.selected >= 0 else ""),
         f"time          sampling {plan.time_sampling:.3f} s, ranking {plan.time_ranking:.3f} s, "
         f"refining {plan.time_refining:.3f} s; whole demo {result.seconds:.1f} s",
         f"MCAP log      {result.log_path} ({result.log_path.stat().st_size / 1024:.0f} KiB)"
