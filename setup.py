@@ -16,6 +16,7 @@ setup(
     maintainer_email='maintainer@difftraj.invalid',
     python_requires='>=3.10',
     packages=find_packages(exclude=['test', 'test.*']),
+    py_modules=['difftraj_ros_launch'],   # the console scripts' entry points (Ctrl-C at startup)
     package_data={package_name: ['models/*', 'models/**/*', 'bags/*.mcap']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
@@ -57,10 +58,10 @@ setup(
     entry_points={
         'console_scripts': [
             'difftraj = difftraj_ros.cli:main',
-            'planner = difftraj_ros.ros.entry_points:planner',
-            'replay = difftraj_ros.ros.entry_points:replay',
-            'risk_map_publisher = difftraj_ros.ros.entry_points:risk_map_publisher',
-            'lander_state_publisher = difftraj_ros.ros.entry_points:lander_state_publisher',
+            'planner = difftraj_ros_launch:planner',
+            'replay = difftraj_ros_launch:replay',
+            'risk_map_publisher = difftraj_ros_launch:risk_map_publisher',
+            'lander_state_publisher = difftraj_ros_launch:lander_state_publisher',
         ],
     },
 )

@@ -206,8 +206,8 @@ def test_the_planner_executable_stops_cleanly_on_a_signal(domain, tmp_path, sig)
 
 @pytest.mark.parametrize("delay_s", [0.3, 0.8, 1.5, 3.0])
 def test_sigint_at_any_moment_of_startup_exits_0_with_at_most_one_line(domain, tmp_path, delay_s):
-    # as the installed console script runs it (setup.py: planner = difftraj_ros.ros.entry_points:planner)
-    process = start(["-m", "difftraj_ros.ros.entry_points", "planner", "--ros-args",
+    # as the installed console script runs it (setup.py: planner = difftraj_ros_launch:planner)
+    process = start(["-m", "difftraj_ros_launch", "planner", "--ros-args",
                      "-p", f"mcap_dir:={tmp_path / 'log'}", "-p", "replan_rate_hz:=0.0"], domain, tmp_path, "planner")
     time.sleep(delay_s)
     process.send_signal(signal.SIGINT)
@@ -218,7 +218,7 @@ def test_sigint_at_any_moment_of_startup_exits_0_with_at_most_one_line(domain, t
 
 @pytest.mark.parametrize("script", ["planner", "replay", "risk_map_publisher", "lander_state_publisher"])
 def test_every_console_script_has_help(domain, tmp_path, script):
-    process = start(["-m", "difftraj_ros.ros.entry_points", script, "--help"], domain, tmp_path, script)
+    process = start(["-m", "difftraj_ros_launch", script, "--help"], domain, tmp_path, script)
     assert finish(process, 60.0) == 0, output(process)
     out, err = output(process)
     assert out.startswith("usage: ") and not err, (out, err)

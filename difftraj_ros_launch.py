@@ -1,5 +1,6 @@
-"""The console scripts' entry points: each imports its module only when run, so a Ctrl-C at any
-moment of startup (even inside ``import torch``) ends the program quietly with exit code 0.
+"""The console scripts' entry points, a top-level module outside the ``difftraj_ros`` package so
+that nothing is imported before the guard: a Ctrl-C at any moment of startup (the package's own
+imports, ``import torch``, rclpy) ends the program quietly with exit code 0.
 
 Once a node runs, :func:`~difftraj_ros.ros.runner.run_node` handles SIGINT and SIGTERM itself
 (finish the callback in flight, close the log, exit 0).
@@ -32,6 +33,6 @@ def lander_state_publisher():
     return _run("difftraj_ros.ros.lander_state_publisher")
 
 
-if __name__ == "__main__":   # python -m difftraj_ros.ros.entry_points NAME [ARGS...]
+if __name__ == "__main__":   # python -m difftraj_ros_launch NAME [ARGS...]
     name = sys.argv.pop(1)
     raise SystemExit(globals()[name]())
