@@ -189,6 +189,7 @@ def test_a_burst_of_malformed_messages_is_counted_rate_limited_and_the_node_plan
         harness.planner.inputs.take()   # as a plan or the poll timer does: each message is looked at
         return sum(harness.planner.rejections.totals().values())
 
+    start = time.monotonic()
     for i in range(2 * MALFORMED_PER_INPUT):   # the input queues keep the newest message: take each one
         harness.send_state(malformed_state()) if i % 2 else harness.send_map(malformed_map())
         assert spin_until(harness.executor, lambda: rejected() == i + 1, timeout=5.0)
@@ -199,11 +200,12 @@ def test_a_burst_of_malformed_messages_is_counted_rate_limited_and_the_node_plan
                       timeout=10.0)
     statuses = harness.statuses()
     assert all(s == PlanStatus.INVALID_INPUT for s, _ in statuses)
-    assert len(statuses) <= 40, len(statuses)   # rate-limited: not one per message
+    reports_allowed = 2 * (time.monotonic() - start + 2)   # rate-limited: one per second and input kind
+    assert len(statuses) <= reports_allowed, (len(statuses), reports_allowed)
     assert all(s.plan_id == 0 for s in harness.received["status"])   # not a planning attempt
     assert any(f"{MALFORMED_PER_INPUT} in all" in message for _, message in statuses[-2:])
     warnings = [s for d in harness.received["diagnostics"] for s in d.status if "rejected" in s.message]
-    assert 2 <= len(warnings) <= 40
+    assert 2 <= len(warnings) <= reports_allowed
     assert harness.planner.state is None and harness.planner.risk_map is None
 
     harness.send_map(obstacle_map)
