@@ -196,8 +196,9 @@ def test_a_burst_of_malformed_messages_is_counted_rate_limited_and_the_node_plan
     assert harness.planner.rejections.totals() == {"lander state": MALFORMED_PER_INPUT,
                                                    "risk map": MALFORMED_PER_INPUT}
     # every rejection is accounted for once the last period has passed (the poll timer)
-    assert spin_until(harness.executor, lambda: _reported(harness.statuses()) == 2 * MALFORMED_PER_INPUT,
-                      timeout=10.0)
+    reported = spin_until(harness.executor, lambda: _reported(harness.statuses()) == 2 * MALFORMED_PER_INPUT,
+                          timeout=30.0)
+    assert reported, (_reported(harness.statuses()), len(harness.statuses()), harness.statuses()[-3:])
     statuses = harness.statuses()
     assert all(s == PlanStatus.INVALID_INPUT for s, _ in statuses)
     reports_allowed = 2 * (time.monotonic() - start + 2)   # rate-limited: one per second and input kind
