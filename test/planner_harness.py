@@ -6,6 +6,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from difftraj_msgs.msg import LanderState, Trajectory
 from difftraj_msgs.msg import PlanStatus as PlanStatusMsg
+from log_readers import read_everywhere
 from nav_msgs.msg import OccupancyGrid
 from nav_msgs.msg import Path as PathMsg
 from rclpy.node import Node
@@ -27,6 +28,7 @@ from difftraj_ros.ros.interfaces import (
     RISK_MAP,
     TRAJECTORY,
 )
+from difftraj_ros.ros.mcap_log import has_footer
 from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.vehicle.problem import Problem
 
@@ -84,5 +86,13 @@ class Harness:
 
 @pytest.fixture
 def harness(executor, ros_context, bundled_pipeline, tmp_path):
-    """A planner node (the bundled model, FAST parameters, its log in tmp_path) with a feeder node."""
-    return Harness(executor, ros_context, bundled_pipeline, tmp_path)
+    """A planner node (the bundled model, FAST parameters, its log in tmp_path) with a feeder node.
+
+    Afterwards every complete log the planner wrote must open in rosbags and in mcap.
+    """
+    harness = Harness(executor, ros_context, bundled_pipeline, tmp_path)
+    yield harness
+    harness.planner.close_log()
+    for log in tmp_path.glob("*.mcap"):
+        if has_footer(log):   # a file given up after a write fault is recovered, not read
+            read_everywhere(log)
