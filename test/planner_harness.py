@@ -44,15 +44,27 @@ class Harness:
         self.planner = PlannerNode(pipeline=pipeline, context=context, parameter_overrides=overrides)
         self.node = Node("planner_test", context=context)
         self.received = {name: [] for name in ("trajectory", "status", "path", "markers", "diagnostics")}
-        for name, msg_type, topic in (("trajectory", Trajectory, TRAJECTORY), ("status", PlanStatusMsg, PLAN_STATUS),
-                                      ("path", PathMsg, PATH), ("markers", MarkerArray, CANDIDATE_MARKERS),
-                                      ("diagnostics", DiagnosticArray, DIAGNOSTICS)):
+        self.subscriptions = [
             self.node.create_subscription(msg_type, topic, self.received[name].append, 10)
+            for name, msg_type, topic in (
+                ("trajectory", Trajectory, TRAJECTORY), ("status", PlanStatusMsg, PLAN_STATUS), ("path", PathMsg, PATH),
+                ("markers", MarkerArray, CANDIDATE_MARKERS), ("diagnostics", DiagnosticArray, DIAGNOSTICS))]
         self.state_pub = self.node.create_publisher(LanderState, LANDER_STATE, 10)
         self.map_pub = self.node.create_publisher(OccupancyGrid, RISK_MAP, MAP_QOS)
         self.client = self.node.create_client(Trigger, PLAN_SERVICE)
         executor.add_node(self.planner)
         executor.add_node(self.node)
+        if self.planner.activated:
+            self.wait_for_matching()
+
+    def wait_for_matching(self, timeout=20.0):
+        """Wait until every topic between the two nodes is matched: on a loaded machine matching takes
+        seconds, and a volatile message sent before it is lost."""
+        deadline = time.monotonic() + timeout
+        while not (all(s.get_publisher_count() for s in self.subscriptions)
+                   and self.state_pub.get_subscription_count() and self.map_pub.get_subscription_count()):
+            assert time.monotonic() < deadline, "the planner and the test node did not match"
+            time.sleep(0.01)
 
     def now(self):
         return self.node.get_clock().now().to_msg()

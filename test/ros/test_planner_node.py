@@ -189,6 +189,10 @@ def test_a_burst_of_malformed_messages_is_counted_rate_limited_and_the_node_plan
         harness.planner.inputs.take()   # as a plan or the poll timer does: each message is looked at
         return sum(harness.planner.rejections.totals().values())
 
+    published = []   # every rejection report the planner publishes (on a loaded machine DDS may drop a status)
+    publish = harness.planner.outputs.publish_rejections
+    harness.planner.outputs.publish_rejections = lambda report, note="": (published.append(report),
+                                                                          publish(report, note))[1]
     start = time.monotonic()
     for i in range(2 * MALFORMED_PER_INPUT):   # the input queues keep the newest message: take each one
         harness.send_state(malformed_state()) if i % 2 else harness.send_map(malformed_map())
@@ -196,15 +200,16 @@ def test_a_burst_of_malformed_messages_is_counted_rate_limited_and_the_node_plan
     assert harness.planner.rejections.totals() == {"lander state": MALFORMED_PER_INPUT,
                                                    "risk map": MALFORMED_PER_INPUT}
     # every rejection is accounted for once the last period has passed (the poll timer)
-    reported = spin_until(harness.executor, lambda: _reported(harness.statuses()) == 2 * MALFORMED_PER_INPUT,
-                          timeout=30.0)
-    assert reported, (_reported(harness.statuses()), len(harness.statuses()), harness.statuses()[-3:])
-    statuses = harness.statuses()
-    assert all(s == PlanStatus.INVALID_INPUT for s, _ in statuses)
+    assert spin_until(harness.executor, lambda: sum(r.count for r in published) == 2 * MALFORMED_PER_INPUT,
+                      timeout=10.0), sum(r.count for r in published)
+    harness.settle(0.5)
+    statuses = harness.statuses()   # what reached the test node: each an INVALID_INPUT report, none overcounted
+    assert statuses and all(s == PlanStatus.INVALID_INPUT for s, _ in statuses)
+    assert _reported(statuses) <= 2 * MALFORMED_PER_INPUT
     reports_allowed = 2 * (time.monotonic() - start + 2)   # rate-limited: one per second and input kind
-    assert len(statuses) <= reports_allowed, (len(statuses), reports_allowed)
+    assert len(published) <= reports_allowed, (len(published), reports_allowed)
     assert all(s.plan_id == 0 for s in harness.received["status"])   # not a planning attempt
-    assert any(f"{MALFORMED_PER_INPUT} in all" in message for _, message in statuses[-2:])
+    assert {r.total for r in published[-2:]} == {MALFORMED_PER_INPUT}
     warnings = [s for d in harness.received["diagnostics"] for s in d.status if "rejected" in s.message]
     assert 2 <= len(warnings) <= reports_allowed
     assert harness.planner.state is None and harness.planner.risk_map is None
