@@ -302,6 +302,15 @@ def cmd_bench_reachability(args):
     return 0
 
 
+def cmd_bench_flood(args):
+    from difftraj_ros.bench import flood
+    report = flood.run(args.rate, args.invalid, args.plans, topic=args.topic)
+    print(json.dumps({k: v for k, v in report.items() if k != "plans_rows"}, indent=2))
+    if args.out:
+        Path(args.out).write_text(json.dumps(report, indent=2))
+    return 0
+
+
 def cmd_bench_interruptions(args):
     from difftraj_ros.bench import planner as bench_planner
     report = bench_planner.bench_interruptions(n=args.n, seed=args.seed, parameters=_parameter_overrides(args.param))
@@ -550,6 +559,16 @@ def build_parser():
     b.add_argument("--seed", type=int, default=0, help="pair stream seed")
     b.add_argument("--out", help="write the per-pair results as JSON here")
     b.set_defaults(func=cmd_bench_reachability)
+    b = bench_sub.add_parser("flood", help="planner/plan round trip, quiet and under a fast lander/state stream",
+                             description="A real planner node; a second process streams LanderState (a share "
+                                         "invalid) on localhost; planner/plan round trips quiet and under it.")
+    b.add_argument("--rate", type=float, default=1000.0, help="lander/state messages per second (default 1000)")
+    b.add_argument("--invalid", type=float, default=0.5, help="share of the stream with a NaN position (0.5)")
+    b.add_argument("--plans", type=int, default=5, help="planner/plan calls per phase (default 5)")
+    b.add_argument("--topic", help="publish the stream here instead (e.g. decoy/state: the publisher's own load, "
+                                   "with nothing reaching the planner)")
+    b.add_argument("--out", help="write the report as JSON here")
+    b.set_defaults(func=cmd_bench_flood)
     b = bench_sub.add_parser("interruptions", help="how promptly a plan stops on a cancel or a deadline (no ROS)")
     b.add_argument("--n", type=int, default=10, help="number of states (default 10)")
     b.add_argument("--seed", type=int, default=0, help="state and map stream seed")

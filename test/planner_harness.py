@@ -6,6 +6,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from difftraj_msgs.msg import LanderState, Trajectory
 from difftraj_msgs.msg import PlanStatus as PlanStatusMsg
+from log_readers import read_everywhere
 from nav_msgs.msg import OccupancyGrid
 from nav_msgs.msg import Path as PathMsg
 from rclpy.node import Node
@@ -27,6 +28,7 @@ from difftraj_ros.ros.interfaces import (
     RISK_MAP,
     TRAJECTORY,
 )
+from difftraj_ros.ros.mcap_log import has_footer
 from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.vehicle.problem import Problem
 
@@ -43,15 +45,27 @@ class Harness:
         self.planner = PlannerNode(pipeline=pipeline, context=context, parameter_overrides=overrides)
         self.node = Node("planner_test", context=context)
         self.received = {name: [] for name in ("trajectory", "status", "path", "markers", "diagnostics")}
-        for name, msg_type, topic in (("trajectory", Trajectory, TRAJECTORY), ("status", PlanStatusMsg, PLAN_STATUS),
-                                      ("path", PathMsg, PATH), ("markers", MarkerArray, CANDIDATE_MARKERS),
-                                      ("diagnostics", DiagnosticArray, DIAGNOSTICS)):
+        self.subscriptions = [
             self.node.create_subscription(msg_type, topic, self.received[name].append, 10)
+            for name, msg_type, topic in (
+                ("trajectory", Trajectory, TRAJECTORY), ("status", PlanStatusMsg, PLAN_STATUS), ("path", PathMsg, PATH),
+                ("markers", MarkerArray, CANDIDATE_MARKERS), ("diagnostics", DiagnosticArray, DIAGNOSTICS))]
         self.state_pub = self.node.create_publisher(LanderState, LANDER_STATE, 10)
         self.map_pub = self.node.create_publisher(OccupancyGrid, RISK_MAP, MAP_QOS)
         self.client = self.node.create_client(Trigger, PLAN_SERVICE)
         executor.add_node(self.planner)
         executor.add_node(self.node)
+        if self.planner.activated:
+            self.wait_for_matching()
+
+    def wait_for_matching(self, timeout=20.0):
+        """Wait until every topic between the two nodes is matched: on a loaded machine matching takes
+        seconds, and a volatile message sent before it is lost."""
+        deadline = time.monotonic() + timeout
+        while not (all(s.get_publisher_count() for s in self.subscriptions)
+                   and self.state_pub.get_subscription_count() and self.map_pub.get_subscription_count()):
+            assert time.monotonic() < deadline, "the planner and the test node did not match"
+            time.sleep(0.01)
 
     def now(self):
         return self.node.get_clock().now().to_msg()
@@ -85,5 +99,13 @@ class Harness:
 
 @pytest.fixture
 def harness(executor, ros_context, bundled_pipeline, tmp_path):
-    """A planner node (the bundled model, FAST parameters, its log in tmp_path) with a feeder node."""
-    return Harness(executor, ros_context, bundled_pipeline, tmp_path)
+    """A planner node (the bundled model, FAST parameters, its log in tmp_path) with a feeder node.
+
+    Afterwards every complete log the planner wrote must open in rosbags and in mcap.
+    """
+    harness = Harness(executor, ros_context, bundled_pipeline, tmp_path)
+    yield harness
+    harness.planner.close_log()
+    for log in tmp_path.glob("*.mcap"):
+        if has_footer(log):   # a file given up after a write fault is recovered, not read
+            read_everywhere(log)

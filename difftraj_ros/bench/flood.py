@@ -1,6 +1,6 @@
 """Benchmark: the planner's ``planner/plan`` round trip, quiet and under a fast ``lander/state`` stream.
 
-``python -m difftraj_ros.ros.flood_bench [--rate 1000] [--invalid 0.5] [--plans 5] [--topic T] [--out FILE.json]``
+``difftraj bench flood [--rate 1000] [--invalid 0.5] [--plans 5] [--topic T] [--out FILE.json]``
 
 A real planner node (the bundled model, ``config/planner.yaml`` defaults, no replan timer) and a
 client node run on one executor in this process. A second process publishes LanderState at
@@ -13,8 +13,6 @@ For each phase (quiet, then stream) the client publishes a valid state and calls
 statuses, the sampling times and the deadline overrun (``time_total − deadline_s``, max).
 """
 
-import argparse
-import json
 import os
 import statistics
 import subprocess
@@ -22,7 +20,6 @@ import sys
 import textwrap
 import threading
 import time
-from pathlib import Path
 
 PUBLISHER = textwrap.dedent("""
     import math, sys, time
@@ -151,24 +148,3 @@ def _run(domain, rate, invalid, plans, mcap_dir, topic):
             "quiet": _summary(quiet, deadline_s), "stream": _summary(streamed, deadline_s),
             "stream_ran_through_the_phase": still_streaming, "stream_rejections_counted": rejected,
             "plans_rows": {"quiet": quiet, "stream": streamed}}
-
-
-def main(argv=None):
-    parser = argparse.ArgumentParser(prog="flood_bench", description=__doc__.splitlines()[0])
-    parser.add_argument("--rate", type=float, default=1000.0, help="lander/state messages per second")
-    parser.add_argument("--invalid", type=float, default=0.5, help="share of the stream with a NaN position")
-    parser.add_argument("--plans", type=int, default=5, help="planner/plan calls per phase")
-    parser.add_argument("--topic", help="publish the stream here instead (e.g. decoy/state: the publisher's own "
-                                            "load, with nothing reaching the planner)")
-    parser.add_argument("--out", type=Path, help="write the report as JSON here")
-    args = parser.parse_args(argv)
-    report = run(args.rate, args.invalid, args.plans, topic=args.topic)
-    text = json.dumps({k: v for k, v in report.items() if k != "plans_rows"}, indent=2)
-    print(text)
-    if args.out is not None:
-        args.out.write_text(json.dumps(report, indent=2))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
