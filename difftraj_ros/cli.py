@@ -183,10 +183,23 @@ def cmd_evaluate_warmstart(args):
 def cmd_evaluate_homotopy(args):
     from difftraj_ros.studies.homotopy import evaluate_homotopy, format_homotopy_report
     out = Path(args.out) / "homotopy"
-    report = evaluate_homotopy(n_train=args.n_train, n_test=args.n_test, seed=args.seed, out_dir=out,
-                               resample=args.resample, jump=args.jump)
+    report = evaluate_homotopy(seeds=range(args.seeds), n_train=args.n_train, n_test=args.n_test,
+                               n_boundary=args.n_boundary, data_seed=args.seed, out_dir=out, sampler=args.sampler,
+                               sampling_steps=args.steps)
     print(format_homotopy_report(report))
     print(f"wrote {out}")
+    return 0
+
+
+def cmd_evaluate_paper(args):
+    from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
+    from difftraj_ros.studies.paper import FULL, QUICK, evaluate_paper, format_paper_table
+    torch_threads(args.threads)
+    pipeline = TrajectoryPipeline.from_file(args.model, device=args.device)
+    report = evaluate_paper(pipeline, args.out, QUICK if args.quick else FULL, seed=args.seed,
+                            only=args.only.split(",") if args.only else None)
+    print(format_paper_table(report), end="")
+    print(f"wrote {Path(args.out) / 'paper'}/report.json, report.md and figures")
     return 0
 
 
@@ -438,14 +451,28 @@ def build_parser():
                                             "convex program per homotopy class), trains a feed-forward DNN and a small "
                                             "diffusion model on it and reports the share of held-out samples that "
                                             "cross the obstacle; writes OUT/homotopy/homotopy.png and homotopy.json.")
-    e.add_argument("--n-train", type=int, default=400, help="training starts (default 400)")
-    e.add_argument("--n-test", type=int, default=100, help="held-out starts (default 100)")
-    e.add_argument("--seed", type=int, default=0, help="seed (held-out starts use seed + 1)")
-    e.add_argument("--resample", type=int, default=1,
-                   help="RePaint resampling rounds per visited step of the diffusion sampler (default 1: off)")
-    e.add_argument("--jump", type=int, default=1, help="RePaint jump length in sampler steps (default 1)")
+    e.add_argument("--n-train", type=int, default=2000, help="training starts (default 2000)")
+    e.add_argument("--n-test", type=int, default=200, help="held-out starts drawn like the training ones (default 200)")
+    e.add_argument("--n-boundary", type=int, default=200, help="held-out starts near the class boundary (default 200)")
+    e.add_argument("--seeds", type=int, default=5, help="training seeds 0..SEEDS-1 (default 5)")
+    e.add_argument("--seed", type=int, default=0, help="data seed (held-out starts use seed + 1 and seed + 2)")
+    e.add_argument("--sampler", choices=SAMPLERS, default="ddpm", help="diffusion reverse process (default ddpm)")
+    e.add_argument("--steps", type=int, help="network evaluations (default: every step for ddpm, 20 for ddim)")
     e.add_argument("--out", default="out/evaluation", help="parent folder; results go to OUT/homotopy")
     e.set_defaults(func=cmd_evaluate_homotopy)
+    e = evaluate_sub.add_parser("paper", help="the paper's experiments in one seeded run: report.json, figures, table",
+                                description="Runs glideslope, risk, inpainting, the negative-energy figure, the "
+                                            "distribution and warm-start studies (when data/heldout and data/train "
+                                            "exist), sampling vs optimizer timing and the homotopy example at the "
+                                            "paper's settings; writes OUT/paper/report.json, report.md (paper figure | "
+                                            "paper value | ours | command | commit) and figures.")
+    _model_options(e)
+    e.add_argument("--quick", action="store_true", help="tiny settings (seconds; what the test suite runs)")
+    e.add_argument("--only", help="comma-separated experiments to run (default all)")
+    e.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    e.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
+    e.add_argument("--out", default="out/evaluation", help="parent folder; results go to OUT/paper")
+    e.set_defaults(func=cmd_evaluate_paper)
     helps = {"glideslope": "share of segments outside the glideslope cone, composed vs plain (same seeds)",
              "risk": "share of landings where risk > 10 %, composed vs plain, over random risk maps",
              "inpainting": "exactness of inpainted entries and the left/right split around a waypoint",

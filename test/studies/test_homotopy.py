@@ -1,4 +1,4 @@
-"""The 2-D homotopy example: obstacle check, class labelling, convex program, DNN step, tiny run."""
+"""The 2-D homotopy example: obstacle check, class labelling, convex program, both models, tiny run."""
 
 import json
 
@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from difftraj_ros.studies import homotopy as H
+from difftraj_ros.studies import homotopy, homotopy_models
+from difftraj_ros.studies import homotopy_problem as H
 
 P = H.PROBLEM
 
@@ -50,18 +51,35 @@ def test_class_program_is_feasible_and_collision_free(side):
     np.testing.assert_allclose(v[1:], v[:-1] + dt / 2 * (a[:-1] + a[1:]), atol=1e-6)
     np.testing.assert_allclose(p[1:], p[:-1] + dt / 2 * (v[:-1] + v[1:]), atol=1e-6)
     assert np.linalg.norm(T, axis=1).max() <= P.max_thrust + 1e-6
-    assert not H.crosses_obstacle(p[None])[0]
+    assert H.penetration(p[None])[0] <= -P.margin + 1e-6     # clears the obstacle by the margin
     assert H.homotopy_labels(p[None])[0] == H.CLASSES.index(side)
+
+
+def test_penetration_is_depth_inside_and_infinite_for_nan():
+    inside = polyline([(0.0, 3.5), (0.0, 0.0)])                       # through the center
+    assert H.penetration(inside)[0] == pytest.approx(P.radius)
+    bad = inside.copy()
+    bad[0, 3, 0] = np.nan
+    assert H.penetration(bad)[0] == np.inf and H.crosses_obstacle(bad)[0]
+
+
+def test_boundary_starts_have_the_closest_class_costs():
+    starts, trajectories, labels, costs = H.boundary_starts(3, np.random.default_rng(0), pool=4)
+    pool = H.sample_starts(12, np.random.default_rng(0))
+    pool_costs = H.build_dataset(pool)[2]
+    gap = np.abs(pool_costs[:, 0] - pool_costs[:, 1]) / pool_costs.min(axis=1)
+    assert np.sort(np.abs(costs[:, 0] - costs[:, 1]) / costs.min(axis=1)) == pytest.approx(np.sort(gap)[:3])
+    assert trajectories.shape == (3, P.nodes, H.CHANNELS) and labels.shape == (3,)
 
 
 def test_dnn_step_lowers_loss_on_fixed_batch():
     torch.manual_seed(0)
-    model = H.make_dnn(nodes=4, hidden=16)
+    model = homotopy_models.make_dnn(nodes=4, hidden=16)
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-2)
     inputs, targets = torch.randn(8, H.STATE), torch.randn(8, 4 * H.CHANNELS)
-    first = H.dnn_step(model, optimizer, inputs, targets)
+    first = homotopy_models.dnn_step(model, optimizer, inputs, targets)
     for _ in range(20):
-        last = H.dnn_step(model, optimizer, inputs, targets)
+        last = homotopy_models.dnn_step(model, optimizer, inputs, targets)
     assert last < first
 
 
@@ -70,31 +88,50 @@ def tiny_trajectories(count=8):
     return starts, H.build_dataset(starts)[0]
 
 
-@pytest.mark.parametrize("options", [{"resample": 3, "jump": 2}, {"reconstruction_weight": 2.0}])
-def test_sampled_start_and_landing_are_exact(options):
+class TrueV(torch.nn.Module):
+    """A stand-in network that returns the true ``v`` whatever its input."""
+
+    def __init__(self, v):
+        super().__init__()
+        self.v = v
+
+    def forward(self, x, t, cond):
+        return self.v
+
+
+def test_v_parameterization_gives_exact_eps():
+    """With the network replaced by the true v, ε̂ is the drawn noise at every level, the top included."""
     starts, trajectories = tiny_trajectories()
-    model, schedule, scaler = H.train_diffusion(trajectories, 2, diffusion_steps=10)
-    out = H.sample_diffusion(model, schedule, scaler, starts, **options)
+    model = homotopy_models.StartDiffusion(trajectories, starts, diffusion_steps=100)
+    x0 = torch.tensor(model.scaler.scale(trajectories), dtype=torch.float32)
+    noise = torch.randn(x0.shape, generator=torch.Generator().manual_seed(0))
+    for t in (0, 50, model.schedule.sampling_start):
+        steps = torch.full((len(x0),), t)
+        a, s = model._levels(steps)
+        model.network = TrueV(a * noise - s * x0)
+        torch.testing.assert_close(model.eps(a * x0 + s * noise, t, None), noise, atol=1e-4, rtol=0)
+        assert float(model.loss(x0, steps, noise, None)) < 1e-10
+
+
+@pytest.mark.parametrize("sampler", ["ddpm", "ddim"])
+def test_sampled_start_and_landing_are_exact(sampler):
+    starts, trajectories = tiny_trajectories()
+    model = homotopy_models.train_diffusion(trajectories, starts, 2, diffusion_steps=10)
+    out = homotopy_models.sample_diffusion(model, starts, sampler=sampler, sampling_steps=4)
     np.testing.assert_allclose(out[:, 0, :H.STATE], starts, atol=1e-5)
     np.testing.assert_allclose(out[:, -1, :H.STATE], 0.0, atol=1e-5)
 
 
-def test_ema_decay_zero_is_the_last_weights_and_one_the_initial():
-    _, trajectories = tiny_trajectories()
-    last = H.train_diffusion(trajectories, 3, diffusion_steps=10)[0].state_dict()
-    copied = H.train_diffusion(trajectories, 3, diffusion_steps=10, ema_decay=0.0)[0].state_dict()
-    frozen = H.train_diffusion(trajectories, 3, diffusion_steps=10, ema_decay=1.0)[0].state_dict()
-    initial = H.train_diffusion(trajectories, 0, diffusion_steps=10)[0].state_dict()
-    assert all(torch.equal(last[k], copied[k]) for k in last)
-    assert all(torch.equal(initial[k], frozen[k]) for k in initial)
-    assert not all(torch.equal(last[k], initial[k]) for k in last)
-
-
 def test_evaluate_homotopy_tiny(tmp_path):
-    report = H.evaluate_homotopy(n_train=16, n_test=4, out_dir=tmp_path, progress=False, dnn_steps=3,
-                                 diffusion_train_steps=3, diffusion_steps=10, resample=2, jump=3, ema_decay=0.9)
+    report = homotopy.evaluate_homotopy(seeds=(0, 1), n_train=16, n_test=4, n_boundary=3, out_dir=tmp_path,
+                                        progress=False, dnn_steps=3, diffusion_train_steps=3, diffusion_steps=10,
+                                        figure_samples=5)
     json.dumps(report)
-    assert report["optimizer"]["crossing_share"] == 0.0
-    assert 0.0 <= report["diffusion"]["crossing_share"] <= 1.0
-    assert (tmp_path / "homotopy.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "crosses obstacle" in H.format_homotopy_report(report)
+    for name in homotopy.TEST_SETS:
+        assert report["mean"][name]["optimizer"]["crossing_share"] == 0.0
+        assert report["mean"][name]["optimizer"]["class_agreement"] == 1.0
+        assert 0.0 <= report["mean"][name]["diffusion"]["crossing_share"] <= 1.0
+    assert [row["seed"] for row in report["per_seed"]] == [0, 1]
+    for figure in ("homotopy.png", "homotopy_samples.png"):
+        assert (tmp_path / figure).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "crosses obstacle" in homotopy.format_homotopy_report(report)
