@@ -453,7 +453,7 @@ def build_parser():
                                             "cross the obstacle; writes OUT/homotopy/homotopy.png and homotopy.json.")
     e.add_argument("--n-train", type=int, default=2000, help="training starts (default 2000)")
     e.add_argument("--n-test", type=int, default=200, help="held-out starts drawn like the training ones (default 200)")
-    e.add_argument("--n-boundary", type=int, default=200, help="held-out starts near the class boundary (default 200)")
+    e.add_argument("--n-boundary", type=int, default=100, help="held-out starts near the class boundary (default 100)")
     e.add_argument("--seeds", type=int, default=5, help="training seeds 0..SEEDS-1 (default 5)")
     e.add_argument("--seed", type=int, default=0, help="data seed (held-out starts use seed + 1 and seed + 2)")
     e.add_argument("--sampler", choices=SAMPLERS, default="ddpm", help="diffusion reverse process (default ddpm)")

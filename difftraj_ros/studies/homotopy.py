@@ -38,6 +38,7 @@ from difftraj_ros.studies.homotopy_problem import (
 METHODS = ("optimizer", "dnn", "diffusion")
 TEST_SETS = ("like_training", "boundary")
 SEEDS = (0, 1, 2, 3, 4)
+BOUNDARY_POOL = 20      # boundary test starts: the closest-cost 1 / BOUNDARY_POOL of the draws
 
 
 def trajectory_metrics(trajectories, optimal_labels, problem=PROBLEM):
@@ -104,7 +105,7 @@ def samples_figure(samples, dnn, optima, start, path, problem=PROBLEM):
     return path
 
 
-def evaluate_homotopy(seeds=SEEDS, n_train=2000, n_test=200, n_boundary=200, data_seed=0, out_dir=None,
+def evaluate_homotopy(seeds=SEEDS, n_train=2000, n_test=200, n_boundary=100, data_seed=0, out_dir=None,
                       progress=True, dnn_steps=3000, diffusion_train_steps=3000, diffusion_steps=100,
                       sampler="ddpm", sampling_steps=None, figure_samples=200):
     """Dataset, both models per training seed, both test sets; returns a JSON-serializable report.
@@ -131,7 +132,8 @@ def _datasets(settings, log):
                                   ("like_training", settings["n_test"], seed + 1)):
         starts = sample_starts(count, np.random.default_rng(rng_seed))
         sets[name] = (starts, *build_dataset(starts, program=program)[:2])
-    sets["boundary"] = boundary_starts(settings["n_boundary"], np.random.default_rng(seed + 2), program=program)[:3]
+    sets["boundary"] = boundary_starts(settings["n_boundary"], np.random.default_rng(seed + 2), program=program,
+                                       pool=BOUNDARY_POOL)[:3]
     log(f"dataset: {settings['n_train']} train, {settings['n_test']} + {settings['n_boundary']} test starts, "
         f"{time.perf_counter() - clock:.1f} s")
     return sets
@@ -164,11 +166,10 @@ def _evaluate(settings, out_dir, progress, figure_samples):
             outputs[(seed, name)] = {"optimizer": optimal, "dnn": predict(starts), "diffusion": samples}
             row[name] = {method: trajectory_metrics(traj, labels) for method, traj in outputs[(seed, name)].items()}
         per_seed.append(row)
-        log(f"seed {seed}: DNN {dnn_s:.0f} s, diffusion {diffusion_s:.0f} s to train; crossing like-training DNN "
-            f"{100 * row['like_training']['dnn']['crossing_share']:.1f} %, diffusion "
-            f"{100 * row['like_training']['diffusion']['crossing_share']:.1f} %; boundary DNN "
-            f"{100 * row['boundary']['dnn']['crossing_share']:.1f} %, diffusion "
-            f"{100 * row['boundary']['diffusion']['crossing_share']:.1f} %")
+        log(f"seed {seed}: DNN {dnn_s:.0f} s, diffusion {diffusion_s:.0f} s to train; "
+            + "; ".join(f"{name} {method} crossing {100 * row[name][method]['crossing_share']:.1f} %, same class "
+                        f"{100 * row[name][method]['class_agreement']:.1f} %"
+                        for name in TEST_SETS for method in ("dnn", "diffusion")))
         if seed == settings["seeds"][0]:
             first = (model, predict)
     report = {"problem": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(PROBLEM).items()},
