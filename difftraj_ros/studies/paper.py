@@ -37,6 +37,9 @@ PAPER = {"glideslope": "4.5 % of 950 segments composed vs ~10 % plain (30°, 50 
          "homotopy": "DNN crosses the obstacle in 42 %, diffusion in 2 %"}
 
 
+HELD_OUT, TRAIN = "data/heldout", "data/train"     # relative to the working directory
+
+
 @dataclass(frozen=True)
 class Settings:
     """Sizes of one run: samples per study, risk maps, SCvx solves, homotopy seeds and data."""
@@ -48,6 +51,7 @@ class Settings:
     energy_n: int = 100
     distribution_n: int = 1000
     warmstart_n: int = 100
+    regression_steps: int = 3000     # the warm-start table's regression baseline
     sampling_n: int = 1000
     solves: int = 100
     steps: int = None            # DDIM steps (None: the sampler's default, 20)
@@ -56,7 +60,7 @@ class Settings:
 
 FULL = Settings()
 QUICK = Settings(glideslope_n=2, risk_maps=1, risk_n=2, inpainting_n=2, energy_n=2, distribution_n=2, warmstart_n=1,
-                 sampling_n=2, solves=1, steps=2,
+                 regression_steps=3, sampling_n=2, solves=1, steps=2,
                  homotopy=(("seeds", (0,)), ("n_train", 8), ("n_test", 2), ("n_boundary", 2), ("dnn_steps", 3),
                            ("diffusion_train_steps", 3), ("diffusion_steps", 10), ("figure_samples", 4)))
 
@@ -110,7 +114,7 @@ def energy(pipeline, s, seed, out):
                 f"difftraj evaluate distribution --n {s.energy_n} --seed {seed} (energy figure)")]
 
 
-def distribution(pipeline, s, seed, out, reference="data/heldout"):
+def distribution(pipeline, s, seed, out, reference=HELD_OUT):
     from difftraj_ros.data import dataset
     from difftraj_ros.studies.evaluation import evaluate_distribution
     from difftraj_ros.studies.warmstart import training_pairs
@@ -123,14 +127,14 @@ def distribution(pipeline, s, seed, out, reference="data/heldout"):
                 f"difftraj evaluate distribution --n {s.distribution_n} --seed {seed}")]
 
 
-def warmstart(pipeline, s, seed, out, data="data/train"):
+def warmstart(pipeline, s, seed, out, data=TRAIN):
     from difftraj_ros.data import dataset
     from difftraj_ros.studies.warmstart import evaluate_warmstart, training_pairs
     features, trajectories = training_pairs(dataset.load(data))
     r = evaluate_warmstart(pipeline, features, trajectories, n=s.warmstart_n, seed=seed + 2, steps=s.steps,
-                           out_dir=out, progress=False)
+                           out_dir=out, progress=False, regression_steps=s.regression_steps)
     methods = r["methods"]
-    ours = "; ".join(f"{name} {_pct(m.get('converged_share'))} conv., {m.get('iterations_median')} its"
+    ours = "; ".join(f"{name}: {_pct(m['converged'])} converged, median {m['iterations_median']:.0f} iterations"
                      for name, m in methods.items())
     return r, [("warm-start table", PAPER["warmstart"], ours,
                 f"difftraj evaluate warmstart --n {s.warmstart_n} --seed {seed + 2}")]
@@ -173,8 +177,8 @@ def homotopy(pipeline, s, seed, out):
 
 
 EXPERIMENTS = (("glideslope", glideslope, None), ("risk", risk, None), ("inpainting", inpainting, None),
-               ("energy", energy, None), ("distribution", distribution, "data/heldout"),
-               ("warmstart", warmstart, "data/train"), ("timing", timing, None), ("homotopy", homotopy, None))
+               ("energy", energy, None), ("distribution", distribution, HELD_OUT),
+               ("warmstart", warmstart, TRAIN), ("timing", timing, None), ("homotopy", homotopy, None))
 
 
 def evaluate_paper(pipeline, out_dir, settings=FULL, seed=0, progress=True, only=None):

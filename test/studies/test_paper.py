@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from difftraj_ros.studies import paper
 
 
@@ -27,3 +29,15 @@ def test_quick_paper_report_writes_table_json_and_figures(bundled_pipeline, tmp_
 def test_only_runs_the_named_experiments(bundled_pipeline, tmp_path):
     report = paper.evaluate_paper(bundled_pipeline, tmp_path, paper.QUICK, progress=False, only=["inpainting"])
     assert list(report["experiments"]) == ["inpainting"] and len(report["rows"]) == 1
+
+
+@pytest.mark.slow   # 6 SCvx solves for the two datasets, 5 for the warm-start problem
+def test_dataset_experiments_run_when_their_data_exists(bundled_pipeline, tmp_path, monkeypatch):
+    from difftraj_ros.data import dataset
+    monkeypatch.chdir(tmp_path)
+    dataset.generate(tmp_path / paper.TRAIN, 2, 0, workers=1, progress=False)
+    dataset.generate(tmp_path / paper.HELD_OUT, 2, 1, workers=1, progress=False)
+    report = paper.evaluate_paper(bundled_pipeline, tmp_path / "out", paper.QUICK, progress=False,
+                                  only=["distribution", "warmstart"])
+    assert report["skipped"] == {} and set(report["experiments"]) == {"distribution", "warmstart"}
+    assert [row[0] for row in report["rows"]] == ["distribution figures (per channel)", "warm-start table"]
