@@ -106,7 +106,7 @@ def samples_figure(samples, dnn, optima, start, path, problem=PROBLEM):
 
 
 def evaluate_homotopy(seeds=SEEDS, n_train=2000, n_test=200, n_boundary=100, data_seed=0, out_dir=None,
-                      progress=True, dnn_steps=3000, diffusion_train_steps=3000, diffusion_steps=100,
+                      progress=True, dnn_steps=3000, diffusion_train_steps=6000, diffusion_steps=100,
                       sampler="ddpm", sampling_steps=None, figure_samples=200):
     """Dataset, both models per training seed, both test sets; returns a JSON-serializable report.
 
