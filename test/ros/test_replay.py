@@ -113,7 +113,10 @@ def test_loop_starts_again(executor, bag):
     replayer = BagReplayer(replay_node(executor), bag, rate=10.0, loop=True)
     assert spin_until(executor, lambda: len(recorder.received) >= 13)
     assert not replayer.finished
-    assert recorder.items()[:12] == ALL_ITEMS + ALL_ITEMS
+    # DDS orders messages per topic, not across topics: at 10x the second loop's map may overtake /a
+    for topic in ("/map", "/a", "/b"):
+        once = [payload for t, payload in ALL_ITEMS if t == topic]
+        assert [payload for t, payload in recorder.items() if t == topic][:2 * len(once)] == once + once, topic
 
 
 def test_maps_are_transient_local_even_if_not_recorded_so():
