@@ -113,7 +113,7 @@ def test_loop_starts_again(executor, bag):
     replayer = BagReplayer(replay_node(executor), bag, rate=10.0, loop=True)
     assert spin_until(executor, lambda: len(recorder.received) >= 13)
     assert not replayer.finished
-    # DDS orders messages per topic, not across topics: at 10x the second loop's map may overtake /a
+    # DDS orders messages per topic, not across topics: at 10x the second loop's map may come after /a
     for topic in ("/map", "/a", "/b"):
         once = [payload for t, payload in ALL_ITEMS if t == topic]
         assert [payload for t, payload in recorder.items() if t == topic][:2 * len(once)] == once + once, topic
