@@ -85,19 +85,6 @@ def reachable_cells(risk_map, problem):
     return cells, ok
 
 
-def fallback_site(risk_map, problem, threshold):
-    """The cell center with risk ≤ ``threshold`` nearest to the ground point below the lander, inside
-    the landing box and (if the problem has one) reachable under its glideslope; ``(2,)`` or None.
-    Only mapped cells are candidates: terrain off the map is never a fallback."""
-    cells, ok = reachable_cells(risk_map, problem)
-    ok &= risk_map.risk <= threshold
-    if not ok.any():
-        return None
-    distance = np.hypot(cells[..., 0] - problem.r0[0], cells[..., 1] - problem.r0[1])
-    index = np.unravel_index(np.argmin(np.where(ok, distance, np.inf)), ok.shape)
-    return cells[index].copy()
-
-
 STATE_QUANTITIES = ("r_x0", "r_y0", "r_z0", "v_x0", "v_y0", "v_z0", "pitch0_deg", "roll0_deg", "w_x0_deg_s",
                     "w_y0_deg_s", "m_wet")
 

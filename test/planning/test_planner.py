@@ -13,7 +13,8 @@ from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.planning.baseline import baseline_plan
 from difftraj_ros.planning.config import PlannerConfig
 from difftraj_ros.planning.planner import Planner, PlanStatus
-from difftraj_ros.planning.ranking import candidate_scores, fallback_site, state_quantities, translational_defect
+from difftraj_ros.planning.ranking import candidate_scores, state_quantities, translational_defect
+from difftraj_ros.planning.sites import targets
 from difftraj_ros.scvx.solver import ScvxSettings
 from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
 from difftraj_ros.vehicle.problem import Problem
@@ -167,14 +168,15 @@ def test_a_state_outside_the_training_range_is_rejected_or_cold_started(bundled_
     assert plan.status == PlanStatus.OK_COLD_START, plan.message
     assert "training range" in plan.message and len(plan.candidates) == 0 and plan.selected == -1
     problem = config.problem_for(state, plan.landing_site)
-    assert np.allclose(plan.landing_site, fallback_site(obstacle_map, problem, config.risk_threshold))
+    nearest = targets(obstacle_map, problem, config.risk_threshold, state[0:2], 0.0, 1, 0.0)[0].anchor
+    assert np.allclose(plan.landing_site, nearest)   # the admissible cell nearest below the lander
     assert final_error(problem, plan.trajectory, plan.t_f) <= 1e-3
     assert max(constraint_violations(problem, plan.trajectory).values()) <= 1e-4
 
 
-def test_fallback_site_is_the_nearest_low_risk_cell_inside_the_cone(obstacle_map):
+def test_the_cold_start_cell_is_the_nearest_low_risk_cell_inside_the_cone(obstacle_map):
     problem = PlannerConfig().problem_for(Problem().x0, (0.0, 0.0))
-    site = fallback_site(obstacle_map, problem, 0.2)
+    site = targets(obstacle_map, problem, 0.2, problem.r0[:2], 0.0, 1, 0.0)[0].anchor
     assert obstacle_map.lookup(site) <= 0.2
     distance = np.hypot(*(site - problem.r0[:2]))
     assert problem.tan_glideslope * distance <= problem.r0[2]
@@ -183,7 +185,7 @@ def test_fallback_site_is_the_nearest_low_risk_cell_inside_the_cone(obstacle_map
     closer = np.hypot(x - problem.r0[0], y - problem.r0[1]) < distance - 1e-9
     assert np.all(obstacle_map.risk[closer] > 0.2)
     blocked = RiskMap(np.ones((80, 80)), (-4.0, -4.0), 0.1)
-    assert fallback_site(blocked, problem, 0.2) is None
+    assert targets(blocked, problem, 0.2, problem.r0[:2], 0.0, 1, 0.0) == []
 
 
 def test_a_missed_deadline_is_a_timeout(bundled_pipeline, obstacle_map):
