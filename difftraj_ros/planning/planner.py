@@ -482,21 +482,19 @@ class Planner:
         """A cold solve to the admissible cell nearest to the ground point below the lander (of the
         :data:`COLD_START_CELLS` nearest, the first the reachability test passes)."""
         config = self.config
-        below = request.state[L.R_XY]
-        cells = [t.anchor for t in targets(request.risk_map, request.problem, config.risk_threshold, below, 0.0,
-                                           COLD_START_CELLS, 0.0)]
-        if config.reachability and cells:
-            reach = Reachability(request.problem)
-            cells = [next((c for c in cells if self._reachable(trail, reach, c)), None)]
-            cells = [c for c in cells if c is not None]
-        if not cells:
+        cells = targets(request.risk_map, request.problem, config.risk_threshold, request.state[L.R_XY], 0.0,
+                        COLD_START_CELLS, 0.0)
+        reach = Reachability(request.problem)
+        site = next((t.anchor for t in cells if not config.reachability or self._reachable(trail, reach, t.anchor)),
+                    None)
+        if site is None:
             reason = (f"no mapped cell with risk <= {config.risk_threshold:g} inside the glideslope cone"
-                      + (" that the 3-DoF test can reach" if config.reachability else ""))
+                      + (" that the 3-DoF test can reach" if config.reachability and cells else ""))
         elif request.stop():
             return self._stopped(request, trail, "cold-starting")
         else:
             request.report("cold start", 1, 1)
-            attempt = self._solve(request, trail, request.at(cells[0]))
+            attempt = self._solve(request, trail, request.at(site))
             if attempt.stopped:
                 return self._stopped(request, trail, "cold-starting")
             message = "; ".join(trail.rejections)
