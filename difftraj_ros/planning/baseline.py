@@ -3,7 +3,7 @@
 1. An SCvx cold solve with the landing site free inside the landing box (the natural divert).
 2. If that fails or its site's risk is above ``risk_threshold``: cold solves with the site fixed at
    the admissible cells (risk at most the threshold, in the landing box, inside the glideslope cone
-   from the lander: :func:`~difftraj_ros.planning.sites.admissible_cells`) nearest to the divert's
+   from the lander: :func:`~difftraj_ros.planning.sites.targets` of width 0) nearest to the divert's
    site (to the ground point below the lander if the divert has none), nearest first, ``tries`` of them.
 
 Every solve passes the planner's acceptance checks (:func:`~difftraj_ros.planning.attempt.solve_and_check`).
@@ -14,9 +14,8 @@ import time
 import numpy as np
 
 from difftraj_ros.core import layout as L
-from difftraj_ros.planning.attempt import solve_and_check
-from difftraj_ros.planning.planner import PlanRequest, PlanStatus, Reporter, Stop, Trail
-from difftraj_ros.planning.sites import admissible_cells
+from difftraj_ros.planning.planner import PlanRequest, PlanStatus, Reporter, Stop, Trail, timed_solve
+from difftraj_ros.planning.sites import targets
 
 BASELINE_TRIES = 3
 
@@ -30,27 +29,16 @@ def baseline_plan(state, risk_map, config, tries=BASELINE_TRIES, deadline_s=None
     request = PlanRequest(state, risk_map, config.problem_for(state, (0.0, 0.0)), config.seed,
                           Stop(start + deadline_s, None), Reporter(start, None), deadline_s)
     trail = Trail()
-
-    def solve(problem):
-        begin = time.perf_counter()
-        attempt = solve_and_check(problem, risk_map, config, request.stop)
-        trail.time_refining += time.perf_counter() - begin
-        trail.refinements += 1
-        return attempt
-
-    divert = solve(request.within(tuple(config.landing_box)))
+    divert = timed_solve(request, trail, config, request.within(tuple(config.landing_box)))
     if divert.accepted:
         return trail.plan(PlanStatus.OK, "", divert, stage="divert")
     trail.rejections.append(f"divert: {divert.rejection}")
     preferred = divert.site if np.all(np.isfinite(divert.site)) else state[L.R_XY]
-    cells, ok = admissible_cells(risk_map, request.problem, config.risk_threshold)
-    distance = np.where(ok, np.hypot(*(cells - preferred).transpose(2, 0, 1)), np.inf)
-    for flat in np.argsort(distance, axis=None)[:tries]:
-        if not np.isfinite(distance.flat[flat]) or request.stop():
+    for cell in targets(risk_map, request.problem, config.risk_threshold, preferred, 0.0, tries, 0.0):
+        if request.stop():
             break
-        site = cells.reshape(-1, 2)[flat]
-        attempt = solve(request.at(site))
+        attempt = timed_solve(request, trail, config, request.at(cell.anchor))
         if attempt.accepted:
             return trail.plan(PlanStatus.OK_COLD_START, "", attempt, stage="cold start")
-        trail.rejections.append(f"cell {np.round(site, 2).tolist()}: {attempt.rejection}")
+        trail.rejections.append(f"cell {np.round(cell.anchor, 2).tolist()}: {attempt.rejection}")
     return trail.plan(PlanStatus.FAILED, "; ".join(trail.rejections))

@@ -216,6 +216,16 @@ class Trail:
         return plan
 
 
+def timed_solve(request, trail, config, problem, guess=None, t_f_guess=None):
+    """One SCvx solve with the acceptance checks (:func:`solve_and_check`), counted and timed in ``trail``."""
+    begin = time.perf_counter()
+    attempt = solve_and_check(problem, request.risk_map, config, request.stop, guess, t_f_guess)
+    trail.last_duration = time.perf_counter() - begin
+    trail.time_refining += trail.last_duration
+    trail.refinements += 1
+    return attempt
+
+
 class Planner:
     """Plans landings with a :class:`~difftraj_ros.diffusion.pipeline.TrajectoryPipeline` and a
     :class:`~difftraj_ros.planning.config.PlannerConfig`."""
@@ -312,13 +322,7 @@ class Planner:
     # --- steps --------------------------------------------------------------------------------
 
     def _solve(self, request, trail, problem, guess=None, t_f_guess=None):
-        """One timed SCvx solve with the acceptance checks (:func:`solve_and_check`)."""
-        begin = time.perf_counter()
-        attempt = solve_and_check(problem, request.risk_map, self.config, request.stop, guess, t_f_guess)
-        trail.last_duration = time.perf_counter() - begin
-        trail.time_refining += trail.last_duration
-        trail.refinements += 1
-        return attempt
+        return timed_solve(request, trail, self.config, problem, guess, t_f_guess)
 
     def _stopped(self, request, trail, where):
         status = request.stop.status()
@@ -329,6 +333,11 @@ class Planner:
         """Whether one more refinement like the last, plus the cold start's reserve, fits the deadline."""
         reserve = COLD_START_RESERVE_S if self.config.cold_start else 0.0
         return time.perf_counter() + trail.last_duration + reserve <= request.stop.deadline
+
+    def _out_of_time(self, request, trail):
+        """No refinement fits the deadline any more: a ``TIMEOUT`` plan, or None when the cold start may still try."""
+        trail.rejections.insert(0, f"deadline {request.deadline_s:g} s: no refinement accepted in time")
+        return None if self.config.cold_start else trail.plan(PlanStatus.TIMEOUT, "; ".join(trail.rejections))
 
     def _divert_and_targets(self, request, trail, use_model):
         """Steps 1–2 of the ``divert`` selection; None when nothing was accepted (cold start next)."""
@@ -351,10 +360,7 @@ class Planner:
                 trail.rejections.append(f"target {np.round(target.anchor, 2).tolist()}: unreachable (3-DoF)")
                 continue
             if not self._fits(request, trail):
-                trail.rejections.insert(0, f"deadline {request.deadline_s:g} s: no refinement accepted in time")
-                if not config.cold_start:
-                    return trail.plan(PlanStatus.TIMEOUT, "; ".join(trail.rejections))
-                return None
+                return self._out_of_time(request, trail)
             guess, selected = self._warm_start(request, trail, target.anchor, divert, use_model)
             if request.stop():
                 return self._stopped(request, trail, "sampling")
@@ -452,10 +458,7 @@ class Planner:
                 failed_sites.append(site)
                 continue
             if not self._fits(request, trail):
-                trail.rejections.insert(0, f"deadline {request.deadline_s:g} s: no refinement accepted in time")
-                if not config.cold_start:
-                    return trail.plan(PlanStatus.TIMEOUT, "; ".join(trail.rejections))
-                return None
+                return self._out_of_time(request, trail)
             request.report("refining", trail.refinements + 1, config.max_refinements)
             guess = candidates[index]
             attempt = self._solve(request, trail, request.at(site), guess, estimate_t_f(guess))
