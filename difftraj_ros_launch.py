@@ -7,6 +7,7 @@ Once a node runs, :func:`~difftraj_ros.ros.runner.run_node` handles SIGINT and S
 """
 
 import importlib
+import os
 import sys
 
 
@@ -14,7 +15,12 @@ def _run(module):
     try:
         return importlib.import_module(module).main()
     except KeyboardInterrupt:   # before the node's own signal handling is in place
-        return 0
+        # No node and no log exist yet. After a Ctrl-C inside an extension's import, a normal exit
+        # sometimes re-raised SIGINT on the process although it was caught here (strace:
+        # kill(getpid(), SIGINT), exit -2) or aborted in finalization (-6): leave without finalizing.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
 
 
 def planner():

@@ -41,7 +41,7 @@ setup(
         'matplotlib',
     ],
     extras_require={
-        'test': ['pytest', 'pytest-xdist', 'pytest-rerunfailures', 'dask[distributed]', 'rosbags', 'ruff',
+        'test': ['pytest', 'pytest-xdist', 'dask[distributed]', 'rosbags', 'ruff',
                  # test/process/test_colcon_install.py: colcon builds the package as `ros2 run` would run it
                  'colcon-core', 'colcon-ros', 'colcon-python-setup-py'],
         # What rosidl needs to compile msg_schemas/ (difftraj_msgs) from the wheels; the Makefile

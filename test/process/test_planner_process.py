@@ -205,12 +205,10 @@ def test_the_planner_executable_stops_cleanly_on_a_signal(domain, tmp_path, sig)
     assert list(read_messages(log)) == []   # no inputs, no plans: a complete, empty log
 
 
-# Known defect, not covered here: a SIGINT about 3 s after start (load ~1.5: after the imports, around
-# the model load and warm-up) often ends the process killed by the signal (exit -2, no output), although
-# Python's handler is in place after every import stage. The earlier moments fail so too, rarely (2 of
-# 9 runs at load ~1.5): rerun.
-@pytest.mark.flaky(reruns=3)
-@pytest.mark.parametrize("delay_s", [0.3, 0.8, 1.5])
+# The late moments (model load, warm-up) once ended the process killed by the signal (exit -2 or -6):
+# the interpreter's own exit re-raised the caught Ctrl-C (difftraj_ros_launch._run now leaves with
+# os._exit).
+@pytest.mark.parametrize("delay_s", [0.3, 0.8, 1.5, 2.5, 3.0, 4.0])
 def test_sigint_at_any_moment_of_startup_exits_0_with_at_most_one_line(domain, tmp_path, delay_s):
     # as the installed console script runs it (setup.py: planner = difftraj_ros_launch:planner)
     process = start(["-m", "difftraj_ros_launch", "planner", "--ros-args",
