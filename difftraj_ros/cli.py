@@ -339,9 +339,14 @@ def cmd_bench_action_cancel(args):
 
 
 def cmd_bench(args):
-    from difftraj_ros.studies import bench_scvx as bench
+    from dataclasses import replace
+
+    from difftraj_ros.bench import scvx as bench
+    settings = _settings(args.settings)
+    if args.backend:
+        settings = replace(settings, backend=args.backend)
     report = bench.bench_scvx(n=args.n, seed=args.seed, distribution=_distribution(args.distribution),
-                              settings=_settings(args.settings), reference=args.reference)
+                              settings=settings, reference=args.reference)
     print(bench.format_report(report))
     if args.out:
         Path(args.out).write_text(json.dumps(report, indent=1))
@@ -558,6 +563,7 @@ def build_parser():
     b.add_argument("--seed", type=int, default=12345, help="problem stream seed")
     b.add_argument("--distribution", help="problem distribution YAML")
     b.add_argument("--settings", help="SCvx settings YAML")
+    b.add_argument("--backend", help="sub-problem backend (ScvxSettings.backend), overriding --settings' one")
     b.add_argument("--reference", action=argparse.BooleanOptionalAction, default=True,
                    help="also solve each T/W >= 1.5 draw for its reference optimum and report the gap (default on)")
     b.add_argument("--out", help="write the per-problem results as JSON here")

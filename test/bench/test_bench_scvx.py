@@ -1,4 +1,4 @@
-"""``difftraj bench scvx`` (difftraj_ros.studies.bench_scvx) and ``difftraj solve --reference``."""
+"""``difftraj bench scvx`` (difftraj_ros.bench.scvx) and ``difftraj solve --reference``."""
 
 import json
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from difftraj_ros import cli
+from difftraj_ros.bench import scvx as bench
 from difftraj_ros.scvx.solver import ScvxSettings
-from difftraj_ros.studies import bench_scvx as bench
 from difftraj_ros.vehicle.distribution import ProblemDistribution
 from difftraj_ros.vehicle.problem import Problem
 
@@ -41,3 +41,14 @@ def test_solve_refuses_a_guess_with_reference(tmp_path, capsys):
     np.save(guess_path, np.zeros((Problem().K, 17)))
     assert cli.main(["solve", str(problem_path), "--reference", "--guess", str(guess_path)]) == 2
     assert "--reference" in capsys.readouterr().err
+
+
+def test_bench_takes_the_backend_by_name(tmp_path, capsys):
+    """``--backend`` replaces the settings' backend (an unknown name is refused by ScvxSettings)."""
+    assert cli.main(["bench", "scvx", "--n", "1", "--backend", "no-such-solver", "--no-reference"]) == 2
+    assert "backend" in capsys.readouterr().err
+    out = tmp_path / "report.json"
+    assert cli.main(["bench", "scvx", "--n", "1", "--backend", "cvxpy", "--no-reference", "--out", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert report["backend"] == "cvxpy" and report["rows"][0]["converged"]
+    assert "backend cvxpy" in capsys.readouterr().out

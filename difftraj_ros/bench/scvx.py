@@ -23,7 +23,8 @@ GAP_FALSE_PERCENT = 1.0    # a converged solve this far above the reference is a
 
 
 def bench_scvx(n, seed, distribution, settings, reference=True):
-    """Solve ``n`` sampled problems cold; returns a dict of per-problem rows and the first-solve time."""
+    """Solve ``n`` sampled problems cold; returns a dict of per-problem rows, the backend and the
+    first-solve time."""
     start = time.perf_counter()
     solve(distribution.sample(problem_rng(seed, n)), settings=settings)  # first solve: imports, compiles
     first_s = time.perf_counter() - start
@@ -42,7 +43,7 @@ def bench_scvx(n, seed, distribution, settings, reference=True):
             row.update(reference=objective(problem, best) if best.converged else None,
                        reference_iterations=best.iterations)
         rows.append(row)
-    return {"n": n, "seed": seed, "first_solve_s": first_s, "rows": rows}
+    return {"n": n, "seed": seed, "backend": settings.backend, "first_solve_s": first_s, "rows": rows}
 
 
 def _stats(rows):
@@ -90,7 +91,7 @@ def format_report(report):
             key = r["reason"].split(":")[0]
             reasons[key] = reasons.get(key, 0) + 1
     lines = [
-        f"SCvx cold solves, {report['n']} Table 2 problems (seed {report['seed']}); "
+        f"SCvx cold solves, {report['n']} Table 2 problems (seed {report['seed']}, backend {report['backend']}); "
         f"first solve in this process {report['first_solve_s']:.3f} s",
         "all draws:", _stats(rows),
         f"draws with T_max/(m_wet g) >= {CAPABLE_THRUST_TO_WEIGHT}:", _stats(capable),
