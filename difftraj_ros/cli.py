@@ -40,8 +40,9 @@ def cmd_solve(args):
         if guess.shape != (problem.K, L.CHANNELS):
             raise ConfigError(args.guess, f"guess must be a ({problem.K}, {L.CHANNELS}) array, got {guess.shape}")
     elif args.warm_start == "diffusion":
-        from difftraj_ros.planning.warm_start import GUESS_STEPS, cli_guess
-        args.steps = GUESS_STEPS if args.steps is None else args.steps
+        from difftraj_ros.planning.warm_start import CLI_STEPS, GUESS_STEPS, cli_guess
+        if args.steps is None:
+            args.steps = GUESS_STEPS if _torch_model(args) else CLI_STEPS
         guess, guess_time_s = cli_guess(problem, args.model, args.device, args.samples, args.criterion, args.steps)
     if args.reference:
         from difftraj_ros.scvx.reference import reference_solve
@@ -52,8 +53,9 @@ def cmd_solve(args):
         solution = solve(problem, initial_guess=guess, settings=_settings(args.settings))
     print(summary(problem, solution))
     if args.warm_start == "diffusion":
-        print(f"guess         best of {args.samples} diffusion samples ({args.steps} DDIM steps) by {args.criterion}: "
-              f"{guess_time_s:.3f} s")
+        model = args.model or "the numpy student"
+        print(f"guess         best of {args.samples} diffusion samples of {model} ({args.steps} DDIM steps) by "
+              f"{args.criterion}: {guess_time_s:.3f} s")
     if args.out:
         record = {key: value for key, value in solution.to_dict().items() if key != "history"}
         record["guess_time_s"] = guess_time_s
@@ -306,6 +308,16 @@ def cmd_bench_planner(args):
     return 0
 
 
+def cmd_bench_replan(args):
+    from difftraj_ros.bench import replan
+    report = replan.bench_replan(n=args.n, seed=args.seed, elapsed=tuple(args.elapsed),
+                                 perturbation=args.perturbation, parameters=_parameter_overrides(args.param))
+    print(replan.format_report(report))
+    if args.out:
+        Path(args.out).write_text(json.dumps({**report, "summary": replan.summary(report)}, indent=1))
+    return 0
+
+
 def cmd_bench_reachability(args):
     from difftraj_ros.bench import reachability
     report = reachability.bench_reachability(n=args.n, seed=args.seed)
@@ -348,8 +360,8 @@ def cmd_bench(args):
     return 0
 
 
-def _model_options(parser):
-    parser.add_argument("--model", help="model file (default: the bundled model)")
+def _model_options(parser, model_help="model file (default: the bundled model)"):
+    parser.add_argument("--model", help=model_help)
     parser.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
     parser.add_argument("--threads", type=int, default=1, metavar="N",
                         help="torch threads for sampling (default 1, as the planner: on a loaded machine a "
@@ -402,12 +414,15 @@ def build_parser():
                    help="solve for the reference optimum instead: long and tight (trust penalty 0.01, stationarity "
                         "1e-4, up to 300 iterations), restarted twice from its own answer, best feasible run kept")
     p.add_argument("--warm-start", choices=("none", "diffusion"), default="none",
-                   help="diffusion: start from the best of --samples conditioned diffusion samples (default none)")
+                   help="diffusion: start from the best of --samples conditioned diffusion samples (default none); "
+                        "without --model (or with a .npz) the distilled student in numpy, no torch")
     p.add_argument("--samples", type=int, default=8, help="diffusion samples for --warm-start diffusion (default 8)")
     p.add_argument("--criterion", choices=("defect", "energy"), default="defect",
                    help="best-of-N ranking: translational dynamics defect or model energy (default defect)")
-    p.add_argument("--steps", type=int, help="DDIM steps per sample (default: warm_start.GUESS_STEPS, 10)")
-    _model_options(p)
+    p.add_argument("--steps", type=int, help="DDIM steps per sample (default: warm_start.CLI_STEPS for the numpy "
+                                             "student, GUESS_STEPS (10) for a .pt --model)")
+    _model_options(p, "model file: a .npz numpy model (difftraj export-numpy) or a .pt torch model "
+                      "(default: the bundled student's .npz)")
     p.set_defaults(func=cmd_solve)
 
     p = sub.add_parser("dataset", help="generate a training dataset from the Table 2 distribution",
@@ -578,6 +593,20 @@ def build_parser():
                         "admissible cells) in the same process, side by side (rows[].baseline)")
     b.add_argument("--out", help="write the per-plan results as JSON here")
     b.set_defaults(func=cmd_bench_planner)
+    b = bench_sub.add_parser("replan", help="replanning from the previous plan against planning fresh (no ROS)",
+                             description="Plan N Table 2 requests, fly each plan for a share of its t_f by the "
+                                         "nonlinear model (plus a perturbation), then replan from there with "
+                                         "and without the previous plan: acceptance, plan time p50/p90, SCvx "
+                                         "iterations, t_f against the fresh plan, landing risk.")
+    b.add_argument("--n", type=int, default=30, help="number of requests (default 30)")
+    b.add_argument("--seed", type=int, default=0, help="state, map and flight stream seed")
+    b.add_argument("--elapsed", type=float, nargs=2, default=(0.1, 0.3), metavar=("LOW", "HIGH"),
+                   help="share of the first plan's t_f flown before the replan, uniform in [LOW, HIGH] (0.1 0.3)")
+    b.add_argument("--perturbation", type=float, default=0.01,
+                   help="std of the position and velocity perturbation per axis after the flight (default 0.01)")
+    b.add_argument("--param", action="append", metavar="NAME=VALUE", help="planner parameter override")
+    b.add_argument("--out", help="write the per-request results and the summary as JSON here")
+    b.set_defaults(func=cmd_bench_replan)
     b = bench_sub.add_parser("reachability", help="3-DoF reachability verdicts against 6-DoF reference solves",
                              description="The planner's 3-DoF reachability test on N (Table 2 state, random site) "
                                          "pairs against reference 6-DoF solves: agreement, time, disagreements.")
@@ -608,9 +637,17 @@ def build_parser():
     return parser
 
 
+def _torch_model(args):
+    """Whether ``solve``'s model is a torch ``.pt`` file (else the numpy student: no torch)."""
+    return args.model is not None and Path(args.model).suffix != ".npz"
+
+
 def _samples(args):
-    """Whether the command runs the model (``solve`` only with ``--warm-start diffusion``): only then torch."""
-    return args.command != "solve" or getattr(args, "warm_start", None) == "diffusion"
+    """Whether the command runs a torch model (``solve`` only with ``--warm-start diffusion`` and a ``.pt``
+    ``--model``): only then torch."""
+    if args.command != "solve":
+        return True
+    return getattr(args, "warm_start", None) == "diffusion" and _torch_model(args)
 
 
 def main(argv=None):

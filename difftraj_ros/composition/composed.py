@@ -147,7 +147,7 @@ class ComposedSampler:
         return Negation(model, self.negated, self.alphas) if self.negated else model
 
     def sample(self, n, sampler="ddim", steps=None, seed=0, batch_size=1000, callback=None, condition=None,
-               use_site=True, should_stop=None):
+               use_site=True, should_stop=None, init=None, skip=0):
         """``(n, K, 17)`` physical trajectories of the composed distribution, conditioned on
         ``condition`` (``(D,)`` or ``(n, D)``; None: unconditional), the site hidden without ``use_site``.
 
@@ -155,7 +155,10 @@ class ComposedSampler:
         depends only on ``(n, batch_size, seed, sampler, steps)`` and the condition.
         ``callback(t, x)`` sees the scaled batch before every step and ``(−1, x_0)`` at the end;
         ``should_stop()`` is asked before every network evaluation: True ends sampling and
-        ``sample`` returns None. The inpainted entries of the result are exact.
+        ``sample`` returns None. The inpainted entries of the result are exact. ``init``: a physical
+        trajectory ``(K, 17)`` (for all samples, e.g. the previous plan) that the reverse process
+        starts from, noised to the level of the schedule's step ``skip`` (``loop.reverse_process``):
+        only ``steps − skip`` network evaluations.
         """
         if n < 1:
             raise ValueError(f"n must be >= 1, got {n}")
@@ -169,6 +172,7 @@ class ComposedSampler:
         per_sample = condition is not None and condition.ndim == 2
         if per_sample and len(condition) != n:
             raise ValueError(f"{len(condition)} conditions for {n} samples")
+        init = None if init is None else pipeline.to_scaled(init)
         out = []
         for start in range(0, n, batch_size):
             count = min(batch_size, n - start)
@@ -183,7 +187,7 @@ class ComposedSampler:
             x = reverse_process(term.eps, scheduler, (count, pipeline.horizon, pipeline.channels), steps,
                                 generator, pipeline.device, known=known, corrector=corrector, callback=callback,
                                 should_stop=should_stop, forward_only=pipeline.forward_only and corrector is None,
-                                denoised=self.projection)
+                                denoised=self.projection, init=init, skip=skip)
             if x is None:
                 return None
             z = pipeline.to_physical(x)

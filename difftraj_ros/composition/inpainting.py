@@ -9,9 +9,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
-from difftraj_ros.composition.loop import Known
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.validation import ConfigError, read_file_data
 
@@ -78,6 +76,10 @@ class Inpainting:
     def known(self, pipeline):
         """The constrained entries as a ``loop.Known``: mask and scaled values ``(K, C)`` (the clean
         values at every step, as Diffuser and the paper)."""
+        import torch  # here only: the constraints themselves are numpy (the one-command warm start has no torch)
+
+        from difftraj_ros.composition.loop import Known
+
         nodes, channels = list(self.nodes), list(self.channels)
         center, scale = pipeline.scaler.entries(nodes, channels)
         mask = torch.zeros(pipeline.horizon, pipeline.channels, dtype=torch.bool)

@@ -1,6 +1,8 @@
 """The one reverse-diffusion loop: known entries, composed ε, scheduler step, corrector, stop check.
 
     x ~ N(0, I);  x ← known(x, t_0)
+    (or, from a clean ``init`` y with ``skip`` = s:  x = √ᾱ_{t_s} y + σ_{t_s} z;  x ← known(x, t_s);
+     the moves below start at step s: SDEdit's partial reverse process, a replan's few steps)
     for each move of the plan (``samplers.resampling_plan``):
         forward re-noising t → t'   x ← scheduler.renoise(x, t, t');  x ← known(x, t')
         reverse step t → p          stop?  callback(t, x);  ε̂ = eps_fn(x, t)
@@ -45,23 +47,32 @@ class Known:
 
 def reverse_process(eps_fn, scheduler, shape, steps, generator=None, device="cpu", dtype=torch.float32,
                     known=None, corrector=None, callback=None, should_stop=None, resample=1, jump=1,
-                    forward_only=False, denoised=None):
+                    forward_only=False, denoised=None, init=None, skip=0):
     """Draw ``x_T ~ N(0, I)`` of ``shape`` and run the reverse process to ``x_0`` (module docstring).
 
     ``eps_fn(x, t) -> ε̂`` (``x (B, ...)``, ``t`` an int step); ``scheduler`` from
     ``samplers.build_scheduler``, ``steps`` its network evaluations; ``generator`` a CPU
     ``torch.Generator`` for all noise; ``corrector(x, p) -> x`` (``mcmc.py``); ``callback(t, x)``
     with the sample before every reverse step and ``(−1, x_0)`` at the end; ``resample``, ``jump``:
-    RePaint resampling; ``denoised(x̂_0) -> x̂_0'`` a projection of the denoised estimate. Returns
-    ``x_0`` on ``device``, or None when ``should_stop()`` said so.
+    RePaint resampling; ``denoised(x̂_0) -> x̂_0'`` a projection of the denoised estimate;
+    ``init`` (scaled, broadcastable to ``shape``) with ``skip`` in ``0..steps−1``: start from ``init``
+    noised to the level of the schedule's step ``skip`` and run only the last ``steps − skip``
+    network evaluations (``skip = 0`` without ``init``). Returns ``x_0`` on ``device``, or None when
+    ``should_stop()`` said so.
     """
     scheduler.set_timesteps(steps)
     levels = scheduler.timesteps + [-1]
+    if not 0 <= skip < len(scheduler.timesteps) or (skip and init is None):
+        raise ValueError(f"skip must be in 0..{len(scheduler.timesteps) - 1} and needs an init, got {skip}")
     with torch.inference_mode() if forward_only else torch.no_grad():
         x = normal(torch.empty(shape, dtype=dtype, device=device), generator)
+        if init is not None:
+            abar = scheduler.alpha_bar(levels[skip])
+            x = abar ** 0.5 * torch.broadcast_to(init.to(device, dtype), shape) + (1.0 - abar) ** 0.5 * x
         if known is not None:
-            x = known(x, levels[0], scheduler, generator)
-        for i, j in resampling_plan(len(scheduler.timesteps), resample, jump):
+            x = known(x, levels[skip], scheduler, generator)
+        for i, j in resampling_plan(len(scheduler.timesteps) - skip, resample, jump):
+            i, j = i + skip, j + skip
             t, p = levels[i], levels[j]
             if j < i:
                 x = scheduler.renoise(x, t, p, generator)

@@ -17,7 +17,6 @@ probability ``site_dropout`` (``drop_masks``).
 """
 
 import numpy as np
-import torch
 
 CONDITION_NAMES = ("r_x0", "r_y0", "r_z0", "v_x0", "v_y0", "v_z0", "q_w0", "q_x0", "q_y0", "q_z0",
                    "w_x0", "w_y0", "w_z0", "m_wet", "m_dry", "T_min", "T_max", "gimbal_max", "site_x", "site_y")
@@ -68,6 +67,8 @@ class ConditionScaler:
 
 def condition_input(scaled, use_condition, use_site):
     """Network input ``(B, D + 2)`` from scaled conditions ``(B, D)`` and boolean masks ``(B,)``."""
+    import torch  # here, not at the top: the numpy student reads this module's names without torch
+
     use_condition = use_condition.to(scaled.dtype)
     use_site = use_site.to(scaled.dtype) * use_condition
     mask = use_condition[:, None].expand_as(scaled).clone()
@@ -78,6 +79,8 @@ def condition_input(scaled, use_condition, use_site):
 def drop_masks(batch, dropout, site_dropout, generator):
     """Training masks ``(use_condition, use_site)``, boolean ``(batch,)``: the condition is dropped
     with probability ``dropout``, the site alone with ``site_dropout``."""
+    import torch
+
     use_condition = torch.rand(batch, generator=generator) >= dropout
     use_site = torch.rand(batch, generator=generator) >= site_dropout
     return use_condition, use_site

@@ -20,11 +20,11 @@ Sampling starts at ``sampling_start``, the last step with ``ᾱ_t ≥ MIN_SAMPLI
 
 import math
 
-import numpy as np
 import torch
 
+from difftraj_ros.diffusion.timesteps import MIN_SAMPLING_ALPHA_BAR, log_snr_timesteps
+
 COSINE_OFFSET = 0.008
-MIN_SAMPLING_ALPHA_BAR = 1e-4
 
 
 class NoiseSchedule:
@@ -58,21 +58,6 @@ class NoiseSchedule:
         return alpha_bar.sqrt().view(shape) * x0 + (1 - alpha_bar).sqrt().view(shape) * noise
 
     def timesteps(self, count):
-        """``count`` strictly decreasing steps from ``sampling_start`` to 0, uniform in log-SNR.
-
-        ``log SNR_t = log(ᾱ_t / (1 − ᾱ_t))``. Against uniform spacing in t this puts more steps
-        at high noise, where the cosine ᾱ changes fastest in log terms; measured on the bundled
-        model with 20 DDIM steps it cut the worst per-channel mean error from 0.55 to 0.17 IQR.
-        """
-        count, last = int(count), self.sampling_start
-        if not 1 <= count <= last + 1:
-            raise ValueError(f"sampling steps must be in 1..{last + 1}, got {count}")
-        if count == 1:
-            return [last]
-        log_snr = torch.log(self.alpha_bar[:last + 1] / (1 - self.alpha_bar[:last + 1])).numpy()
-        targets = np.linspace(log_snr[last], log_snr[0], count)
-        continuous = np.interp(targets, log_snr[::-1], np.arange(last, -1, -1))
-        steps = [last]
-        for i in range(1, count):  # rounding must neither repeat a step nor leave too few below
-            steps.append(min(max(int(round(continuous[i])), count - 1 - i), steps[-1] - 1))
-        return steps
+        """``count`` strictly decreasing steps from ``sampling_start`` to 0, uniform in log-SNR
+        (:func:`~difftraj_ros.diffusion.timesteps.log_snr_timesteps`)."""
+        return log_snr_timesteps(self.alpha_bar.numpy(), self.sampling_start, count)

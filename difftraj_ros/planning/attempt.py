@@ -22,7 +22,9 @@ from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
 @dataclass
 class Attempt:
     """A solve and its verdict: ``rejection`` None means accepted; ``stopped``: ended by the deadline
-    or a stop request, not judged. ``site (2,)`` is where the solution lands (NaN without one)."""
+    or a stop request, not judged. ``site (2,)`` is where the solution lands (NaN without one);
+    ``region`` the sites the problem allowed, ``(x_min, x_max, y_min, y_max)`` (a fixed site:
+    ``(x, x, y, y)``)."""
 
     solution: object
     site: np.ndarray
@@ -30,6 +32,7 @@ class Attempt:
     propagation_error: float
     rejection: Optional[str]
     stopped: bool = False
+    region: tuple = ()
 
     @property
     def accepted(self):
@@ -40,8 +43,16 @@ class Attempt:
         return self.solution is not None and self.solution.converged
 
 
-def _rejected(solution, site, risk, reason, error=math.nan, stopped=False):
-    return Attempt(solution, np.asarray(site, dtype=float), float(risk), error, reason, stopped)
+def site_region(problem):
+    """``(x_min, x_max, y_min, y_max)`` of the landing sites ``problem`` allows."""
+    if problem.landing_site is not None:
+        x, y = (float(s) for s in problem.landing_site)
+        return (x, x, y, y)
+    return tuple(float(b) for b in problem.landing_box)
+
+
+def _rejected(problem, solution, site, risk, reason, error=math.nan, stopped=False):
+    return Attempt(solution, np.asarray(site, dtype=float), float(risk), error, reason, stopped, site_region(problem))
 
 
 def solve_and_check(problem, risk_map, config, stop, guess=None, t_f_guess=None):
@@ -52,31 +63,31 @@ def solve_and_check(problem, risk_map, config, stop, guess=None, t_f_guess=None)
     """
     nowhere = np.full(2, np.nan)
     if problem.landing_site is not None and not risk_map.contains(problem.landing_site):
-        return _rejected(None, problem.landing_site, math.nan, "landing site off the risk map")
+        return _rejected(problem, None, problem.landing_site, math.nan, "landing site off the risk map")
     try:
         solution = solve(problem, initial_guess=guess, t_f_guess=t_f_guess, settings=config.scvx, should_stop=stop)
     except (ValueError, ArithmeticError) as exc:
-        return _rejected(None, nowhere, math.nan, f"SCvx failed: {exc}")
+        return _rejected(problem, None, nowhere, math.nan, f"SCvx failed: {exc}")
     site = solution.trajectory[-1, L.R_XY].copy()
     if solution.reason == "stopped":
-        return _rejected(solution, site, math.nan, "stopped", stopped=True)
+        return _rejected(problem, solution, site, math.nan, "stopped", stopped=True)
     if not solution.converged:
-        return _rejected(solution, site, math.nan, f"SCvx did not converge ({solution.reason})")
+        return _rejected(problem, solution, site, math.nan, f"SCvx did not converge ({solution.reason})")
     if stop():   # the checks below take tens of milliseconds (the propagation): not after a stop
-        return _rejected(solution, site, math.nan, "stopped", stopped=True)
+        return _rejected(problem, solution, site, math.nan, "stopped", stopped=True)
     risk = float(risk_map.lookup(site))
     if not risk_map.contains(site):   # the cheap verdicts first: the propagation takes tens of milliseconds
-        return _rejected(solution, site, risk, "landing site off the risk map")
+        return _rejected(problem, solution, site, risk, "landing site off the risk map")
     if risk > config.risk_threshold:
-        return _rejected(solution, site, risk, f"landing risk {risk:.3g} above {config.risk_threshold:g}")
+        return _rejected(problem, solution, site, risk, f"landing risk {risk:.3g} above {config.risk_threshold:g}")
     violations = constraint_violations(problem, solution.trajectory)
     worst = max(violations, key=violations.get)
     if violations[worst] > config.constraint_tolerance:
-        return _rejected(solution, site, risk, f"constraint {worst} violated by {violations[worst]:.3g}")
+        return _rejected(problem, solution, site, risk, f"constraint {worst} violated by {violations[worst]:.3g}")
     try:
         error = final_error(problem, solution.trajectory, solution.t_f)
     except RuntimeError as exc:
-        return _rejected(solution, site, risk, str(exc))
+        return _rejected(problem, solution, site, risk, str(exc))
     if not error <= config.propagation_tolerance:
-        return _rejected(solution, site, risk, f"nonlinear propagation misses by {error:.3g}", error)
-    return Attempt(solution, site, risk, error, None)
+        return _rejected(problem, solution, site, risk, f"nonlinear propagation misses by {error:.3g}", error)
+    return Attempt(solution, site, risk, error, None, region=site_region(problem))

@@ -26,6 +26,10 @@ FAILED_SITE_RADIUS = 1.0
 # `bench planner --n 60` (bundled model): 10 steps p50 0.69 s, 41 plans from a candidate; 20 steps
 # p50 1.17 s, 39; 56 and 55 of 60 accepted with the cold start.
 PLANNER_DDIM_STEPS = 10
+# Replanning from the previous plan (planning/replan.py): the state must lie within this distance
+# (max of the position and velocity offsets, non-dimensional) of the plan; 0 turns it off.
+REPLAN_TOLERANCE = 0.1
+REPLAN_STEPS = 5   # reverse steps (of ``steps``) run from the previous plan noised to that level
 
 OUT_OF_RANGE_ACTIONS = ("cold_start", "reject")
 SITE_SELECTIONS = ("divert", "composition")
@@ -51,6 +55,10 @@ class PlannerConfig:
     ``glideslope_deg`` (None: off) is both composed into the sampling and imposed on SCvx.
     ``out_of_range``: what to do with a state outside the model's training range (Table 2
     widened by ``range_margin`` of each range's width): ``cold_start`` (skip sampling) or ``reject``.
+    ``replan_tolerance``: a previous plan passed to ``Planner.plan`` is used only when the state lies
+    within this offset of it (:func:`~difftraj_ros.planning.replan.locate`; 0: never);
+    ``replan_steps``: the reverse steps (the last ``replan_steps`` of the ``steps``-step schedule)
+    that the diffusion samples of a replan run from the previous plan, noised to that step's level.
     """
 
     site_selection: str = "divert"
@@ -74,6 +82,8 @@ class PlannerConfig:
     cold_start: bool = True
     out_of_range: str = "cold_start"
     range_margin: float = 0.25
+    replan_tolerance: float = REPLAN_TOLERANCE
+    replan_steps: int = REPLAN_STEPS
     vehicle: dict = field(default_factory=dict)
     composition: CompositionConfig = field(default_factory=CompositionConfig)
     scvx: ScvxSettings = field(default_factory=lambda: ScvxSettings(**REFINEMENT_SCVX))
@@ -81,6 +91,9 @@ class PlannerConfig:
     def __post_init__(self):
         for name in ("candidates", "steps", "max_refinements"):
             as_int(name, getattr(self, name), 1)
+        as_int("replan_steps", self.replan_steps, 1)
+        if self.replan_steps > self.steps:
+            raise ConfigError("replan_steps", f"must be at most steps ({self.steps}), got {self.replan_steps}")
         as_int("seed", self.seed, 0)
         as_choice("sampler", self.sampler, SAMPLERS)
         as_choice("site_selection", self.site_selection, SITE_SELECTIONS)
@@ -89,7 +102,7 @@ class PlannerConfig:
         if self.glideslope_deg is not None:
             as_scalar("glideslope_deg", self.glideslope_deg, 0.0, 90.0, high_open=True)
         as_scalar("risk_threshold", self.risk_threshold, 0.0, 1.0)
-        for name in ("risk_weight", "fuel_weight", "defect_weight", "range_margin"):
+        for name in ("risk_weight", "fuel_weight", "defect_weight", "range_margin", "replan_tolerance"):
             as_scalar(name, getattr(self, name), 0.0)
         for name in ("propagation_tolerance", "constraint_tolerance", "deadline_s"):
             as_scalar(name, getattr(self, name), 0.0, low_open=True)

@@ -21,6 +21,17 @@ With ``site_selection: composition`` (the paper's Algorithm 1) the model picks t
 2. **Rank** them (:func:`~difftraj_ros.planning.ranking.candidate_scores`) and **refine** the best ones in
    order at their sites.
 
+**Replanning.** ``plan(..., previous=plan)`` with the last accepted plan: when the state lies near
+it (:func:`~difftraj_ros.planning.replan.locate`, within ``replan_tolerance``), the rest of it
+(shifted in time: from the nearest time on, re-interpolated onto K nodes, t_f less the time flown)
+is the start. With ``divert`` a **replan** solve comes first: the previous plan's problem again (its
+landing site region: the landing box for a divert, a target's box, a cold start's site) from that
+guess, or, with ``warm_start: diffusion``, from the best of ``candidates`` samples whose reverse
+process starts from the previous plan noised to the level of the last ``replan_steps`` steps;
+accepted, it is the plan (stage ``replan``), else the plan is made fresh. With ``composition``
+the candidates are sampled that way. A state far from the previous plan (or a plan nearly flown)
+is planned fresh: :attr:`Plan.replan` says which, and why.
+
 Either way, if nothing is accepted, a **cold start** to the admissible cell nearest to the ground point
 below the lander, then failure. A deadline bounds the call: it is checked at every sampling step and
 before every SCvx iteration (``TIMEOUT``); before each refinement the planner also checks that the
@@ -45,6 +56,7 @@ from difftraj_ros.composition.projection import DenoisedProjection
 from difftraj_ros.core import layout as L
 from difftraj_ros.planning.attempt import solve_and_check
 from difftraj_ros.planning.config import COLD_START_RESERVE_S, FAILED_SITE_RADIUS, PlannerConfig
+from difftraj_ros.planning.defect import translational_defect
 from difftraj_ros.planning.ranking import (
     INADMISSIBLE,
     candidate_scores,
@@ -52,9 +64,9 @@ from difftraj_ros.planning.ranking import (
     state_quantities,
     touchdown_inpainting,
     training_ranges,
-    translational_defect,
 )
 from difftraj_ros.planning.reachability import Reachability, grid_near
+from difftraj_ros.planning.replan import locate, remaining
 from difftraj_ros.planning.sites import targets
 from difftraj_ros.planning.warm_start import boundary_inpainting, problem_condition
 from difftraj_ros.scvx.solver import estimate_t_f, solve
@@ -91,8 +103,12 @@ class Plan:
     (N, K, 17)``, ``candidate_risks (N,)`` and ``scores (N,)`` are the diffusion samples of the plan
     (the last target's warm-start samples, or the composition's candidates; empty when none were
     drawn); ``selected`` indexes the candidate the accepted plan was refined from (−1: none).
-    ``stage`` names the step that produced the plan (``divert``, ``target``, ``candidate``,
-    ``cold start``; '' when none did). ``refinements`` counts SCvx solves. Times are wall seconds.
+    ``stage`` names the step that produced the plan (``replan``, ``divert``, ``target``, ``candidate``,
+    ``cold start``; '' when none did). ``refinements`` counts SCvx solves and ``iterations_total``
+    their iterations (``scvx_iterations``: the accepted solve's). ``site_region`` is the landing-site
+    region of the accepted solve's problem, ``(x_min, x_max, y_min, y_max)`` (a fixed site:
+    ``(x, x, y, y)``). ``replan``: '' without a previous plan, else whether the plan started from it
+    (``from the previous plan (t = τ of t_f, offset d)``) or was made fresh and why. Times are wall seconds.
     """
 
     status: PlanStatus
@@ -109,7 +125,10 @@ class Plan:
     scores: np.ndarray = field(default_factory=lambda: np.zeros(0))
     selected: int = -1
     refinements: int = 0
+    iterations_total: int = 0
     stage: str = ""
+    site_region: tuple = ()
+    replan: str = ""
     time_sampling: float = 0.0
     time_ranking: float = 0.0
     time_refining: float = 0.0
@@ -123,7 +142,7 @@ class Plan:
 class Progress:
     """What :meth:`Planner.plan` reports to its ``progress`` callback.
 
-    ``stage``: ``divert``, ``sampling``, ``ranking``, ``refining`` or ``cold start``; ``step``/``steps``:
+    ``stage``: ``replan``, ``divert``, ``sampling``, ``ranking``, ``refining`` or ``cold start``; ``step``/``steps``:
     the sampling step or refinement (1-based) and how many there are at most; ``elapsed_s``: wall
     seconds since the plan started; ``best_candidate``/``best_score``: the best-ranked admissible
     candidate so far (−1 / NaN: none yet).
@@ -170,10 +189,24 @@ class Reporter:
 
 
 @dataclass(frozen=True)
+class Previous:
+    """The rest of the previous plan from the current state on: ``trajectory (K, 17)`` over ``t_f``,
+    and the ``region`` of landing sites its problem allowed (``Plan.site_region``)."""
+
+    trajectory: np.ndarray
+    t_f: float
+    region: tuple
+
+    @property
+    def site(self):
+        return self.trajectory[-1, L.R_XY]
+
+
+@dataclass(frozen=True)
 class PlanRequest:
     """One plan's checked inputs: ``state (14,)``, the map, the fixed-site ``problem`` from the state
     with the configured vehicle (site (0, 0): callers replace the site), the seed, the stop function,
-    the progress reporter and the deadline budget (s)."""
+    the progress reporter, the deadline budget (s) and the :class:`Previous` plan to start from (None: fresh)."""
 
     state: np.ndarray
     risk_map: object
@@ -182,6 +215,7 @@ class PlanRequest:
     stop: Stop
     report: Reporter
     deadline_s: float
+    previous: Optional[Previous] = None
 
     def at(self, site):
         """The problem with the landing site fixed at ``site (2,)``."""
@@ -191,23 +225,30 @@ class PlanRequest:
         """The problem with the site free inside ``box`` (``x_min, x_max, y_min, y_max``)."""
         return self.problem.replace(landing_site=None, landing_box=tuple(box))
 
+    def in_region(self, region):
+        """The problem of a ``site_region``: the site fixed where the region is a point, else free inside it."""
+        x_min, x_max, y_min, y_max = region
+        return self.at((x_min, y_min)) if x_min == x_max and y_min == y_max else self.within(region)
+
 
 class Trail:
     """What the steps of one plan leave behind: rejections, solves, samples and times."""
 
     def __init__(self):
         self.rejections, self.refinements, self.last_duration = [], 0, 0.0
+        self.iterations, self.replan = 0, ""
         self.samples = np.zeros((0, L.HORIZON, L.CHANNELS))
         self.sample_risks, self.scores = np.zeros(0), np.zeros(0)
         self.time_sampling = self.time_ranking = self.time_refining = 0.0
 
     def plan(self, status, message, attempt=None, stage="", selected=-1):
         plan = Plan(status, message, candidates=self.samples, candidate_risks=self.sample_risks, scores=self.scores,
-                    selected=selected, refinements=self.refinements, stage=stage if attempt else "",
-                    time_sampling=self.time_sampling, time_ranking=self.time_ranking, time_refining=self.time_refining)
+                    selected=selected, refinements=self.refinements, iterations_total=self.iterations,
+                    stage=stage if attempt else "", replan=self.replan, time_sampling=self.time_sampling,
+                    time_ranking=self.time_ranking, time_refining=self.time_refining)
         if attempt is not None:
             solution = attempt.solution
-            plan.trajectory, plan.t_f = solution.trajectory, solution.t_f
+            plan.trajectory, plan.t_f, plan.site_region = solution.trajectory, solution.t_f, attempt.region
             plan.landing_site, plan.landing_risk = attempt.site, attempt.risk
             plan.scvx_iterations = solution.iterations
             last = solution.history[-1] if solution.history else {}
@@ -223,6 +264,7 @@ def timed_solve(request, trail, config, problem, guess=None, t_f_guess=None):
     trail.last_duration = time.perf_counter() - begin
     trail.time_refining += trail.last_duration
     trail.refinements += 1
+    trail.iterations += attempt.solution.iterations if attempt.solution is not None else 0
     return attempt
 
 
@@ -282,12 +324,13 @@ class Planner:
 
     # --- the plan -----------------------------------------------------------------------------
 
-    def plan(self, state, risk_map, seed=None, deadline_s=None, should_stop=None, progress=None):
+    def plan(self, state, risk_map, seed=None, deadline_s=None, should_stop=None, progress=None, previous=None):
         """A :class:`Plan` from ``state (14,)`` over ``risk_map``; never raises on bad input.
 
         ``deadline_s``: wall-clock budget (s; None: ``config.deadline_s``); ``should_stop()``: asked
         at every sampling step and SCvx iteration, true ends the plan ``CANCELED``;
-        ``progress(Progress)``: called at each stage.
+        ``progress(Progress)``: called at each stage; ``previous``: the last accepted :class:`Plan`
+        (None: plan fresh), used only when ``state`` lies near it (module docstring).
         """
         start = time.perf_counter()
         config = self.config
@@ -304,9 +347,10 @@ class Planner:
         note = "state outside the model's training range (" + "; ".join(outside) + ")" if outside else ""
         if outside and config.out_of_range == "reject":
             return Plan(PlanStatus.INVALID_INPUT, note)
-        request = PlanRequest(state, risk_map, problem, config.seed if seed is None else int(seed),
-                              Stop(start + deadline_s, should_stop), Reporter(start, progress), deadline_s)
         trail = Trail()
+        request = PlanRequest(state, risk_map, problem, config.seed if seed is None else int(seed),
+                              Stop(start + deadline_s, should_stop), Reporter(start, progress), deadline_s,
+                              self._previous(previous, state, trail))
         if config.site_selection == "divert":
             plan = self._divert_and_targets(request, trail, use_model=not outside)
         else:
@@ -318,6 +362,26 @@ class Planner:
         if note:
             plan.message = f"{plan.message}; {note}" if plan.message else note
         return plan
+
+    def _previous(self, previous, state, trail):
+        """The :class:`Previous` rest of the plan ``previous`` when ``state`` lies near it, else None;
+        ``trail.replan`` says which."""
+        if previous is None:
+            return None
+        tolerance = self.config.replan_tolerance
+        if not previous.status.accepted or previous.trajectory is None:
+            trail.replan = "fresh: the previous plan was not accepted"
+        elif tolerance <= 0.0:
+            trail.replan = "fresh: replanning from the previous plan is off (replan_tolerance 0)"
+        else:
+            location = locate(previous.trajectory, previous.t_f, state, tolerance)
+            trail.replan = location.describe(tolerance)
+            if location.near:
+                guess, t_f = remaining(previous.trajectory, previous.t_f, location.elapsed, self.horizon)
+                site = previous.trajectory[-1, L.R_XY]
+                region = previous.site_region or (site[0], site[0], site[1], site[1])
+                return Previous(guess, t_f, tuple(float(b) for b in region))
+        return None
 
     # --- steps --------------------------------------------------------------------------------
 
@@ -339,9 +403,35 @@ class Planner:
         trail.rejections.insert(0, f"deadline {request.deadline_s:g} s: no refinement accepted in time")
         return None if self.config.cold_start else trail.plan(PlanStatus.TIMEOUT, "; ".join(trail.rejections))
 
+    def _replan(self, request, trail, use_model):
+        """The ``divert`` selection's replan: the previous plan's problem solved from its rest (or, with
+        ``warm_start: diffusion``, from samples started at it); None when not accepted (plan fresh)."""
+        previous = request.previous
+        guess, t_f_guess, selected = previous.trajectory, previous.t_f, -1
+        if self.config.warm_start == "diffusion" and use_model:
+            sampled, selected = self._diffusion_guess(request, trail, previous.site, init=previous.trajectory)
+            if request.stop():
+                return self._stopped(request, trail, "sampling")
+            if sampled is not None:
+                guess, t_f_guess = sampled, estimate_t_f(sampled)
+        request.report("replan", 1, 1)
+        attempt = self._solve(request, trail, request.in_region(previous.region), guess, t_f_guess)
+        if attempt.stopped:
+            return self._stopped(request, trail, "replanning")
+        if attempt.accepted:
+            return trail.plan(PlanStatus.OK, "", attempt, stage="replan", selected=selected)
+        trail.rejections.append(f"replan: {attempt.rejection}")
+        trail.replan += "; not accepted: planned fresh"
+        return None
+
     def _divert_and_targets(self, request, trail, use_model):
-        """Steps 1–2 of the ``divert`` selection; None when nothing was accepted (cold start next)."""
+        """Steps 1–2 of the ``divert`` selection (after a replan, when there is a previous plan); None
+        when nothing was accepted (cold start next)."""
         config = self.config
+        if request.previous is not None:
+            plan = self._replan(request, trail, use_model)
+            if plan is not None:
+                return plan
         request.report("divert", 1, 1)
         divert = self._solve(request, trail, request.within(tuple(config.landing_box)))
         if divert.stopped:
@@ -389,9 +479,15 @@ class Planner:
             return divert.solution.trajectory, -1
         if kind != "diffusion" or not use_model:
             return None, -1
+        return self._diffusion_guess(request, trail, site)
+
+    def _diffusion_guess(self, request, trail, site, init=None):
+        """``(guess (K, 17) or None, selected sample)``: the best by defect of ``candidates`` samples
+        conditioned on the state, vehicle and ``site (2,)``, node 0 and touchdown inpainted; from
+        ``init (K, 17)`` noised (the last ``replan_steps`` steps) when given, else from noise."""
         problem = request.at(site)
         samples = self._sample(request, trail, boundary_inpainting(problem, self.horizon),
-                               problem_condition(self.pipeline, problem), use_site=True, risk_map=None)
+                               problem_condition(self.pipeline, problem), use_site=True, risk_map=None, init=init)
         if samples is None:
             return None, -1
         trail.samples = samples
@@ -400,14 +496,17 @@ class Planner:
         best = int(np.argmin(np.where(np.isfinite(trail.scores), trail.scores, np.inf)))   # closest to feasible
         return samples[best], best
 
-    def _sample(self, request, trail, inpainting, condition, use_site, risk_map):
-        """Composed diffusion samples ``(candidates, K, 17)``; None when the plan was stopped."""
+    def _sample(self, request, trail, inpainting, condition, use_site, risk_map, init=None):
+        """Composed diffusion samples ``(candidates, K, 17)``; None when the plan was stopped. With
+        ``init (K, 17)`` the reverse process runs its last ``replan_steps`` steps from ``init`` noised."""
         config = self.config
-        visited = iter(range(1, config.steps + 2))
+        skip = 0 if init is None else config.steps - config.replan_steps
+        count = config.steps - skip
+        visited = iter(range(1, count + 2))
 
         def each_step(t, x):
             if t >= 0:
-                request.report("sampling", min(next(visited), config.steps), config.steps)
+                request.report("sampling", min(next(visited), count), count)
 
         begin = time.perf_counter()
         projection = None
@@ -419,7 +518,8 @@ class Planner:
         sampler = ComposedSampler(self.pipeline, config.composition, glideslope_deg=config.glideslope_deg,
                                   risk_map=risk_map, inpainting=inpainting, projection=projection)
         samples = sampler.sample(config.candidates, sampler=config.sampler, steps=config.steps, seed=request.seed,
-                                 callback=each_step, condition=condition, use_site=use_site, should_stop=request.stop)
+                                 callback=each_step, condition=condition, use_site=use_site, should_stop=request.stop,
+                                 init=init, skip=skip)
         trail.time_sampling += time.perf_counter() - begin
         return samples
 
@@ -430,7 +530,9 @@ class Planner:
             touchdown_inpainting(request.problem, self.horizon))
         # A conditioned model sees this state and vehicle; the site stays hidden (the risk negation picks it).
         condition = problem_condition(self.pipeline, request.problem)
-        candidates = self._sample(request, trail, inpainting, condition, use_site=False, risk_map=request.risk_map)
+        init = request.previous.trajectory if request.previous is not None else None
+        candidates = self._sample(request, trail, inpainting, condition, use_site=False, risk_map=request.risk_map,
+                                  init=init)
         if candidates is None:
             return self._stopped(request, trail, "sampling")
         request.report("ranking", 1, 1)

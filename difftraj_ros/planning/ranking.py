@@ -10,9 +10,9 @@ import numpy as np
 from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.geometry import glideslope_excess
-from difftraj_ros.core.quaternion import to_dcm, to_euler_deg
+from difftraj_ros.core.quaternion import to_euler_deg
 from difftraj_ros.planning.config import CONE_MARGIN
-from difftraj_ros.scvx.solver import estimate_t_f
+from difftraj_ros.planning.defect import translational_defect
 
 INADMISSIBLE = 1e6   # added to the score of a candidate that must not be refined
 
@@ -21,7 +21,8 @@ def candidate_scores(candidates, risks, config, gravity=(0.0, 0.0, -1.0), mapped
     """Ranking score ``(N,)`` of ``candidates (N, K, 17)`` with site risks ``(N,)``: lower is better.
 
     ``score = w_risk·R(site) + w_fuel·(m_0 − m_K) + w_defect·d`` with ``d`` the translational
-    defect (:func:`translational_defect`). Inadmissible sites add :data:`INADMISSIBLE`: risk above
+    defect (:func:`~difftraj_ros.planning.defect.translational_defect`). Inadmissible sites add
+    :data:`INADMISSIBLE`: risk above
     ``config.risk_threshold``, outside the landing box, off the risk map (``mapped (N,)`` bool,
     None: all mapped), non-finite, or (with a glideslope) so far that the start is outside the
     site's cone — SCvx would be infeasible at node 0.
@@ -53,25 +54,6 @@ def touchdown_inpainting(problem, horizon):
     channels = range(L.TOUCHDOWN.start, L.TOUCHDOWN.stop)
     return Inpainting.from_entries([{"node": horizon - 1, "channel": c, "value": float(final[c])}
                                     for c in channels], horizon)
-
-
-def translational_defect(trajectories, gravity=(0.0, 0.0, -1.0)):
-    """Max translational dynamics defect per trajectory, ``(N, K, 17) -> (N,)`` (vectorized, cheap).
-
-    With ``Δt = t̂_f / (K − 1)`` from :func:`~difftraj_ros.scvx.solver.estimate_t_f`, the trapezoidal
-    residuals ``r_{k+1} − r_k − Δt (v_k + v_{k+1}) / 2`` and ``v_{k+1} − v_k − Δt (a_k + a_{k+1}) / 2``
-    with ``a = R(q) T_B / m + g``; the larger max-norm of the two. NaN where t̂_f ≤ 0.
-    """
-    z = np.asarray(trajectories, dtype=float)
-    dt = np.array([estimate_t_f(traj) for traj in z]) / (z.shape[1] - 1)
-    r, v, q, m, thrust = z[..., L.R], z[..., L.V], z[..., L.Q], z[..., L.M], z[..., L.T]
-    accel = np.einsum("nkij,nkj->nki", to_dcm(q / np.linalg.norm(q, axis=-1, keepdims=True)), thrust)
-    accel = accel / m[..., None] + np.asarray(gravity, dtype=float)
-    dt_ = dt[:, None, None]
-    position = r[:, 1:] - r[:, :-1] - dt_ * 0.5 * (v[:, 1:] + v[:, :-1])
-    velocity = v[:, 1:] - v[:, :-1] - dt_ * 0.5 * (accel[:, 1:] + accel[:, :-1])
-    defect = np.maximum(np.abs(position).max(axis=(1, 2)), np.abs(velocity).max(axis=(1, 2)))
-    return np.where(dt > 0, defect, np.nan)
 
 
 def reachable_cells(risk_map, problem):

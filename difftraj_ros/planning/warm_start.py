@@ -10,29 +10,34 @@ planner's ``warm_start: diffusion``):
 
    - ``defect`` (default): the translational dynamics defect ``d`` of the sample, the max over
      nodes of ``|r_{k+1} − r_k − Δt (v_k + v_{k+1})/2|`` and ``|v_{k+1} − v_k − Δt (a_k + a_{k+1})/2|``
-     with t_f fitted (``planning.ranking.translational_defect``): the sample that is closest to
+     with t_f fitted (``planning.defect.translational_defect``): the sample that is closest to
      dynamically feasible;
    - ``energy``: the model energy ``Ê_θ(x, 0 | c)``, i.e. the most likely sample;
 
 3. return the best one (physical ``(K, 17)``) and the wall time spent making it.
 
+``difftraj solve --warm-start diffusion`` runs in one short process, so by default it samples the
+distilled student in numpy (:mod:`~difftraj_ros.diffusion.numpy_student`, ``eps_student.npz``):
+no torch import (~1.4 s, more than the cold solve), ``CLI_STEPS`` DDIM steps, ranked by defect
+(:func:`numpy_guess`). A ``--model`` ``.pt`` file takes the torch path (any model, either
+criterion). This module imports torch only on that path.
 """
 
 import time
+from pathlib import Path
 
 import numpy as np
-import torch
 
-from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.diffusion.conditioning import condition_vector
-from difftraj_ros.planning.ranking import translational_defect
+from difftraj_ros.planning.defect import translational_defect
 
 GUESS_CRITERIA = ("defect", "energy")
 # DDIM steps per guess. Measured (evaluate warmstart --n 100, bundled model): best of 8 by defect
 # with 10 steps took 7 SCvx iterations (cold 15) and a 0.26 s guess; with 20 steps 8 and 0.54 s.
 GUESS_STEPS = 10
+CLI_STEPS = 5   # the numpy student's DDIM steps in `solve --warm-start diffusion` (docs/sampling.md: 2-10 measured)
 
 
 def problem_condition(pipeline, problem):
@@ -48,6 +53,8 @@ def boundary_inpainting(problem, horizon):
 
 def candidates(pipeline, problem, samples, seed=0, composition=None, steps=GUESS_STEPS):
     """``(samples, K, 17)`` boundary-inpainted samples conditioned on ``problem``."""
+    from difftraj_ros.composition.composed import ComposedSampler
+
     composed = ComposedSampler(pipeline, composition, inpainting=boundary_inpainting(problem, pipeline.horizon))
     return composed.sample(samples, seed=seed, steps=steps, condition=problem_condition(pipeline, problem))
 
@@ -60,6 +67,8 @@ def rank_samples(pipeline, samples, criterion="defect", condition=None, gravity=
     if criterion == "defect":
         score = translational_defect(samples, gravity)
         return np.argsort(np.where(np.isfinite(score), score, np.inf), kind="stable")
+    import torch
+
     with torch.no_grad():
         x = pipeline.to_scaled(samples)
         cond = pipeline.condition_input(condition, len(samples))
@@ -77,11 +86,40 @@ def diffusion_guess(pipeline, problem, samples=8, criterion="defect", seed=0, co
     return batch[best], time.perf_counter() - start
 
 
-def cli_guess(problem, model=None, device=None, samples=8, criterion="defect", steps=GUESS_STEPS):
-    """``difftraj solve --warm-start diffusion``: ``(guess, seconds)`` including the model load."""
+def numpy_guess(student, problem, samples=8, steps=CLI_STEPS, seed=0):
+    """``(guess (K, 17), seconds)``: the best by defect of ``samples`` samples of a
+    :class:`~difftraj_ros.diffusion.numpy_student.NumpyStudent` conditioned on ``problem``, node 0
+    and touchdown inpainted (as :func:`diffusion_guess`, without torch)."""
+    if samples < 1:
+        raise ConfigError("samples", f"must be >= 1, got {samples}")
+    start = time.perf_counter()
+    known = boundary_inpainting(problem, student.horizon)
+    condition = condition_vector(problem) if student.condition_scaler is not None else None
+    batch = student.sample(samples, steps, known=(known.nodes, known.channels, known.values), condition=condition,
+                           seed=seed)
+    best = rank_samples(None, batch, "defect", gravity=problem.g)[0]
+    return batch[best], time.perf_counter() - start
+
+
+def cli_guess(problem, model=None, device=None, samples=8, criterion="defect", steps=None):
+    """``difftraj solve --warm-start diffusion``: ``(guess, seconds)`` including the model load.
+
+    ``model`` None or a ``.npz``: the numpy student (``CLI_STEPS`` steps; criterion ``defect``
+    only, ``device`` must be None or cpu); a ``.pt`` model file: the torch path (``GUESS_STEPS``)."""
+    start = time.perf_counter()
+    if model is None or Path(model).suffix == ".npz":
+        from difftraj_ros.diffusion.numpy_student import NumpyStudent
+
+        if criterion != "defect":
+            raise ConfigError("--criterion", "the numpy student ranks by defect only (energy needs a .pt energy model)")
+        if device not in (None, "cpu"):
+            raise ConfigError("--device", "the numpy student runs on the CPU; give a .pt --model for another device")
+        student = NumpyStudent.from_file(model)
+        guess, _ = numpy_guess(student, problem, samples=samples, steps=CLI_STEPS if steps is None else steps)
+        return guess, time.perf_counter() - start
     from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 
-    start = time.perf_counter()
     pipeline = TrajectoryPipeline.from_file(model, device=device)
-    guess, _ = diffusion_guess(pipeline, problem, samples=samples, criterion=criterion, steps=steps)
+    guess, _ = diffusion_guess(pipeline, problem, samples=samples, criterion=criterion,
+                               steps=GUESS_STEPS if steps is None else steps)
     return guess, time.perf_counter() - start

@@ -32,6 +32,28 @@ def propagate(problem, trajectory, t_f, rtol=1e-10, atol=1e-10):
     return np.array(states)
 
 
+def state_at(problem, trajectory, t_f, time, rtol=1e-10, atol=1e-10):
+    """The state ``(14,)`` at ``time`` in ``[0, t_f]`` from the nonlinear model flown from node 0 with the
+    trajectory's FOH thrust: where the vehicle is after following the plan for ``time`` (as :func:`propagate`,
+    interval by interval)."""
+    f = single_state_dynamics(problem)
+    thrust = trajectory[:, L.T]
+    times = np.linspace(0.0, t_f, trajectory.shape[0])
+    time = float(np.clip(time, 0.0, t_f))
+    state = np.asarray(trajectory[0, :L.STATE_DIM], dtype=float)
+    for k in range(len(times) - 1):
+        if times[k] >= time:
+            break
+        t0, dt, u0, du = times[k], times[k + 1] - times[k], thrust[k], thrust[k + 1] - thrust[k]
+        end = min(times[k + 1], time)
+        result = solve_ivp(lambda t, x: f(x, u0 + du * ((t - t0) / dt)), (t0, end), state,
+                           method="DOP853", rtol=rtol, atol=atol)
+        if not result.success:
+            raise RuntimeError(f"propagation failed on interval {k}: {result.message}")
+        state = result.y[:, -1]
+    return state
+
+
 def single_state_dynamics(problem):
     """``f(x (14,), u (3,)) -> ẋ (14,)``: the 6-DoF model written out for one state.
 

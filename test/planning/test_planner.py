@@ -12,8 +12,9 @@ from difftraj_ros.core.risk_map import Ellipse, RiskMap
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.planning.baseline import baseline_plan
 from difftraj_ros.planning.config import PlannerConfig
+from difftraj_ros.planning.defect import translational_defect
 from difftraj_ros.planning.planner import Planner, PlanStatus
-from difftraj_ros.planning.ranking import candidate_scores, state_quantities, translational_defect
+from difftraj_ros.planning.ranking import candidate_scores, state_quantities
 from difftraj_ros.planning.sites import targets
 from difftraj_ros.scvx.solver import ScvxSettings
 from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
