@@ -41,6 +41,9 @@ planner:
     cold_start: true            # try a cold-start SCvx solve when every candidate fails
     out_of_range: cold_start    # state outside the model's training range: cold_start or reject
     range_margin: 0.25          # training range widened by this fraction of its width on both sides
+    replan_tolerance: 0.1       # replan from the last accepted plan when the state is within this of it
+                                # (max of position and velocity offsets); 0 = always plan fresh
+    replan_steps: 5             # reverse steps (the last of steps) a replan's samples run from the noised previous plan
 
     vehicle:                    # the vehicle (the lander state gives position, velocity, attitude, rate, mass)
       m_dry: 2.2

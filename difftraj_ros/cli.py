@@ -51,6 +51,12 @@ def cmd_solve(args):
         solution = reference_solve(problem, settings=_settings(args.settings))
     else:
         solution = solve(problem, initial_guess=guess, settings=_settings(args.settings))
+    fell_back = args.warm_start == "diffusion" and not solution.converged
+    if fell_back:   # a warm start never ends worse than the cold solve: then the cold solve decides
+        warm = solution
+        solution = solve(problem, settings=_settings(args.settings))
+        print(f"warm-started solve did not converge ({warm.reason}, {warm.iterations} iterations, "
+              f"{warm.solve_time_s:.3f} s): solved cold")
     print(summary(problem, solution))
     if args.warm_start == "diffusion":
         model = args.model or "the numpy student"
@@ -59,6 +65,7 @@ def cmd_solve(args):
     if args.out:
         record = {key: value for key, value in solution.to_dict().items() if key != "history"}
         record["guess_time_s"] = guess_time_s
+        record["warm_start_fell_back"] = fell_back
         Path(args.out).write_text(json.dumps(record, indent=1))
         print(f"wrote {args.out}")
     return 0 if solution.converged else 1
@@ -315,6 +322,18 @@ def cmd_bench_replan(args):
     print(replan.format_report(report))
     if args.out:
         Path(args.out).write_text(json.dumps({**report, "summary": replan.summary(report)}, indent=1))
+    return 0
+
+
+def cmd_bench_warm_start(args):
+    from difftraj_ros.bench import warm_start
+    report = warm_start.bench_solves(n=args.n, data=args.data, seed=args.seed, steps=tuple(args.steps),
+                                     samples=args.samples)
+    walls = warm_start.bench_commands(args.repeats) if args.repeats else None
+    print(warm_start.format_report(report, walls))
+    if args.out:
+        Path(args.out).write_text(json.dumps({**report, "summary": warm_start.summary(report), "walls": walls},
+                                             indent=1))
     return 0
 
 
@@ -607,6 +626,19 @@ def build_parser():
     b.add_argument("--param", action="append", metavar="NAME=VALUE", help="planner parameter override")
     b.add_argument("--out", help="write the per-request results and the summary as JSON here")
     b.set_defaults(func=cmd_bench_replan)
+    b = bench_sub.add_parser("warm-start", help="solve --warm-start diffusion (numpy student) against cold solves",
+                             description="N problems solved cold and from the numpy student's best-of-N guess "
+                                         "with each --steps: convergence, iterations, guess + solve time, t_f gap; "
+                                         "then the wall time of the cold and warm `difftraj solve` commands.")
+    b.add_argument("--n", type=int, default=50, help="number of problems (default 50)")
+    b.add_argument("--data", help="dataset folder whose first N draws to use (e.g. data/heldout; default: fresh "
+                                  "Table 2 draws of --seed)")
+    b.add_argument("--seed", type=int, default=5, help="Table 2 stream without --data (default 5)")
+    b.add_argument("--steps", type=int, nargs="+", default=[2, 3, 5, 10], help="DDIM steps to try (2 3 5 10)")
+    b.add_argument("--samples", type=int, default=8, help="samples per guess (default 8)")
+    b.add_argument("--repeats", type=int, default=10, help="runs of each command for the wall time (0: skip)")
+    b.add_argument("--out", help="write the rows, the summary and the walls as JSON here")
+    b.set_defaults(func=cmd_bench_warm_start)
     b = bench_sub.add_parser("reachability", help="3-DoF reachability verdicts against 6-DoF reference solves",
                              description="The planner's 3-DoF reachability test on N (Table 2 state, random site) "
                                          "pairs against reference 6-DoF solves: agreement, time, disagreements.")

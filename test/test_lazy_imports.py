@@ -1,6 +1,7 @@
 """A cold solve starts fast: ``import difftraj_ros.scvx`` (and its solver and reference modules) and
 ``difftraj solve`` without ``--warm-start diffusion`` load neither torch nor ROS (torch alone took
-1.4 s of the command's 2.0 s before the CLI imported its option names from torch-free modules)."""
+1.4 s of the command's 2.0 s before the CLI imported its option names from torch-free modules); nor does
+``--warm-start diffusion`` with its default model, the numpy student."""
 
 import subprocess
 import sys
@@ -29,6 +30,13 @@ def test_importing_loads_no_torch_or_ros(module):
 def test_a_cold_cli_solve_loads_no_torch_or_ros():
     code = (f"from difftraj_ros.cli import main\n"
             f"assert main(['solve', {str(CONFIG / 'default_problem.json')!r}]) == 0")
+    assert loaded_after(code) == "[]"
+
+
+def test_a_diffusion_warm_started_cli_solve_loads_no_torch_or_ros():
+    """The default model of ``solve --warm-start diffusion`` is the numpy student (eps_student.npz)."""
+    code = (f"from difftraj_ros.cli import main\n"
+            f"assert main(['solve', {str(CONFIG / 'default_problem.json')!r}, '--warm-start', 'diffusion']) == 0")
     assert loaded_after(code) == "[]"
 
 

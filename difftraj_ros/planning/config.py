@@ -120,6 +120,21 @@ class PlannerConfig:
     def from_mapping(cls, data):
         return from_mapping(cls, data)
 
+    def describe(self):
+        """One line saying what a planner with this configuration does (the node's startup log)."""
+        sampling = f"{self.candidates} diffusion samples ({self.sampler} {self.steps} steps)"
+        if self.site_selection == "divert":
+            start = {"divert": "the divert", "none": "a straight line (cold)", "diffusion": sampling}[self.warm_start]
+            line = (f"planning: divert (free-site SCvx), then up to {self.max_refinements} targets warm-started "
+                    f"from {start}")
+        else:
+            line = f"planning: composition, {sampling} ranked, up to {self.max_refinements} refined"
+        if self.cold_start:
+            line += "; cold start last"
+        if self.replan_tolerance > 0.0:
+            return line + f"; replans from the previous plan within {self.replan_tolerance:g}"
+        return line + "; replans fresh"
+
     @property
     def landing_box(self):
         """The :class:`~difftraj_ros.core.geometry.LandingBox` of admissible landing sites."""

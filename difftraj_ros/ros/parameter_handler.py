@@ -69,6 +69,11 @@ DESCRIPTIONS = {
     "cold_start": ("try a cold-start SCvx solve when every candidate fails", None),
     "out_of_range": ("state outside the model's training range: cold_start or reject", None),
     "range_margin": ("training range widened by this fraction of its width on both sides", (0.0, 1e3)),
+    "replan_tolerance": ("a replan starts from the last accepted plan when the state lies within this distance of "
+                         "it (max of position and velocity offsets, non-dimensional); 0 = always plan fresh",
+                         (0.0, 1e3)),
+    "replan_steps": ("reverse diffusion steps (the last of steps) a replan's samples run from the previous plan "
+                     "noised to that level", (1, 10000)),
 }
 SECTIONS = {"vehicle.": "vehicle (Problem field, non-dimensional units, angles in deg)",
             "composition.": "inference-time composition (as config/composition.yaml)",

@@ -79,6 +79,7 @@ class PlannerNode(LifecycleNode):
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
         self.plan_id = 0
         self.last_plan = None
+        self.last_accepted = None   # the last accepted Plan, the next plan's `previous` (Planner.plan)
         self.inputs = self.outputs = None   # InputCache and PlanOutputs while active
         self._service = self._action = self._poll_timer = self.timer = None
         self._clock_warned_at = 0.0
@@ -161,8 +162,8 @@ class PlannerNode(LifecycleNode):
         self._apply_configuration(configuration, ())
         config = configuration.config
         self.get_logger().info(
-            f"planning with {config.candidates} candidates, {config.sampler} {config.steps} steps, "
-            f"replan {configuration.settings.replan_rate_hz:g} Hz; log: {self.log.path or self.log.fault or 'off'}")
+            f"{config.describe()}; replan {configuration.settings.replan_rate_hz:g} Hz; "
+            f"log: {self.log.path or self.log.fault or 'off'}")
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state):
@@ -336,7 +337,8 @@ class PlannerNode(LifecycleNode):
                        (self.inputs.subscriptions[STATE].topic_name, state_msg, False, arrival)])
             try:
                 plan = self._worker.submit(self.planner.plan, state, risk_map.value, deadline_s=request.deadline_s,
-                                           should_stop=request.should_stop, progress=request.progress).result()
+                                           should_stop=request.should_stop, progress=request.progress,
+                                           previous=self.last_accepted).result()
             except Exception as exc:  # noqa: BLE001 -- the node keeps serving; the reason goes out
                 plan = self._internal_error(plan_id, exc)
         try:
@@ -345,6 +347,8 @@ class PlannerNode(LifecycleNode):
             plan = self._internal_error(plan_id, exc)
             trajectory = self._publish(plan, plan_id, None, start)
         self.last_plan = plan
+        if plan.status.accepted:   # the next attempt starts from it when its state lies near it
+            self.last_accepted = plan
         return Attempt(plan, trajectory, plan_id)
 
     def _internal_error(self, plan_id, exc):

@@ -48,11 +48,11 @@ def test_colcon_builds_the_package_and_the_installed_planner_runs(tmp_path):
         log = tmp_path / "planner.log"
         with open(log, "w") as out:
             process = subprocess.Popen([str(planner), "--ros-args", "-p", f"mcap_dir:={tmp_path / 'log'}",
-                                        "-p", "candidates:=8"],
+                                        "-p", "max_refinements:=3"],
                                        cwd=tmp_path, env=run_env, stdout=out, stderr=subprocess.STDOUT)
         try:
             deadline = time.monotonic() + 120
-            while "planning with 8 candidates" not in log.read_text():
+            while "up to 3 targets" not in log.read_text():
                 assert process.poll() is None and time.monotonic() < deadline, log.read_text()[-3000:]
                 time.sleep(0.1)
             process.send_signal(signal.SIGTERM)

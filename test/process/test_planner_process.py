@@ -185,21 +185,21 @@ def test_a_namespaced_planner_replaying_its_own_log_on_sim_time_reproduces_its_p
 def test_the_planner_executable_stops_cleanly_on_a_signal(domain, tmp_path, sig):
     log_dir = tmp_path / "log"
     process = start(["-m", "difftraj_ros.ros.planner_node", "--ros-args", "-p", f"mcap_dir:={log_dir}",
-                     "-p", "replan_rate_hz:=0.0", "-p", "candidates:=8"], domain, tmp_path, "planner")
+                     "-p", "replan_rate_hz:=0.0", "-p", "max_refinements:=3"], domain, tmp_path, "planner")
     try:
-        started = wait_for(lambda: any(log_dir.glob("*.mcap")) or "planning with" in "".join(output(process)),
+        started = wait_for(lambda: any(log_dir.glob("*.mcap")) or "planning:" in "".join(output(process)),
                            60.0, process)
         assert started and process.poll() is None, "planner did not start: {}\n{}".format(*output(process))
-        # The log file is opened just before the "planning with" line: give the line a moment, so
+        # The log file is opened just before the "planning:" line: give the line a moment, so
         # the signal usually arrives while spinning (one during construction must work as well).
-        wait_for(lambda: "planning with" in "".join(output(process)), 10.0, process)
+        wait_for(lambda: "planning:" in "".join(output(process)), 10.0, process)
         process.send_signal(sig)
         assert finish(process, 20.0) == 0, output(process)[1][-3000:]
     finally:
         if process.poll() is None:
             process.kill()
             process.wait()
-    assert "planning with 8 candidates" in "".join(output(process))   # the -p overrides took effect
+    assert "up to 3 targets" in "".join(output(process))   # the -p overrides took effect
     log = only_log(log_dir)
     assert has_footer(log)
     assert list(read_messages(log)) == []   # no inputs, no plans: a complete, empty log
@@ -276,9 +276,9 @@ def test_a_bad_parameter_file_ends_startup_with_one_line(domain, tmp_path, text,
 def test_the_planner_starts_without_a_log_when_it_cannot_open_one(domain, tmp_path):
     (tmp_path / "a_file").write_text("")
     process = start(["-m", "difftraj_ros.ros.planner_node", "--ros-args", "-p", f"mcap_dir:={tmp_path / 'a_file'}",
-                     "-p", "replan_rate_hz:=0.0", "-p", "candidates:=8"], domain, tmp_path, "planner")
+                     "-p", "replan_rate_hz:=0.0", "-p", "max_refinements:=3"], domain, tmp_path, "planner")
     try:
-        assert wait_for(lambda: "planning with" in "".join(output(process)), 90.0, process), output(process)
+        assert wait_for(lambda: "planning:" in "".join(output(process)), 90.0, process), output(process)
         process.send_signal(signal.SIGTERM)
         assert finish(process, 20.0) == 0, output(process)[1][-3000:]
     finally:
