@@ -4,7 +4,8 @@
 # Units: non-dimensional (Table 1), angles in degrees at this boundary.
 planner:
   ros__parameters:
-    model_path: ""              # '' = the bundled model (difftraj_ros/models/default.pt)
+    model_path: ""              # '' = the bundled student (models/eps_student.pt); with composition.mcmc.kind
+                                # ula/mala/hmc the energy teacher (models/default.pt)
     replan_rate_hz: 1.0         # plans per second while both inputs are fresh; 0 = only on the planner/plan service
     state_timeout_s: 1.0        # lander state older than this (header stamp vs node clock) is stale; 0 = never
     risk_map_timeout_s: 0.0     # same for the risk map; 0 = never (maps are latched)

@@ -1,8 +1,9 @@
-"""The ``difftraj`` command: ``demo``, ``solve``, ``dataset``, ``train``, ``distill``, ``sample``, ``evaluate``,
-``bench``, ``replay``, ``mcap``.
+"""The ``difftraj`` command: ``demo``, ``solve``, ``dataset``, ``train``, ``distill``, ``export-numpy``, ``sample``,
+``evaluate``, ``bench``, ``replay``, ``mcap``.
 
 Each subcommand has ``--help``. Imports are per command: the module itself loads no torch, cvxpy or
-ROS (``difftraj solve`` without ``--warm-start diffusion`` never does; ``test/test_lazy_imports.py``)."""
+ROS (``difftraj solve`` never does, nor ``--warm-start diffusion`` with the default numpy student;
+``test/test_lazy_imports.py``)."""
 
 import argparse
 import json
@@ -59,7 +60,7 @@ def cmd_solve(args):
               f"{warm.solve_time_s:.3f} s): solved cold")
     print(summary(problem, solution))
     if args.warm_start == "diffusion":
-        model = args.model or "the numpy student"
+        model = args.model or ("the numpy student" if not _torch_model(args) else "the bundled model")
         print(f"guess         best of {args.samples} diffusion samples of {model} ({args.steps} DDIM steps) by "
               f"{args.criterion}: {guess_time_s:.3f} s")
     if args.out:
@@ -111,6 +112,12 @@ def cmd_train(args):
     return 0
 
 
+def cmd_export_numpy(args):
+    from difftraj_ros.diffusion.numpy_student import export
+    print(f"wrote {export(args.model, args.out)}")
+    return 0
+
+
 def cmd_distill(args):
     from difftraj_ros.composition.composed import ComposedSampler
     from difftraj_ros.diffusion.distillation import DistillConfig, Distiller
@@ -150,9 +157,11 @@ def cmd_sample(args):
     from difftraj_ros.composition.composed import ComposedSampler, CompositionConfig
     from difftraj_ros.composition.inpainting import Inpainting
     from difftraj_ros.core.risk_map import load_risk_map
+    from difftraj_ros.diffusion.checkpoint import default_model
     from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
-    pipeline = TrajectoryPipeline.from_file(args.model, device=args.device)
     config = CompositionConfig.from_yaml(args.composition) if args.composition else CompositionConfig()
+    mcmc = args.mcmc if args.mcmc is not None else config.mcmc.kind
+    pipeline = TrajectoryPipeline.from_file(args.model or default_model(mcmc != "none"), device=args.device)
     composed = ComposedSampler(
         pipeline, config, glideslope_deg=args.glideslope,
         risk_map=load_risk_map(args.risk_map) if args.risk_map else None,
@@ -484,10 +493,18 @@ def build_parser():
     p.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
     p.set_defaults(func=cmd_distill)
 
+    p = sub.add_parser("export-numpy", help="write a forward-only model's weights as a .npz for the numpy student",
+                       description="Export a forward-only (eps or v) unet1d model file to the .npz that "
+                                   "diffusion/numpy_student.py runs without torch (solve --warm-start diffusion).")
+    p.add_argument("model", help="model file (.pt), e.g. difftraj_ros/models/eps_student.pt")
+    p.add_argument("out", help=".npz file to write, e.g. difftraj_ros/models/eps_student.npz")
+    p.set_defaults(func=cmd_export_numpy)
+
     p = sub.add_parser("sample", help="sample trajectories from a diffusion model",
                        description="Draw N trajectories from the model and write an N x 20 x 17 float array "
                                    "(physical non-dimensional units, layout of the README) to OUT.")
-    _model_options(p)
+    _model_options(p, "model file (default: the bundled student eps_student.pt; with --mcmc ula/mala/hmc the "
+                      "energy teacher default.pt)")
     p.add_argument("--n", type=int, required=True, help="number of trajectories")
     _sampler_options(p)
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -670,8 +687,9 @@ def build_parser():
 
 
 def _torch_model(args):
-    """Whether ``solve``'s model is a torch ``.pt`` file (else the numpy student: no torch)."""
-    return args.model is not None and Path(args.model).suffix != ".npz"
+    """Whether ``solve --warm-start diffusion`` samples a torch model (else the numpy student: no torch)."""
+    from difftraj_ros.planning.warm_start import numpy_path
+    return not numpy_path(args.model, args.criterion)
 
 
 def _samples(args):

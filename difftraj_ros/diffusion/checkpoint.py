@@ -31,6 +31,16 @@ FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)
 BUNDLED_MODEL = Path(__file__).resolve().parents[1] / "models" / "default.pt"
 BUNDLED_STUDENT = BUNDLED_MODEL.with_name("eps_student.pt")   # forward-only, distilled from BUNDLED_MODEL
+
+
+def default_model(needs_energy):
+    """The bundled model a sampling path uses when given none: the energy teacher where energy values
+    are needed (mixture weights, MALA/HMC, energy ranking, the negative-energy figure), else the
+    distilled student (forward only, 2x faster; per channel no worse than the teacher against held-out
+    optimizer data, docs/sampling.md)."""
+    return BUNDLED_MODEL if needs_energy else BUNDLED_STUDENT
+
+
 MODEL_KEYS = ("architecture", "parameterization", "horizon", "channels", "widths", "time_dim")
 OPTIONAL_MODEL_KEYS = {"condition_dim": 0}   # absent in version 1 files
 

@@ -57,8 +57,8 @@ class PlannerConfig:
     widened by ``range_margin`` of each range's width): ``cold_start`` (skip sampling) or ``reject``.
     ``replan_tolerance``: a previous plan passed to ``Planner.plan`` is used only when the state lies
     within this offset of it (:func:`~difftraj_ros.planning.replan.locate`; 0: never);
-    ``replan_steps``: the reverse steps (the last ``replan_steps`` of the ``steps``-step schedule)
-    that the diffusion samples of a replan run from the previous plan, noised to that step's level.
+    ``replan_steps``: the reverse steps (the last ``min(replan_steps, steps)`` of the ``steps``-step
+    schedule) that the diffusion samples of a replan run from the previous plan, noised to that step's level.
     """
 
     site_selection: str = "divert"
@@ -92,8 +92,6 @@ class PlannerConfig:
         for name in ("candidates", "steps", "max_refinements"):
             as_int(name, getattr(self, name), 1)
         as_int("replan_steps", self.replan_steps, 1)
-        if self.replan_steps > self.steps:
-            raise ConfigError("replan_steps", f"must be at most steps ({self.steps}), got {self.replan_steps}")
         as_int("seed", self.seed, 0)
         as_choice("sampler", self.sampler, SAMPLERS)
         as_choice("site_selection", self.site_selection, SITE_SELECTIONS)

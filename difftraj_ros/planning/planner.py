@@ -29,7 +29,8 @@ landing site region: the landing box for a divert, a target's box, a cold start'
 guess, or, with ``warm_start: diffusion``, from the best of ``candidates`` samples whose reverse
 process starts from the previous plan noised to the level of the last ``replan_steps`` steps;
 accepted, it is the plan (stage ``replan``), else the plan is made fresh. With ``composition``
-the candidates are sampled that way. A state far from the previous plan (or a plan nearly flown)
+the candidates are sampled that way (a state outside the training range, where nothing is sampled,
+gets the SCvx replan instead). A state far from the previous plan (or a plan nearly flown)
 is planned fresh: :attr:`Plan.replan` says which, and why.
 
 Either way, if nothing is accepted, a **cold start** to the admissible cell nearest to the ground point
@@ -353,8 +354,10 @@ class Planner:
                               self._previous(previous, state, trail))
         if config.site_selection == "divert":
             plan = self._divert_and_targets(request, trail, use_model=not outside)
-        else:
-            plan = None if outside else self._compose_and_refine(request, trail)
+        elif not outside:
+            plan = self._compose_and_refine(request, trail)
+        else:   # no sampling outside the training range; the replan from the previous plan needs no model
+            plan = self._replan(request, trail, use_model=False) if request.previous is not None else None
         if plan is None and config.cold_start:
             plan = self._cold_start(request, trail)
         if plan is None:
@@ -498,9 +501,10 @@ class Planner:
 
     def _sample(self, request, trail, inpainting, condition, use_site, risk_map, init=None):
         """Composed diffusion samples ``(candidates, K, 17)``; None when the plan was stopped. With
-        ``init (K, 17)`` the reverse process runs its last ``replan_steps`` steps from ``init`` noised."""
+        ``init (K, 17)`` the reverse process runs its last ``replan_steps`` (at most ``steps``) steps
+        from ``init`` noised."""
         config = self.config
-        skip = 0 if init is None else config.steps - config.replan_steps
+        skip = 0 if init is None else config.steps - min(config.replan_steps, config.steps)
         count = config.steps - skip
         visited = iter(range(1, count + 2))
 

@@ -19,8 +19,8 @@ planner's ``warm_start: diffusion``):
 ``difftraj solve --warm-start diffusion`` runs in one short process, so by default it samples the
 distilled student in numpy (:mod:`~difftraj_ros.diffusion.numpy_student`, ``eps_student.npz``):
 no torch import (~1.4 s, more than the cold solve), ``CLI_STEPS`` DDIM steps, ranked by defect
-(:func:`numpy_guess`). A ``--model`` ``.pt`` file takes the torch path (any model, either
-criterion). This module imports torch only on that path.
+(:func:`numpy_guess`). A ``--model`` ``.pt`` file (or ``--criterion energy``: the bundled energy
+model) takes the torch path. This module imports torch only on that path.
 """
 
 import time
@@ -101,13 +101,19 @@ def numpy_guess(student, problem, samples=8, steps=CLI_STEPS, seed=0):
     return batch[best], time.perf_counter() - start
 
 
+def numpy_path(model, criterion="defect"):
+    """Whether ``solve --warm-start diffusion`` runs the numpy student: ``model`` a ``.npz``, or None with
+    the ``defect`` criterion (``energy`` needs an energy model: then the bundled teacher, in torch)."""
+    return Path(model).suffix == ".npz" if model is not None else criterion == "defect"
+
+
 def cli_guess(problem, model=None, device=None, samples=8, criterion="defect", steps=None):
     """``difftraj solve --warm-start diffusion``: ``(guess, seconds)`` including the model load.
 
-    ``model`` None or a ``.npz``: the numpy student (``CLI_STEPS`` steps; criterion ``defect``
-    only, ``device`` must be None or cpu); a ``.pt`` model file: the torch path (``GUESS_STEPS``)."""
+    On the :func:`numpy_path` the numpy student (``CLI_STEPS`` steps, ``defect`` only, on the CPU);
+    otherwise the torch model file (``GUESS_STEPS``; None: the bundled energy model)."""
     start = time.perf_counter()
-    if model is None or Path(model).suffix == ".npz":
+    if numpy_path(model, criterion):
         from difftraj_ros.diffusion.numpy_student import NumpyStudent
 
         if criterion != "defect":

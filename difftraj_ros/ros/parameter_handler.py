@@ -24,7 +24,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import ParameterException
 
 from difftraj_ros.core.validation import ConfigError
-from difftraj_ros.diffusion.checkpoint import ModelFileError
+from difftraj_ros.diffusion.checkpoint import ModelFileError, default_model
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 from difftraj_ros.ros.parameters import (
     NODE_METADATA,
@@ -72,8 +72,8 @@ DESCRIPTIONS = {
     "replan_tolerance": ("a replan starts from the last accepted plan when the state lies within this distance of "
                          "it (max of position and velocity offsets, non-dimensional); 0 = always plan fresh",
                          (0.0, 1e3)),
-    "replan_steps": ("reverse diffusion steps (the last of steps) a replan's samples run from the previous plan "
-                     "noised to that level", (1, 10000)),
+    "replan_steps": ("reverse diffusion steps (the last of steps, at most steps) a replan's samples run from the "
+                     "previous plan noised to that level", (1, 10000)),
 }
 SECTIONS = {"vehicle.": "vehicle (Problem field, non-dimensional units, angles in deg)",
             "composition.": "inference-time composition (as config/composition.yaml)",
@@ -126,14 +126,19 @@ class Configuration:
     settings: NodeSettings
     config: object      # planning.config.PlannerConfig
     pipeline: TrajectoryPipeline
+    model_file: str = ""   # the file the pipeline came from ('' model_path: checkpoint.default_model)
 
 
 def check_model(pipeline, config, where="model_path"):
-    """Refuse a model with non-finite weights, or one whose horizon the composition does not fit."""
+    """Refuse a model with non-finite weights, one whose horizon the composition does not fit, or a
+    forward-only model under an MCMC corrector (which needs energies)."""
     for name, tensor in pipeline.model.state_dict().items():
         if torch.is_floating_point(tensor) and not bool(torch.isfinite(tensor).all()):
             raise ConfigError(where, f"the model has non-finite weights ({name})")
     config.composition.risk.check_horizon(pipeline.horizon)
+    if pipeline.forward_only and config.composition.mcmc.kind != "none":
+        raise ConfigError("composition.mcmc.kind", f"{config.composition.mcmc.kind} needs an energy model; "
+                                                   f"{where} is forward-only (eps/v)")
 
 
 def first_sentence(text, start=60, limit=240):
@@ -176,17 +181,18 @@ class ParameterHandler:
         """A :class:`Configuration` from flat values; raises ConfigError/ModelFileError naming the cause."""
         settings, config = from_parameters(values)
         current = self._current()
-        if current is not None and settings.model_path == current.settings.model_path:
-            pipeline = current.pipeline
-        elif self._injected is not None and settings.model_path == NodeSettings.model_path:
+        model_file = settings.model_path or str(default_model(config.composition.mcmc.kind != "none"))
+        if self._injected is not None and settings.model_path == NodeSettings.model_path:
             pipeline = self._injected
+        elif current is not None and model_file == current.model_file:
+            pipeline = current.pipeline
         else:
             try:
-                pipeline = TrajectoryPipeline.from_file(settings.model_path or None)
+                pipeline = TrajectoryPipeline.from_file(model_file)
             except ModelFileError as exc:   # torch's own reasons run to paragraphs: keep the first sentence
                 raise ConfigError("model_path", first_sentence(str(exc))) from exc
         check_model(pipeline, config)
-        return Configuration(settings, config, pipeline)
+        return Configuration(settings, config, pipeline, model_file)
 
     def _validate(self, changes):
         mine = [p for p in changes if p.name in self.owned]

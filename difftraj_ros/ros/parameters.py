@@ -37,7 +37,8 @@ class NodeSettings:
     ``unknown_risk``: a site off the map is never admissible whatever this value.
     """
 
-    model_path: str = parameter("", "diffusion model checkpoint (.pt); '' = the bundled model")
+    model_path: str = parameter("", "diffusion model checkpoint (.pt); '' = the bundled student (eps_student.pt), "
+                                    "or the energy teacher (default.pt) with an MCMC corrector")
     replan_rate_hz: float = parameter(1.0, "plans per second while both inputs are fresh (node clock); "
                                            "0 = only on request", 0.0, 100.0)
     state_timeout_s: float = parameter(1.0, "a lander state whose stamp is older than this (node clock, s) is "

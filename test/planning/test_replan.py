@@ -150,7 +150,7 @@ def test_the_reverse_process_from_an_init_runs_the_remaining_steps_and_stays_nea
 
 def test_replan_settings_are_validated():
     with pytest.raises(ConfigError, match="replan_steps"):
-        PlannerConfig(steps=4, replan_steps=5)
+        PlannerConfig(replan_steps=0)
     with pytest.raises(ConfigError, match="replan_tolerance"):
         PlannerConfig(replan_tolerance=-0.1)
     assert "candidates" not in PlannerConfig().describe() and "targets" in PlannerConfig().describe()
