@@ -32,10 +32,12 @@ VARIANTS = ("previous", "fresh")
 
 def bench_replan(n=30, seed=0, elapsed=(0.1, 0.3), perturbation=0.01, parameters=None, pipeline=None):
     """Run the benchmark (module docstring); ``parameters``: planner-node parameter overrides
-    (``model_path``, ``torch_threads`` included); ``pipeline``: a loaded model (default: ``model_path``'s).
+    (``model_path``, ``torch_threads`` included); ``pipeline``: a loaded model (default: ``model_path``'s,
+    or the node's default model, ``checkpoint.default_model``).
     Returns ``{"rows": [...], ...}``: one row per request with ``first``, ``previous`` and ``fresh`` plans."""
     import torch
 
+    from difftraj_ros.diffusion.checkpoint import default_model
     from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
     from difftraj_ros.planning.planner import Planner
     from difftraj_ros.ros.parameters import from_parameters
@@ -43,7 +45,8 @@ def bench_replan(n=30, seed=0, elapsed=(0.1, 0.3), perturbation=0.01, parameters
     settings, config = from_parameters(parameters or {})
     torch.set_num_threads(settings.torch_threads)
     if pipeline is None:
-        pipeline = TrajectoryPipeline.from_file(settings.model_path or None, device="cpu")
+        model = settings.model_path or default_model(config.composition.mcmc.kind != "none")   # as the node
+        pipeline = TrajectoryPipeline.from_file(model, device="cpu")
     planner = Planner(pipeline, config)
     planner.warm_up()
     distribution, mass = ProblemDistribution(), Problem().m_wet

@@ -255,3 +255,25 @@ def test_a_rejected_map_is_named_as_the_reason_no_plan_can_start(harness, obstac
     assert not response.success and "NO_INPUT" in response.message
     assert "no valid risk map: the last one received was rejected" in response.message
     assert "received yet" not in response.message and "size" in response.message
+
+
+def test_the_next_plan_starts_from_the_last_accepted_one_when_the_state_lies_on_it(
+        executor, ros_context, bundled_pipeline, tmp_path):
+    """The node feeds its last accepted plan to the next request; the planner uses it for a state on it."""
+    from difftraj_ros.core.risk_map import RiskMap
+    from difftraj_ros.vehicle.feasibility import state_at
+
+    safe = RiskMap(np.zeros((80, 80)), (-4.0, -4.0), 0.1)
+    harness = Harness(executor, ros_context, bundled_pipeline, tmp_path, site_selection="divert")
+    harness.send_map(safe)
+    harness.send_state()
+    harness.settle()
+    first = harness.planner.plan_now()
+    assert first.stage == "divert" and first.replan == "" and harness.planner.last_accepted is first
+    config = harness.planner.planner.config
+    flown = state_at(config.problem_for(Problem().x0, (0.0, 0.0)), first.trajectory, first.t_f, 0.2 * first.t_f)
+    harness.send_state(flown)
+    harness.settle()
+    again = harness.planner.plan_now()
+    assert again.stage == "replan" and again.replan.startswith("from the previous plan"), again.replan
+    assert again.status.accepted and harness.planner.last_accepted is again
