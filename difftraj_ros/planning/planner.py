@@ -351,7 +351,7 @@ class Planner:
         trail = Trail()
         request = PlanRequest(state, risk_map, problem, config.seed if seed is None else int(seed),
                               Stop(start + deadline_s, should_stop), Reporter(start, progress), deadline_s,
-                              self._previous(previous, state, trail))
+                              self._previous(previous, state, risk_map, trail))
         if config.site_selection == "divert":
             plan = self._divert_and_targets(request, trail, use_model=not outside)
         elif not outside:
@@ -366,9 +366,9 @@ class Planner:
             plan.message = f"{plan.message}; {note}" if plan.message else note
         return plan
 
-    def _previous(self, previous, state, trail):
-        """The :class:`Previous` rest of the plan ``previous`` when ``state`` lies near it, else None;
-        ``trail.replan`` says which."""
+    def _previous(self, previous, state, risk_map, trail):
+        """The :class:`Previous` rest of the plan ``previous`` when ``state`` lies near it and its site is
+        still admissible on ``risk_map``, else None; ``trail.replan`` says which."""
         if previous is None:
             return None
         tolerance = self.config.replan_tolerance
@@ -376,6 +376,9 @@ class Planner:
             trail.replan = "fresh: the previous plan was not accepted"
         elif tolerance <= 0.0:
             trail.replan = "fresh: replanning from the previous plan is off (replan_tolerance 0)"
+        elif not risk_map.contains(previous.trajectory[-1, L.R_XY]) or \
+                risk_map.lookup(previous.trajectory[-1, L.R_XY]) > self.config.risk_threshold:
+            trail.replan = "fresh: the previous plan's landing site is off the map or no longer admissible"
         else:
             location = locate(previous.trajectory, previous.t_f, state, tolerance)
             trail.replan = location.describe(tolerance)

@@ -102,6 +102,12 @@ def test_a_state_far_from_the_previous_plan_is_planned_fresh(divert_planner, fir
     assert_feasible(divert_planner.config, state, plan, SAFE)
     off = Planner(divert_planner.pipeline, dataclasses.replace(divert_planner.config, replan_tolerance=0.0))
     assert "off" in off.plan(state, SAFE, previous=first_plan).replan
+    site = first_plan.landing_site   # the map changed: an obstacle on the previous plan's site
+    near = flown(divert_planner.config, Problem().x0, first_plan, 0.2)
+    blocked = RiskMap.from_obstacles([Ellipse(0.7, 0.5, float(site[0]), float(site[1]), 0.3)])
+    plan = divert_planner.plan(near, blocked, previous=first_plan)
+    assert "no longer admissible" in plan.replan and plan.stage != "replan"
+    assert_feasible(divert_planner.config, near, plan, blocked)
 
 
 def test_a_replan_keeps_the_previous_targets_region(divert_planner, first_plan):
