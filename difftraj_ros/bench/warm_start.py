@@ -2,8 +2,8 @@
 
 Two parts, both on one core (``OMP_NUM_THREADS=1`` is set for the subprocesses):
 
-1. **Solves** on ``n`` problems — the held-out dataset's draws (``--data``, e.g. ``data/heldout``:
-   Table 2, seed 1) or fresh Table 2 draws (stream ``seed``): each solved cold (Szmuk's straight
+1. **Solves** on ``n`` problems — the held-out dataset's converged draws (``--data``, e.g.
+   ``data/heldout``: Table 2, seed 1) or fresh Table 2 draws (stream ``seed``): each solved cold (Szmuk's straight
    line) and from :func:`~difftraj_ros.planning.warm_start.numpy_guess` with each of ``steps``
    (best of ``samples`` by defect), default SCvx settings as ``difftraj solve``. Per variant:
    convergence, iterations (median), ``guess_time_s + solve_time_s`` (median) against the cold
@@ -30,8 +30,9 @@ DEFAULT_PROBLEM = Path(__file__).resolve().parents[2] / "config" / "default_prob
 
 
 def problems(n, data=None, seed=5):
-    """``n`` problems: the first ``n`` of the dataset at ``data`` (its converged and failed draws
-    alike), else Table 2 draws of stream ``seed``."""
+    """``n`` problems: the first ``n`` of the dataset at ``data`` (the draws its optimizer solved:
+    ``dataset.load`` keeps the converged ones), else the first ``n`` Table 2 draws of stream ``seed``
+    (every draw, also those no solver converges on)."""
     if data is None:
         return [ProblemDistribution().sample(problem_rng(seed, i)) for i in range(n)]
     from difftraj_ros.data import dataset
