@@ -4,7 +4,8 @@
 # Units: non-dimensional (Table 1), angles in degrees at this boundary.
 planner:
   ros__parameters:
-    model_path: ""              # '' = the bundled model (difftraj_ros/models/default.pt)
+    model_path: ""              # '' = the bundled student (models/eps_student.pt); with composition.mcmc.kind
+                                # ula/mala/hmc the energy teacher (models/default.pt)
     replan_rate_hz: 1.0         # plans per second while both inputs are fresh; 0 = only on the planner/plan service
     state_timeout_s: 1.0        # lander state older than this (header stamp vs node clock) is stale; 0 = never
     risk_map_timeout_s: 0.0     # same for the risk map; 0 = never (maps are latched)
@@ -41,6 +42,9 @@ planner:
     cold_start: true            # try a cold-start SCvx solve when every candidate fails
     out_of_range: cold_start    # state outside the model's training range: cold_start or reject
     range_margin: 0.25          # training range widened by this fraction of its width on both sides
+    replan_tolerance: 0.1       # replan from the last accepted plan when the state is within this of it
+                                # (max of position and velocity offsets); 0 = always plan fresh
+    replan_steps: 5             # reverse steps (the last of steps) a replan's samples run from the noised previous plan
 
     vehicle:                    # the vehicle (the lander state gives position, velocity, attitude, rate, mass)
       m_dry: 2.2

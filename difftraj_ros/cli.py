@@ -1,8 +1,9 @@
-"""The ``difftraj`` command: ``demo``, ``solve``, ``dataset``, ``train``, ``distill``, ``sample``, ``evaluate``,
-``bench``, ``replay``, ``mcap``.
+"""The ``difftraj`` command: ``demo``, ``solve``, ``dataset``, ``train``, ``distill``, ``export-numpy``, ``sample``,
+``evaluate``, ``bench``, ``replay``, ``mcap``.
 
 Each subcommand has ``--help``. Imports are per command: the module itself loads no torch, cvxpy or
-ROS (``difftraj solve`` without ``--warm-start diffusion`` never does; ``test/test_lazy_imports.py``)."""
+ROS (``difftraj solve`` never does, nor ``--warm-start diffusion`` with the default numpy student;
+``test/test_lazy_imports.py``)."""
 
 import argparse
 import json
@@ -40,8 +41,9 @@ def cmd_solve(args):
         if guess.shape != (problem.K, L.CHANNELS):
             raise ConfigError(args.guess, f"guess must be a ({problem.K}, {L.CHANNELS}) array, got {guess.shape}")
     elif args.warm_start == "diffusion":
-        from difftraj_ros.planning.warm_start import GUESS_STEPS, cli_guess
-        args.steps = GUESS_STEPS if args.steps is None else args.steps
+        from difftraj_ros.planning.warm_start import CLI_STEPS, GUESS_STEPS, cli_guess
+        if args.steps is None:
+            args.steps = GUESS_STEPS if _torch_model(args) else CLI_STEPS
         guess, guess_time_s = cli_guess(problem, args.model, args.device, args.samples, args.criterion, args.steps)
     if args.reference:
         from difftraj_ros.scvx.reference import reference_solve
@@ -50,13 +52,21 @@ def cmd_solve(args):
         solution = reference_solve(problem, settings=_settings(args.settings))
     else:
         solution = solve(problem, initial_guess=guess, settings=_settings(args.settings))
+    fell_back = args.warm_start == "diffusion" and not solution.converged
+    if fell_back:   # a warm start never ends worse than the cold solve: then the cold solve decides
+        warm = solution
+        solution = solve(problem, settings=_settings(args.settings))
+        print(f"warm-started solve did not converge ({warm.reason}, {warm.iterations} iterations, "
+              f"{warm.solve_time_s:.3f} s): solved cold")
     print(summary(problem, solution))
     if args.warm_start == "diffusion":
-        print(f"guess         best of {args.samples} diffusion samples ({args.steps} DDIM steps) by {args.criterion}: "
-              f"{guess_time_s:.3f} s")
+        model = args.model or ("the numpy student" if not _torch_model(args) else "the bundled model")
+        print(f"guess         best of {args.samples} diffusion samples of {model} ({args.steps} DDIM steps) by "
+              f"{args.criterion}: {guess_time_s:.3f} s")
     if args.out:
         record = {key: value for key, value in solution.to_dict().items() if key != "history"}
         record["guess_time_s"] = guess_time_s
+        record["warm_start_fell_back"] = fell_back
         Path(args.out).write_text(json.dumps(record, indent=1))
         print(f"wrote {args.out}")
     return 0 if solution.converged else 1
@@ -102,6 +112,12 @@ def cmd_train(args):
     return 0
 
 
+def cmd_export_numpy(args):
+    from difftraj_ros.diffusion.numpy_student import export
+    print(f"wrote {export(args.model, args.out)}")
+    return 0
+
+
 def cmd_distill(args):
     from difftraj_ros.composition.composed import ComposedSampler
     from difftraj_ros.diffusion.distillation import DistillConfig, Distiller
@@ -141,9 +157,11 @@ def cmd_sample(args):
     from difftraj_ros.composition.composed import ComposedSampler, CompositionConfig
     from difftraj_ros.composition.inpainting import Inpainting
     from difftraj_ros.core.risk_map import load_risk_map
+    from difftraj_ros.diffusion.checkpoint import default_model
     from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
-    pipeline = TrajectoryPipeline.from_file(args.model, device=args.device)
     config = CompositionConfig.from_yaml(args.composition) if args.composition else CompositionConfig()
+    mcmc = args.mcmc if args.mcmc is not None else config.mcmc.kind
+    pipeline = TrajectoryPipeline.from_file(args.model or default_model(mcmc != "none"), device=args.device)
     composed = ComposedSampler(
         pipeline, config, glideslope_deg=args.glideslope,
         risk_map=load_risk_map(args.risk_map) if args.risk_map else None,
@@ -306,6 +324,28 @@ def cmd_bench_planner(args):
     return 0
 
 
+def cmd_bench_replan(args):
+    from difftraj_ros.bench import replan
+    report = replan.bench_replan(n=args.n, seed=args.seed, elapsed=tuple(args.elapsed),
+                                 perturbation=args.perturbation, parameters=_parameter_overrides(args.param))
+    print(replan.format_report(report))
+    if args.out:
+        Path(args.out).write_text(json.dumps({**report, "summary": replan.summary(report)}, indent=1))
+    return 0
+
+
+def cmd_bench_warm_start(args):
+    from difftraj_ros.bench import warm_start
+    report = warm_start.bench_solves(n=args.n, data=args.data, seed=args.seed, steps=tuple(args.steps),
+                                     samples=args.samples)
+    walls = warm_start.bench_commands(args.repeats) if args.repeats else None
+    print(warm_start.format_report(report, walls))
+    if args.out:
+        Path(args.out).write_text(json.dumps({**report, "summary": warm_start.summary(report), "walls": walls},
+                                             indent=1))
+    return 0
+
+
 def cmd_bench_reachability(args):
     from difftraj_ros.bench import reachability
     report = reachability.bench_reachability(n=args.n, seed=args.seed)
@@ -353,8 +393,8 @@ def cmd_bench(args):
     return 0
 
 
-def _model_options(parser):
-    parser.add_argument("--model", help="model file (default: the bundled model)")
+def _model_options(parser, model_help="model file (default: the bundled model)"):
+    parser.add_argument("--model", help=model_help)
     parser.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
     parser.add_argument("--threads", type=int, default=1, metavar="N",
                         help="torch threads for sampling (default 1, as the planner: on a loaded machine a "
@@ -407,12 +447,15 @@ def build_parser():
                    help="solve for the reference optimum instead: long and tight (trust penalty 0.01, stationarity "
                         "1e-4, up to 300 iterations), restarted twice from its own answer, best feasible run kept")
     p.add_argument("--warm-start", choices=("none", "diffusion"), default="none",
-                   help="diffusion: start from the best of --samples conditioned diffusion samples (default none)")
+                   help="diffusion: start from the best of --samples conditioned diffusion samples (default none); "
+                        "without --model (or with a .npz) the distilled student in numpy, no torch")
     p.add_argument("--samples", type=int, default=8, help="diffusion samples for --warm-start diffusion (default 8)")
     p.add_argument("--criterion", choices=("defect", "energy"), default="defect",
                    help="best-of-N ranking: translational dynamics defect or model energy (default defect)")
-    p.add_argument("--steps", type=int, help="DDIM steps per sample (default: warm_start.GUESS_STEPS, 10)")
-    _model_options(p)
+    p.add_argument("--steps", type=int, help="DDIM steps per sample (default: warm_start.CLI_STEPS for the numpy "
+                                             "student, GUESS_STEPS (10) for a .pt --model)")
+    _model_options(p, "model file: a .npz numpy model (difftraj export-numpy) or a .pt torch model "
+                      "(default: the bundled student's .npz)")
     p.set_defaults(func=cmd_solve)
 
     p = sub.add_parser("dataset", help="generate a training dataset from the Table 2 distribution",
@@ -455,10 +498,18 @@ def build_parser():
     p.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
     p.set_defaults(func=cmd_distill)
 
+    p = sub.add_parser("export-numpy", help="write a forward-only model's weights as a .npz for the numpy student",
+                       description="Export a forward-only (eps or v) unet1d model file to the .npz that "
+                                   "diffusion/numpy_student.py runs without torch (solve --warm-start diffusion).")
+    p.add_argument("model", help="model file (.pt), e.g. difftraj_ros/models/eps_student.pt")
+    p.add_argument("out", help=".npz file to write, e.g. difftraj_ros/models/eps_student.npz")
+    p.set_defaults(func=cmd_export_numpy)
+
     p = sub.add_parser("sample", help="sample trajectories from a diffusion model",
                        description="Draw N trajectories from the model and write an N x 20 x 17 float array "
                                    "(physical non-dimensional units, layout of the README) to OUT.")
-    _model_options(p)
+    _model_options(p, "model file (default: the bundled student eps_student.pt; with --mcmc ula/mala/hmc the "
+                      "energy teacher default.pt)")
     p.add_argument("--n", type=int, required=True, help="number of trajectories")
     _sampler_options(p)
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -584,6 +635,33 @@ def build_parser():
                         "admissible cells) in the same process, side by side (rows[].baseline)")
     b.add_argument("--out", help="write the per-plan results as JSON here")
     b.set_defaults(func=cmd_bench_planner)
+    b = bench_sub.add_parser("replan", help="replanning from the previous plan against planning fresh (no ROS)",
+                             description="Plan N Table 2 requests, fly each plan for a share of its t_f by the "
+                                         "nonlinear model (plus a perturbation), then replan from there with "
+                                         "and without the previous plan: acceptance, plan time p50/p90, SCvx "
+                                         "iterations, t_f against the fresh plan, landing risk.")
+    b.add_argument("--n", type=int, default=30, help="number of requests (default 30)")
+    b.add_argument("--seed", type=int, default=0, help="state, map and flight stream seed")
+    b.add_argument("--elapsed", type=float, nargs=2, default=(0.1, 0.3), metavar=("LOW", "HIGH"),
+                   help="share of the first plan's t_f flown before the replan, uniform in [LOW, HIGH] (0.1 0.3)")
+    b.add_argument("--perturbation", type=float, default=0.01,
+                   help="std of the position and velocity perturbation per axis after the flight (default 0.01)")
+    b.add_argument("--param", action="append", metavar="NAME=VALUE", help="planner parameter override")
+    b.add_argument("--out", help="write the per-request results and the summary as JSON here")
+    b.set_defaults(func=cmd_bench_replan)
+    b = bench_sub.add_parser("warm-start", help="solve --warm-start diffusion (numpy student) against cold solves",
+                             description="N problems solved cold and from the numpy student's best-of-N guess "
+                                         "with each --steps: convergence, iterations, guess + solve time, t_f gap; "
+                                         "then the wall time of the cold and warm `difftraj solve` commands.")
+    b.add_argument("--n", type=int, default=50, help="number of problems (default 50)")
+    b.add_argument("--data", help="dataset folder whose first N draws to use (e.g. data/heldout; default: fresh "
+                                  "Table 2 draws of --seed)")
+    b.add_argument("--seed", type=int, default=5, help="Table 2 stream without --data (default 5)")
+    b.add_argument("--steps", type=int, nargs="+", default=[2, 3, 5, 10], help="DDIM steps to try (2 3 5 10)")
+    b.add_argument("--samples", type=int, default=8, help="samples per guess (default 8)")
+    b.add_argument("--repeats", type=int, default=10, help="runs of each command for the wall time (0: skip)")
+    b.add_argument("--out", help="write the rows, the summary and the walls as JSON here")
+    b.set_defaults(func=cmd_bench_warm_start)
     b = bench_sub.add_parser("reachability", help="3-DoF reachability verdicts against 6-DoF reference solves",
                              description="The planner's 3-DoF reachability test on N (Table 2 state, random site) "
                                          "pairs against reference 6-DoF solves: agreement, time, disagreements.")
@@ -614,9 +692,18 @@ def build_parser():
     return parser
 
 
+def _torch_model(args):
+    """Whether ``solve --warm-start diffusion`` samples a torch model (else the numpy student: no torch)."""
+    from difftraj_ros.planning.warm_start import numpy_path
+    return not numpy_path(args.model, args.criterion)
+
+
 def _samples(args):
-    """Whether the command runs the model (``solve`` only with ``--warm-start diffusion``): only then torch."""
-    return args.command != "solve" or getattr(args, "warm_start", None) == "diffusion"
+    """Whether the command runs a torch model (``solve`` only with ``--warm-start diffusion`` and a ``.pt``
+    ``--model``): only then torch."""
+    if args.command != "solve":
+        return True
+    return getattr(args, "warm_start", None) == "diffusion" and _torch_model(args)
 
 
 def main(argv=None):
