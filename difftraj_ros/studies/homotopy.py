@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
+from tqdm import tqdm
 
 from difftraj_ros.studies.homotopy_models import sample_diffusion, train_diffusion, train_dnn
 from difftraj_ros.studies.homotopy_problem import (
@@ -143,12 +144,12 @@ def _evaluate(settings, out_dir, progress, figure_samples):
     """``evaluate_homotopy`` body (torch on one intra-op thread); ``settings`` its keyword values."""
     def log(message):
         if progress:
-            print(message, flush=True)
+            tqdm.write(message)
 
     sets = _datasets(settings, log)
     train_starts, train_traj, train_labels = sets["train"]
     per_seed, outputs = [], {}
-    for seed in settings["seeds"]:
+    for seed in tqdm(settings["seeds"], desc="homotopy", unit="training seed", disable=not progress, leave=False):
         clock = time.perf_counter()
         predict = train_dnn(train_starts, train_traj, settings["dnn_steps"], seed=seed)
         dnn_s = time.perf_counter() - clock

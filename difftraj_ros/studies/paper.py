@@ -15,7 +15,7 @@ folder is absent. Everything else runs on the bundled model.
 import json
 import subprocess
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +56,7 @@ class Settings:
     solves: int = 100
     steps: int = None            # DDIM steps (None: the sampler's default, 20)
     homotopy: tuple = ()         # keyword overrides of evaluate_homotopy_seeds, as (key, value) pairs
+    progress: bool = True        # the long studies' own progress (warm-start problems, homotopy seeds)
 
 
 FULL = Settings()
@@ -132,7 +133,7 @@ def warmstart(pipeline, s, seed, out, data=TRAIN):
     from difftraj_ros.studies.warmstart import evaluate_warmstart, training_pairs
     features, trajectories = training_pairs(dataset.load(data))
     r = evaluate_warmstart(pipeline, features, trajectories, n=s.warmstart_n, seed=seed + 2, steps=s.steps,
-                           out_dir=out, progress=False, regression_steps=s.regression_steps)
+                           out_dir=out, progress=s.progress, regression_steps=s.regression_steps)
     methods = r["methods"]
     ours = "; ".join(f"{name}: {_pct(m['converged'])} converged, median {m['iterations_median']:.0f} iterations"
                      for name, m in methods.items())
@@ -167,7 +168,7 @@ def timing(pipeline, s, seed, out):
 
 def homotopy(pipeline, s, seed, out):
     from difftraj_ros.studies.homotopy import evaluate_homotopy
-    r = evaluate_homotopy(out_dir=out, progress=False, **dict(s.homotopy))
+    r = evaluate_homotopy(out_dir=out, progress=s.progress, **dict(s.homotopy))
     rows = []
     for name, label in (("like_training", "starts like training"), ("boundary", "starts near the class boundary")):
         d, n = r["mean"][name]["diffusion"], r["mean"][name]["dnn"]
@@ -189,6 +190,7 @@ def evaluate_paper(pipeline, out_dir, settings=FULL, seed=0, progress=True, only
     An experiment whose dataset folder (``EXPERIMENTS``' third field) is absent is recorded as
     skipped with the reason, not run.
     """
+    settings = replace(settings, progress=progress)
     out = Path(out_dir) / "paper"
     out.mkdir(parents=True, exist_ok=True)
     selected = [e for e in EXPERIMENTS if only is None or e[0] in only]
