@@ -7,7 +7,7 @@ from difftraj_ros.planning.planner import Plan
 
 
 @dataclass(frozen=True)
-class PlanRequest:
+class ExecuteRequest:
     """One planning attempt: ``state_msg`` (a goal's own LanderState; None: the latest ``lander/state``),
     ``deadline_s`` (None: the parameter), ``should_stop()`` and ``progress(Progress)`` callbacks."""
 

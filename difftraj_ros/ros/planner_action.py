@@ -25,7 +25,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 
 from difftraj_ros.planning.planner import PlanStatus
 from difftraj_ros.ros.interfaces import PLAN_ACTION
-from difftraj_ros.ros.plan_request import PlanRequest
+from difftraj_ros.ros.plan_request import ExecuteRequest
 
 
 def duration_msg(seconds):
@@ -35,7 +35,7 @@ def duration_msg(seconds):
 
 
 class PlanLandingServer:
-    """The action server on ``node``, which plans through ``node.execute(PlanRequest)`` (and nothing else)."""
+    """The action server on ``node``, which plans through ``node.execute(ExecuteRequest)`` (and nothing else)."""
 
     def __init__(self, node):
         self._node = node
@@ -62,7 +62,7 @@ class PlanLandingServer:
                 elapsed=duration_msg(progress.elapsed_s), best_candidate=progress.best_candidate,
                 best_score=progress.best_score))
 
-        attempt = self._node.execute(PlanRequest(
+        attempt = self._node.execute(ExecuteRequest(
             state_msg=goal.state if goal.use_state else None, deadline_s=goal.deadline_s or None,
             should_stop=lambda: goal_handle.is_cancel_requested, progress=feedback))
         if attempt.plan.status == PlanStatus.CANCELED and goal_handle.is_cancel_requested:

@@ -12,7 +12,7 @@ or label, that the current state does not offer is answered ``success=false``:
 - **deactivate** and **cleanup** undo them in reverse order; cleanup closes the log.
 
 One path plans: the replan timer, the service and the action all call :meth:`PlannerNode.execute`
-with a :class:`~difftraj_ros.ros.plan_request.PlanRequest`; it takes the plan lock, takes the
+with a :class:`~difftraj_ros.ros.plan_request.ExecuteRequest`; it takes the plan lock, takes the
 newest inputs, judges them, plans on the planner thread, publishes, and logs (inputs at the
 start, outputs after, the status last so it carries this attempt's log fault). A bad message, a
 failing plan or a failing log never stops the node: it publishes a status instead.
@@ -44,7 +44,7 @@ from difftraj_ros.ros.parameter_handler import ParameterHandler, check_arguments
 from difftraj_ros.ros.parameters import default_parameters
 from difftraj_ros.ros.plan_log import PlanLog
 from difftraj_ros.ros.plan_outputs import PlanOutputs
-from difftraj_ros.ros.plan_request import Attempt, PlanRequest
+from difftraj_ros.ros.plan_request import Attempt, ExecuteRequest
 from difftraj_ros.ros.planner_action import PlanLandingServer
 from difftraj_ros.ros.runner import node_help, run_node
 
@@ -277,10 +277,10 @@ class PlannerNode(LifecycleNode):
     # --- triggers: every one goes through execute -------------------------------------------------
 
     def _on_timer(self):
-        self.execute(PlanRequest(), wait=False)   # busy (an action plan runs): this tick is skipped
+        self.execute(ExecuteRequest(), wait=False)   # busy (an action plan runs): this tick is skipped
 
     def _on_plan_request(self, request, response):
-        attempt = self.execute(PlanRequest(), wait=False)
+        attempt = self.execute(ExecuteRequest(), wait=False)
         if attempt is None:
             response.success, response.message = False, "busy: a plan is in progress"
             return response
@@ -291,10 +291,10 @@ class PlannerNode(LifecycleNode):
 
     def plan_now(self, **request):
         """One planning attempt on the latest inputs (waits for a plan in progress); returns the Plan."""
-        return self.execute(PlanRequest(**request)).plan
+        return self.execute(ExecuteRequest(**request)).plan
 
     def execute(self, request, wait=True):
-        """One planning attempt for ``request`` (:class:`PlanRequest`), published and logged.
+        """One planning attempt for ``request`` (:class:`ExecuteRequest`), published and logged.
 
         Takes :attr:`plan_lock` itself: ``wait`` false returns None when another plan runs;
         ``wait`` true waits for it, unless ``request.should_stop()`` turns true first (then a
