@@ -53,8 +53,9 @@ class PlannerConfig:
     glideslope cone, the thrust bounds and (site hidden) the landing box
     (:class:`~difftraj_ros.composition.projection.DenoisedProjection`) besides the negation.
     ``glideslope_deg`` (None: off) is both composed into the sampling and imposed on SCvx.
-    ``out_of_range``: what to do with a state outside the model's training range (Table 2
-    widened by ``range_margin`` of each range's width): ``cold_start`` (skip sampling) or ``reject``.
+    ``out_of_range``: what to do, where the model is used (:attr:`uses_model`), with a state outside
+    its training range (Table 2 widened by ``range_margin`` of each range's width): ``cold_start``
+    (skip sampling) or ``reject``.
     ``replan_tolerance``: a previous plan passed to ``Planner.plan`` is used only when the state lies
     within this offset of it (:func:`~difftraj_ros.planning.replan.locate`; 0: never);
     ``replan_steps``: the reverse steps (the last ``min(replan_steps, steps)`` of the ``steps``-step
@@ -132,6 +133,11 @@ class PlannerConfig:
         if self.replan_tolerance > 0.0:
             return line + f"; replans from the previous plan within {self.replan_tolerance:g}"
         return line + "; replans fresh"
+
+    @property
+    def uses_model(self):
+        """Whether plans sample the diffusion model (composition, or diffusion warm starts)."""
+        return self.site_selection == "composition" or self.warm_start == "diffusion"
 
     @property
     def landing_box(self):

@@ -344,7 +344,7 @@ class Planner:
         uncovered = self.uncovered(problem, risk_map)
         if uncovered:
             return Plan(PlanStatus.FAILED, uncovered)
-        outside = self.out_of_range(state)
+        outside = self.out_of_range(state) if config.uses_model else []   # no model, no training range
         note = "state outside the model's training range (" + "; ".join(outside) + ")" if outside else ""
         if outside and config.out_of_range == "reject":
             return Plan(PlanStatus.INVALID_INPUT, note)

@@ -157,6 +157,15 @@ def test_a_state_outside_the_training_range_is_planned_without_the_model(bundled
     assert "training range" in plan.message and len(plan.candidates) == 0 and plan.selected == -1
 
 
+def test_the_training_range_does_not_apply_where_no_model_is_sampled(bundled_pipeline, blocked_divert_map):
+    state = Problem().x0.copy()
+    state[2] = 6.0  # outside the model's range, but the divert planner samples no model
+    config = PlannerConfig(**DIVERT, out_of_range="reject")
+    plan = Planner(bundled_pipeline, config).plan(state, blocked_divert_map)
+    assert_feasible(config, state, plan, blocked_divert_map)
+    assert "training range" not in plan.message
+
+
 def test_a_state_outside_the_training_range_is_rejected_or_cold_started(bundled_pipeline, obstacle_map):
     state = Problem().x0.copy()
     state[2] = 6.0  # r_z beyond Table 2's [1, 4] widened by 25 %
