@@ -234,7 +234,7 @@ def cmd_evaluate_homotopy(args):
     out = Path(args.out) / "homotopy"
     report = evaluate_homotopy(seeds=range(args.seeds), n_train=args.n_train, n_test=args.n_test,
                                n_boundary=args.n_boundary, data_seed=args.seed, out_dir=out, sampler=args.sampler,
-                               sampling_steps=args.steps)
+                               sampling_steps=args.steps, workers=args.workers)
     print(format_homotopy_report(report))
     print(f"wrote {out}")
     return 0
@@ -573,6 +573,8 @@ def build_parser():
     e.add_argument("--seed", type=int, default=0, help="data seed (held-out starts use seed + 1 and seed + 2)")
     e.add_argument("--sampler", choices=SAMPLERS, default="ddpm", help="diffusion reverse process (default ddpm)")
     e.add_argument("--steps", type=int, help="network evaluations (default: every step for ddpm, 20 for ddim)")
+    e.add_argument("--workers", type=int, default=2,
+                   help="processes training the seeds, one torch thread each (default 2; same results with 1)")
     e.add_argument("--out", default="out/evaluation", help="parent folder; results go to OUT/homotopy")
     e.set_defaults(func=cmd_evaluate_homotopy)
     e = evaluate_sub.add_parser("paper", help="the paper's experiments in one seeded run: report.json, figures, table",

@@ -13,7 +13,9 @@ threads spin-waited a U-Net step from 25 ms to 2.5 s.
 """
 
 import json
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict
 from pathlib import Path
 
@@ -108,11 +110,12 @@ def samples_figure(samples, dnn, optima, start, path, problem=PROBLEM):
 
 def evaluate_homotopy(seeds=SEEDS, n_train=2000, n_test=200, n_boundary=100, data_seed=0, out_dir=None,
                       progress=True, dnn_steps=3000, diffusion_train_steps=6000, diffusion_steps=100,
-                      sampler="ddpm", sampling_steps=None, figure_samples=200):
+                      sampler="ddpm", sampling_steps=None, figure_samples=200, workers=1):
     """Dataset, both models per training seed, both test sets; returns a JSON-serializable report.
 
-    With ``out_dir`` writes ``homotopy.json``, ``homotopy.png`` (like-training starts, first seed)
-    and ``homotopy_samples.png`` (``samples_figure``, first seed) there.
+    ``workers`` > 1 trains the seeds in that many processes (each on one torch thread; the results
+    are the same as with one). With ``out_dir`` writes ``homotopy.json``, ``homotopy.png``
+    (like-training starts, first seed) and ``homotopy_samples.png`` (``samples_figure``, first seed) there.
     """
     settings = dict(seeds=list(seeds), n_train=n_train, n_test=n_test, n_boundary=n_boundary, data_seed=data_seed,
                     dnn_steps=dnn_steps, diffusion_train_steps=diffusion_train_steps,
@@ -120,7 +123,7 @@ def evaluate_homotopy(seeds=SEEDS, n_train=2000, n_test=200, n_boundary=100, dat
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        return _evaluate(settings, out_dir, progress, figure_samples)
+        return _evaluate(settings, out_dir, progress, figure_samples, workers)
     finally:
         torch.set_num_threads(threads)
 
@@ -140,62 +143,85 @@ def _datasets(settings, log):
     return sets
 
 
-def _evaluate(settings, out_dir, progress, figure_samples):
-    """``evaluate_homotopy`` body (torch on one intra-op thread); ``settings`` its keyword values."""
+def _run_seed(seed, settings, sets, figure_samples):
+    """Train both models with training ``seed`` and sample the test sets: ``(row, shown, figure)``;
+    ``shown``: the like-training outputs per method, ``figure``: ``(samples, dnn)`` for the boundary
+    figure's start (both only when ``figure_samples`` > 0). Runs in a worker process too."""
+    torch.set_num_threads(1)
+    train_starts, train_traj, _ = sets["train"]
+    clock = time.perf_counter()
+    predict = train_dnn(train_starts, train_traj, settings["dnn_steps"], seed=seed)
+    dnn_s = time.perf_counter() - clock
+    clock = time.perf_counter()
+    model = train_diffusion(train_traj, train_starts, settings["diffusion_train_steps"],
+                            settings["diffusion_steps"], seed=seed)
+    row = {"seed": seed, "dnn_train_s": dnn_s, "diffusion_train_s": time.perf_counter() - clock}
+    outputs = {}
+    for name in TEST_SETS:
+        starts, optimal, labels = sets[name]
+        clock = time.perf_counter()
+        samples = sample_diffusion(model, starts, seed=seed, sampler=settings["sampler"],
+                                   sampling_steps=settings["sampling_steps"])
+        row[f"{name}_sample_s"] = time.perf_counter() - clock
+        outputs[name] = {"optimizer": optimal, "dnn": predict(starts), "diffusion": samples}
+        row[name] = {method: trajectory_metrics(traj, labels) for method, traj in outputs[name].items()}
+    if figure_samples <= 0:
+        return row, None, None
+    start = sets["boundary"][0][0]
+    figure = (sample_diffusion(model, np.repeat(start[None], figure_samples, axis=0), seed=settings["data_seed"],
+                               sampler=settings["sampler"], sampling_steps=settings["sampling_steps"]),
+              predict(start[None])[0])
+    return row, outputs["like_training"], figure
+
+
+def _describe(row):
+    return (f"seed {row['seed']}: DNN {row['dnn_train_s']:.0f} s, diffusion {row['diffusion_train_s']:.0f} s to "
+            "train; " + "; ".join(f"{name} {method} crossing {100 * row[name][method]['crossing_share']:.1f} %, "
+                                  f"same class {100 * row[name][method]['class_agreement']:.1f} %"
+                                  for name in TEST_SETS for method in ("dnn", "diffusion")))
+
+
+def _evaluate(settings, out_dir, progress, figure_samples, workers):
+    """``evaluate_homotopy`` body; ``settings`` its keyword values."""
     def log(message):
         if progress:
             tqdm.write(message)
 
     sets = _datasets(settings, log)
-    train_starts, train_traj, train_labels = sets["train"]
-    per_seed, outputs = [], {}
-    for seed in tqdm(settings["seeds"], desc="homotopy", unit="training seed", disable=not progress, leave=False):
-        clock = time.perf_counter()
-        predict = train_dnn(train_starts, train_traj, settings["dnn_steps"], seed=seed)
-        dnn_s = time.perf_counter() - clock
-        clock = time.perf_counter()
-        model = train_diffusion(train_traj, train_starts, settings["diffusion_train_steps"],
-                                settings["diffusion_steps"], seed=seed)
-        diffusion_s = time.perf_counter() - clock
-        row = {"seed": seed, "dnn_train_s": dnn_s, "diffusion_train_s": diffusion_s}
-        for name in TEST_SETS:
-            starts, optimal, labels = sets[name]
-            clock = time.perf_counter()
-            samples = sample_diffusion(model, starts, seed=seed, sampler=settings["sampler"],
-                                       sampling_steps=settings["sampling_steps"])
-            row[f"{name}_sample_s"] = time.perf_counter() - clock
-            outputs[(seed, name)] = {"optimizer": optimal, "dnn": predict(starts), "diffusion": samples}
-            row[name] = {method: trajectory_metrics(traj, labels) for method, traj in outputs[(seed, name)].items()}
-        per_seed.append(row)
-        log(f"seed {seed}: DNN {dnn_s:.0f} s, diffusion {diffusion_s:.0f} s to train; "
-            + "; ".join(f"{name} {method} crossing {100 * row[name][method]['crossing_share']:.1f} %, same class "
-                        f"{100 * row[name][method]['class_agreement']:.1f} %"
-                        for name in TEST_SETS for method in ("dnn", "diffusion")))
-        if seed == settings["seeds"][0]:
-            first = (model, predict)
+    seeds = settings["seeds"]
+    figures = [figure_samples if (out_dir is not None and i == 0) else 0 for i in range(len(seeds))]
+    bar = tqdm(total=len(seeds), desc="homotopy", unit="training seed", disable=not progress, leave=False)
+    if workers > 1:
+        # spawn: a forked child would inherit torch's thread pools in whatever state the parent left them
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = [pool.submit(_run_seed, seed, settings, sets, n) for seed, n in zip(seeds, figures)]
+            for future in as_completed(futures):
+                log(_describe(future.result()[0]))
+                bar.update()
+            results = [future.result() for future in futures]
+    else:
+        results = []
+        for seed, n in zip(seeds, figures):
+            results.append(_run_seed(seed, settings, sets, n))
+            log(_describe(results[-1][0]))
+            bar.update()
+    bar.close()
+    per_seed = [row for row, _, _ in results]
     report = {"problem": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(PROBLEM).items()},
-              **settings, "train_left_share": float((train_labels == 0).mean()),
+              **settings, "workers": workers, "train_left_share": float((sets["train"][2] == 0).mean()),
               "per_seed": per_seed, "mean": _means(per_seed), "figures": []}
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
-        shown = outputs[(settings["seeds"][0], "like_training")]
+        _, shown, (samples, dnn) = results[0]
+        start = sets["boundary"][0][0]
+        program = ClassProgram(PROBLEM)
+        optima = np.array([program.solve(start, side)[0] for side in CLASSES])
         paths = [plot_homotopy([(m, shown[m]) for m in METHODS], out_dir / "homotopy.png"),
-                 _boundary_figure(first, sets["boundary"][0][0], figure_samples, settings, out_dir)]
+                 samples_figure(samples, dnn, optima, start, out_dir / "homotopy_samples.png")]
         report["figures"] = [Path(p).name for p in paths]
         (out_dir / "homotopy.json").write_text(json.dumps(report, indent=1))
     return report
-
-
-def _boundary_figure(models, start, count, settings, out_dir):
-    """``samples_figure`` for ``start``: ``count`` diffusion samples of ``models`` = (diffusion, DNN predict)."""
-    model, predict = models
-    starts = np.repeat(start[None], count, axis=0)
-    samples = sample_diffusion(model, starts, seed=settings["data_seed"], sampler=settings["sampler"],
-                               sampling_steps=settings["sampling_steps"])
-    program = ClassProgram(PROBLEM)
-    optima = np.array([program.solve(start, side)[0] for side in CLASSES])
-    return samples_figure(samples, predict(start[None])[0], optima, start, out_dir / "homotopy_samples.png")
 
 
 def _means(per_seed):

@@ -55,7 +55,7 @@ class Settings:
     sampling_n: int = 1000
     solves: int = 100
     steps: int = None            # DDIM steps (None: the sampler's default, 20)
-    homotopy: tuple = ()         # keyword overrides of evaluate_homotopy_seeds, as (key, value) pairs
+    homotopy: tuple = (("workers", 2),)   # keyword overrides of evaluate_homotopy, as (key, value) pairs
     progress: bool = True        # the long studies' own progress (warm-start problems, homotopy seeds)
 
 

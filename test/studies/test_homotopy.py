@@ -135,3 +135,15 @@ def test_evaluate_homotopy_tiny(tmp_path):
     for figure in ("homotopy.png", "homotopy_samples.png"):
         assert (tmp_path / figure).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "crosses obstacle" in homotopy.format_homotopy_report(report)
+
+
+def test_seeds_trained_in_worker_processes_give_the_same_report(tmp_path):
+    tiny = dict(seeds=(0, 1), n_train=16, n_test=4, n_boundary=3, progress=False, dnn_steps=3,
+                diffusion_train_steps=3, diffusion_steps=10, figure_samples=5)
+    alone = homotopy.evaluate_homotopy(**tiny)
+    pooled = homotopy.evaluate_homotopy(**tiny, workers=2, out_dir=tmp_path)
+    for a, b in zip(alone["per_seed"], pooled["per_seed"]):
+        assert a["seed"] == b["seed"]
+        for name in homotopy.TEST_SETS:
+            assert a[name] == b[name]
+    assert (tmp_path / "homotopy_samples.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
