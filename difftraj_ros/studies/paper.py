@@ -99,7 +99,7 @@ def risk(pipeline, s, seed, out):
 def inpainting(pipeline, s, seed, out):
     r = ce.evaluate_inpainting(pipeline, n=s.inpainting_n, seed=seed, steps=s.steps, out_dir=out)
     split = r["split"]
-    ours = f"max error {r['max_error']:.1e}; split {json.dumps(split)}"
+    ours = f"max error {r['max_error']:.1e}; {split['left']} pass left, {split['right']} right"
     return r, [("inpainting (initial state + waypoint)", PAPER["inpainting"], ours,
                 f"difftraj evaluate inpainting --n {s.inpainting_n} --seed {seed}")]
 
