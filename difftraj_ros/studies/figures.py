@@ -295,3 +295,38 @@ def plot_warmstart(rows, methods, path):
         converged = [np.mean([r["converged"] for r in rows if r["method"] == m]) for m in methods]
         axes.set_title(label + " — converged: " + ", ".join(f"{100 * c:.0f}%" for c in converged), fontsize="small")
     return save_figure(figure, path)
+
+
+def plot_sampling_grid(grids, path):
+    """The steps × candidates figure of :func:`~difftraj_ros.studies.sampling_speed.sampling_grid`.
+
+    ``grids``: ``{title: rows}``, one column of panels each: the share of candidates the ranking
+    admits and the median wall time of one sampling call (ms, log scale), against DDIM steps, one line
+    per candidate count, solid for the student and dashed for the teacher; returns ``path``.
+    """
+    figure = Figure(figsize=(5 * len(grids), 7), layout="constrained")
+    for column, (title, rows) in enumerate(grids.items()):
+        top = figure.add_subplot(2, len(grids), column + 1)
+        bottom = figure.add_subplot(2, len(grids), len(grids) + column + 1)
+        counts = sorted({r["candidates"] for r in rows})
+        for i, count in enumerate(counts):
+            for model, style in (("student", "-"), ("teacher", "--")):
+                cell = sorted((r for r in rows if r["candidates"] == count and r["model"] == model),
+                              key=lambda r: r["steps"])
+                if not cell:
+                    continue
+                steps = [r["steps"] for r in cell]
+                label = f"{count} candidates, {model}"
+                top.plot(steps, [r["admitted_share"] for r in cell], style, color=f"C{i}", marker="o", label=label)
+                bottom.plot(steps, [r["p50_ms"] for r in cell], style, color=f"C{i}", marker="o")
+        top.set_title(title, fontsize="small")
+        top.set_ylabel("admitted share")
+        top.set_ylim(0, 1)
+        bottom.set_ylabel("sampling ms (median)")
+        bottom.set_yscale("log")
+        bottom.axhline(50, color="k", lw=0.8, ls=":")
+        for axes in (top, bottom):
+            axes.set_xlabel("DDIM steps")
+            axes.grid(alpha=0.3)
+    figure.axes[0].legend(fontsize="x-small")
+    return save_figure(figure, path)

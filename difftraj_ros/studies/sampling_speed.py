@@ -16,7 +16,8 @@ over a random 4-obstacle Algorithm-1 map each.
   teacher seed as the noise floor.
 
 ``python -m difftraj_ros.studies.sampling_speed --student difftraj_ros/models/eps_student.pt``
-writes ``report.json`` (one torch thread; state the machine's load beside every figure).
+writes ``report.json`` and the steps × candidates figure ``report.png`` (one torch thread; state the
+machine's load beside every figure).
 """
 
 import argparse
@@ -41,6 +42,7 @@ from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 from difftraj_ros.planning.config import CONE_MARGIN, PlannerConfig
 from difftraj_ros.planning.planner import Planner
 from difftraj_ros.planning.ranking import INADMISSIBLE, candidate_scores, touchdown_inpainting
+from difftraj_ros.studies import figures
 from difftraj_ros.studies.conditions import table2_conditions
 from difftraj_ros.studies.evaluation import channel_statistics
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
@@ -189,6 +191,8 @@ def main(argv=None):
         report["grid_dpmpp2m"] = sampling_grid(models, requests, candidates=(16, 64), steps=(3, 5, 10),
                                                sampler="dpmpp2m")
         report["load_after_grid"] = os.getloadavg()
+        figures.plot_sampling_grid({"negation": report["grid"], "negation + projection (site)":
+                                    report["grid_projection_site"]}, Path(args.out).with_suffix(".png"))
     if args.plans:
         requests = planner_requests(args.plans, seed=11)
         report["plans"] = []
