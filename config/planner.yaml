@@ -77,3 +77,5 @@ planner:
       t_f_step: 0.4
       rk4_substeps: 4
       backend: clarabel
+      inexact_tolerance: 0.001
+      inexact_above: 4.0

@@ -28,7 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from difftraj_ros.core import layout as L
-from difftraj_ros.scvx.subproblem import CLARABEL_TOLERANCES, SubproblemResult, fuel_model
+from difftraj_ros.scvx.subproblem import SubproblemResult, clarabel_tolerances, fuel_model
 
 N, P_ = L.STATE_DIM, L.CONTROL_DIM
 ACCEPTED = {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate"}
@@ -53,8 +53,7 @@ class ClarabelSubproblem:
         # solution by ~1e-6 (scaled); presolve off lets one solver take new data each iteration.
         self.settings.iterative_refinement_enable = False
         self.settings.presolve_enable = False
-        for name, value in CLARABEL_TOLERANCES.items():
-            setattr(self.settings, name, value)
+        self.tolerance = "unset"
 
     def set_problem(self, problem, scaling):
         """Assemble everything that stays fixed over the iterations of one solve."""
@@ -174,21 +173,34 @@ class ClarabelSubproblem:
         q[:self.n_prox] -= 2.0 * w_delta * np.concatenate([X_hat.ravel(), U_hat.ravel(), [sigma_hat]])
         self.data = (w_delta, q, A, b)
 
-    def solve(self):
+    def _set_tolerance(self, tolerance):
+        """Clarabel's gap and feasibility tolerances (:func:`~subproblem.clarabel_tolerances`); true if changed."""
+        if tolerance == self.tolerance:
+            return False
+        for name, value in clarabel_tolerances(tolerance).items():
+            setattr(self.settings, name, value)
+        self.tolerance = tolerance
+        return True
+
+    def solve(self, tolerance=None):
         """Solve with the loaded data: the first time per problem (or new w_Δ) a new Clarabel solver,
-        then new ``q``, ``A``, ``b`` for the same one (same sparsity, no new symbolic factorization)."""
+        then new ``q``, ``A``, ``b`` for the same one (same sparsity, no new symbolic factorization).
+        ``tolerance``: Clarabel's gap and feasibility tolerances, default the tight ones."""
         w_delta, q, A, b = self.data
+        new_tolerance = self._set_tolerance(tolerance)
         if self.solver is None or w_delta != self.solver_w_delta:
             diag = np.zeros(self.n_var)
             diag[:self.n_prox] = 2.0 * w_delta
             P = sp.diags(diag, format="csc")
             self.solver, self.solver_w_delta = clarabel.DefaultSolver(P, q, A, b, self.cones, self.settings), w_delta
         else:
+            if new_tolerance:
+                self.solver.update(settings=self.settings)
             self.solver.update(q=q, A=A, b=b)
         solution = self.solver.solve()
         status = ACCEPTED.get(str(solution.status))
         if status is None:
-            return SubproblemResult(status=str(solution.status).lower())
+            return SubproblemResult(status=str(solution.status).lower(), ipm_iterations=solution.iterations)
         z, sc = np.asarray(solution.x), self.scaling
         X = z[self.ix] * sc.x
         U = z[self.iu] * sc.u
@@ -196,4 +208,5 @@ class ClarabelSubproblem:
         sigma = float(z[self.isig] * sc.sigma)
         phi = float(self.q_objective @ z) + self.objective_offset
         return SubproblemResult(status=status, X=X, U=U, sigma=sigma, nu=nu_hat * sc.x,
-                                linear_cost=phi + self.w_nu * float(np.abs(nu_hat).sum()))
+                                linear_cost=phi + self.w_nu * float(np.abs(nu_hat).sum()),
+                                ipm_iterations=solution.iterations)

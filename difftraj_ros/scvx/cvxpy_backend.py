@@ -13,7 +13,7 @@ import cvxpy as cp
 import numpy as np
 
 from difftraj_ros.core import layout as L
-from difftraj_ros.scvx.subproblem import CLARABEL_TOLERANCES, SubproblemResult, fuel_model
+from difftraj_ros.scvx.subproblem import SubproblemResult, clarabel_tolerances, fuel_model
 
 
 class CvxpySubproblem:
@@ -131,11 +131,12 @@ class CvxpySubproblem:
             node_weight, sigma_weight, self.objective_offset = fuel_model(U_ref, sigma_ref)
             P["fuel_node_weight"].value, P["fuel_sigma_weight"].value = node_weight, sigma_weight
 
-    def solve(self):
+    def solve(self, tolerance=None):
+        """``tolerance``: Clarabel's gap and feasibility tolerances, default the tight ones."""
         try:
             with warnings.catch_warnings():  # "optimal_inaccurate" is reported through the status
                 warnings.simplefilter("ignore", UserWarning)
-                self.problem.solve(solver=cp.CLARABEL, **CLARABEL_TOLERANCES)
+                self.problem.solve(solver=cp.CLARABEL, **clarabel_tolerances(tolerance))
         except cp.error.SolverError as exc:
             return SubproblemResult(status=f"solver_error: {exc}")
         status = self.problem.status
@@ -143,4 +144,5 @@ class CvxpySubproblem:
             return SubproblemResult(status=status)
         return SubproblemResult(status=status, X=self.X.value.copy(), U=self.U.value.copy(),
                                 sigma=float(self.sigma.value), nu=self.nu.value.copy(),
-                                linear_cost=float(self.model_cost.value) + self.objective_offset)
+                                linear_cost=float(self.model_cost.value) + self.objective_offset,
+                                ipm_iterations=self.problem.solver_stats.num_iters)

@@ -2,11 +2,12 @@
 
 :func:`reference_solve` runs :func:`~difftraj_ros.scvx.solver.solve` with :data:`REFERENCE_SETTINGS`
 (a smaller trust penalty, so nothing holds a step back, escalated only if still cycling after 100
-iterations; a 500x tighter stationarity tolerance, defects at most 1e-5 with 4 RK4 substeps; up to
-300 iterations), then ``restarts`` more times from its own last answer, and keeps the best run that
-is independently feasible (:func:`feasible`: DOP853 propagation and node constraints). It is what the default solve is
-measured against (``difftraj bench scvx``, ``difftraj solve --reference``): a local optimum too,
-but the best this solver reaches without a time budget.
+iterations; a 500x tighter stationarity tolerance, defects at most 1e-5 with 4 RK4 substeps; every
+sub-problem at Clarabel's tight tolerances; up to 300 iterations), then ``restarts`` more times from
+its own last answer, and keeps the best run that is independently feasible (:func:`feasible`: DOP853
+propagation and node constraints). It is what the default solve is measured against
+(``difftraj bench scvx``, ``difftraj solve --reference``): a local optimum too, but the best this
+solver reaches without a time budget.
 """
 
 import dataclasses
@@ -15,7 +16,7 @@ from difftraj_ros.scvx.solver import ScvxSettings, solve
 from difftraj_ros.vehicle import feasibility as F
 
 REFERENCE_SETTINGS = dict(trust_penalty=0.01, trust_penalty_fuel=0.1, tol_step=1e-4, tol_defect=1e-5,
-                          rk4_substeps=4, max_iterations=300, escalate_after=100)
+                          rk4_substeps=4, max_iterations=300, escalate_after=100, inexact_tolerance=0.0)
 PROPAGATION_TOLERANCE = 1e-3   # max |r, v| miss at touchdown of the DOP853 propagation
 CONSTRAINT_TOLERANCE = 1e-4    # largest node constraint violation
 

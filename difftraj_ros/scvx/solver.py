@@ -67,6 +67,10 @@ class ScvxSettings:
     w_ν on the scaled virtual control; ``t_f_step`` the largest relative change of t_f per iteration;
     ``tol_step`` bounds the scaled step at a stationary point,
     ``tol_defect`` the nonlinear defects (physical units) of a converged solution.
+    ``inexact_tolerance`` is Clarabel's gap and feasibility tolerance for the sub-problems solved while
+    the last step exceeded ``inexact_above`` × the stationarity tolerance (the first one included);
+    the others, and every solve that can stop the iterations, use the tight
+    :data:`~subproblem.CLARABEL_TOLERANCES` (``inexact_tolerance`` 0: always tight).
     """
 
     max_iterations: int = 50
@@ -82,6 +86,8 @@ class ScvxSettings:
     t_f_step: float = 0.4
     rk4_substeps: int = 4
     backend: str = "clarabel"
+    inexact_tolerance: float = 1e-3
+    inexact_above: float = 4.0
 
     def __post_init__(self):
         as_int("max_iterations", self.max_iterations, 1)
@@ -96,6 +102,9 @@ class ScvxSettings:
         object.__setattr__(self, "t_f_step", as_scalar("t_f_step", self.t_f_step, 0.0, 1.0, low_open=True,
                                                        high_open=True))
         as_choice("backend", self.backend, BACKENDS)
+        object.__setattr__(self, "inexact_tolerance", as_scalar("inexact_tolerance", self.inexact_tolerance, 0.0, 1.0,
+                                                                high_open=True))
+        object.__setattr__(self, "inexact_above", as_scalar("inexact_above", self.inexact_above, 1.0))
 
 
 @dataclass
@@ -254,7 +263,7 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None, should_sto
 
     disc, defects, J_ref = linearize(X, U, sigma)
     history, converged, reason = [], False, "iteration limit reached"
-    iteration = 0
+    iteration, step = 0, math.inf
     for iteration in range(1, settings.max_iterations + 1):
         if should_stop is not None and should_stop():
             reason = "stopped"
@@ -262,8 +271,10 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None, should_sto
         sigma_bounds = (max(settings.t_f_min, (1.0 - settings.t_f_step) * sigma),
                         min(settings.t_f_max, (1.0 + settings.t_f_step) * sigma))
         sub.set_reference(X, U, sigma, disc, w_delta, sigma_bounds)
+        # far from a stationary point (the last step large) an inexact sub-problem is enough
+        inexact = settings.inexact_tolerance > 0 and step > settings.inexact_above * settings.tol_step
         t0 = time.perf_counter()
-        result = sub.solve()
+        result = sub.solve(settings.inexact_tolerance if inexact else None)
         t_solve += time.perf_counter() - t0
         if result.X is None:
             history.append({"iteration": iteration, "status": result.status})
@@ -276,14 +287,16 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None, should_sto
         defect = float(np.abs(defects).max())
         history.append({"iteration": iteration, "cost": J_ref, "model_cost": result.linear_cost, "t_f": sigma,
                         "virtual_control": float(np.abs(result.nu).sum()), "defect": defect, "step": step,
-                        "predicted_decrease": predicted, "trust_penalty": w_delta, "status": result.status})
+                        "predicted_decrease": predicted, "trust_penalty": w_delta, "status": result.status,
+                        "ipm_iterations": result.ipm_iterations, "inexact": inexact})
         # The stationarity residual is the proximal gradient 2 w_Δ δ: with a grown w_Δ the step must be
         # smaller in proportion, so a penalty that holds the iterates back can never pass for a fixed point.
+        # Only a tight sub-problem can stop the iterations (after a small inexact step the next one is tight).
         tol_step = settings.tol_step * w_nominal / w_delta
-        if step <= tol_step and defect <= settings.tol_defect:
+        if not inexact and step <= tol_step and defect <= settings.tol_defect:
             converged, reason = True, "converged"  # stationary and dynamically feasible
             break
-        if step <= FIXED_POINT * tol_step:
+        if not inexact and step <= FIXED_POINT * tol_step:
             # The iterates no longer move at all yet defects remain: locally infeasible.
             reason = f"infeasible: stationary with defect {defect:.3g} (virtual control did not vanish)"
             break

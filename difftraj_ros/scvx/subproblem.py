@@ -37,6 +37,12 @@ import numpy as np
 CLARABEL_TOLERANCES = {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}
 
 
+def clarabel_tolerances(tolerance=None):
+    """Clarabel's gap and feasibility tolerances: :data:`CLARABEL_TOLERANCES`, or all three at
+    ``tolerance`` (an inexact sub-problem far from the SCvx optimum, :class:`~solver.ScvxSettings`)."""
+    return dict(CLARABEL_TOLERANCES) if tolerance is None else dict.fromkeys(CLARABEL_TOLERANCES, float(tolerance))
+
+
 @dataclass(frozen=True)
 class Structure:
     """What changes the shape of the SOCP (everything else is a number loaded per problem)."""
@@ -64,6 +70,7 @@ class SubproblemResult:
     sigma: float = None
     nu: np.ndarray = None
     linear_cost: float = None
+    ipm_iterations: int = None
 
 
 def trapezoid_weights(K):

@@ -1,5 +1,7 @@
 """The two sub-problem backends (difftraj_ros.scvx.clarabel_backend, cvxpy_backend) solve the same SOCP."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -52,12 +54,36 @@ def test_backends_solve_the_same_subproblem(variant):
 
 
 def test_backends_give_the_same_solution(default_solution):
-    """A whole default solve with the cvxpy backend follows the same iterates to the same optimum
-    (to within the stationarity tolerance in the scaled variables, where the optimum is flat)."""
-    problem, sol = default_solution
-    settings = scvx.ScvxSettings(backend="cvxpy")
-    other = scvx.solve(problem, settings=settings)
+    """A whole solve with every sub-problem tight follows the same iterates with both backends to the
+    same optimum (to within the stationarity tolerance in the scaled variables, where the optimum is
+    flat). With the inexact early sub-problems of the defaults the iterates may part slightly
+    (the two statements' loose solutions differ) but reach the same optimum."""
+    problem, default = default_solution
+    tight = scvx.ScvxSettings(inexact_tolerance=0.0)
+    sol = scvx.solve(problem, settings=tight)
+    other = scvx.solve(problem, settings=dataclasses.replace(tight, backend="cvxpy"))
     assert other.converged and other.iterations == sol.iterations, (other.reason, other.iterations, sol.iterations)
     assert other.t_f == pytest.approx(sol.t_f, abs=1e-5)
     scale = Scaling.of(problem)
-    assert np.max(np.abs(other.trajectory - sol.trajectory) / np.append(scale.x, scale.u)) <= settings.tol_step
+    assert np.max(np.abs(other.trajectory - sol.trajectory) / np.append(scale.x, scale.u)) <= tight.tol_step
+    other_default = scvx.solve(problem, settings=scvx.ScvxSettings(backend="cvxpy"))
+    assert other_default.converged and other_default.t_f == pytest.approx(default.t_f, rel=1e-3)
+    assert sol.t_f == pytest.approx(default.t_f, rel=1e-3)
+
+
+@pytest.mark.parametrize("backend", ["clarabel", "cvxpy"])
+def test_an_inexact_subproblem_takes_fewer_ipm_iterations_and_the_next_is_tight_again(backend):
+    """``solve(tolerance)`` loosens Clarabel's tolerances for that solve only (the Clarabel backend
+    updates its persistent solver's settings both ways)."""
+    problem = Problem()
+    settings = scvx.ScvxSettings()
+    guess, sigma = scvx.straight_line_guess(problem)
+    X, U = guess[:, L.STATE], guess[:, L.CONTROL]
+    disc = discretize(LanderDynamics(problem), X, U, sigma, settings.rk4_substeps)
+    sub = make_subproblem(backend, Structure.of(problem), settings.virtual_control_weight)
+    sub.set_problem(problem, Scaling.of(problem))
+    sub.set_reference(X, U, sigma, disc, PARITY_TRUST_PENALTY, ((1 - settings.t_f_step) * sigma, 2 * sigma))
+    tight, loose, again = sub.solve(), sub.solve(1e-3), sub.solve()
+    assert tight.status == loose.status == again.status == "optimal"
+    assert loose.ipm_iterations < tight.ipm_iterations == again.ipm_iterations
+    assert loose.sigma == pytest.approx(tight.sigma, rel=1e-2)

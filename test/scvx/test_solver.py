@@ -17,7 +17,8 @@ from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 from difftraj_ros.vehicle.problem import Problem
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
-HISTORY_KEYS = {"cost", "model_cost", "t_f", "virtual_control", "defect", "step", "predicted_decrease"}
+HISTORY_KEYS = {"cost", "model_cost", "t_f", "virtual_control", "defect", "step", "predicted_decrease",
+                "ipm_iterations"}
 
 
 def test_sampled_problems_are_well_posed(sampled_solutions):
@@ -166,6 +167,20 @@ def test_history_records_each_iteration(default_solution):
     json.dumps(sol.to_dict())  # serializable as-is
 
 
+def test_only_early_subproblems_are_inexact(default_solution, sampled_solutions):
+    """A sub-problem is solved at ``inexact_tolerance`` exactly when the last step was above
+    ``inexact_above × tol_step`` (the first one always): the last, which stops the solve, is tight."""
+    settings = scvx.ScvxSettings()
+    threshold = settings.inexact_above * settings.tol_step
+    for _, sol in [default_solution, *sampled_solutions.values()]:
+        if not sol.converged:
+            continue
+        inexact = [entry["inexact"] for entry in sol.history]
+        assert inexact[0] and not inexact[-1], inexact
+        assert inexact[1:] == [entry["step"] > threshold for entry in sol.history[:-1]]
+        assert all(entry["ipm_iterations"] > 0 for entry in sol.history)
+
+
 def test_timings_are_consistent(default_solution, sampled_solutions):
     for _, sol in [default_solution, *sampled_solutions.values()]:
         assert sol.time_discretize_s > 0 and sol.time_solve_s > 0
@@ -239,6 +254,9 @@ def test_settings_file_holds_the_defaults():
     ({"t_f_min": 5.0, "t_f_max": 4.0}, "t_f_min"),
     ({"rk4_substeps": 0}, "rk4_substeps"),
     ({"t_f_step": 1.0}, "t_f_step"),
+    ({"inexact_tolerance": 1.0}, "inexact_tolerance"),
+    ({"inexact_tolerance": -1e-3}, "inexact_tolerance"),
+    ({"inexact_above": 0.5}, "inexact_above"),
 ])
 def test_bad_settings_are_refused_by_name(changes, name):
     with pytest.raises(ConfigError, match=name):
