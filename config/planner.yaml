@@ -77,5 +77,5 @@ planner:
       t_f_step: 0.4
       rk4_substeps: 4
       backend: clarabel
-      inexact_tolerance: 0.001
+      inexact_tolerance: 0.0001
       inexact_above: 4.0

@@ -12,5 +12,5 @@ t_f_max: 30.0
 t_f_step: 0.4                     # |t_f - t_f_ref| <= t_f_step * t_f_ref per iteration (damps early overshoots)
 rk4_substeps: 4                   # RK4 substeps per interval in the FOH discretization
 backend: clarabel                 # clarabel (matrices assembled directly) or cvxpy (DPP-compiled, Clarabel through cvxpy)
-inexact_tolerance: 1.0e-3         # Clarabel gap/feasibility tolerance of a sub-problem while the last step > inexact_above x tol_step ...
+inexact_tolerance: 1.0e-4         # Clarabel gap/feasibility tolerance of a sub-problem while the last step > inexact_above x tol_step ...
 inexact_above: 4.0                # ... (the first one included); the others at 1e-7 (inexact_tolerance 0: always 1e-7)

@@ -86,7 +86,7 @@ class ScvxSettings:
     t_f_step: float = 0.4
     rk4_substeps: int = 4
     backend: str = "clarabel"
-    inexact_tolerance: float = 1e-3
+    inexact_tolerance: float = 1e-4
     inexact_above: float = 4.0
 
     def __post_init__(self):
