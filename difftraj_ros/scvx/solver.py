@@ -68,9 +68,9 @@ class ScvxSettings:
     ``tol_step`` bounds the scaled step at a stationary point,
     ``tol_defect`` the nonlinear defects (physical units) of a converged solution.
     ``inexact_tolerance`` is Clarabel's gap and feasibility tolerance for the sub-problems solved while
-    the last step exceeded ``inexact_above`` × the stationarity tolerance (the first one included);
-    the others, and every solve that can stop the iterations, use the tight
-    :data:`~subproblem.CLARABEL_TOLERANCES` (``inexact_tolerance`` 0: always tight).
+    the last step exceeded ``inexact_above × tol_step`` (the first one included); the others, every
+    solve that can stop the iterations and a retry of an inexact one that failed use the tight
+    :data:`~subproblem.CLARABEL_TOLERANCES` (``inexact_tolerance`` 0: always tight; docs/scvx.md).
     """
 
     max_iterations: int = 50
@@ -134,7 +134,7 @@ class Solution:
         }
 
 
-SOLVER_VERSION = "ptr-scaled/1"  # the algorithm of this module; bump when its solutions change
+SOLVER_VERSION = "ptr-scaled/2"  # the algorithm of this module; bump when its solutions change
 
 
 def solver_version():
@@ -275,6 +275,8 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None, should_sto
         inexact = settings.inexact_tolerance > 0 and step > settings.inexact_above * settings.tol_step
         t0 = time.perf_counter()
         result = sub.solve(settings.inexact_tolerance if inexact else None)
+        if result.X is None and inexact:  # not solved even loosely: the tight solve decides
+            inexact, result = False, sub.solve()
         t_solve += time.perf_counter() - t0
         if result.X is None:
             history.append({"iteration": iteration, "status": result.status})

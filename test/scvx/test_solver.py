@@ -181,6 +181,22 @@ def test_only_early_subproblems_are_inexact(default_solution, sampled_solutions)
         assert all(entry["ipm_iterations"] > 0 for entry in sol.history)
 
 
+def test_a_failed_inexact_subproblem_is_solved_again_tight(monkeypatch):
+    """An inexact sub-problem that Clarabel does not solve is retried at the tight tolerances (here every
+    inexact one fails): the solve goes on as if it had been tight from the start."""
+    from difftraj_ros.scvx.clarabel_backend import ClarabelSubproblem
+    from difftraj_ros.scvx.subproblem import SubproblemResult
+
+    solve = ClarabelSubproblem.solve
+    monkeypatch.setattr(ClarabelSubproblem, "solve", lambda self, tolerance=None: (
+        SubproblemResult(status="maxiterations") if tolerance is not None else solve(self)))
+    problem = Problem()
+    sol = scvx.solve(problem)
+    tight = scvx.solve(problem, settings=scvx.ScvxSettings(inexact_tolerance=0.0))
+    assert sol.converged and not any(entry["inexact"] for entry in sol.history)
+    assert sol.iterations == tight.iterations and sol.t_f == tight.t_f
+
+
 def test_timings_are_consistent(default_solution, sampled_solutions):
     for _, sol in [default_solution, *sampled_solutions.values()]:
         assert sol.time_discretize_s > 0 and sol.time_solve_s > 0
