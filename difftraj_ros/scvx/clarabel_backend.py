@@ -60,6 +60,7 @@ class ClarabelSubproblem:
         self.scaling, self.problem = scaling, problem
         self._static(problem, scaling)
         self.solver, self.solver_w_delta = None, None
+        self.A_indptr = self.A_indices = None
 
     def _static(self, problem, scaling):
         """Build the static triplets (all cones) once; the dynamics entries come per iteration."""
@@ -188,15 +189,18 @@ class ClarabelSubproblem:
         ``tolerance``: Clarabel's gap and feasibility tolerances, default the tight ones."""
         w_delta, q, A, b = self.data
         new_tolerance = self._set_tolerance(tolerance)
-        if self.solver is None or w_delta != self.solver_w_delta:
+        if (self.solver is None or w_delta != self.solver_w_delta or not np.array_equal(A.indptr, self.A_indptr)
+                or not np.array_equal(A.indices, self.A_indices)):
             diag = np.zeros(self.n_var)
             diag[:self.n_prox] = 2.0 * w_delta
             P = sp.diags(diag, format="csc")
             self.solver, self.solver_w_delta = clarabel.DefaultSolver(P, q, A, b, self.cones, self.settings), w_delta
+            self.A_indptr, self.A_indices = A.indptr.copy(), A.indices.copy()
         else:
             if new_tolerance:
                 self.solver.update(settings=self.settings)
-            self.solver.update(q=q, A=A, b=b)
+            # A's non-zeros only, in the solver's CSC order (checked above): 0.9 instead of 1.5 ms a call
+            self.solver.update(q=q, A=A.data, b=b)
         solution = self.solver.solve()
         status = ACCEPTED.get(str(solution.status))
         if status is None:
