@@ -199,8 +199,9 @@ class ClarabelSubproblem:
         else:
             if new_tolerance:
                 self.solver.update(settings=self.settings)
-            # A's non-zeros only, in the solver's CSC order (checked above): 0.9 instead of 1.5 ms a call
-            self.solver.update(q=q, A=A.data, b=b)
+            # A's non-zeros only, in the solver's CSC order (checked above), and as lists: the binding
+            # reads a list ~4x faster than a NumPy array (0.4-0.6 ms a call instead of 1.7-2.2 ms, docs/scvx.md)
+            self.solver.update(q=q.tolist(), A=A.data.tolist(), b=b.tolist())
         solution = self.solver.solve()
         status = ACCEPTED.get(str(solution.status))
         if status is None:
