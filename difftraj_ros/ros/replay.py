@@ -30,7 +30,9 @@ published as they are, without decoding.
 
 import argparse
 import math
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -39,6 +41,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -132,18 +135,19 @@ class BagReplayer:
         """Resolved names of the replayed topics that have no subscriber now."""
         return sorted(p.topic_name for p in self.publishers if p.get_subscription_count() == 0)
 
-    def wait_for_subscribers(self, timeout_s):
-        """Block until every publisher has a subscriber or ``timeout_s`` passes; returns whether all do.
+    def wait_for_subscribers(self, timeout_s, should_stop=lambda: False):
+        """Block until every publisher has a subscriber, ``timeout_s`` passes or ``should_stop()``;
+        returns whether all have one.
 
         Discovery runs outside the executor, so this needs no spinning; call it before the first
         spin, which starts playback, so a volatile message does not go out to no one.
         """
         deadline = time.monotonic() + timeout_s
-        while self._context.ok() and self.unmatched():
+        while self._context.ok() and not should_stop() and self.unmatched():
             if time.monotonic() > deadline:
                 return False
             time.sleep(0.01)
-        return self._context.ok()
+        return self._context.ok() and not should_stop()
 
     def _publish_clock(self, now):
         """``/clock`` = the bag time of the playback position at monotonic ``now`` (ns)."""
@@ -204,7 +208,11 @@ def main(argv=None):
     """
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(remove_ros_args(argv))
-    rclpy.init(args=[NODE_NAME, *argv])   # installs the SIGINT and SIGTERM handlers
+    # A signal only sets a flag (as ros/runner.py): with rclpy's own handlers the context was shut
+    # down while a timer callback published, and the publish raised (RCLError, exit 1).
+    rclpy.init(args=[NODE_NAME, *argv], signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     node = rclpy.create_node(NODE_NAME)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -214,16 +222,15 @@ def main(argv=None):
     try:
         replayer = BagReplayer(node, args.bag, rate=args.rate, loop=args.loop, topics=args.topics,
                                outputs=args.all_topics, clock=args.clock)
-        if args.wait_for_subscribers > 0 and not replayer.wait_for_subscribers(args.wait_for_subscribers):
-            if not rclpy.ok():
-                raise ExternalShutdownException
+        if args.wait_for_subscribers > 0 and \
+                not replayer.wait_for_subscribers(args.wait_for_subscribers, stop.is_set) and not stop.is_set():
             raise ValueError(f"no subscriber on {', '.join(replayer.unmatched())} after "
                              f"{args.wait_for_subscribers:g} s; nothing published (--wait-for-subscribers 0 plays "
                              f"regardless)")
-        while not replayer.finished and rclpy.ok():
+        while not replayer.finished and not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
-        if not rclpy.ok():
-            raise ExternalShutdownException   # a signal during the wait for subscribers
+        if stop.is_set() or not rclpy.ok():
+            raise ExternalShutdownException
         for publisher in replayer.publishers:
             publisher.wait_for_all_acked(ACK_TIMEOUT)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -235,6 +242,8 @@ def main(argv=None):
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     published = replayer.published if replayer else 0
     print(f"replay: published {published} messages from {args.bag} in {time.monotonic() - start:.2f} s{outcome}")
     return 0
