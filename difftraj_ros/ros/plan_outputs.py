@@ -79,7 +79,7 @@ class PlanOutputs:
         """Publish the PlanStatus of an attempt (``plan_id`` 0: an input rejection); returns its record."""
         msg = PlanStatus()
         msg.header.stamp, msg.header.frame_id = self._stamp(), self.frame_id
-        msg.plan_id, msg.status, msg.status_message = plan_id, int(plan.status), plan.message + note
+        msg.plan_id, msg.status, msg.status_message = plan_id, int(plan.status), status_text(plan) + note
         msg.accepted = plan.status.accepted
         msg.candidates_sampled, msg.candidates_refined = len(plan.candidates), plan.refinements
         msg.time_sampling, msg.time_ranking = plan.time_sampling, plan.time_ranking
@@ -120,9 +120,9 @@ class PlanOutputs:
         ``state_msg``: the LanderState planned from (its stamp becomes ``input_stamp``; None: zero).
         """
         input_stamp = state_msg.header.stamp if state_msg is not None else None
-        quality = dict(status=int(plan.status), status_message=plan.message, candidates_sampled=len(plan.candidates),
-                       time_sampling=plan.time_sampling, time_ranking=plan.time_ranking,
-                       time_refining=plan.time_refining)
+        quality = dict(status=int(plan.status), status_message=status_text(plan),
+                       candidates_sampled=len(plan.candidates), time_sampling=plan.time_sampling,
+                       time_ranking=plan.time_ranking, time_refining=plan.time_refining)
         if not plan.status.accepted:
             msg = Trajectory(plan_id=plan_id, scvx_iterations=plan.scvx_iterations, **quality)
             msg.header.stamp, msg.header.frame_id = stamp, self.frame_id
@@ -153,6 +153,11 @@ class PlanOutputs:
         msg.scores = [float(s) for s in plan.scores]
         msg.selected = int(plan.selected)
         return msg
+
+
+def status_text(plan):
+    """A plan's status message: its message, then whether it started from the previous plan (``replan``)."""
+    return "; ".join(part for part in (plan.message, plan.replan and f"replan: {plan.replan}") if part)
 
 
 def finite(value):

@@ -277,3 +277,5 @@ def test_the_next_plan_starts_from_the_last_accepted_one_when_the_state_lies_on_
     again = harness.planner.plan_now()
     assert again.stage == "replan" and again.replan.startswith("from the previous plan"), again.replan
     assert again.status.accepted and harness.planner.last_accepted is again
+    harness.settle()
+    assert "replan: from the previous plan" in harness.received["status"][-1].status_message
