@@ -8,16 +8,27 @@ Once a node runs, :func:`~difftraj_ros.ros.runner.run_node` handles SIGINT and S
 
 import importlib
 import os
+import signal
 import sys
 
 
 def _run(module):
+    # During the imports a Ctrl-C is only noted: raised inside an extension's initialisation it
+    # surfaced as an ImportError (numpy: "PyCapsule_Import could not import module datetime").
+    interrupted = []
+    previous = signal.signal(signal.SIGINT, lambda *_: interrupted.append(True))
     try:
-        return importlib.import_module(module).main()
+        main = importlib.import_module(module).main
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    try:
+        if interrupted:
+            raise KeyboardInterrupt
+        return main()
     except KeyboardInterrupt:   # before the node's own signal handling is in place
-        # No node and no log exist yet. After a Ctrl-C inside an extension's import, a normal exit
-        # sometimes re-raised SIGINT on the process although it was caught here (strace:
-        # kill(getpid(), SIGINT), exit -2) or aborted in finalization (-6): leave without finalizing.
+        # No node and no log exist yet. After a caught Ctrl-C a normal exit sometimes re-raised
+        # SIGINT on the process (strace: kill(getpid(), SIGINT), exit -2) or aborted in
+        # finalization (-6): leave without finalizing.
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(0)

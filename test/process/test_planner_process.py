@@ -205,9 +205,9 @@ def test_the_planner_executable_stops_cleanly_on_a_signal(domain, tmp_path, sig)
     assert list(read_messages(log)) == []   # no inputs, no plans: a complete, empty log
 
 
-# The late moments (model load, warm-up) once ended the process killed by the signal (exit -2 or -6):
-# the interpreter's own exit re-raised the caught Ctrl-C (difftraj_ros_launch._run now leaves with
-# os._exit).
+# Once failed: a Ctrl-C inside numpy's C initialisation surfaced as an ImportError (now only noted
+# during the imports), and the interpreter's exit re-raised a caught one (exit -2/-6; now os._exit).
+# Not covered: the first ~0.15 s on a loaded machine, where the interpreter itself starts (site, runpy).
 @pytest.mark.parametrize("delay_s", [0.3, 0.8, 1.5, 2.5, 3.0, 4.0])
 def test_sigint_at_any_moment_of_startup_exits_0_with_at_most_one_line(domain, tmp_path, delay_s):
     # as the installed console script runs it (setup.py: planner = difftraj_ros_launch:planner)
