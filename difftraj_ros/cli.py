@@ -89,22 +89,28 @@ def summary(problem, solution):
 
 def cmd_dataset(args):
     from difftraj_ros.data import dataset
+    from difftraj_ros.data.free_site import FreeSiteSettings
     result = dataset.generate(args.out, n=args.n, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
-                              distribution=_distribution(args.distribution), settings=_settings(args.settings))
+                              distribution=_distribution(args.distribution), settings=_settings(args.settings),
+                              free_site=FreeSiteSettings() if args.free_site else None)
     print(json.dumps(result, indent=1))
     return 0
 
 
 def cmd_train(args):
+    from difftraj_ros.data.dataset import is_free_site
     from difftraj_ros.diffusion.pipeline import default_device
     from difftraj_ros.diffusion.training import TrainConfig, Trainer
-    from difftraj_ros.studies.conditions import training_set
+    from difftraj_ros.studies.conditions import free_site_training_set, training_set
     config = TrainConfig.from_yaml(args.config) if args.config else TrainConfig()
-    trajectories, conditions = training_set(args.data, config.conditioned)
+    if is_free_site(args.data):   # each solve's site shown or hidden as the data says
+        trajectories, conditions, site_given = free_site_training_set(args.data)
+    else:
+        (trajectories, conditions), site_given = training_set(args.data, config.conditioned), None
     print(f"training {config.parameterization} {config.architecture} on {len(trajectories)} trajectories "
           f"from {args.data}, {config.steps} steps -> {args.out}")
     trainer = Trainer(config, trajectories, args.out, device=args.device or default_device(), source=args.data,
-                      dataset_seed=_dataset_seed(args.data), conditions=conditions)
+                      dataset_seed=_dataset_seed(args.data), conditions=conditions, site_given=site_given)
     result = trainer.run(resume=not args.restart)
     val_loss = result["last"].get("val_loss", float("nan"))
     print(f"wrote {args.out} (step {result['steps']}, validation loss {val_loss:.4f}, "
@@ -468,6 +474,10 @@ def build_parser():
     p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786 (instead of local workers)")
     p.add_argument("--distribution", help="problem distribution YAML (default: Table 2, as config/dataset.yaml)")
     p.add_argument("--settings", help="SCvx settings YAML")
+    p.add_argument("--free-site", action="store_true",
+                   help="free-site records: each draw's divert (site free, the planner's glideslope), its in-flight "
+                        "tails and a nearby fixed site (data/free_site.py; with config/dataset_free_site.yaml "
+                        "for the planner's vehicle)")
     p.set_defaults(func=cmd_dataset)
 
     p = sub.add_parser("train", help="train a trajectory diffusion model on a dataset",

@@ -31,6 +31,13 @@ On-disk format (a folder)::
                                                iterate (null on error)
                          solve_time_s, time_discretize_s, time_solve_s   wall-clock seconds
 
+A free-site dataset (``generate(..., free_site=FreeSiteSettings())``, ``difftraj dataset --free-site``)
+has ``"mode": "free-site"`` and ``"free_site"`` (the :class:`~difftraj_ros.data.free_site.FreeSiteSettings`
+fields) in its manifest (a fixed-site one ``"mode": "fixed-site"``); its records are the divert's (the
+landing site free, ``problem.landing_site`` null) plus ``tails`` and ``near_sites``, lists of sub-records
+(``problem``, ``converged``, ``reason``, ``iterations``, ``t_f``, ``trajectory``, ``solve_time_s``; a tail
+also ``elapsed``, a near site ``offset``): :mod:`~difftraj_ros.data.free_site`.
+
 Failed solves are records too (``converged`` false), so a resumed run does not retry them.
 A run killed mid-write leaves at most a torn last line; readers skip it and a resumed run
 removes it. One folder must not be written by two runs at once.
@@ -51,6 +58,7 @@ from tqdm import tqdm
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.validation import ConfigError, as_int, read_mapping
 from difftraj_ros.data.executors import DaskExecutor, LocalExecutor
+from difftraj_ros.data.free_site import solve_free_site_index, training_solves
 from difftraj_ros.scvx.solver import ScvxSettings, solve, solver_version
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 from difftraj_ros.vehicle.problem import Problem
@@ -84,8 +92,9 @@ def solve_index(seed, index, distribution, settings):
 
 
 def generate(path, n, seed, workers=None, scheduler=None, distribution=None, settings=None,
-             progress=True):
-    """Solve problems ``0 .. n-1`` of stream ``seed`` into the dataset folder ``path``.
+             progress=True, free_site=None):
+    """Solve problems ``0 .. n-1`` of stream ``seed`` into the dataset folder ``path``; with
+    ``free_site`` (a :class:`~difftraj_ros.data.free_site.FreeSiteSettings`) free-site records.
 
     An existing dataset at ``path`` is resumed: only indices without a record are solved, and
     ``n`` may grow. Its seed, distribution and settings must match (``ConfigError`` naming the
@@ -103,12 +112,16 @@ def generate(path, n, seed, workers=None, scheduler=None, distribution=None, set
     path, n, seed = Path(path), int(n), int(seed)
     distribution = distribution or ProblemDistribution()
     settings = settings or ScvxSettings()
-    _open_manifest(path, n, seed, distribution, settings)
+    _open_manifest(path, n, seed, distribution, settings, free_site)
     records_path = path / RECORDS
     # (converged, reason) by index; of duplicate records (two runs) the first counts, as in load
     outcomes = {r["index"]: (r["converged"], r["reason"]) for r in reversed(_resume_records(records_path))}
     todo = [i for i in range(n) if i not in outcomes]
-    task = partial(solve_index, seed, distribution=distribution, settings=settings)
+    if free_site is None:
+        task = partial(solve_index, seed, distribution=distribution, settings=settings)
+    else:
+        task = partial(solve_free_site_index, seed, distribution=distribution, settings=settings,
+                       free_site=free_site)
     executor = DaskExecutor(scheduler) if scheduler is not None else LocalExecutor(workers)
     converged = sum(outcomes[i][0] for i in range(n) if i in outcomes)
     with open(records_path, "a") as out, executor, \
@@ -171,6 +184,24 @@ def load(path):
     }
 
 
+def load_free_site(path):
+    """The training solves of a free-site dataset folder: ``[(problem dict, trajectory (K, 17), site_given)]``
+    (:func:`~difftraj_ros.data.free_site.training_solves`, records in index order)."""
+    path = Path(path)
+    if not is_free_site(path):
+        raise ConfigError(str(path), "not a free-site dataset (difftraj dataset --free-site)")
+    by_index = {}
+    for record in _read_records(path / RECORDS)[0]:
+        by_index.setdefault(record["index"], record)
+    return training_solves([by_index[i] for i in sorted(by_index)])
+
+
+def is_free_site(path):
+    """Whether ``path`` is a free-site dataset folder (its manifest says so)."""
+    manifest_path = Path(path) / MANIFEST
+    return manifest_path.is_file() and read_mapping(manifest_path).get("mode") == "free-site"
+
+
 def _coarse(reason):
     """``"infeasible: virtual control 0.12 did not vanish"`` -> ``"infeasible"``."""
     return reason.split(":", 1)[0].strip()
@@ -181,19 +212,23 @@ def _as_json(value):
     return json.loads(json.dumps(value))
 
 
-def _open_manifest(path, n, seed, distribution, settings):
+def _open_manifest(path, n, seed, distribution, settings, free_site=None):
     """Create ``path/manifest.json``, or check an existing one against this run and grow its n."""
     if path.exists() and not path.is_dir():
         raise ConfigError(str(path), "exists and is not a dataset folder")
     manifest_path = path / MANIFEST
     wanted = {"distribution": _as_json(dataclasses.asdict(distribution)),
               "settings": _as_json(dataclasses.asdict(settings)),
-              "solver": solver_version()}
+              "solver": solver_version(),
+              "free_site": _as_json(dataclasses.asdict(free_site)) if free_site is not None else {}}
     if manifest_path.is_file():
         manifest = read_mapping(manifest_path)
         if manifest.get("format_version") != FORMAT_VERSION:
             raise ConfigError(str(manifest_path), f"format_version {manifest.get('format_version')!r}, "
                                                   f"this version reads {FORMAT_VERSION}")
+        if manifest.get("mode", "fixed-site") != _mode(free_site):
+            raise ConfigError("mode", f"the dataset at {path} is {manifest.get('mode', 'fixed-site')}, this run "
+                                      f"{_mode(free_site)}; use a new folder")
         if manifest.get("seed") != seed:
             raise ConfigError("seed", f"the dataset at {path} has seed {manifest.get('seed')}, got {seed}; "
                                       "resume with its seed or use a new folder")
@@ -209,12 +244,16 @@ def _open_manifest(path, n, seed, distribution, settings):
     elif (path / RECORDS).exists():
         raise ConfigError(str(path), f"has {RECORDS} but no {MANIFEST}; cannot resume it")
     else:
-        manifest = {"format_version": FORMAT_VERSION, "seed": seed, "n": n, **wanted,
+        manifest = {"format_version": FORMAT_VERSION, "mode": _mode(free_site), "seed": seed, "n": n, **wanted,
                     "created": datetime.now(timezone.utc).isoformat(timespec="seconds")}
     path.mkdir(parents=True, exist_ok=True)
     tmp = manifest_path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(manifest, indent=2) + "\n")
     os.replace(tmp, manifest_path)  # atomic: a crash never leaves a half-written manifest
+
+
+def _mode(free_site):
+    return "fixed-site" if free_site is None else "free-site"
 
 
 def _read_records(path):

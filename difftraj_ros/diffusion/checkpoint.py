@@ -31,6 +31,8 @@ FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)
 BUNDLED_MODEL = Path(__file__).resolve().parents[1] / "models" / "default.pt"
 BUNDLED_STUDENT = BUNDLED_MODEL.with_name("eps_student.pt")   # forward-only, distilled from BUNDLED_MODEL
+# forward-only, trained on free-site optimizer data with the planner's vehicle (config/train_planner.yaml)
+BUNDLED_PLANNER = BUNDLED_MODEL.with_name("planner.pt")
 
 
 def default_model(needs_energy):
@@ -39,6 +41,13 @@ def default_model(needs_energy):
     distilled student (forward only, 2x faster; per channel no worse than the teacher against held-out
     optimizer data, docs/sampling.md)."""
     return BUNDLED_MODEL if needs_energy else BUNDLED_STUDENT
+
+
+def planner_model(needs_energy):
+    """The bundled model the planner node samples when given none: the energy teacher where an MCMC
+    corrector needs energies, else the planner's model (trained on free-site diverts, their in-flight
+    tails and nearby fixed sites with the planner's vehicle: ``difftraj dataset --free-site``)."""
+    return BUNDLED_MODEL if needs_energy else BUNDLED_PLANNER
 
 
 MODEL_KEYS = ("architecture", "parameterization", "horizon", "channels", "widths", "time_dim")

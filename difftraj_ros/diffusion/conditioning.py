@@ -18,6 +18,8 @@ probability ``site_dropout`` (``drop_masks``).
 
 import numpy as np
 
+from difftraj_ros.core import layout as L
+
 CONDITION_NAMES = ("r_x0", "r_y0", "r_z0", "v_x0", "v_y0", "v_z0", "q_w0", "q_x0", "q_y0", "q_z0",
                    "w_x0", "w_y0", "w_z0", "m_wet", "m_dry", "T_min", "T_max", "gimbal_max", "site_x", "site_y")
 CONDITION_DIM = len(CONDITION_NAMES)
@@ -74,6 +76,16 @@ def condition_input(scaled, use_condition, use_site):
     mask = use_condition[:, None].expand_as(scaled).clone()
     mask[:, SITE] = use_site[:, None]
     return torch.cat([scaled * mask, use_condition[:, None], use_site[:, None]], dim=1)
+
+
+def inpainted_mask(horizon, channels):
+    """``(K, C)`` bool tensor: the planner's inpainted entries (node 0's state, the last node's touchdown)."""
+    import torch
+
+    mask = torch.zeros(horizon, channels, dtype=torch.bool)
+    mask[0, L.STATE] = True
+    mask[-1, L.TOUCHDOWN] = True
+    return mask
 
 
 def drop_masks(batch, dropout, site_dropout, generator):

@@ -35,10 +35,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from difftraj_ros.core import layout as L
 from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar
 from difftraj_ros.diffusion.checkpoint import ModelFileError, read_checkpoint, save_model
-from difftraj_ros.diffusion.conditioning import condition_input, drop_masks
+from difftraj_ros.diffusion.conditioning import condition_input, drop_masks, inpainted_mask
 from difftraj_ros.diffusion.model import build_model
 
 STATE_FORMAT = "difftraj_ros.distill_state"
@@ -85,14 +84,6 @@ class DistillConfig:
         progress = min((step - self.warmup_steps) / max(self.steps - self.warmup_steps, 1), 1.0)
         floor = self.final_lr_fraction
         return self.learning_rate * (floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * progress)))
-
-
-def inpainted_mask(horizon, channels):
-    """``(K, C)`` bool: the planner's inpainted entries (node 0's state, the last node's touchdown)."""
-    mask = torch.zeros(horizon, channels, dtype=torch.bool)
-    mask[0, L.STATE] = True
-    mask[-1, L.TOUCHDOWN] = True
-    return mask
 
 
 class Distiller:

@@ -87,10 +87,24 @@ class TrajectoryDiffusion(nn.Module):
             (grad,) = torch.autograd.grad(energy.sum(), x, create_graph=create_graph)
         return grad
 
-    def loss(self, x0, t, noise, schedule, cond=None):
-        """ε-matching loss ``mean ‖ε − ε_θ(√ᾱ_t x_0 + σ_t ε, t | c)‖²`` for a batch."""
+    def loss(self, x0, t, noise, schedule, cond=None, known=None):
+        """The training loss of a batch: ε-matching ``mean ‖ε − ε_θ(x_t, t | c)‖²`` with
+        ``x_t = √ᾱ_t x_0 + σ_t ε``; for ``"v"`` the v-matching loss ``mean ‖v − v_θ‖²`` with
+        ``v = √ᾱ_t ε − σ_t x_0`` (= the ε loss ``/ ᾱ_t``: the noisiest steps, a few-step sampler's first,
+        weigh as much as the rest). ``known (B, K, C)`` bool (optional): entries shown clean in ``x_t``
+        (as the inpainting sampler shows them) and left out of the loss."""
         x_t = schedule.add_noise(x0, noise, t)
-        return ((self.eps(x_t, t, cond, create_graph=self.training) - noise) ** 2).mean()
+        if known is not None:
+            x_t = torch.where(known, x0, x_t)
+        if self.parameterization == "v":
+            abar = schedule.alpha_bar_at(t).to(x0.dtype).view(-1, *(1,) * (x0.dim() - 1))
+            error = self.network(x_t, t, cond) - (abar.sqrt() * noise - (1 - abar).sqrt() * x0)
+        else:
+            error = self.eps(x_t, t, cond, create_graph=self.training) - noise
+        if known is None:
+            return (error ** 2).mean()
+        free = (~known).to(x0.dtype)
+        return ((error * free) ** 2).sum() / free.sum().clamp(min=1.0)
 
 
 def guided_energy(model, x, steps, cond, guidance=0.0):

@@ -12,6 +12,10 @@ an output of the same shape ``(B, K, C)``; ``diffusion_model.py`` turns it into 
   scale γ and shift β from it: ``h = γ ⊙ conv1(x) + β`` (γ = 1 + a linear output, so a zero
   layer is the identity). Without a condition (``cond=None``) a conditioned network sees the
   all-zero input of the unconditional model.
+- ``TrajectoryMLP``: the planner's forward-only network, a residual MLP on the flattened ``K · C``
+  trajectory: ``h = W_in x``, then per block ``h += W_2 Mish(γ ⊙ LN(W_1 h) + β)`` with ``(γ − 1, β)`` a
+  linear map of the time (and condition) embedding, then ``W_out LN(h)``. With no convolutions it is a
+  few matrix products: 16 samples in about a millisecond on one CPU thread (docs/sampling.md).
 - ``UNet2d``: the paper's Table 4 U-Net on the K × C array as a one-channel image: 3 × 3 convs,
   layer norm (GroupNorm with one group), SiLU (Swish), max-pool down, transposed conv up, skip
   concatenation, widths 32-64-128-256. The array is zero-padded to a multiple of 8 for the three
@@ -187,18 +191,67 @@ class UNet2d(nn.Module):
         return self.out(h)[:, 0, :k, :c]
 
 
-ARCHITECTURES = {"unet1d": TemporalUNet1d, "unet2d": UNet2d}
+class FiLMBlock(nn.Module):
+    """``h + W_2 Mish((1 + γ) ⊙ LN(W_1 h) + β)``, ``(γ, β)`` from the embedding ``(B, emb_dim)``."""
+
+    def __init__(self, width, emb_dim):
+        super().__init__()
+        self.inner = nn.Linear(width, width)
+        self.norm = nn.LayerNorm(width)
+        self.film = nn.Linear(emb_dim, 2 * width)
+        self.outer = nn.Linear(width, width)
+
+    def forward(self, h, emb):
+        scale, shift = self.film(emb).chunk(2, dim=1)
+        return h + self.outer(F.mish((1 + scale) * self.norm(self.inner(h)) + shift))
+
+
+class TrajectoryMLP(nn.Module):
+    """Residual MLP on the flattened trajectory (module docstring): ``len(widths)`` blocks of width
+    ``widths[0]``; ``condition_dim`` > 0 adds the condition to the embedding as in ``TemporalUNet1d``."""
+
+    def __init__(self, horizon=20, channels=17, widths=(384, 384, 384), time_dim=64, condition_dim=0):
+        super().__init__()
+        if len(set(widths)) != 1:
+            raise ValueError(f"the mlp network has one width for all blocks, got {tuple(widths)}")
+        width, self.shape = int(widths[0]), (horizon, channels)
+        self.time = time_mlp(time_dim, time_dim)
+        self.condition_dim = int(condition_dim)
+        if self.condition_dim:
+            self.condition = nn.Sequential(nn.Linear(self.condition_dim, 4 * time_dim), nn.Mish(),
+                                           nn.Linear(4 * time_dim, time_dim))
+        emb_dim = 2 * time_dim if self.condition_dim else time_dim
+        self.inner = nn.Linear(horizon * channels, width)
+        self.blocks = nn.ModuleList([FiLMBlock(width, emb_dim) for _ in widths])
+        self.out = nn.Sequential(nn.LayerNorm(width), nn.Linear(width, horizon * channels))
+
+    def forward(self, x, t, cond=None):
+        """``x (B, K, C)``, ``t (B,)``, ``cond (B, condition_dim)`` or None → ``(B, K, C)``."""
+        emb = self.time(t.to(x.dtype))
+        if self.condition_dim:
+            if cond is None:
+                cond = torch.zeros(x.shape[0], self.condition_dim, dtype=x.dtype, device=x.device)
+            emb = torch.cat([emb, self.condition(cond.to(x.dtype))], dim=1)
+        elif cond is not None:
+            raise ValueError("this network is unconditioned; it takes no condition")
+        h = self.inner(x.reshape(x.shape[0], -1))
+        for block in self.blocks:
+            h = block(h, emb)
+        return self.out(h).reshape(x.shape[0], *self.shape)
+
+
+ARCHITECTURES = {"unet1d": TemporalUNet1d, "unet2d": UNet2d, "mlp": TrajectoryMLP}
 
 
 def build_network(architecture, horizon, channels, widths=None, time_dim=None, condition_dim=0):
-    """Network by name (``"unet1d"`` or ``"unet2d"``); ``None`` options take the class defaults.
-    ``condition_dim`` > 0 (FiLM conditioning) is available for ``unet1d`` only."""
+    """Network by name (``"unet1d"``, ``"unet2d"`` or ``"mlp"``); ``None`` options take the class defaults.
+    ``condition_dim`` > 0 (FiLM conditioning) is available for ``unet1d`` and ``mlp``."""
     if architecture not in ARCHITECTURES:
         raise ValueError(f"unknown architecture {architecture!r}; expected one of {sorted(ARCHITECTURES)}")
     options = {"horizon": horizon, "channels": channels}
     if condition_dim:
-        if architecture != "unet1d":
-            raise ValueError(f"conditioning needs the unet1d network, not {architecture!r}")
+        if architecture == "unet2d":
+            raise ValueError("conditioning needs the unet1d or mlp network, not 'unet2d'")
         options["condition_dim"] = int(condition_dim)
     if widths is not None:
         options["widths"] = tuple(widths)

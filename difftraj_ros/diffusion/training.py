@@ -10,6 +10,12 @@ Conditioning (``conditioned: true``): each trajectory comes with its problem's c
 saved in the model file; per batch entry the whole condition is dropped with probability
 ``condition_dropout`` (so the same network is also the unconditional model, for classifier-free
 guidance) and otherwise the landing site alone with ``site_dropout`` (the planner's free site).
+Given ``site_given (N,)`` (a free-site dataset, ``data/free_site.py``) each entry's site is shown or
+hidden as the data says instead: a free-site optimum is learned as what the state's site-hidden
+condition lands on, not the uniform prior of the drawn sites. ``inpaint_fraction`` of the batch entries
+show the planner's inpainted entries (node 0's state, the touchdown channels) clean, as the inpainting
+sampler does (left out of the loss); ``t_max: sampling`` draws ``t`` only up to the schedule's
+``sampling_start`` (the steps a sampler visits).
 
 Runs are reproducible: one seed fixes the weight init, the train/validation split, the batches,
 the steps and the noise. Every ``checkpoint_every`` steps the full state (weights, EMA, Adam,
@@ -29,13 +35,14 @@ from tqdm import tqdm
 
 from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar, load_yaml
 from difftraj_ros.diffusion.checkpoint import ModelFileError, read_checkpoint, save_model
-from difftraj_ros.diffusion.conditioning import FLAGS, ConditionScaler, condition_input, drop_masks
+from difftraj_ros.diffusion.conditioning import FLAGS, ConditionScaler, condition_input, drop_masks, inpainted_mask
 from difftraj_ros.diffusion.model import PARAMETERIZATIONS, build_model
 from difftraj_ros.diffusion.networks import ARCHITECTURES
 from difftraj_ros.diffusion.scaler import RobustScaler
 from difftraj_ros.diffusion.schedule import NoiseSchedule
 
 SCALINGS = ("per_channel", "per_node")   # scaler.RobustScaler.fit
+T_MAX = ("schedule", "sampling")   # training steps t drawn up to T − 1, or up to the schedule's sampling_start
 STATE_FORMAT = "difftraj_ros.train_state"
 
 
@@ -64,6 +71,8 @@ class TrainConfig:
     condition_dropout: float = 0.1
     site_dropout: float = 0.2
     scaling: str = "per_channel"
+    inpaint_fraction: float = 0.0
+    t_max: str = "schedule"
 
     def __post_init__(self):
         as_choice("architecture", self.architecture, sorted(ARCHITECTURES))
@@ -82,8 +91,9 @@ class TrainConfig:
             raise ConfigError("validation_fraction", f"must be in [0, 0.5), got {self.validation_fraction!r}")
         if not 0 < self.final_lr_fraction <= 1:
             raise ConfigError("final_lr_fraction", f"must be in (0, 1], got {self.final_lr_fraction!r}")
-        for name in ("condition_dropout", "site_dropout"):
+        for name in ("condition_dropout", "site_dropout", "inpaint_fraction"):
             as_scalar(name, getattr(self, name), 0.0, 1.0)
+        as_choice("t_max", self.t_max, T_MAX)
         if self.warmup_steps < 0 or self.threads < 0 or not self.grad_clip > 0:
             raise ConfigError("warmup_steps/threads/grad_clip", "warmup_steps, threads >= 0 and grad_clip > 0")
 
@@ -113,7 +123,8 @@ class Trainer:
     trains an unconditioned model (``difftraj train`` refuses a conditioned config without them).
     """
 
-    def __init__(self, config, trajectories, out, device="cpu", source=None, dataset_seed=None, conditions=None):
+    def __init__(self, config, trajectories, out, device="cpu", source=None, dataset_seed=None, conditions=None,
+                 site_given=None):
         self.config, self.out, self.device = config, Path(out), device
         self.dataset_seed = dataset_seed
         self.state_path = self.out.with_name(self.out.name + ".state.pt")
@@ -142,6 +153,13 @@ class Trainer:
         val, train = trajectories[order[:n_val]], trajectories[order[n_val:]]
         self.condition_scaler = None
         self.train_cond = self.val_cond = None
+        self.site_given = None
+        if conditioned and site_given is not None:
+            site_given = np.asarray(site_given, dtype=bool)
+            if site_given.shape != (len(trajectories),):
+                raise ConfigError("site_given", f"expected ({len(trajectories)},) flags, got {site_given.shape}")
+            self.site_given = torch.as_tensor(site_given[order[n_val:]], device=device)
+        self.known = inpainted_mask(horizon, channels).to(device)
         if conditioned:
             self.condition_scaler = ConditionScaler.fit(conditions[order[n_val:]])
             self.train_cond, self.val_cond = (
@@ -219,19 +237,25 @@ class Trainer:
     def train_step(self):
         cfg = self.config
         index = torch.randint(0, len(self.train_data), (cfg.batch_size,), generator=self.generator)
-        t = torch.randint(0, cfg.diffusion_steps, (cfg.batch_size,), generator=self.generator)
+        t_high = self.schedule.sampling_start + 1 if cfg.t_max == "sampling" else cfg.diffusion_steps
+        t = torch.randint(0, t_high, (cfg.batch_size,), generator=self.generator)
         noise = torch.randn((cfg.batch_size,) + tuple(self.train_data.shape[1:]), generator=self.generator)
-        cond = None
+        cond = known = None
         if self.train_cond is not None:
             use_condition, use_site = drop_masks(cfg.batch_size, cfg.condition_dropout, cfg.site_dropout,
                                                  self.generator)
-            cond = condition_input(self.train_cond[index.to(self.device)], use_condition.to(self.device),
-                                   use_site.to(self.device))
+            use_site = use_site.to(self.device)
+            if self.site_given is not None:
+                use_site = self.site_given[index.to(self.device)]
+            cond = condition_input(self.train_cond[index.to(self.device)], use_condition.to(self.device), use_site)
+        if cfg.inpaint_fraction > 0:
+            inpaint = (torch.rand(cfg.batch_size, generator=self.generator) < cfg.inpaint_fraction).to(self.device)
+            known = self.known[None] & inpaint[:, None, None]
         for group in self.optimizer.param_groups:
             group["lr"] = cfg.learning_rate_at(self.step)
         self.model.train()
         loss = self.model.loss(self.train_data[index.to(self.device)], t.to(self.device), noise.to(self.device),
-                               self.schedule, cond)
+                               self.schedule, cond, known)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)

@@ -67,7 +67,8 @@ from difftraj_ros.planning.ranking import (
     training_ranges,
 )
 from difftraj_ros.planning.reachability import Reachability, grid_near
-from difftraj_ros.planning.replan import locate, remaining
+from difftraj_ros.core.timeline import remaining
+from difftraj_ros.planning.replan import locate
 from difftraj_ros.planning.sites import targets
 from difftraj_ros.planning.warm_start import boundary_inpainting, problem_condition
 from difftraj_ros.scvx.solver import estimate_t_f, solve

@@ -1,9 +1,7 @@
 """Replanning from the previous plan: where on it the lander is, and what is left of it (numpy only).
 
-A plan is ``trajectory (K, 17)`` over ``[0, t_f]`` (nodes uniform in time, layout of
-:mod:`difftraj_ros.core.layout`). Between nodes the states are taken linearly interpolated (the
-thrust is first-order hold, so this is exact for ``T``; for ``r`` the error is at most
-``Δt² max‖a‖ / 8`` ≈ 3e-3 for Table 2 plans, K = 20, t_f ≈ 3).
+A plan is ``trajectory (K, 17)`` over ``[0, t_f]``, linearly interpolated between its nodes
+(:mod:`difftraj_ros.core.timeline`).
 
 :func:`locate` finds the time ``τ`` on the plan nearest to a state,
 
@@ -11,7 +9,8 @@ thrust is first-order hold, so this is exact for ``T``; for ``r`` the error is a
 
 and the state is *near* the plan when that offset is at most ``tolerance`` (non-dimensional) and
 at least ``MIN_REMAINING`` of the plan is left. Only then does the planner start from the rest of
-the plan (:func:`remaining`: ``[τ*, t_f]`` re-interpolated onto K uniform nodes, ``t_f − τ*``);
+the plan (:func:`~difftraj_ros.core.timeline.remaining`: ``[τ*, t_f]`` re-interpolated onto K uniform
+nodes, ``t_f − τ*``);
 otherwise it plans fresh: an unknown relation to the old plan is not trusted.
 """
 
@@ -20,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from difftraj_ros.core import layout as L
+from difftraj_ros.core.timeline import interpolate
 
 LOCATE_SAMPLES = 400   # times tried on [0, t_f]: a resolution of t_f / 400 ≈ 8e-3 for t_f ≈ 3
 MIN_REMAINING = 0.1    # at least this share of the previous plan's t_f must be left to replan from it
@@ -45,17 +45,6 @@ class Location:
         return f"fresh: the previous plan is nearly flown ({where})"
 
 
-def interpolate(trajectory, t_f, times):
-    """``(len(times), 17)``: the plan's channels linearly interpolated at ``times`` (clipped to
-    ``[0, t_f]``), quaternions renormalized."""
-    trajectory = np.asarray(trajectory, dtype=float)
-    nodes = np.linspace(0.0, t_f, trajectory.shape[0])
-    times = np.clip(np.asarray(times, dtype=float), 0.0, t_f)
-    out = np.stack([np.interp(times, nodes, trajectory[:, c]) for c in range(trajectory.shape[1])], axis=-1)
-    out[:, L.Q] /= np.linalg.norm(out[:, L.Q], axis=1, keepdims=True)
-    return out
-
-
 def locate(trajectory, t_f, state, tolerance):
     """The :class:`Location` of ``state (14,)`` on the plan ``trajectory (K, 17)`` of duration ``t_f``."""
     times = np.linspace(0.0, t_f, LOCATE_SAMPLES)
@@ -67,12 +56,3 @@ def locate(trajectory, t_f, state, tolerance):
     elapsed, worst = float(times[best]), float(offset[best])
     near = worst <= tolerance and t_f - elapsed >= MIN_REMAINING * t_f
     return Location(elapsed, worst, float(t_f), bool(near))
-
-
-def remaining(trajectory, t_f, elapsed, horizon=None):
-    """``(guess (K, 17), t_f − elapsed)``: the plan from ``elapsed`` on, on ``horizon`` (default: the
-    plan's K) uniform nodes; node 0 is the plan's state at ``elapsed`` (SCvx replaces it by the
-    measured state, ``solver.project_guess``)."""
-    horizon = np.shape(trajectory)[0] if horizon is None else int(horizon)
-    left = float(t_f) - float(elapsed)
-    return interpolate(trajectory, t_f, np.linspace(elapsed, t_f, horizon)), left

@@ -39,6 +39,19 @@ def training_set(path, conditioned=True):
     return trajectories, conditions
 
 
+def free_site_training_set(path):
+    """``(trajectories (N, K, 17), conditions (N, 20), site_given (N,) bool)`` of a free-site dataset folder
+    (:func:`~difftraj_ros.data.dataset.load_free_site`): a hidden site's condition slot is 0 (and masked)."""
+    solves = datasets.load_free_site(path)
+    if len(solves) < 2:
+        raise ConfigError(str(path), f"need >= 2 converged solves, got {len(solves)}")
+    trajectories = np.stack([trajectory for _, trajectory, _ in solves])
+    if not np.all(np.isfinite(trajectories)):
+        raise ConfigError(str(path), "trajectories contain non-finite values")
+    conditions = np.stack([condition_vector(Problem.from_dict(params)) for params, _, _ in solves])
+    return trajectories, conditions, np.array([given for _, _, given in solves], dtype=bool)
+
+
 def table2_conditions(n, seed=COMPOSITION_SEED):
     """Conditions ``(n, 20)`` of the first ``n`` Table 2 draws of stream ``seed``."""
     distribution = ProblemDistribution()

@@ -5,8 +5,8 @@ import pytest
 import torch
 
 from difftraj_ros.diffusion.checkpoint import load_model
-from difftraj_ros.diffusion.conditioning import condition_input
-from difftraj_ros.diffusion.distillation import DistillConfig, Distiller, inpainted_mask
+from difftraj_ros.diffusion.conditioning import condition_input, inpainted_mask
+from difftraj_ros.diffusion.distillation import DistillConfig, Distiller
 from difftraj_ros.diffusion.model import build_model
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 from difftraj_ros.diffusion.schedule import NoiseSchedule

@@ -66,3 +66,14 @@ def test_unknown_names_are_rejected():
         build_model("unet1d", "score")
     with pytest.raises(ValueError, match="divisible"):
         build_model("unet1d", horizon=18, widths=(8, 16, 32, 64))
+
+
+def test_the_mlp_network_is_conditioned_and_keeps_the_shape():
+    model = build_model("mlp", "v", widths=(32, 32), time_dim=16, condition_dim=22)
+    x, t = torch.randn(3, 20, 17), torch.tensor([0, 10, 100])
+    cond = torch.randn(3, 22)
+    out = model.network(x, t, cond)
+    assert out.shape == (3, 20, 17)
+    assert not torch.allclose(out, model.network(x, t, None))   # the condition reaches the output
+    with pytest.raises(ValueError, match="one width"):
+        build_model("mlp", widths=(32, 64))

@@ -98,7 +98,7 @@ def test_bad_model_files_give_clear_errors(tiny_model_file, tmp_path):
 
 def test_config_errors_name_the_field():
     with pytest.raises(ConfigError, match="architecture"):
-        TrainConfig(architecture="mlp")
+        TrainConfig(architecture="transformer")
     with pytest.raises(ConfigError, match="batch_size"):
         TrainConfig(batch_size=0)
     with pytest.raises(ConfigError, match="ema_decay"):
@@ -130,3 +130,41 @@ def test_train_command_trains_and_resumes(solved_trajectories, tmp_path, capsys)
     assert main(args) == 0
     assert "resuming from step 4" in capsys.readouterr().out
     assert main(["train", "--data", str(tmp_path / "none.npy"), "--out", str(out)]) == 2
+
+
+def test_the_v_loss_is_the_eps_loss_over_alpha_bar(solved_trajectories):
+    """v-matching ‖v − v_θ‖² equals the ε-matching loss / ᾱ_t, per entry (diffusion/model.py)."""
+    trainer = Trainer(tiny_config(parameterization="v", architecture="mlp", widths=(32, 32)), solved_trajectories,
+                      "unused.pt")
+    x0, model = trainer.train_data[:1], trainer.model
+    t, noise = torch.tensor([30]), torch.randn(x0.shape, generator=torch.Generator().manual_seed(1))
+    x_t = trainer.schedule.add_noise(x0, noise, t)
+    eps_loss = float(((model.eps(x_t, t) - noise) ** 2).mean())
+    alpha_bar = float(trainer.schedule.alpha_bar_at(t))
+    assert float(model.loss(x0, t, noise, trainer.schedule)) == pytest.approx(eps_loss / alpha_bar, rel=1e-4)
+
+
+@pytest.mark.parametrize("given", [False, True])
+def test_site_flags_from_the_data_decide_what_the_network_sees(solved_trajectories, given):
+    """A free-site dataset's flags replace the random site dropout (0.5 here): every entry shows the site
+    exactly when its flag says so (the condition input's last entry is the m_site flag)."""
+    conditions = np.random.default_rng(0).normal(size=(len(solved_trajectories), 20))
+    config = tiny_config(condition_dropout=0.0, site_dropout=0.5, batch_size=32, inpaint_fraction=1.0,
+                         t_max="sampling")
+    trainer = Trainer(config, solved_trajectories, "unused.pt", conditions=conditions,
+                      site_given=np.full(len(solved_trajectories), given))
+    seen = []
+    trainer.model.network.register_forward_hook(lambda module, args, out: seen.append(args[2].clone()))
+    trainer.train_step()
+    assert seen[0][:, -1].tolist() == [float(given)] * config.batch_size
+
+
+def test_site_flags_must_match_the_data(solved_trajectories):
+    conditions = np.zeros((len(solved_trajectories), 20))
+    with pytest.raises(ConfigError, match="site_given"):
+        Trainer(tiny_config(), solved_trajectories, "unused.pt", conditions=conditions, site_given=[True])
+
+
+def test_the_planner_training_config_loads():
+    config = TrainConfig.from_yaml("config/train_planner.yaml")
+    assert (config.architecture, config.parameterization, config.t_max) == ("mlp", "v", "sampling")

@@ -12,11 +12,12 @@ from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.composition.loop import reverse_process
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.risk_map import Ellipse, RiskMap
+from difftraj_ros.core.timeline import remaining
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.diffusion.samplers import build_scheduler
 from difftraj_ros.planning.config import PlannerConfig
 from difftraj_ros.planning.planner import Planner
-from difftraj_ros.planning.replan import locate, remaining
+from difftraj_ros.planning.replan import locate
 from difftraj_ros.vehicle.feasibility import constraint_violations, final_error, propagate, state_at
 from difftraj_ros.vehicle.problem import Problem
 
