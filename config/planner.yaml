@@ -4,7 +4,7 @@
 # Units: non-dimensional (Table 1), angles in degrees at this boundary.
 planner:
   ros__parameters:
-    model_path: ""              # '' = the bundled student (models/eps_student.pt); with composition.mcmc.kind
+    model_path: ""              # '' = the bundled planner model (models/planner.pt); with composition.mcmc.kind
                                 # ula/mala/hmc the energy teacher (models/default.pt)
     replan_rate_hz: 1.0         # plans per second while both inputs are fresh; 0 = only on the planner/plan service
     state_timeout_s: 1.0        # lander state older than this (header stamp vs node clock) is stale; 0 = never
@@ -21,11 +21,14 @@ planner:
     log_split_duration_s: 3600.0  # new log file when one spans this long (node clock s; 0 = never)
     log_max_files: 0            # log files of one run kept, oldest removed (0 = all: ~17 GiB a day at 1 Hz)
 
-    site_selection: divert      # divert: free-site SCvx first, then safe boxes nearest its site; composition: Algorithm 1
+    site_selection: composition # composition: site-hidden samples, their mean refined in a safe box, then the divert;
+                                # divert: free-site SCvx first, then safe boxes nearest its site; retrieval: the
+                                # nearest dataset trajectories refined as composition's samples
     target_width: 0.3           # largest width of a target's safe box (0 = fixed sites)
+    site_box_width: 1.0         # largest width of the safe box a composition candidate's site moves in
     warm_start: divert          # a target's warm start: divert (the free-site solution), diffusion or none
     reachability: true          # screen each site with the 3-DoF reachability SOCP before refining it
-    projection: false           # also project denoised estimates onto the glideslope, thrust bounds and box
+    projection: true            # glideslope by projecting denoised estimates (with thrust bounds, box), not negation
     candidates: 64              # diffusion samples per sampling
     sampler: ddim               # ddim, ddpm or dpmpp2m
     steps: 10                   # reverse steps

@@ -6,7 +6,7 @@ widths: [256, 256, 256, 256]  # four residual blocks of width 256
 time_dim: 64
 diffusion_steps: 1000
 batch_size: 256
-steps: 30000
+steps: 24000
 learning_rate: 1.0e-3
 warmup_steps: 500
 final_lr_fraction: 0.02

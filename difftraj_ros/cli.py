@@ -118,6 +118,16 @@ def cmd_train(args):
     return 0
 
 
+def cmd_retrieval_library(args):
+    from difftraj_ros.data.dataset import load_free_site
+    from difftraj_ros.planning.retrieval import TrajectoryLibrary
+    from difftraj_ros.vehicle.problem import Problem
+    hidden = [(params, trajectory) for params, trajectory, given in load_free_site(args.data) if not given]
+    library = TrajectoryLibrary.from_solves([Problem.from_dict(p) for p, _ in hidden], [t for _, t in hidden])
+    print(f"wrote {library.save(args.out)} ({len(hidden)} site-hidden solves of {args.data})")
+    return 0
+
+
 def cmd_export_numpy(args):
     from difftraj_ros.diffusion.numpy_student import export
     print(f"wrote {export(args.model, args.out)}")
@@ -479,6 +489,14 @@ def build_parser():
                         "tails and a nearby fixed site (data/free_site.py; with config/dataset_free_site.yaml "
                         "for the planner's vehicle)")
     p.set_defaults(func=cmd_dataset)
+
+    p = sub.add_parser("retrieval-library", help="the retrieval baseline's library from a free-site dataset",
+                       description="Write the site-hidden solves (diverts and in-flight tails) of a free-site dataset "
+                                   "as the nearest-neighbour library of site_selection: retrieval "
+                                   "(planning/retrieval.py).")
+    p.add_argument("--data", required=True, help="free-site dataset folder (difftraj dataset --free-site)")
+    p.add_argument("--out", required=True, help="library file to write, e.g. difftraj_ros/models/retrieval.npz")
+    p.set_defaults(func=cmd_retrieval_library)
 
     p = sub.add_parser("train", help="train a trajectory diffusion model on a dataset",
                        description="Train the diffusion model on the converged trajectories of DATA (a dataset "

@@ -115,6 +115,15 @@ def bundled_pipeline():
 
 
 @pytest.fixture(scope="session")
+def planner_pipeline():
+    """The planner's bundled model (models/planner.pt, forward-only), loaded once, on the CPU."""
+    from difftraj_ros.diffusion.checkpoint import BUNDLED_PLANNER
+    from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
+
+    return TrajectoryPipeline.from_file(BUNDLED_PLANNER, device="cpu")
+
+
+@pytest.fixture(scope="session")
 def obstacle_map():
     """An Algorithm-1 risk map of the random obstacle field of seed 0 (80 × 80 over [−4, 4]²)."""
     from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field

@@ -98,12 +98,12 @@ class Harness:
 
 
 @pytest.fixture
-def harness(executor, ros_context, bundled_pipeline, tmp_path):
+def harness(executor, ros_context, planner_pipeline, tmp_path):
     """A planner node (the bundled model, FAST parameters, its log in tmp_path) with a feeder node.
 
     Afterwards every complete log the planner wrote must open in rosbags and in mcap.
     """
-    harness = Harness(executor, ros_context, bundled_pipeline, tmp_path)
+    harness = Harness(executor, ros_context, planner_pipeline, tmp_path)
     yield harness
     harness.planner.close_log()
     for log in tmp_path.glob("*.mcap"):

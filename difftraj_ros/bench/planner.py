@@ -97,7 +97,8 @@ def _row(plan):
             "stage": plan.stage, "plan_s": plan.time_sampling + plan.time_ranking + plan.time_refining,
             "time_sampling": plan.time_sampling, "time_ranking": plan.time_ranking,
             "time_refining": plan.time_refining, "refinements": plan.refinements,
-            "scvx_iterations": plan.scvx_iterations, "landing_risk": plan.landing_risk, "t_f": plan.t_f,
+            "scvx_iterations": plan.scvx_iterations, "iterations_total": plan.iterations_total,
+            "sampled": int(len(plan.candidates)), "landing_risk": plan.landing_risk, "t_f": plan.t_f,
             "fuel": plan.fuel}
 
 
@@ -130,8 +131,23 @@ def format_report(report):
         f"by status {statuses}",
         f"  accepted plans landing risk max {np.nanmax(risks):.3f}; SCvx iterations median "
         f"{np.nanmedian(iterations):.0f}, refinements per plan mean {np.mean([r['refinements'] for r in rows]):.2f}",
+        f"  model sampled  {sum(r.get('sampled', 0) > 0 for r in rows)}/{len(rows)} plans; by stage "
+        f"{_counts(r['stage'] or '-' for r in rows)}; from a candidate: SCvx iterations median "
+        f"{_median(r['scvx_iterations'] for r in accepted if r['stage'] == 'candidate')}",
         f"  MCAP log       {report['log_bytes'] / len(rows) / 1024:.0f} KiB per plan ({report['log']})",
     ] + _gap_lines(accepted) + _baseline_lines(rows))
+
+
+def _counts(values):
+    counts = {}
+    for value in values:
+        counts[value] = counts.get(value, 0) + 1
+    return counts
+
+
+def _median(values):
+    values = list(values)
+    return f"{np.median(values):.0f}" if values else "-"
 
 
 def side_by_side(rows):

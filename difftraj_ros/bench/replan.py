@@ -37,7 +37,7 @@ def bench_replan(n=30, seed=0, elapsed=(0.1, 0.3), perturbation=0.01, parameters
     Returns ``{"rows": [...], ...}``: one row per request with ``first``, ``previous`` and ``fresh`` plans."""
     import torch
 
-    from difftraj_ros.diffusion.checkpoint import default_model
+    from difftraj_ros.diffusion.checkpoint import planner_model
     from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
     from difftraj_ros.planning.planner import Planner
     from difftraj_ros.ros.parameters import from_parameters
@@ -45,7 +45,7 @@ def bench_replan(n=30, seed=0, elapsed=(0.1, 0.3), perturbation=0.01, parameters
     settings, config = from_parameters(parameters or {})
     torch.set_num_threads(settings.torch_threads)
     if pipeline is None:
-        model = settings.model_path or default_model(config.composition.mcmc.kind != "none")   # as the node
+        model = settings.model_path or planner_model(config.composition.mcmc.kind != "none")   # as the node
         pipeline = TrajectoryPipeline.from_file(model, device="cpu")
     planner = Planner(pipeline, config)
     planner.warm_up()

@@ -11,6 +11,7 @@ from difftraj_ros.core import layout as L
 from difftraj_ros.core.geometry import LandingBox
 from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar, from_mapping
 from difftraj_ros.diffusion.samplers import SAMPLERS
+from difftraj_ros.planning.strategies import SITE_SELECTIONS, WARM_STARTS
 from difftraj_ros.scvx.solver import ScvxSettings
 from difftraj_ros.vehicle.problem import Problem
 
@@ -32,8 +33,8 @@ REPLAN_TOLERANCE = 0.1
 REPLAN_STEPS = 5   # reverse steps (of ``steps``) run from the previous plan noised to that level
 
 OUT_OF_RANGE_ACTIONS = ("cold_start", "reject")
-SITE_SELECTIONS = ("divert", "composition")
-WARM_STARTS = ("diffusion", "divert", "none")
+# `bench planner --baseline`: the composition's candidate boxes (docs/measurements.md#planner-node).
+SITE_BOX_WIDTH = 1.0
 
 # Vehicle fields of Problem the planner takes from its configuration (the state gives the rest).
 VEHICLE_FIELDS = ("m_dry", "T_min", "T_max", "gimbal_max_deg", "tilt_max_deg", "w_max_deg_s", "landing_box",
@@ -44,14 +45,18 @@ VEHICLE_FIELDS = ("m_dry", "T_min", "T_max", "gimbal_max_deg", "tilt_max_deg", "
 class PlannerConfig:
     """Planner settings (the ``planner`` section of ``config/planner.yaml``).
 
-    ``site_selection``: ``divert`` (a free-site SCvx solve first, then the admissible cells nearest to
-    its site with safe boxes up to ``target_width`` wide, warm-started by ``warm_start``) or ``composition``
-    (the paper's Algorithm 1: risk-negated samples with the site hidden, ranked, refined at their sites);
-    see :mod:`~difftraj_ros.planning.planner`. ``candidates``: diffusion samples per sampling.
+    ``site_selection``: a strategy of :data:`~difftraj_ros.planning.strategies.SITE_SELECTIONS`:
+    ``composition`` (the default, the paper's: risk-negated samples with the site hidden, ranked by
+    predicted cost under the risk threshold, refined in safe boxes up to ``site_box_width`` wide, then
+    the divert) or ``divert`` (a free-site SCvx solve first, then the admissible cells nearest to its site
+    with safe boxes up to ``target_width`` wide, warm-started by ``warm_start``, one of
+    :data:`~difftraj_ros.planning.strategies.WARM_STARTS`); see :mod:`~difftraj_ros.planning.planner`.
+    ``candidates``: diffusion samples per sampling.
     ``reachability``: screen every site with the 3-DoF test (:mod:`~difftraj_ros.planning.reachability`)
-    before a refinement is spent on it. ``projection``: project every denoised estimate onto the
-    glideslope cone, the thrust bounds and (site hidden) the landing box
-    (:class:`~difftraj_ros.composition.projection.DenoisedProjection`) besides the negation.
+    before a refinement is spent on it. ``projection``: impose the glideslope by projecting every denoised
+    estimate onto its cone, the thrust bounds and (site hidden) the landing box
+    (:class:`~difftraj_ros.composition.projection.DenoisedProjection`) instead of the glideslope negation
+    (the risk map stays composed by negation, ``composition.risk``).
     ``glideslope_deg`` (None: off) is both composed into the sampling and imposed on SCvx.
     ``out_of_range``: what to do, where the model is used (:attr:`uses_model`), with a state outside
     its training range (Table 2 widened by ``range_margin`` of each range's width): ``cold_start``
@@ -62,11 +67,12 @@ class PlannerConfig:
     schedule) that the diffusion samples of a replan run from the previous plan, noised to that step's level.
     """
 
-    site_selection: str = "divert"
+    site_selection: str = "composition"
     target_width: float = 0.3
+    site_box_width: float = SITE_BOX_WIDTH
     warm_start: str = "divert"
     reachability: bool = True
-    projection: bool = False
+    projection: bool = True
     candidates: int = 64
     sampler: str = "ddim"
     steps: int = PLANNER_DDIM_STEPS
@@ -95,9 +101,10 @@ class PlannerConfig:
         as_int("replan_steps", self.replan_steps, 1)
         as_int("seed", self.seed, 0)
         as_choice("sampler", self.sampler, SAMPLERS)
-        as_choice("site_selection", self.site_selection, SITE_SELECTIONS)
-        as_choice("warm_start", self.warm_start, WARM_STARTS)
+        as_choice("site_selection", self.site_selection, tuple(SITE_SELECTIONS))
+        as_choice("warm_start", self.warm_start, tuple(WARM_STARTS))
         as_scalar("target_width", self.target_width, 0.0, 8.0)
+        as_scalar("site_box_width", self.site_box_width, 0.0, 8.0)
         if self.glideslope_deg is not None:
             as_scalar("glideslope_deg", self.glideslope_deg, 0.0, 90.0, high_open=True)
         as_scalar("risk_threshold", self.risk_threshold, 0.0, 1.0)
@@ -121,13 +128,7 @@ class PlannerConfig:
 
     def describe(self):
         """One line saying what a planner with this configuration does (the node's startup log)."""
-        sampling = f"{self.candidates} diffusion samples ({self.sampler} {self.steps} steps)"
-        if self.site_selection == "divert":
-            start = {"divert": "the divert", "none": "a straight line (cold)", "diffusion": sampling}[self.warm_start]
-            line = (f"planning: divert (free-site SCvx), then up to {self.max_refinements} targets warm-started "
-                    f"from {start}")
-        else:
-            line = f"planning: composition, {sampling} ranked, up to {self.max_refinements} refined"
+        line = SITE_SELECTIONS[self.site_selection].describe(self)
         if self.cold_start:
             line += "; cold start last"
         if self.replan_tolerance > 0.0:
@@ -137,7 +138,7 @@ class PlannerConfig:
     @property
     def uses_model(self):
         """Whether plans sample the diffusion model (composition, or diffusion warm starts)."""
-        return self.site_selection == "composition" or self.warm_start == "diffusion"
+        return SITE_SELECTIONS[self.site_selection].uses_model(self)
 
     @property
     def landing_box(self):

@@ -2,8 +2,24 @@
 
 One call of :meth:`Planner.plan` turns a lander state ``(14,)`` (layout of :mod:`difftraj_ros.core.layout`) and a
 :class:`~difftraj_ros.core.risk_map.RiskMap` into a :class:`Plan`. The inputs are checked once and
-become a :class:`PlanRequest` (the state, the map, the problem built once, the stop function); then,
-with ``site_selection: divert`` (the default):
+become a :class:`PlanRequest` (the state, the map, the problem built once, the stop function); then the
+site selection named by ``site_selection`` (:mod:`~difftraj_ros.planning.strategies`) plans. With
+``composition`` (the default, the paper's Algorithm 1 and its refinement):
+
+1. **Sample** ``candidates`` trajectories with the site hidden, conditioned on the state and vehicle, node 0
+   and the touchdown inpainted, the glideslope and the risk map composed by negation
+   (:class:`~difftraj_ros.composition.composed.ComposedSampler`). The planner's model learned the
+   free-site optimum of each state (``difftraj dataset --free-site``), so a sample predicts the divert,
+   its site and its trajectory, and the risk negation moves it off risky terrain;
+2. **Rank** them (:func:`~difftraj_ros.planning.ranking.candidate_costs`): the risk is a constraint, the
+   predicted t_f (or fuel) the cost;
+3. **Refine** the best warm with its site free inside the safe box around it
+   (:func:`~difftraj_ros.planning.sites.safe_box`, up to ``site_box_width`` wide), the next ones if it is
+   not accepted (``max_refinements`` in all);
+4. if none is accepted, the no-model plan (``divert`` below) joins, so the plan is never worse than the
+   planner without a model.
+
+With ``site_selection: divert`` (the no-model plan):
 
 1. **Divert**: an SCvx solve with the landing site free inside the landing box, the cheapest landing
    for this state (:func:`~difftraj_ros.planning.attempt.solve_and_check`). Accepted when its site is
@@ -14,13 +30,6 @@ with ``site_selection: divert`` (the default):
    of ``candidates`` diffusion samples conditioned on the state, vehicle and the cell (node 0 and
    touchdown inpainted, the glideslope composed by negation), or cold.
 
-With ``site_selection: composition`` (the paper's Algorithm 1) the model picks the site instead:
-
-1. **Sample** ``candidates`` trajectories with the site hidden, the glideslope and the risk map composed
-   by negation (:class:`~difftraj_ros.composition.composed.ComposedSampler`);
-2. **Rank** them (:func:`~difftraj_ros.planning.ranking.candidate_scores`) and **refine** the best ones in
-   order at their sites.
-
 **Replanning.** ``plan(..., previous=plan)`` with the last accepted plan: when the state lies near
 it (:func:`~difftraj_ros.planning.replan.locate`, within ``replan_tolerance``), the rest of it
 (shifted in time: from the nearest time on, re-interpolated onto K nodes, t_f less the time flown)
@@ -30,8 +39,8 @@ guess, or, with ``warm_start: diffusion``, from the best of ``candidates`` sampl
 process starts from the previous plan noised to the level of the last ``replan_steps`` steps;
 accepted, it is the plan (stage ``replan``), else the plan is made fresh. With ``composition``
 the candidates are sampled that way (a state outside the training range, where nothing is sampled,
-gets the SCvx replan instead). A state far from the previous plan (or a plan nearly flown)
-is planned fresh: :attr:`Plan.replan` says which, and why.
+gets the no-model plan, whose first step is the SCvx replan). A state far from the previous plan (or a
+plan nearly flown) is planned fresh: :attr:`Plan.replan` says which, and why.
 
 Either way, if nothing is accepted, a **cold start** to the admissible cell nearest to the ground point
 below the lander, then failure. A deadline bounds the call: it is checked at every sampling step and
@@ -55,21 +64,23 @@ from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.composition.projection import DenoisedProjection
 from difftraj_ros.core import layout as L
+from difftraj_ros.core.timeline import remaining
 from difftraj_ros.planning.attempt import solve_and_check
 from difftraj_ros.planning.config import COLD_START_RESERVE_S, FAILED_SITE_RADIUS, PlannerConfig
 from difftraj_ros.planning.defect import translational_defect
 from difftraj_ros.planning.ranking import (
     INADMISSIBLE,
-    candidate_scores,
+    candidate_costs,
     reachable_cells,
     state_quantities,
     touchdown_inpainting,
     training_ranges,
 )
 from difftraj_ros.planning.reachability import Reachability, grid_near
-from difftraj_ros.core.timeline import remaining
 from difftraj_ros.planning.replan import locate
-from difftraj_ros.planning.sites import targets
+from difftraj_ros.planning.retrieval import TrajectoryLibrary
+from difftraj_ros.planning.sites import safe_box, targets
+from difftraj_ros.planning.strategies import SITE_SELECTIONS, WARM_STARTS
 from difftraj_ros.planning.warm_start import boundary_inpainting, problem_condition
 from difftraj_ros.scvx.solver import estimate_t_f, solve
 from difftraj_ros.vehicle.distribution import ProblemDistribution
@@ -270,13 +281,25 @@ def timed_solve(request, trail, config, problem, guess=None, t_f_guess=None):
     return attempt
 
 
+def ensemble_mean(samples):
+    """The mean ``(K, 17)`` of ``samples (N, K, 17)``, quaternions renormalized: the estimate of the optimum
+    that averages the model's per-sample errors out; entries equal in every sample (the inpainted ones)
+    stay exact. Measured on a free-site model: its site lies 0.22 from the free-site optimum (median of 10
+    requests) where the sample of least predicted t_f lies 1.1 away, and a warm solve from it takes 5 SCvx
+    iterations instead of 8 (docs/measurements.md#planner-node)."""
+    mean = np.where(np.all(samples == samples[0], axis=0), samples[0], np.mean(samples, axis=0))
+    mean[:, L.Q] /= np.maximum(np.linalg.norm(mean[:, L.Q], axis=1, keepdims=True), 1e-9)
+    return mean
+
+
 class Planner:
     """Plans landings with a :class:`~difftraj_ros.diffusion.pipeline.TrajectoryPipeline` and a
     :class:`~difftraj_ros.planning.config.PlannerConfig`."""
 
-    def __init__(self, pipeline, config=None):
+    def __init__(self, pipeline, config=None, library=None):
         self.pipeline = pipeline
         self.config = config or PlannerConfig()
+        self._library = library   # the retrieval selection's TrajectoryLibrary (None: the bundled one, on first use)
         self.horizon = pipeline.horizon
         self.training_ranges = training_ranges(ProblemDistribution(), self.config.range_margin)
 
@@ -353,12 +376,7 @@ class Planner:
         request = PlanRequest(state, risk_map, problem, config.seed if seed is None else int(seed),
                               Stop(start + deadline_s, should_stop), Reporter(start, progress), deadline_s,
                               self._previous(previous, state, risk_map, trail))
-        if config.site_selection == "divert":
-            plan = self._divert_and_targets(request, trail, use_model=not outside)
-        elif not outside:
-            plan = self._compose_and_refine(request, trail)
-        else:   # no sampling outside the training range; the replan from the previous plan needs no model
-            plan = self._replan(request, trail, use_model=False) if request.previous is not None else None
+        plan = SITE_SELECTIONS[config.site_selection].plan(self, request, trail, use_model=not outside)
         if plan is None and config.cold_start:
             plan = self._cold_start(request, trail)
         if plan is None:
@@ -416,7 +434,7 @@ class Planner:
         previous = request.previous
         guess, t_f_guess, selected = previous.trajectory, previous.t_f, -1
         if self.config.warm_start == "diffusion" and use_model:
-            sampled, selected = self._diffusion_guess(request, trail, previous.site, init=previous.trajectory)
+            sampled, selected = self.diffusion_guess(request, trail, previous.site, init=previous.trajectory)
             if request.stop():
                 return self._stopped(request, trail, "sampling")
             if sampled is not None:
@@ -431,7 +449,7 @@ class Planner:
         trail.replan += "; not accepted: planned fresh"
         return None
 
-    def _divert_and_targets(self, request, trail, use_model):
+    def divert_and_targets(self, request, trail, use_model):
         """Steps 1–2 of the ``divert`` selection (after a replan, when there is a previous plan); None
         when nothing was accepted (cold start next)."""
         config = self.config
@@ -458,7 +476,8 @@ class Planner:
                 continue
             if not self._fits(request, trail):
                 return self._out_of_time(request, trail)
-            guess, selected = self._warm_start(request, trail, target.anchor, divert, use_model)
+            guess, selected = WARM_STARTS[config.warm_start].guess(self, request, trail, target.anchor, divert,
+                                                                   use_model)
             if request.stop():
                 return self._stopped(request, trail, "sampling")
             request.report("refining", number, len(chosen))
@@ -479,16 +498,7 @@ class Planner:
         trail.time_ranking += time.perf_counter() - begin
         return verdict
 
-    def _warm_start(self, request, trail, site, divert, use_model):
-        """``(guess (K, 17) or None, selected sample)`` for a refinement landing at ``site (2,)``."""
-        kind = self.config.warm_start
-        if kind == "divert" and divert.solution is not None:
-            return divert.solution.trajectory, -1
-        if kind != "diffusion" or not use_model:
-            return None, -1
-        return self._diffusion_guess(request, trail, site)
-
-    def _diffusion_guess(self, request, trail, site, init=None):
+    def diffusion_guess(self, request, trail, site, init=None):
         """``(guess (K, 17) or None, selected sample)``: the best by defect of ``candidates`` samples
         conditioned on the state, vehicle and ``site (2,)``, node 0 and touchdown inpainted; from
         ``init (K, 17)`` noised (the last ``replan_steps`` steps) when given, else from noise."""
@@ -523,7 +533,10 @@ class Planner:
             projection = DenoisedProjection(self.pipeline, config.glideslope_deg, (p.T_min, p.T_max),
                                             site=not use_site and config.glideslope_deg is not None,
                                             landing_box=tuple(config.landing_box))
-        sampler = ComposedSampler(self.pipeline, config.composition, glideslope_deg=config.glideslope_deg,
+        if config.composition.risk.alpha == 0.0:
+            risk_map = None   # a zero-weight negation changes nothing: skip its gradients
+        sampler = ComposedSampler(self.pipeline, config.composition,
+                                  glideslope_deg=None if projection else config.glideslope_deg,
                                   risk_map=risk_map, inpainting=inpainting, projection=projection)
         samples = sampler.sample(config.candidates, sampler=config.sampler, steps=config.steps, seed=request.seed,
                                  callback=each_step, condition=condition, use_site=use_site, should_stop=request.stop,
@@ -531,55 +544,98 @@ class Planner:
         trail.time_sampling += time.perf_counter() - begin
         return samples
 
-    def _compose_and_refine(self, request, trail):
-        """The ``composition`` selection: sample with the site hidden, rank, refine in score order."""
-        config = self.config
+    def compose_and_refine(self, request, trail):
+        """The ``composition`` selection (module docstring): sample with the site hidden (from the previous
+        plan noised, when replanning), refine the samples' mean, then the samples in cost order; then the
+        no-model plan (``divert``)."""
         inpainting = Inpainting.initial_state(request.state, self.horizon).merged(
             touchdown_inpainting(request.problem, self.horizon))
         # A conditioned model sees this state and vehicle; the site stays hidden (the risk negation picks it).
         condition = problem_condition(self.pipeline, request.problem)
         init = request.previous.trajectory if request.previous is not None else None
-        candidates = self._sample(request, trail, inpainting, condition, use_site=False, risk_map=request.risk_map,
-                                  init=init)
-        if candidates is None:
+        samples = self._sample(request, trail, inpainting, condition, use_site=False, risk_map=request.risk_map,
+                               init=init)
+        if samples is None:
             return self._stopped(request, trail, "sampling")
         request.report("ranking", 1, 1)
         begin = time.perf_counter()
+        candidates = np.concatenate([samples, ensemble_mean(samples)[None]])
+        self._rank(request, trail, candidates)
+        mean = len(samples)
+        order = [mean] + [int(i) for i in np.argsort(trail.scores[:mean], kind="stable")
+                          if trail.scores[i] < INADMISSIBLE]
+        trail.time_ranking = time.perf_counter() - begin
+        request.report.best = (mean, float(trail.scores[mean]))
+
+        def guess(index, target):   # a mean on risky ground: the samples given the safe cell instead
+            if trail.scores[index] < INADMISSIBLE:
+                return candidates[index]
+            return self._site_given_mean(request, trail, target.anchor)
+
+        return self._refine_in_order(request, trail, order, guess)
+
+    def retrieve_and_refine(self, request, trail):
+        """The ``retrieval`` selection (:mod:`~difftraj_ros.planning.retrieval`): the ``candidates`` library
+        trajectories nearest in condition, refined nearest first as the composition refines its samples (one
+        on risky ground at the admissible cell nearest its site); then the no-model plan."""
+        begin = time.perf_counter()
+        if self._library is None:
+            self._library = TrajectoryLibrary.from_file()
+        candidates = self._library.nearest(request.problem, self.config.candidates)
+        trail.time_sampling += time.perf_counter() - begin
+        request.report("ranking", 1, 1)
+        begin = time.perf_counter()
+        self._rank(request, trail, candidates)
+        trail.time_ranking = time.perf_counter() - begin
+        return self._refine_in_order(request, trail, range(len(candidates)), lambda index, target: candidates[index])
+
+    def _rank(self, request, trail, candidates):
+        """The candidates, their site risks and costs (:func:`~difftraj_ros.planning.ranking.candidate_costs`)
+        into ``trail``."""
         trail.samples = candidates
         trail.sample_risks, mapped = self._risks(request, candidates)
-        trail.scores = candidate_scores(candidates, trail.sample_risks, config, request.problem.g, mapped=mapped)
-        trail.time_ranking = time.perf_counter() - begin
-        best = int(np.argmin(trail.scores))
-        if trail.scores[best] < INADMISSIBLE:
-            request.report.best = (best, float(trail.scores[best]))
-        failed_sites, reach = [], Reachability(request.problem)
-        for index in np.argsort(trail.scores, kind="stable"):
+        trail.scores = candidate_costs(candidates, trail.sample_risks, self.config, mapped=mapped)
+
+    def _refine_in_order(self, request, trail, order, guess):
+        """Refine ``trail.samples[i]`` for ``i`` in ``order`` (at most ``max_refinements``), each warm from
+        ``guess(i, target)`` with its site free in the safe box around its site (``target``); the first
+        accepted is the plan; then the no-model plan (``divert``). ``guess`` returns None when stopped."""
+        config, candidates = self.config, trail.samples
+        failed_sites = []
+        for index in order:
             if trail.refinements >= config.max_refinements:
                 break
-            if trail.scores[index] >= INADMISSIBLE:
-                trail.rejections.append("no remaining candidate has an admissible landing site")
-                break
-            site = config.landing_box.clip(candidates[index, -1, L.R_XY])
-            # Candidates near a site where SCvx did not converge pose nearly the same problem and fail alike.
+            site = candidates[index, -1, L.R_XY]
+            # Candidates near a site that failed pose nearly the same problem and fail alike.
             if any(np.linalg.norm(site - failed) < FAILED_SITE_RADIUS for failed in failed_sites):
                 continue
-            if config.reachability and not self._reachable(trail, reach, site):
-                trail.rejections.append(f"candidate {index}: unreachable (3-DoF)")
-                failed_sites.append(site)
-                continue
+            target = safe_box(request.risk_map, request.problem, config.risk_threshold, site, config.site_box_width)
+            if target is None:
+                trail.rejections.append(f"no admissible landing site (risk <= {config.risk_threshold:g})")
+                break
             if not self._fits(request, trail):
                 return self._out_of_time(request, trail)
+            start = guess(index, target)
+            if start is None:
+                return self._stopped(request, trail, "sampling")
             request.report("refining", trail.refinements + 1, config.max_refinements)
-            guess = candidates[index]
-            attempt = self._solve(request, trail, request.at(site), guess, estimate_t_f(guess))
+            problem = request.at(target.anchor) if target.fixed else request.within(target.box)
+            attempt = self._solve(request, trail, problem, start, estimate_t_f(start))
             if attempt.stopped:
                 return self._stopped(request, trail, f"refining candidate {index}")
             if attempt.accepted:
                 return trail.plan(PlanStatus.OK, "", attempt, stage="candidate", selected=int(index))
             trail.rejections.append(f"candidate {index}: {attempt.rejection}")
-            if attempt.solution is not None and not attempt.solution.converged:
-                failed_sites.append(site)
-        return None
+            failed_sites.append(site)
+        return self.divert_and_targets(request, trail, use_model=False)
+
+    def _site_given_mean(self, request, trail, site):
+        """The mean of ``candidates`` samples conditioned on the state, vehicle and ``site (2,)`` (node 0 and the
+        touchdown inpainted): the model's estimate of the optimum to that site; None when the plan was stopped."""
+        problem = request.at(site)
+        samples = self._sample(request, trail, boundary_inpainting(problem, self.horizon),
+                               problem_condition(self.pipeline, problem), use_site=True, risk_map=None)
+        return None if samples is None else ensemble_mean(samples)
 
     @staticmethod
     def _risks(request, candidates):

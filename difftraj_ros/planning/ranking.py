@@ -13,30 +13,52 @@ from difftraj_ros.core.geometry import glideslope_excess
 from difftraj_ros.core.quaternion import to_euler_deg
 from difftraj_ros.planning.config import CONE_MARGIN
 from difftraj_ros.planning.defect import translational_defect
+from difftraj_ros.scvx.solver import estimate_t_f
+from difftraj_ros.vehicle.problem import Problem
 
 INADMISSIBLE = 1e6   # added to the score of a candidate that must not be refined
+
+
+def candidate_costs(candidates, risks, config, mapped=None):
+    """Ranking cost ``(N,)`` of ``candidates (N, K, 17)`` with site risks ``(N,)``: lower is better.
+
+    The risk is a constraint and the objective the cost, in the objective's own units: the predicted
+    final time (:func:`~difftraj_ros.scvx.solver.estimate_t_f`) for ``objective: time``, the fuel
+    ``m_0 − m_K`` for ``fuel``. Inadmissible candidates add :data:`INADMISSIBLE` (:func:`_admissible`).
+    """
+    if config.vehicle.get("objective", Problem.objective) == "fuel":
+        cost = candidates[:, 0, L.M] - candidates[:, -1, L.M]
+    else:
+        cost = np.array([estimate_t_f(candidate) for candidate in candidates])
+    return _admissible(candidates, cost, risks, config, mapped)
 
 
 def candidate_scores(candidates, risks, config, gravity=(0.0, 0.0, -1.0), mapped=None):
     """Ranking score ``(N,)`` of ``candidates (N, K, 17)`` with site risks ``(N,)``: lower is better.
 
     ``score = w_risk·R(site) + w_fuel·(m_0 − m_K) + w_defect·d`` with ``d`` the translational
-    defect (:func:`~difftraj_ros.planning.defect.translational_defect`). Inadmissible sites add
-    :data:`INADMISSIBLE`: risk above
-    ``config.risk_threshold``, outside the landing box, off the risk map (``mapped (N,)`` bool,
-    None: all mapped), non-finite, or (with a glideslope) so far that the start is outside the
-    site's cone — SCvx would be infeasible at node 0.
+    defect (:func:`~difftraj_ros.planning.defect.translational_defect`); inadmissible candidates add
+    :data:`INADMISSIBLE` (:func:`_admissible`).
     """
     fuel = candidates[:, 0, L.M] - candidates[:, -1, L.M]
     defect = translational_defect(candidates, gravity)
     score = config.risk_weight * risks + config.fuel_weight * fuel + config.defect_weight * defect
+    return _admissible(candidates, score, risks, config, mapped)
+
+
+def _admissible(candidates, score, risks, config, mapped):
+    """``score`` where the candidate's site is admissible, else :data:`INADMISSIBLE` added: risk above
+    ``config.risk_threshold``, outside the landing box, off the risk map (``mapped (N,)`` bool, None: all
+    mapped), non-finite, or (with a glideslope) so far that the start is outside the site's cone — SCvx
+    would be infeasible at node 0."""
     site = candidates[:, -1, L.R_XY]
     admissible = config.landing_box.contains(site) & (risks <= config.risk_threshold) & np.isfinite(score)
     if mapped is not None:
         admissible &= mapped
     if config.glideslope_deg is not None:
         admissible &= reachable(candidates[:, 0, L.R], site, config.glideslope_deg)
-    return np.where(admissible, score, INADMISSIBLE + np.nan_to_num(score, nan=INADMISSIBLE, posinf=INADMISSIBLE))
+    finite = np.nan_to_num(score, nan=INADMISSIBLE, posinf=INADMISSIBLE, neginf=INADMISSIBLE)
+    return np.where(admissible, score, INADMISSIBLE + np.abs(finite))
 
 
 def reachable(start, site, glideslope_deg):

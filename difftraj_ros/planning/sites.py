@@ -75,3 +75,27 @@ def targets(risk_map, problem, threshold, preferred, width, count, spacing):
         box = _corner_box(ok, cells, i, j, int(away[1]), int(away[0]), n)
         chosen.append(Target(anchor.copy(), box, float(distance.flat[flat])))
     return chosen
+
+
+def safe_box(risk_map, problem, threshold, site, width):
+    """The :class:`Target` around ``site (2,)``: its anchor the admissible cell nearest to it, its box the
+    largest square of cells centred on the anchor, up to ``width`` (m) wide, whose every cell is admissible
+    (a fixed site when even the first ring is not). None when no cell is admissible. The refinement of a
+    candidate landing at ``site`` moves it freely inside (module docstring: any point of such a box is
+    admissible)."""
+    cells, ok = admissible_cells(risk_map, problem, threshold)
+    site = np.asarray(site, dtype=float)
+    distance = np.where(ok, np.hypot(cells[..., 0] - site[0], cells[..., 1] - site[1]), np.inf)
+    flat = int(np.argmin(distance))
+    if not np.isfinite(distance.flat[flat]):
+        return None
+    i, j = np.unravel_index(flat, ok.shape)
+    H, W = ok.shape
+    half = 0
+    for m in range(1, int(round(width / (2 * risk_map.resolution))) + 1):
+        if i - m < 0 or j - m < 0 or i + m >= H or j + m >= W or not ok[i - m:i + m + 1, j - m:j + m + 1].all():
+            break
+        half = m
+    lo, hi = cells[i - half, j - half], cells[i + half, j + half]
+    box = (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
+    return Target(cells[i, j].copy(), box, float(distance.flat[flat]))

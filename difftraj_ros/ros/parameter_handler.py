@@ -24,7 +24,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import ParameterException
 
 from difftraj_ros.core.validation import ConfigError
-from difftraj_ros.diffusion.checkpoint import ModelFileError, default_model
+from difftraj_ros.diffusion.checkpoint import ModelFileError, planner_model
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 from difftraj_ros.ros.parameters import (
     NODE_METADATA,
@@ -43,14 +43,17 @@ ROS_PREFIXES = ("qos_overrides.",)
 # The planner configuration's parameters: (description with units, (low, high) range or None).
 # The node's own (NodeSettings) carry theirs as field metadata (parameters.NODE_METADATA).
 DESCRIPTIONS = {
-    "site_selection": ("divert (free-site SCvx first, then safe boxes nearest its site) or composition (the "
-                       "paper's Algorithm 1: risk-negated samples, ranked, refined)", None),
+    "site_selection": ("composition (the paper's: site-hidden samples, their mean refined in a safe box, then the "
+                       "divert), divert (free-site SCvx first, then safe boxes nearest its site) or retrieval (the "
+                       "nearest dataset trajectories refined as composition's samples)", None),
     "target_width": ("largest width of a target's safe box, m (0: fixed sites)", (0.0, 8.0)),
+    "site_box_width": ("largest width of the safe box a composition candidate's site moves in, m (0: fixed sites)",
+                       (0.0, 8.0)),
     "warm_start": ("warm start of a target's refinement: divert (the free-site solution), diffusion or none",
                    None),
     "reachability": ("screen each landing site with the 3-DoF reachability test before refining it", None),
-    "projection": ("also project each denoised estimate onto the glideslope cone, thrust bounds and landing box",
-                   None),
+    "projection": ("impose the glideslope by projecting each denoised estimate onto its cone (and the thrust bounds "
+                   "and landing box) instead of composing it by negation", None),
     "candidates": ("diffusion samples per sampling", (1, 100000)),
     "sampler": ("reverse sampler: ddim, ddpm or dpmpp2m", None),
     "steps": ("reverse diffusion steps", (1, 10000)),
@@ -126,7 +129,7 @@ class Configuration:
     settings: NodeSettings
     config: object      # planning.config.PlannerConfig
     pipeline: TrajectoryPipeline
-    model_file: str = ""   # the file the pipeline came from ('' model_path: checkpoint.default_model)
+    model_file: str = ""   # the file the pipeline came from ('' model_path: checkpoint.planner_model)
 
 
 def check_model(pipeline, config, where="model_path"):
@@ -181,7 +184,7 @@ class ParameterHandler:
         """A :class:`Configuration` from flat values; raises ConfigError/ModelFileError naming the cause."""
         settings, config = from_parameters(values)
         current = self._current()
-        model_file = settings.model_path or str(default_model(config.composition.mcmc.kind != "none"))
+        model_file = settings.model_path or str(planner_model(config.composition.mcmc.kind != "none"))
         if self._injected is not None and settings.model_path == NodeSettings.model_path:
             pipeline = self._injected
         elif current is not None and model_file == current.model_file:

@@ -37,7 +37,7 @@ class NodeSettings:
     ``unknown_risk``: a site off the map is never admissible whatever this value.
     """
 
-    model_path: str = parameter("", "diffusion model checkpoint (.pt); '' = the bundled student (eps_student.pt), "
+    model_path: str = parameter("", "diffusion model checkpoint (.pt); '' = the bundled planner model (planner.pt), "
                                     "or the energy teacher (default.pt) with an MCMC corrector")
     replan_rate_hz: float = parameter(1.0, "plans per second while both inputs are fresh (node clock); "
                                            "0 = only on request", 0.0, 100.0)

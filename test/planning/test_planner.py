@@ -14,21 +14,22 @@ from difftraj_ros.planning.baseline import baseline_plan
 from difftraj_ros.planning.config import PlannerConfig
 from difftraj_ros.planning.defect import translational_defect
 from difftraj_ros.planning.planner import Planner, PlanStatus
-from difftraj_ros.planning.ranking import candidate_scores, state_quantities
+from difftraj_ros.planning.ranking import candidate_costs, state_quantities
 from difftraj_ros.planning.sites import targets
-from difftraj_ros.scvx.solver import ScvxSettings
+from difftraj_ros.planning.strategies import SITE_SELECTIONS, WARM_STARTS
+from difftraj_ros.scvx.solver import ScvxSettings, estimate_t_f
 from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
 from difftraj_ros.vehicle.problem import Problem
 
 SMALL = dict(candidates=16, max_refinements=3, deadline_s=120.0, site_selection="composition",
              risk_threshold=0.2)   # CI machines are slow and shared
-DIVERT = dict(candidates=4, steps=10, deadline_s=120.0)
+DIVERT = dict(candidates=4, steps=10, deadline_s=120.0, site_selection="divert")
 
 
 @pytest.fixture(scope="module")
-def planner(bundled_pipeline):
-    """The composition selection (the paper's Algorithm 1)."""
-    planner = Planner(bundled_pipeline, PlannerConfig(**SMALL))
+def planner(planner_pipeline):
+    """The composition selection (the default: the paper's Algorithm 1 and its refinement)."""
+    planner = Planner(planner_pipeline, PlannerConfig(**SMALL))
     planner.warm_up()   # as the node does: the first SCvx solve compiles and may round differently
     return planner
 
@@ -63,20 +64,20 @@ def assert_feasible(config, state, plan, risk_map):
 
 # --- divert selection (the default) ----------------------------------------------------------
 
-def test_safe_free_site_optimum_is_the_plan_and_equals_the_baseline(bundled_pipeline, divert_site):
+def test_safe_free_site_optimum_is_the_plan_and_equals_the_baseline(planner_pipeline, divert_site):
     config = PlannerConfig(**DIVERT)
     safe = RiskMap(np.zeros((80, 80)), (-4.0, -4.0), 0.1)
-    plan = Planner(bundled_pipeline, config).plan(Problem().x0, safe)
+    plan = Planner(planner_pipeline, config).plan(Problem().x0, safe)
     assert_feasible(config, Problem().x0, plan, safe)
     assert plan.stage == "divert" and plan.refinements == 1 and len(plan.candidates) == 0
     assert np.allclose(plan.landing_site, divert_site, atol=1e-6)
 
 
 @pytest.mark.parametrize("warm_start", ["divert", "diffusion", "none"])
-def test_a_blocked_divert_lands_on_a_target_no_later_than_the_baseline(bundled_pipeline, blocked_divert_map,
+def test_a_blocked_divert_lands_on_a_target_no_later_than_the_baseline(planner_pipeline, blocked_divert_map,
                                                                       divert_site, warm_start):
     config = PlannerConfig(**DIVERT, warm_start=warm_start)
-    plan = Planner(bundled_pipeline, config).plan(Problem().x0, blocked_divert_map)
+    plan = Planner(planner_pipeline, config).plan(Problem().x0, blocked_divert_map)
     assert_feasible(config, Problem().x0, plan, blocked_divert_map)
     assert plan.stage == "target" and plan.refinements >= 2 and "divert: landing risk" not in plan.message
     assert blocked_divert_map.lookup(divert_site) > config.risk_threshold
@@ -91,9 +92,9 @@ def test_a_blocked_divert_lands_on_a_target_no_later_than_the_baseline(bundled_p
         assert len(plan.candidates) == 0 and plan.selected == -1
 
 
-def test_a_stop_request_ends_the_divert(bundled_pipeline, obstacle_map):
+def test_a_stop_request_ends_the_divert(planner_pipeline, obstacle_map):
     seen = []
-    plan = Planner(bundled_pipeline, PlannerConfig(**DIVERT)).plan(
+    plan = Planner(planner_pipeline, PlannerConfig(**DIVERT)).plan(
         Problem().x0, obstacle_map, should_stop=lambda: bool(seen), progress=seen.append)
     assert plan.status == PlanStatus.CANCELED and "diverting" in plan.message
     assert [p.stage for p in seen] == ["divert"] and plan.trajectory is None and plan.refinements == 1
@@ -114,16 +115,20 @@ def test_plan_is_dynamically_feasible_and_lands_in_low_risk(planner, default_pla
     assert plan.fuel > 0 and plan.scvx_iterations >= 1 and plan.refinements >= 1
 
 
-def test_candidates_start_at_the_state_and_the_refined_one_ranks_best_admissible(default_plan):
+def test_candidates_start_at_the_state_and_their_mean_is_refined_first(default_plan):
     plan = default_plan
-    assert plan.candidates.shape == (16, 20, L.CHANNELS)
+    assert plan.candidates.shape == (17, 20, L.CHANNELS)   # 16 samples and their mean
     assert np.abs(plan.candidates[:, 0, :L.STATE_DIM] - Problem().x0).max() == 0.0   # exact inpainting
     touchdown = Problem().final_state()
     assert np.abs(plan.candidates[:, -1, 2:13] - touchdown[2:13]).max() == 0.0        # site x, y left free
     assert np.ptp(plan.candidates[:, -1, 0]) > 0.1
-    assert 0 <= plan.selected < 16
-    assert plan.scores[plan.selected] < 1e6
-    assert np.allclose(plan.landing_site, plan.candidates[plan.selected, -1, 0:2])
+    np.testing.assert_allclose(plan.candidates[-1, :, :13], plan.candidates[:16, :, :13].mean(axis=0), atol=0.05)
+    assert plan.stage == "candidate" and 0 <= plan.selected <= 16
+    assert plan.scores[plan.selected] < 1e6 or plan.selected == 16   # a risky mean: refined at the nearest safe cell
+    x_min, x_max, y_min, y_max = plan.site_region   # the refined site moved inside the candidate's safe box
+    assert x_min - 1e-9 <= plan.landing_site[0] <= x_max + 1e-9 and y_min - 1e-9 <= plan.landing_site[1] <= y_max + 1e-9
+    if plan.scores[plan.selected] < 1e6:   # an admissible candidate: its box is centred near its site
+        assert np.hypot(*(plan.landing_site - plan.candidates[plan.selected, -1, 0:2])) <= 0.75
     assert plan.time_sampling > 0 and plan.time_refining > 0
 
 
@@ -148,40 +153,36 @@ def test_bad_states_are_rejected_with_the_reason(planner, obstacle_map, state, r
     assert plan.trajectory is None
 
 
-def test_a_state_outside_the_training_range_is_planned_without_the_model(bundled_pipeline, blocked_divert_map):
+def test_a_state_outside_the_training_range_is_planned_without_the_model(planner_pipeline, blocked_divert_map):
     state = Problem().x0.copy()
     state[2] = 6.0  # r_z beyond Table 2's [1, 4] widened by 25 %
     config = PlannerConfig(**DIVERT, warm_start="diffusion")
-    plan = Planner(bundled_pipeline, config).plan(state, blocked_divert_map)
+    plan = Planner(planner_pipeline, config).plan(state, blocked_divert_map)
     assert_feasible(config, state, plan, blocked_divert_map)
     assert "training range" in plan.message and len(plan.candidates) == 0 and plan.selected == -1
 
 
-def test_the_training_range_does_not_apply_where_no_model_is_sampled(bundled_pipeline, blocked_divert_map):
+def test_the_training_range_does_not_apply_where_no_model_is_sampled(planner_pipeline, blocked_divert_map):
     state = Problem().x0.copy()
     state[2] = 6.0  # outside the model's range, but the divert planner samples no model
     config = PlannerConfig(**DIVERT, out_of_range="reject")
-    plan = Planner(bundled_pipeline, config).plan(state, blocked_divert_map)
+    plan = Planner(planner_pipeline, config).plan(state, blocked_divert_map)
     assert_feasible(config, state, plan, blocked_divert_map)
     assert "training range" not in plan.message
 
 
-def test_a_state_outside_the_training_range_is_rejected_or_cold_started(bundled_pipeline, obstacle_map):
+def test_a_state_outside_the_training_range_is_rejected_or_cold_started(planner_pipeline, obstacle_map):
     state = Problem().x0.copy()
     state[2] = 6.0  # r_z beyond Table 2's [1, 4] widened by 25 %
-    rejecting = Planner(bundled_pipeline, PlannerConfig(**SMALL, out_of_range="reject"))
+    rejecting = Planner(planner_pipeline, PlannerConfig(**SMALL, out_of_range="reject"))
     plan = rejecting.plan(state, obstacle_map)
     assert plan.status == PlanStatus.INVALID_INPUT and "training range" in plan.message and "r_z0" in plan.message
 
-    config = PlannerConfig(**SMALL)
-    plan = Planner(bundled_pipeline, config).plan(state, obstacle_map)
-    assert plan.status == PlanStatus.OK_COLD_START, plan.message
+    config = PlannerConfig(**SMALL)   # the no-model plan instead: divert, targets, cold start
+    plan = Planner(planner_pipeline, config).plan(state, obstacle_map)
+    assert_feasible(config, state, plan, obstacle_map)
     assert "training range" in plan.message and len(plan.candidates) == 0 and plan.selected == -1
-    problem = config.problem_for(state, plan.landing_site)
-    nearest = targets(obstacle_map, problem, config.risk_threshold, state[0:2], 0.0, 1, 0.0)[0].anchor
-    assert np.allclose(plan.landing_site, nearest)   # the admissible cell nearest below the lander
-    assert final_error(problem, plan.trajectory, plan.t_f) <= 1e-3
-    assert max(constraint_violations(problem, plan.trajectory).values()) <= 1e-4
+    assert plan.stage in ("divert", "target", "cold start")
 
 
 def test_the_cold_start_cell_is_the_nearest_low_risk_cell_inside_the_cone(obstacle_map):
@@ -198,8 +199,8 @@ def test_the_cold_start_cell_is_the_nearest_low_risk_cell_inside_the_cone(obstac
     assert targets(blocked, problem, 0.2, problem.r0[:2], 0.0, 1, 0.0) == []
 
 
-def test_a_missed_deadline_is_a_timeout(bundled_pipeline, obstacle_map):
-    plan = Planner(bundled_pipeline, PlannerConfig(**{**SMALL, "deadline_s": 1e-3})).plan(Problem().x0, obstacle_map)
+def test_a_missed_deadline_is_a_timeout(planner_pipeline, obstacle_map):
+    plan = Planner(planner_pipeline, PlannerConfig(**{**SMALL, "deadline_s": 1e-3})).plan(Problem().x0, obstacle_map)
     assert plan.status == PlanStatus.TIMEOUT and "deadline" in plan.message
     assert plan.trajectory is None
 
@@ -215,11 +216,11 @@ def test_inadmissible_candidates_rank_last(planner, default_plan):
     candidates = default_plan.candidates[:4].copy()
     candidates[1, -1, 0] = 9.0                       # outside the landing box
     risks = np.array([0.0, 0.0, 0.9, 0.1])           # candidate 2 above the threshold
-    scores = candidate_scores(candidates, risks, planner.config)
+    scores = candidate_costs(candidates, risks, planner.config)
     assert scores[1] >= 1e6 and scores[2] >= 1e6
     assert scores[0] < 1e6 and scores[3] < 1e6
     candidates[3, 0, 2] = 0.1   # start nearly on the ground: the site is outside its glideslope cone
-    assert candidate_scores(candidates, risks, planner.config)[3] >= 1e6
+    assert candidate_costs(candidates, risks, planner.config)[3] >= 1e6
 
 
 def test_translational_defect_is_small_on_a_solution_and_large_on_noise(default_solution):
@@ -262,7 +263,7 @@ def test_candidates_off_the_map_are_inadmissible_even_if_unknown_terrain_is_chea
     sites = default_plan.candidates[:, -1, 0:2]
     mapped = half.contains(sites)
     assert (~mapped).any()   # some candidates of the full map land at x > 0
-    scores = candidate_scores(default_plan.candidates, half.lookup(sites), planner.config, mapped=mapped)
+    scores = candidate_costs(default_plan.candidates, half.lookup(sites), planner.config, mapped=mapped)
     assert np.all(scores[~mapped] >= 1e6)
     plan = planner.plan(Problem().x0, half)
     assert plan.status.accepted, plan.message
@@ -283,28 +284,48 @@ def test_a_stop_request_ends_sampling_and_scvx_within_one_step(planner, obstacle
     assert plan.status == PlanStatus.CANCELED and "refining" in plan.message, plan.message
     assert plan.scvx_iterations == 0 and plan.refinements == 1 and plan.trajectory is None
     stages = [p.stage for p in seen]
-    assert stages[-2:] == ["ranking", "refining"] and seen[-1].best_candidate >= 0
+    assert "ranking" in stages and stages[-1] == "refining" and seen[-1].best_candidate >= 0
     assert seen[-1].elapsed_s >= seen[0].elapsed_s
 
 
 
 @pytest.mark.parametrize("radius, refinements", [(0.0, 3), (100.0, 1)])
-def test_candidates_near_a_failed_site_are_skipped(bundled_pipeline, obstacle_map, monkeypatch, radius, refinements):
+def test_candidates_near_a_failed_site_are_skipped(planner_pipeline, obstacle_map, monkeypatch, radius, refinements):
     """With one SCvx iteration no refinement converges: every candidate is refined while no site is
-    excluded, and only the first when its failure excludes every other site (then the cold start)."""
+    excluded, and only the first when its failure excludes every other site (then the no-model plan)."""
     monkeypatch.setattr(planner_module, "FAILED_SITE_RADIUS", radius)
     config = PlannerConfig(**{**SMALL, "cold_start": False})
     config = dataclasses.replace(config, scvx=ScvxSettings(max_iterations=1))
-    plan = Planner(bundled_pipeline, config).plan(Problem().x0, obstacle_map)
-    assert not plan.status.accepted and plan.refinements == refinements, plan.message
-    assert plan.message.count("did not converge") == refinements
+    plan = Planner(planner_pipeline, config).plan(Problem().x0, obstacle_map)
+    refined = [r for r in plan.message.split("; ") if r.startswith("candidate")]
+    assert not plan.status.accepted and len(refined) == refinements, plan.message
+    assert all("did not converge" in r for r in refined)
 
 
-def test_projected_candidates_keep_the_thrust_bounds_and_the_landing_box(bundled_pipeline, obstacle_map):
+def test_projected_candidates_keep_the_thrust_bounds_and_the_landing_box(planner_pipeline, obstacle_map):
     config = PlannerConfig(**{**SMALL, "projection": True, "max_refinements": 1})
-    plan = Planner(bundled_pipeline, config).plan(Problem().x0, obstacle_map)
-    thrust = np.linalg.norm(plan.candidates[:, :, L.T], axis=-1)
+    plan = Planner(planner_pipeline, config).plan(Problem().x0, obstacle_map)
+    thrust = np.linalg.norm(plan.candidates[:-1, :, L.T], axis=-1)   # the samples (their mean is not projected)
     problem = Problem()
     assert thrust.min() >= problem.T_min - 1e-6 and thrust.max() <= problem.T_max + 1e-6
     assert config.landing_box.contains(plan.candidates[:, -1, 0:2]).all()
     assert np.abs(plan.candidates[:, 0, :L.STATE_DIM] - problem.x0).max() == 0.0   # inpainting still exact
+
+
+def test_candidates_cost_their_predicted_final_time_under_the_risk_constraint(planner, default_plan):
+    candidates = default_plan.candidates[:3].copy()
+    costs = candidate_costs(candidates, np.zeros(3), planner.config)
+    np.testing.assert_allclose(costs, [estimate_t_f(c) for c in candidates])
+    fuel = dataclasses.replace(planner.config, vehicle={"objective": "fuel"})
+    np.testing.assert_allclose(candidate_costs(candidates, np.zeros(3), fuel),
+                               candidates[:, 0, L.M] - candidates[:, -1, L.M])
+
+
+def test_the_strategies_are_registered_by_name():
+    assert set(SITE_SELECTIONS) == {"composition", "divert", "retrieval"}
+    assert set(WARM_STARTS) == {"diffusion", "divert", "none"}
+    assert PlannerConfig().site_selection == "composition" and PlannerConfig().uses_model
+    assert not PlannerConfig(site_selection="divert").uses_model
+    assert PlannerConfig(site_selection="divert", warm_start="diffusion").uses_model
+    with pytest.raises(ConfigError, match="site_selection"):
+        PlannerConfig(site_selection="nearest")

@@ -22,7 +22,7 @@ from difftraj_ros.vehicle.feasibility import constraint_violations, final_error,
 from difftraj_ros.vehicle.problem import Problem
 
 SAFE = RiskMap(np.zeros((80, 80)), (-4.0, -4.0), 0.1)
-DIVERT = dict(candidates=4, deadline_s=120.0)
+DIVERT = dict(candidates=4, deadline_s=120.0, site_selection="divert")
 
 
 def assert_feasible(config, state, plan, risk_map):
@@ -123,10 +123,10 @@ def test_a_replan_keeps_the_previous_targets_region(divert_planner, first_plan):
     assert_feasible(config, state, again, blocked)
 
 
-def test_composition_replans_sample_from_the_noised_previous_plan(bundled_pipeline, obstacle_map):
+def test_composition_replans_sample_from_the_noised_previous_plan(planner_pipeline, obstacle_map):
     config = PlannerConfig(candidates=16, max_refinements=3, deadline_s=120.0, site_selection="composition",
                            risk_threshold=0.2, replan_steps=4)
-    planner = Planner(bundled_pipeline, config)
+    planner = Planner(planner_pipeline, config)
     first = planner.plan(Problem().x0, obstacle_map)
     assert first.stage == "candidate", first.message
     state = flown(config, Problem().x0, first, 0.05)   # later states leave the model's training range (rates)
@@ -160,5 +160,6 @@ def test_replan_settings_are_validated():
         PlannerConfig(replan_steps=0)
     with pytest.raises(ConfigError, match="replan_tolerance"):
         PlannerConfig(replan_tolerance=-0.1)
-    assert "candidates" not in PlannerConfig().describe() and "targets" in PlannerConfig().describe()
-    assert "64 diffusion samples (ddim 10 steps)" in PlannerConfig(site_selection="composition").describe()
+    divert = PlannerConfig(site_selection="divert")
+    assert "samples" not in divert.describe() and "targets" in divert.describe()
+    assert "diffusion samples" in PlannerConfig().describe()

@@ -5,7 +5,7 @@ import pytest
 
 from difftraj_ros.core.risk_map import Ellipse, RiskMap
 from difftraj_ros.planning.config import PlannerConfig
-from difftraj_ros.planning.sites import admissible_cells, targets
+from difftraj_ros.planning.sites import admissible_cells, safe_box, targets
 from difftraj_ros.vehicle.problem import Problem
 
 THRESHOLD = 0.05
@@ -53,3 +53,23 @@ def test_anchors_are_the_nearest_admissible_cells_spaced_apart(problem, risk_map
 def test_no_admissible_cell_gives_no_target(problem):
     blocked = RiskMap(np.ones((80, 80)), (-4.0, -4.0), 0.1)
     assert targets(blocked, problem, THRESHOLD, (0.0, 0.0), 0.3, 3, 1.0) == []
+
+
+@pytest.mark.parametrize("site", [(-1.0, 0.5), (2.0, 2.0), (0.9, -0.6)])
+def test_a_safe_box_is_centred_on_the_nearest_admissible_cell_and_all_admissible(problem, risk_map, site):
+    target = safe_box(risk_map, problem, THRESHOLD, site, 1.0)
+    cells, ok = admissible_cells(risk_map, problem, THRESHOLD)
+    nearest = np.min(np.where(ok, np.hypot(*(cells - np.array(site)).transpose(2, 0, 1)), np.inf))
+    assert target.distance == pytest.approx(nearest)
+    x_min, x_max, y_min, y_max = target.box
+    np.testing.assert_allclose([(x_min + x_max) / 2, (y_min + y_max) / 2], target.anchor)
+    assert x_max - x_min <= 1.0 + 1e-9 and y_max - y_min <= 1.0 + 1e-9
+    grid = np.stack(np.meshgrid(np.linspace(x_min, x_max, 9), np.linspace(y_min, y_max, 9)), axis=-1)
+    assert risk_map.lookup(grid.reshape(-1, 2)).max() <= THRESHOLD
+
+
+def test_a_safe_box_in_open_terrain_has_the_full_width_and_none_without_admissible_cells(problem, risk_map):
+    x_min, x_max, y_min, y_max = safe_box(risk_map, problem, THRESHOLD, (2.0, 2.0), 1.0).box
+    assert x_max - x_min == pytest.approx(1.0, abs=risk_map.resolution)
+    assert y_max - y_min == pytest.approx(x_max - x_min)
+    assert safe_box(RiskMap(np.ones((80, 80)), (-4.0, -4.0), 0.1), problem, THRESHOLD, (0.0, 0.0), 1.0) is None
