@@ -1,86 +1,129 @@
 """Independent checks of a trajectory: nonlinear propagation and constraint margins at the nodes.
 
-The propagation uses SciPy's adaptive DOP853 integrator on the continuous dynamics with the
-trajectory's first-order-hold thrust, from the initial state over ``[0, t_f]``; it shares nothing
-with the solver's own discretization.
+The propagation integrates the continuous 6-DoF dynamics under the trajectory's first-order-hold
+thrust from the initial state over ``[0, t_f]`` with the fifth-order Dormand–Prince formula at a fixed
+step, :data:`STEPS_PER_INTERVAL` steps per node interval. It shares nothing with the solver's own
+discretization (classical RK4 substeps on the FOH dynamics and their Jacobians, ``scvx/discretization.py``):
+another formula of another order, and its own right-hand side written out in scalar products
+(:func:`single_state_dynamics`).
 """
 
+import math
+
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.geometry import glideslope_excess
 
+# Dormand & Prince (1980), the fifth-order solution of RK5(4)7M (b_7 = 0: six stages a step).
+# Nodes c_i, stage matrix a_ij (row i: stage i from stages 1..i−1) and weights b_i.
+DOPRI5_C = (0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0)
+DOPRI5_A = np.array([
+    [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    [1 / 5, 0.0, 0.0, 0.0, 0.0, 0.0],
+    [3 / 40, 9 / 40, 0.0, 0.0, 0.0, 0.0],
+    [44 / 45, -56 / 15, 32 / 9, 0.0, 0.0, 0.0],
+    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0.0, 0.0],
+    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656, 0.0],
+])
+DOPRI5_B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
 
-def propagate(problem, trajectory, t_f, rtol=1e-10, atol=1e-10):
+# Fixed steps per node interval, by measurement (docs/measurements.md#the-propagation-check-issue-26): the miss
+# against SciPy's DOP853 at 1e-12 is at most ~5e-7 at 5 steps (1.2e-6 at 4, 8e-6 at 3) on the Table 2 test
+# problems, a two-thousandth of the 1e-3 verdict threshold, at ~4 ms per K = 20 plan.
+STEPS_PER_INTERVAL = 5
+
+
+def propagate(problem, trajectory, t_f, steps=STEPS_PER_INTERVAL):
     """States ``(K, 14)`` at the node times from the nonlinear model, started at node 0.
 
-    Integrated interval by interval: the FOH thrust has a kink at every node, and an adaptive
-    step across a kink costs many rejected steps.
+    ``steps`` fixed Dormand–Prince steps per node interval: the FOH thrust is smooth inside an
+    interval and kinks at the nodes, so no step straddles a kink. Raises ``RuntimeError`` when the
+    state stops being finite (a mass through zero, a diverging rate).
     """
     f = single_state_dynamics(problem)
-    thrust = trajectory[:, L.T]
+    thrust = np.asarray(trajectory[:, L.T], dtype=float)
     times = np.linspace(0.0, t_f, trajectory.shape[0])
     states = [np.asarray(trajectory[0, :L.STATE_DIM], dtype=float)]
     for k in range(len(times) - 1):
-        t0, dt, u0, du = times[k], times[k + 1] - times[k], thrust[k], thrust[k + 1] - thrust[k]
-        result = solve_ivp(lambda t, x: f(x, u0 + du * ((t - t0) / dt)), (t0, times[k + 1]), states[-1],
-                           method="DOP853", rtol=rtol, atol=atol)
-        if not result.success:
-            raise RuntimeError(f"propagation failed on interval {k}: {result.message}")
-        states.append(result.y[:, -1])
+        states.append(_fly(f, states[-1], thrust[k], thrust[k + 1], times[k + 1] - times[k], steps, k))
     return np.array(states)
 
 
-def state_at(problem, trajectory, t_f, time, rtol=1e-10, atol=1e-10):
+def state_at(problem, trajectory, t_f, time, steps=STEPS_PER_INTERVAL):
     """The state ``(14,)`` at ``time`` in ``[0, t_f]`` from the nonlinear model flown from node 0 with the
-    trajectory's FOH thrust: where the vehicle is after following the plan for ``time`` (as :func:`propagate`,
-    interval by interval)."""
+    trajectory's FOH thrust: where the vehicle is after following the plan for ``time``. Whole intervals
+    are flown exactly as :func:`propagate` flies them (so at a node time it returns that node's
+    propagated state); the last, partial one in ``steps`` steps of its own length."""
     f = single_state_dynamics(problem)
-    thrust = trajectory[:, L.T]
+    thrust = np.asarray(trajectory[:, L.T], dtype=float)
     times = np.linspace(0.0, t_f, trajectory.shape[0])
     time = float(np.clip(time, 0.0, t_f))
     state = np.asarray(trajectory[0, :L.STATE_DIM], dtype=float)
     for k in range(len(times) - 1):
         if times[k] >= time:
             break
-        t0, dt, u0, du = times[k], times[k + 1] - times[k], thrust[k], thrust[k + 1] - thrust[k]
-        end = min(times[k + 1], time)
-        result = solve_ivp(lambda t, x: f(x, u0 + du * ((t - t0) / dt)), (t0, end), state,
-                           method="DOP853", rtol=rtol, atol=atol)
-        if not result.success:
-            raise RuntimeError(f"propagation failed on interval {k}: {result.message}")
-        state = result.y[:, -1]
+        if times[k + 1] <= time:
+            state = _fly(f, state, thrust[k], thrust[k + 1], times[k + 1] - times[k], steps, k)
+        else:   # part of interval k: the FOH thrust from u_k to its value at ``time``
+            share = (time - times[k]) / (times[k + 1] - times[k])
+            u_end = thrust[k] + share * (thrust[k + 1] - thrust[k])
+            state = _fly(f, state, thrust[k], u_end, time - times[k], steps, k)
     return state
 
 
+def _fly(f, x, u_start, u_end, duration, steps, interval):
+    """The state ``(14,)`` after ``duration`` from ``x (14,)`` under the thrust linear from ``u_start (3,)``
+    to ``u_end (3,)``: ``steps`` Dormand–Prince steps, stage i of step n at thrust ``u(τ)``,
+    ``τ = (n + c_i) / steps``. ``interval`` names the node interval in an error."""
+    h = duration / steps
+    h_a, h_b = h * DOPRI5_A, h * DOPRI5_B
+    u0, du = u_start.tolist(), (u_end - u_start).tolist()
+    stages = np.empty((len(DOPRI5_C), L.STATE_DIM))
+    try:
+        for n in range(steps):
+            for i, c in enumerate(DOPRI5_C):
+                tau = (n + c) / steps
+                y = x if i == 0 else x + h_a[i, :i] @ stages[:i]
+                stages[i] = f(y.tolist(), [u0[0] + du[0] * tau, u0[1] + du[1] * tau, u0[2] + du[2] * tau])
+            x = x + h_b @ stages
+    except ZeroDivisionError:
+        raise RuntimeError(f"propagation failed on interval {interval}: the mass reached zero") from None
+    if not np.all(np.isfinite(x)):
+        raise RuntimeError(f"propagation failed on interval {interval}: the state is not finite")
+    return x
+
+
 def single_state_dynamics(problem):
-    """``f(x (14,), u (3,)) -> ẋ (14,)``: the 6-DoF model written out for one state.
+    """``f(x, u) -> ẋ``: the 6-DoF model written out for one state, ``x`` 14 and ``u`` 3 floats
+    (lists are fastest), ``ẋ`` a list of 14 floats.
 
     The same equations as :class:`~dynamics.LanderDynamics` (which is batched and also gives
-    Jacobians) in plain per-component form: ~20x faster for the integrator's one-state calls,
-    and an independent implementation for the check.
+    Jacobians) in plain scalar products, an independent implementation for the check:
+    ``ṙ = v``, ``v̇ = R(q) u / m + g``, ``q̇ = ½ q ⊗ (0, ω)``, ``ω̇ = J⁻¹ (r_T × u − ω × Jω)``,
+    ``ṁ = −α_m ‖u‖``, with ``J`` diagonal.
     """
-    J, r_T, g = (np.array(v, dtype=float) for v in (problem.J, problem.r_T, problem.g))
-    alpha_m = problem.alpha_m
+    Jx, Jy, Jz = (float(v) for v in problem.J)
+    rTx, rTy, rTz = (float(v) for v in problem.r_T)
+    gx, gy, gz = (float(v) for v in problem.g)
+    alpha_m = float(problem.alpha_m)
 
     def f(x, u):
-        qw, qx, qy, qz = x[L.Q]
-        wx, wy, wz = x[L.W]
-        rotation = np.array([
-            [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)],
-            [2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx)],
-            [2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)],
-        ])
-        w, Jw = x[L.W], J * x[L.W]
-        out = np.empty(L.STATE_DIM)
-        out[L.R] = x[L.V]
-        out[L.V] = rotation @ u / x[L.M] + g
-        out[L.Q] = 0.5 * np.array([-qx * wx - qy * wy - qz * wz, qw * wx + qy * wz - qz * wy,
-                                    qw * wy - qx * wz + qz * wx, qw * wz + qx * wy - qy * wx])
-        out[L.W] = (np.cross(r_T, u) - np.cross(w, Jw)) / J
-        out[L.M] = -alpha_m * np.sqrt(u @ u)
-        return out
+        _, _, _, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, m = x
+        ux, uy, uz = u
+        # body thrust u rotated to the inertial frame by R(q), divided by the mass
+        a = 1.0 / m
+        ax = ((1 - 2 * (qy * qy + qz * qz)) * ux + 2 * (qx * qy - qw * qz) * uy + 2 * (qx * qz + qw * qy) * uz) * a
+        ay = (2 * (qx * qy + qw * qz) * ux + (1 - 2 * (qx * qx + qz * qz)) * uy + 2 * (qy * qz - qw * qx) * uz) * a
+        az = (2 * (qx * qz - qw * qy) * ux + 2 * (qy * qz + qw * qx) * uy + (1 - 2 * (qx * qx + qy * qy)) * uz) * a
+        hx, hy, hz = Jx * wx, Jy * wy, Jz * wz   # angular momentum Jω
+        return [vx, vy, vz, ax + gx, ay + gy, az + gz,
+                0.5 * (-qx * wx - qy * wy - qz * wz), 0.5 * (qw * wx + qy * wz - qz * wy),
+                0.5 * (qw * wy - qx * wz + qz * wx), 0.5 * (qw * wz + qx * wy - qy * wx),
+                ((rTy * uz - rTz * uy) - (wy * hz - wz * hy)) / Jx,
+                ((rTz * ux - rTx * uz) - (wz * hx - wx * hz)) / Jy,
+                ((rTx * uy - rTy * ux) - (wx * hy - wy * hx)) / Jz,
+                -alpha_m * math.sqrt(ux * ux + uy * uy + uz * uz)]
 
     return f
 

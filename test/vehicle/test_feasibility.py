@@ -1,12 +1,14 @@
 """The key property: converged SCvx trajectories are dynamically feasible and satisfy every constraint.
 
 Checked independently of the solver: :mod:`difftraj_ros.vehicle.feasibility` propagates the nonlinear
-model with SciPy's adaptive DOP853 under the trajectory's first-order-hold thrust, and measures
-every path and boundary constraint at the nodes.
+model with fixed-step fifth-order Dormand–Prince under the trajectory's first-order-hold thrust, and
+measures every path and boundary constraint at the nodes. That propagation is itself checked against
+SciPy's adaptive DOP853 at rtol = atol = 1e-12.
 """
 
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 
 from difftraj_ros.core import layout as L
 from difftraj_ros.vehicle import feasibility as F
@@ -15,6 +17,28 @@ from difftraj_ros.vehicle.problem import Problem
 FINAL_ERROR_TOL = 1e-3
 CONSTRAINT_TOL = 1e-6
 QUATERNION_NORM_TOL = 1e-3
+# The fixed-step propagation against a tight adaptive one: 1e-6, a thousandth of the 1e-3 verdict threshold
+# (measured: at most ~5e-7 on 300 real and perturbed trajectories, a few 1e-9 on the default problem's solution).
+AGREEMENT_TOL = 1e-6
+
+
+def tight_reference(problem, trajectory, t_f, until=None):
+    """The state ``(14,)`` at ``until`` (default ``t_f``): SciPy's adaptive DOP853 at rtol = atol = 1e-12 on the
+    check's own right-hand side, node interval by node interval under the FOH thrust."""
+    f = F.single_state_dynamics(problem)
+    times, thrust = np.linspace(0.0, t_f, problem.K), trajectory[:, L.T]
+    until = t_f if until is None else until
+    x = trajectory[0, :L.STATE_DIM].astype(float)
+    for k in range(problem.K - 1):
+        t0, dt = times[k], times[k + 1] - times[k]
+        if t0 >= until:
+            break
+        u = lambda t: thrust[k] + (t - t0) / dt * (thrust[k + 1] - thrust[k])  # noqa: E731
+        result = solve_ivp(lambda t, y: f(y.tolist(), u(t).tolist()), (t0, min(times[k + 1], until)), x,
+                           method="DOP853", rtol=1e-12, atol=1e-12)
+        assert result.success, result.message
+        x = result.y[:, -1]
+    return x
 
 
 def assert_feasible(problem, sol):
@@ -42,8 +66,7 @@ def test_sampled_problem_propagation_tracks_every_node(sampled_index, sampled_so
     and the fuel burnt, m_0 − m_K, equals α_m ∫‖T‖ dt of the propagated model."""
     problem, sol = sampled_solutions[sampled_index]
     assert sol.converged, sol.reason
-    # 1e-8 is ample for a 1e-3 check and several times faster than the default 1e-10
-    propagated = F.propagate(problem, sol.trajectory, sol.t_f, rtol=1e-8, atol=1e-8)
+    propagated = F.propagate(problem, sol.trajectory, sol.t_f)
     Z = sol.trajectory
     miss = max(np.abs(propagated[:, L.R] - Z[:, L.R]).max(), np.abs(propagated[:, L.V] - Z[:, L.V]).max())
     assert miss <= FINAL_ERROR_TOL, miss
@@ -65,7 +88,7 @@ def test_variant_solution_is_feasible(variant, variant_solutions):
 
 def test_propagate_starts_at_node_zero_and_returns_all_nodes(default_solution):
     problem, sol = default_solution
-    propagated = F.propagate(problem, sol.trajectory, sol.t_f, rtol=1e-6, atol=1e-6)
+    propagated = F.propagate(problem, sol.trajectory, sol.t_f)
     assert propagated.shape == (problem.K, L.STATE_DIM)
     np.testing.assert_array_equal(propagated[0], sol.trajectory[0, :L.STATE_DIM])
 
@@ -76,6 +99,41 @@ def test_final_error_detects_wrong_thrust_and_wrong_time(default_solution):
     weak[:, L.T] *= 0.97
     assert F.final_error(problem, weak, sol.t_f) > 10 * FINAL_ERROR_TOL
     assert F.final_error(problem, sol.trajectory, 1.03 * sol.t_f) > 10 * FINAL_ERROR_TOL
+
+
+def test_the_propagation_agrees_with_a_tight_adaptive_solve(sampled_index, sampled_solutions):
+    problem, sol = sampled_solutions[sampled_index]
+    end = F.propagate(problem, sol.trajectory, sol.t_f)[-1]
+    assert np.abs(end - tight_reference(problem, sol.trajectory, sol.t_f)).max() <= AGREEMENT_TOL
+
+
+def test_the_state_inside_an_interval_agrees_with_a_tight_adaptive_solve(default_solution):
+    problem, sol = default_solution
+    for share in (0.0, 0.33, 0.5, 1.0):
+        state = F.state_at(problem, sol.trajectory, sol.t_f, share * sol.t_f)
+        reference = tight_reference(problem, sol.trajectory, sol.t_f, until=share * sol.t_f)
+        assert np.abs(state - reference).max() <= AGREEMENT_TOL, share
+    np.testing.assert_array_equal(F.state_at(problem, sol.trajectory, sol.t_f, sol.t_f),
+                                  F.propagate(problem, sol.trajectory, sol.t_f)[-1])
+
+
+def test_a_plan_off_by_a_thousandth_is_rejected_as_the_tight_solve_rejects_it(default_solution):
+    """Near the threshold: thrust 0.1 % low (a miss of a few 1e-3), the verdict and the miss as the reference's."""
+    problem, sol = default_solution
+    weak = sol.trajectory.copy()
+    weak[:, L.T] *= 0.999
+    error = F.final_error(problem, weak, sol.t_f)
+    reference = np.abs(tight_reference(problem, weak, sol.t_f)[:6] - problem.final_state()[:6]).max()
+    assert error > FINAL_ERROR_TOL and reference > FINAL_ERROR_TOL
+    assert error == pytest.approx(reference, abs=AGREEMENT_TOL)
+
+
+def test_a_state_that_stops_being_finite_is_a_propagation_failure(default_solution):
+    problem, sol = default_solution
+    spent = sol.trajectory.copy()
+    spent[0, L.M] = 0.0
+    with pytest.raises(RuntimeError, match="interval 0"):
+        F.propagate(problem, spent, sol.t_f)
 
 
 def test_the_checks_own_dynamics_equal_the_solvers_model(rng):
