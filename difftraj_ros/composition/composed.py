@@ -23,43 +23,49 @@ from difftraj_ros.composition import energies
 from difftraj_ros.composition.loop import reverse_process
 from difftraj_ros.composition.mcmc import CORRECTORS, build_corrector
 from difftraj_ros.composition.terms import TIME_SCALINGS, ModelEnergy, Negation, TrajectoryEnergy
-from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar, from_mapping, read_mapping
+from difftraj_ros.core.validation import (
+    ConfigError,
+    as_choice,
+    as_scalar,
+    check_declared,
+    from_mapping,
+    parameter,
+    read_mapping,
+)
 from difftraj_ros.diffusion.samplers import build_scheduler, default_steps
 
 
 @dataclasses.dataclass(frozen=True)
 class GlideslopeTerm:
-    alpha: float = 0.3
-    penalty: float = 0.03
-    time_scaling: str = "constant"
+    """The negated glideslope energy ``E = −λ Σ_k softplus(tan γ ‖r_xy‖ − r_z)²``."""
+
+    alpha: float = parameter(0.3, "negation weight (the paper's 1.3 / 0.3: 0.3)", 0.0, 10.0)
+    penalty: float = parameter(0.03, "lambda of the glideslope energy", 0.0, 100.0)
+    time_scaling: str = parameter("constant", "the term's weight over the reverse steps", choices=TIME_SCALINGS)
 
     def __post_init__(self):
-        as_scalar("glideslope.alpha", self.alpha, 0.0)
-        as_scalar("glideslope.penalty", self.penalty, 0.0)
-        as_choice("glideslope.time_scaling", self.time_scaling, TIME_SCALINGS)
+        check_declared(self, "glideslope.")
 
 
 @dataclasses.dataclass(frozen=True)
 class RiskTerm:
-    """``nodes`` index the model's horizon; negative ones count from the end (−1: the landing node)."""
+    """The negated landing-risk energy ``E = λ Σ_k w_k max(0, τ − R(x_k, y_k)) s(t)``. ``nodes`` index the
+    model's horizon; negative ones count from the end (−1: the landing node)."""
 
-    alpha: float = 0.3
-    penalty: float = 2.0
-    threshold: float = 1.0
-    nodes: tuple = (-5, -4, -3, -2, -1)
-    weights: tuple = (1.0, 2.0, 2.0, 2.0, 1.0)
-    time_scaling: str = "constant"
+    alpha: float = parameter(0.3, "negation weight", 0.0, 10.0)
+    penalty: float = parameter(2.0, "lambda of the risk energy", 0.0, 1000.0)
+    threshold: float = parameter(1.0, "tau: risk (0..1) below which a node's energy is counted", 0.0, 1.0)
+    # Checked against the model's horizon K (-K..K-1) when the model is known (check_horizon).
+    nodes: tuple = parameter((-5, -4, -3, -2, -1), "horizon nodes the risk is read at (negative: from the end)",
+                             -1024, 1023)
+    weights: tuple = parameter((1.0, 2.0, 2.0, 2.0, 1.0), "w_k, one per node", 0.0, 100.0)
+    time_scaling: str = parameter("constant", "the term's weight over the reverse steps", choices=TIME_SCALINGS)
 
     def __post_init__(self):
-        as_scalar("risk.alpha", self.alpha, 0.0)
-        as_scalar("risk.penalty", self.penalty, 0.0)
-        as_scalar("risk.threshold", self.threshold, 0.0)
-        object.__setattr__(self, "nodes", tuple(as_int("risk.nodes", k) for k in self.nodes))
-        object.__setattr__(self, "weights", tuple(as_scalar("risk.weights", w, 0.0) for w in self.weights))
+        check_declared(self, "risk.")
         if not self.nodes or len(self.nodes) != len(self.weights):
             raise ConfigError("risk.weights", f"need one weight per node: {len(self.nodes)} nodes, "
                                               f"{len(self.weights)} weights")
-        as_choice("risk.time_scaling", self.time_scaling, TIME_SCALINGS)
 
     def check_horizon(self, horizon):
         """Refuse ``nodes`` outside ``−K..K−1`` for a model of ``horizon`` K nodes."""
@@ -71,16 +77,16 @@ class RiskTerm:
 
 @dataclasses.dataclass(frozen=True)
 class McmcTerm:
-    kind: str = "none"
-    steps: int = 2
-    step_scale: float = 0.1
-    t_min_fraction: float = 0.1
+    """An MCMC corrector between reverse steps (energy models only)."""
+
+    kind: str = parameter("none", "corrector", choices=CORRECTORS)
+    # Each step is one more network evaluation (with its gradient) per reverse step and candidate.
+    steps: int = parameter(2, "MCMC steps per noise level", 1, 50)
+    step_scale: float = parameter(0.1, "corrector step size, relative", 1e-6, 10.0)
+    t_min_fraction: float = parameter(0.1, "only at steps t >= t_min_fraction * T (the noisier part)", 0.0, 1.0)
 
     def __post_init__(self):
-        as_choice("mcmc.kind", self.kind, CORRECTORS)
-        as_int("mcmc.steps", self.steps, 1)
-        as_scalar("mcmc.step_scale", self.step_scale, 0.0, low_open=True)
-        as_scalar("mcmc.t_min_fraction", self.t_min_fraction, 0.0, 1.0)
+        check_declared(self, "mcmc.")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -117,3 +117,128 @@ def as_choice(field, value, choices):
     if value not in choices:
         raise ConfigError(field, f"expected one of {tuple(choices)}, got {value!r}")
     return value
+
+
+# --- declared settings: each field of a settings dataclass written once, with what it is ------------
+
+SPEC = "spec"        # the field metadata key of a declared setting (its Spec)
+ENTRIES = "entries"  # the field metadata key of a mapping of declared settings: (specs, defaults)
+
+
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    """What a declared setting is, besides its default.
+
+    ``description``: one line; ``low``/``high``: the closed range of a number, or of each number of a
+    tuple (None: that end is open-ended); ``unit`` (shown after the description); ``choices`` of a
+    string; ``off``: the value that means None (off), where there is no null (a ROS parameter, or
+    a config file: ``glideslope_deg: 0`` is no glideslope).
+    """
+
+    description: str
+    low: object = None
+    high: object = None
+    unit: str = ""
+    choices: tuple = ()
+    off: object = None
+
+    @property
+    def range(self):
+        """``(low, high)``, or None when the setting is not a bounded number."""
+        return None if self.low is None and self.high is None else (self.low, self.high)
+
+    @property
+    def text(self):
+        """The description with the unit and the choices."""
+        unit = f" [{self.unit}]" if self.unit else ""
+        choices = f" (one of: {', '.join(self.choices)})" if self.choices else ""
+        return f"{self.description}{unit}{choices}"
+
+    def check(self, name, value, default):
+        """``value`` as the type of ``default`` (a float default makes it a float, a tuple default a
+        tuple of its first entry's type), refused with a :class:`ConfigError` outside this spec."""
+        if self.off is not None and (value is None or (isinstance(value, (int, float)) and value == self.off)):
+            return None
+        if isinstance(default, bool):
+            if not isinstance(value, (bool, np.bool_)):
+                raise ConfigError(name, f"expected true or false, got {value!r}")
+            return bool(value)
+        if isinstance(default, tuple):
+            if isinstance(value, (str, bytes, dict)) or not hasattr(value, "__iter__"):
+                raise ConfigError(name, f"expected a list, got {value!r}")
+            return tuple(self.check(name, entry, default[0]) for entry in value)
+        if isinstance(default, int):
+            return as_int(name, value, self.low, self.high)
+        if isinstance(default, float):
+            low = -math.inf if self.low is None else self.low
+            return as_scalar(name, value, low, math.inf if self.high is None else self.high)
+        if isinstance(default, str):
+            if not isinstance(value, str):
+                raise ConfigError(name, f"expected a string, got {value!r}")
+            return as_choice(name, value, self.choices) if self.choices else value
+        return value
+
+
+def parameter(default, description, low=None, high=None, unit="", choices=(), off=None):
+    """A dataclass field declared with its :class:`Spec`: the one place a setting is written.
+
+    ``__post_init__`` calls :func:`check_declared`; the ROS descriptors, the flat parameters
+    (:func:`flat_settings`) and the documentation tables are generated from the spec.
+    """
+    spec = Spec(description, low, high, unit, tuple(choices), off)
+    return dataclasses.field(default=default, metadata={SPEC: spec})
+
+
+def entries(specs, defaults):
+    """A dict field holding some of the settings ``specs`` (``{name: Spec}``), the missing ones
+    taking their default from the attributes of ``defaults`` (a class): e.g. the vehicle fields of a
+    :class:`~difftraj_ros.vehicle.problem.Problem` a planner configures."""
+    return dataclasses.field(default_factory=dict, metadata={ENTRIES: (specs, defaults)})
+
+
+def check_declared(instance, prefix=""):
+    """Check every declared field of dataclass ``instance`` against its spec, in place (numbers of a
+    float field become floats, lists of a tuple field tuples); errors name ``prefix + field``."""
+    for f in dataclasses.fields(instance):
+        value = getattr(instance, f.name)
+        if SPEC in f.metadata:
+            object.__setattr__(instance, f.name, f.metadata[SPEC].check(prefix + f.name, value, f.default))
+        elif ENTRIES in f.metadata:
+            specs, defaults = f.metadata[ENTRIES]
+            if not isinstance(value, dict):
+                raise ConfigError(prefix + f.name, f"expected a mapping, got {value!r}")
+            unknown = sorted(set(value) - set(specs))
+            if unknown:
+                raise ConfigError(prefix + f.name, f"unknown fields {unknown}; expected some of {tuple(specs)}")
+            checked = {name: specs[name].check(f"{prefix}{f.name}.{name}", entry, getattr(defaults, name))
+                       for name, entry in value.items()}
+            object.__setattr__(instance, f.name, checked)
+
+
+def flat_settings(config, prefix=""):
+    """``{dotted name: (Spec, value)}`` of every declared setting of dataclass ``config``, nested
+    sections (fields holding a dataclass) as ``section.name``; a None value is its spec's ``off``."""
+    out = {}
+    for f in dataclasses.fields(config):
+        value, name = getattr(config, f.name), prefix + f.name
+        if SPEC in f.metadata:
+            spec = f.metadata[SPEC]
+            out[name] = (spec, spec.off if value is None else value)
+        elif ENTRIES in f.metadata:
+            specs, defaults = f.metadata[ENTRIES]
+            out.update({f"{name}.{key}": (spec, value.get(key, getattr(defaults, key))) for key, spec in specs.items()})
+        elif dataclasses.is_dataclass(value):
+            out.update(flat_settings(value, name + "."))
+    return out
+
+
+def nested_settings(flat):
+    """The nested mapping of dotted settings ``flat`` (``{"scvx.tol_step": v}`` → ``{"scvx": {"tol_step": v}}``)."""
+    out = {}
+    for name, value in flat.items():
+        *sections, key = name.split(".")
+        target = out
+        for section in sections:
+            target = target.setdefault(section, {})
+        target[key] = value
+    return out

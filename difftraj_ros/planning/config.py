@@ -9,10 +9,10 @@ import numpy as np
 from difftraj_ros.composition.composed import CompositionConfig
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.geometry import LandingBox
-from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar, from_mapping
+from difftraj_ros.core.validation import Spec, check_declared, entries, from_mapping, parameter
 from difftraj_ros.diffusion.samplers import SAMPLERS
 from difftraj_ros.scvx.solver import ScvxSettings
-from difftraj_ros.vehicle.problem import Problem
+from difftraj_ros.vehicle.problem import OBJECTIVES, Problem
 
 # Refinement settings: the solver's defaults but at most 25 iterations. `bench planner --n 60`: accepted
 # warm starts take a median 6; the failing candidates are sites infeasible under the glideslope, where
@@ -35,9 +35,18 @@ OUT_OF_RANGE_ACTIONS = ("cold_start", "reject")
 SITE_SELECTIONS = ("divert", "composition")
 WARM_STARTS = ("diffusion", "divert", "none")
 
-# Vehicle fields of Problem the planner takes from its configuration (the state gives the rest).
-VEHICLE_FIELDS = ("m_dry", "T_min", "T_max", "gimbal_max_deg", "tilt_max_deg", "w_max_deg_s", "landing_box",
-                  "objective")
+# Vehicle fields of Problem the planner takes from its configuration (the state gives the rest), declared
+# here (their defaults are Problem's).
+VEHICLE_FIELDS = {
+    "m_dry": Spec("dry mass (a state's mass must exceed it)", 0.01, 100.0),
+    "T_min": Spec("least thrust", 0.01, 100.0),
+    "T_max": Spec("largest thrust", 0.01, 100.0),
+    "gimbal_max_deg": Spec("largest gimbal angle", 1.0, 90.0, "deg"),
+    "tilt_max_deg": Spec("largest tilt of the body axis from the vertical", 1.0, 180.0, "deg"),
+    "w_max_deg_s": Spec("largest body rate", 1.0, 3600.0, "deg/s"),
+    "landing_box": Spec("x_min, x_max, y_min, y_max of admissible landing sites", -1000.0, 1000.0),
+    "objective": Spec("what SCvx minimises", choices=OBJECTIVES),
+}
 
 
 @dataclass(frozen=True)
@@ -52,7 +61,7 @@ class PlannerConfig:
     before a refinement is spent on it. ``projection``: project every denoised estimate onto the
     glideslope cone, the thrust bounds and (site hidden) the landing box
     (:class:`~difftraj_ros.composition.projection.DenoisedProjection`) besides the negation.
-    ``glideslope_deg`` (None: off) is both composed into the sampling and imposed on SCvx.
+    ``glideslope_deg`` (None or 0: off) is both composed into the sampling and imposed on SCvx.
     ``out_of_range``: what to do, where the model is used (:attr:`uses_model`), with a state outside
     its training range (Table 2 widened by ``range_margin`` of each range's width): ``cold_start``
     (skip sampling) or ``reject``.
@@ -62,53 +71,59 @@ class PlannerConfig:
     schedule) that the diffusion samples of a replan run from the previous plan, noised to that step's level.
     """
 
-    site_selection: str = "divert"
-    target_width: float = 0.3
-    warm_start: str = "divert"
-    reachability: bool = True
-    projection: bool = False
-    candidates: int = 64
-    sampler: str = "ddim"
-    steps: int = PLANNER_DDIM_STEPS
-    seed: int = 0
-    max_refinements: int = 4
-    glideslope_deg: Optional[float] = 30.0
-    risk_threshold: float = 0.05
-    risk_weight: float = 10.0
-    fuel_weight: float = 1.0
-    defect_weight: float = 1.0
-    propagation_tolerance: float = 1e-3
-    constraint_tolerance: float = 1e-4
-    deadline_s: float = 3.0
-    cold_start: bool = True
-    out_of_range: str = "cold_start"
-    range_margin: float = 0.25
-    replan_tolerance: float = REPLAN_TOLERANCE
-    replan_steps: int = REPLAN_STEPS
-    vehicle: dict = field(default_factory=dict)
+    site_selection: str = parameter("divert", "divert (free-site SCvx first, then safe boxes nearest its site) or "
+                                              "composition (the paper's Algorithm 1: risk-negated samples, ranked, "
+                                              "refined)", choices=SITE_SELECTIONS)
+    target_width: float = parameter(0.3, "largest width of a target's safe box (0: fixed sites)", 0.0, 8.0)
+    warm_start: str = parameter("divert", "warm start of a target's refinement: divert (the free-site solution), "
+                                          "diffusion or none", choices=WARM_STARTS)
+    reachability: bool = parameter(True, "screen each landing site with the 3-DoF reachability test before "
+                                         "refining it")
+    projection: bool = parameter(False, "also project each denoised estimate onto the glideslope cone, thrust "
+                                        "bounds and landing box")
+    # One reverse step of 1024 candidates: 0.6 s (student) / 1.35 s (energy teacher) on 2 loaded cores, and
+    # the deadline is checked between network evaluations; each candidate logs 2.7 KB.
+    candidates: int = parameter(64, "diffusion samples per sampling", 1, 1024)
+    sampler: str = parameter("ddim", "reverse sampler", choices=SAMPLERS)
+    # At most the model's schedule allows (the bundled models: 1000; checked against the model on set).
+    steps: int = parameter(PLANNER_DDIM_STEPS, "reverse diffusion steps", 1, 1000)
+    seed: int = parameter(0, "sampling seed: the same inputs give the same plan", 0, 2**31 - 1)
+    # A warm-started refinement takes ~0.05 s at best: 64 fill the default 3 s deadline.
+    max_refinements: int = parameter(4, "candidates refined with SCvx before the cold start", 1, 64)
+    # tan(89 deg) = 57: a steeper cone leaves a needle above the site.
+    glideslope_deg: Optional[float] = parameter(30.0, "glideslope cone angle above the ground, composed into "
+                                                      "sampling and imposed on SCvx; 0 = off", 0.0, 89.0, "deg",
+                                                off=0.0)
+    risk_threshold: float = parameter(0.05, "highest acceptable landing-site risk, 0..1 (also what the targets "
+                                            "must meet)", 0.0, 1.0)
+    # Only the ratios of the ranking weights matter.
+    risk_weight: float = parameter(10.0, "ranking weight of the site risk", 0.0, 1e6)
+    fuel_weight: float = parameter(1.0, "ranking weight of the fuel", 0.0, 1e6)
+    defect_weight: float = parameter(1.0, "ranking weight of the translational dynamics defect", 0.0, 1e6)
+    propagation_tolerance: float = parameter(1e-3, "max miss of the nonlinear propagation at touchdown "
+                                                   "(non-dimensional)", 1e-9, 1.0)
+    constraint_tolerance: float = parameter(1e-4, "max violation of any node constraint (non-dimensional)", 1e-9, 1.0)
+    # A plan holds the plan lock (goals, the service and the timer wait) for up to its deadline.
+    deadline_s: float = parameter(3.0, "wall-clock budget of one plan (checked at every sampling step and SCvx "
+                                       "iteration)", 0.01, 3600.0, "s")
+    cold_start: bool = parameter(True, "try a cold-start SCvx solve when every candidate fails")
+    out_of_range: str = parameter("cold_start", "what a state outside the model's training range gets",
+                                  choices=OUT_OF_RANGE_ACTIONS)
+    range_margin: float = parameter(0.25, "training range widened by this fraction of its width on both sides",
+                                    0.0, 10.0)
+    replan_tolerance: float = parameter(REPLAN_TOLERANCE, "a replan starts from the last accepted plan when the "
+                                                          "state lies within this distance of it (max of position "
+                                                          "and velocity offsets, non-dimensional); 0 = always plan "
+                                                          "fresh", 0.0, 100.0)
+    replan_steps: int = parameter(REPLAN_STEPS, "reverse diffusion steps (the last of steps, at most steps) a "
+                                                "replan's samples run from the previous plan noised to that level",
+                                  1, 1000)
+    vehicle: dict = entries(VEHICLE_FIELDS, Problem)
     composition: CompositionConfig = field(default_factory=CompositionConfig)
     scvx: ScvxSettings = field(default_factory=lambda: ScvxSettings(**REFINEMENT_SCVX))
 
     def __post_init__(self):
-        for name in ("candidates", "steps", "max_refinements"):
-            as_int(name, getattr(self, name), 1)
-        as_int("replan_steps", self.replan_steps, 1)
-        as_int("seed", self.seed, 0)
-        as_choice("sampler", self.sampler, SAMPLERS)
-        as_choice("site_selection", self.site_selection, SITE_SELECTIONS)
-        as_choice("warm_start", self.warm_start, WARM_STARTS)
-        as_scalar("target_width", self.target_width, 0.0, 8.0)
-        if self.glideslope_deg is not None:
-            as_scalar("glideslope_deg", self.glideslope_deg, 0.0, 90.0, high_open=True)
-        as_scalar("risk_threshold", self.risk_threshold, 0.0, 1.0)
-        for name in ("risk_weight", "fuel_weight", "defect_weight", "range_margin", "replan_tolerance"):
-            as_scalar(name, getattr(self, name), 0.0)
-        for name in ("propagation_tolerance", "constraint_tolerance", "deadline_s"):
-            as_scalar(name, getattr(self, name), 0.0, low_open=True)
-        as_choice("out_of_range", self.out_of_range, OUT_OF_RANGE_ACTIONS)
-        unknown = set(self.vehicle) - set(VEHICLE_FIELDS)
-        if unknown:
-            raise ConfigError("vehicle", f"unknown fields {sorted(unknown)}; expected some of {VEHICLE_FIELDS}")
+        check_declared(self)
         if isinstance(self.composition, dict):
             object.__setattr__(self, "composition", CompositionConfig.from_mapping(self.composition))
         if isinstance(self.scvx, dict):

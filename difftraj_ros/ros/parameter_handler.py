@@ -27,9 +27,9 @@ from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.diffusion.checkpoint import ModelFileError, default_model
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 from difftraj_ros.ros.parameters import (
-    NODE_METADATA,
     NodeSettings,
     applies,
+    declarations,
     default_parameters,
     flatten,
     from_parameters,
@@ -40,82 +40,43 @@ from difftraj_ros.ros.parameters import (
 ROS_NAMES = ("use_sim_time", "start_type_description_service")
 ROS_PREFIXES = ("qos_overrides.",)
 
-# The planner configuration's parameters: (description with units, (low, high) range or None).
-# The node's own (NodeSettings) carry theirs as field metadata (parameters.NODE_METADATA).
-DESCRIPTIONS = {
-    "site_selection": ("divert (free-site SCvx first, then safe boxes nearest its site) or composition (the "
-                       "paper's Algorithm 1: risk-negated samples, ranked, refined)", None),
-    "target_width": ("largest width of a target's safe box, m (0: fixed sites)", (0.0, 8.0)),
-    "warm_start": ("warm start of a target's refinement: divert (the free-site solution), diffusion or none",
-                   None),
-    "reachability": ("screen each landing site with the 3-DoF reachability test before refining it", None),
-    "projection": ("also project each denoised estimate onto the glideslope cone, thrust bounds and landing box",
-                   None),
-    "candidates": ("diffusion samples per sampling", (1, 100000)),
-    "sampler": ("reverse sampler: ddim, ddpm or dpmpp2m", None),
-    "steps": ("reverse diffusion steps", (1, 10000)),
-    "seed": ("sampling seed: the same inputs give the same plan", (0, 2**31 - 1)),
-    "max_refinements": ("candidates refined with SCvx before the cold start", (1, 1000)),
-    "glideslope_deg": ("glideslope cone angle above the ground, deg, composed into sampling and imposed on SCvx; "
-                       "0 = off", (0.0, 89.999)),
-    "risk_threshold": ("highest acceptable landing-site risk, 0..1 (also what the targets must meet)", (0.0, 1.0)),
-    "risk_weight": ("ranking weight of the site risk", (0.0, 1e9)),
-    "fuel_weight": ("ranking weight of the fuel", (0.0, 1e9)),
-    "defect_weight": ("ranking weight of the translational dynamics defect", (0.0, 1e9)),
-    "propagation_tolerance": ("max miss of the nonlinear propagation at touchdown (non-dimensional)", None),
-    "constraint_tolerance": ("max violation of any node constraint (non-dimensional)", None),
-    "deadline_s": ("wall-clock budget of one plan, s (checked at every sampling step and SCvx iteration)",
-                   (1e-6, 3600.0)),
-    "cold_start": ("try a cold-start SCvx solve when every candidate fails", None),
-    "out_of_range": ("state outside the model's training range: cold_start or reject", None),
-    "range_margin": ("training range widened by this fraction of its width on both sides", (0.0, 1e3)),
-    "replan_tolerance": ("a replan starts from the last accepted plan when the state lies within this distance of "
-                         "it (max of position and velocity offsets, non-dimensional); 0 = always plan fresh",
-                         (0.0, 1e3)),
-    "replan_steps": ("reverse diffusion steps (the last of steps, at most steps) a replan's samples run from the "
-                     "previous plan noised to that level", (1, 10000)),
-}
-SECTIONS = {"vehicle.": "vehicle (Problem field, non-dimensional units, angles in deg)",
-            "composition.": "inference-time composition (as config/composition.yaml)",
-            "scvx.": "SCvx refinement setting (as config/scvx.yaml)"}
-
 
 def describe(name):
-    """The :class:`ParameterDescriptor` of parameter ``name``: description and, where bounded, range."""
-    metadata = NODE_METADATA.get(name)
-    text, bounds = (metadata["description"], metadata["range"]) if metadata else DESCRIPTIONS.get(name, (None, None))
-    if text is None:
-        section = next(label for prefix, label in SECTIONS.items() if name.startswith(prefix))
-        text = f"{section}: {name.split('.', 1)[1]}"
-    descriptor = ParameterDescriptor(name=name, description=text)
-    if bounds is not None:
-        low, high = bounds
-        if isinstance(low, int):
-            descriptor.integer_range = [IntegerRange(from_value=low, to_value=high, step=0)]
-        else:
-            descriptor.floating_point_range = [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+    """The :class:`ParameterDescriptor` of parameter ``name``: its declared description and, for a
+    number, its range."""
+    spec, default = declarations()[name]
+    descriptor = ParameterDescriptor(name=name, description=spec.text)
+    if spec.range is None or isinstance(default, (bool, list)):
+        return descriptor   # arrays are checked on set, entry by entry
+    if isinstance(default, int):
+        descriptor.integer_range = [IntegerRange(from_value=spec.low, to_value=spec.high, step=0)]
+    else:
+        descriptor.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high),
+                                                              step=0.0)]
     return descriptor
+
+
+def _limits(spec, separator):
+    """The range of a declared number as text (``0 … 8``), or ''."""
+    if spec.range is None:
+        return ""
+    return separator.join(f"{end}" if isinstance(end, int) else f"{end:g}" for end in spec.range)
 
 
 def parameter_help():
     """One line per planner parameter: name, default, description and range (for ``planner --help``)."""
     lines = ["parameters (-p NAME:=VALUE; all with their defaults in config/planner.yaml):"]
-    for name, value in default_parameters().items():
-        descriptor = describe(name)
-        bounds = descriptor.integer_range or descriptor.floating_point_range
-        limits = f" [{bounds[0].from_value:g}, {bounds[0].to_value:g}]" if bounds else ""
-        lines.append(f"  {name} = {value!r}: {descriptor.description}{limits}")
+    for name, (spec, default) in declarations().items():
+        limits = _limits(spec, ", ")
+        lines.append(f"  {name} = {default!r}: {spec.text}" + (f" [{limits}]" if limits else ""))
     return "\n".join(lines)
 
 
 def parameter_table():
     """The Markdown table of every planner parameter (docs/planner_node.md holds it; a test compares)."""
     rows = ["| parameter | default | description | range |", "|---|---|---|---|"]
-    for name, value in default_parameters().items():
-        descriptor = describe(name)
-        bounds = descriptor.integer_range or descriptor.floating_point_range
-        limits = f"{bounds[0].from_value:g} … {bounds[0].to_value:g}" if bounds else ""
-        rows.append(f"| `{name}` | `{value!r}` | {descriptor.description} | {limits} |")
+    for name, (spec, default) in declarations().items():
+        rows.append(f"| `{name}` | `{default!r}` | {spec.text} | {_limits(spec, ' … ')} |")
     return "\n".join(rows)
 
 

@@ -3,35 +3,27 @@
 ROS parameters are flat, typed names; the planner's configuration is nested dataclasses. A
 nested field becomes a dotted name (``composition.risk.alpha``, ``scvx.trust_penalty``,
 ``vehicle.T_max``), exactly as a ROS parameter file nests them under ``ros__parameters``.
-ROS has no null: ``glideslope_deg: 0.0`` turns the glideslope off.
+ROS has no null: a setting declared with an ``off`` value (``glideslope_deg: 0.0``) is None there.
+The names, descriptions and ranges are the dataclasses' declarations
+(:func:`~difftraj_ros.core.validation.parameter`).
 """
 
 import dataclasses
 import fnmatch
-import math
-from dataclasses import dataclass, field
+import functools
+from dataclasses import dataclass
 
 import yaml
 
-from difftraj_ros.composition.composed import CompositionConfig
-from difftraj_ros.core.validation import ConfigError, as_int, as_scalar
-from difftraj_ros.planning.config import VEHICLE_FIELDS, PlannerConfig
-from difftraj_ros.scvx.solver import ScvxSettings
-from difftraj_ros.vehicle.problem import Problem
+from difftraj_ros.core.validation import ConfigError, check_declared, flat_settings, nested_settings, parameter
+from difftraj_ros.planning.config import PlannerConfig
 
 MIN_SPLIT_SIZE_MIB = 1.0
 
 
-def parameter(default, description, low=None, high=None):
-    """A settings field with its ROS parameter metadata: ``description`` (with units) and the
-    ``(low, high)`` range the descriptor advertises (None: unbounded)."""
-    bounds = None if low is None else (low, high)
-    return field(default=default, metadata={"description": description, "range": bounds})
-
-
 @dataclass(frozen=True)
 class NodeSettings:
-    """What the node does around the planner; each field's metadata is its ROS parameter
+    """What the node does around the planner; each field is declared with its ROS parameter
     description and range (the single source of the descriptors and of ``planner --help``).
 
     ``unknown_risk``: a site off the map is never admissible whatever this value.
@@ -40,10 +32,10 @@ class NodeSettings:
     model_path: str = parameter("", "diffusion model checkpoint (.pt); '' = the bundled student (eps_student.pt), "
                                     "or the energy teacher (default.pt) with an MCMC corrector")
     replan_rate_hz: float = parameter(1.0, "plans per second while both inputs are fresh (node clock); "
-                                           "0 = only on request", 0.0, 100.0)
-    state_timeout_s: float = parameter(1.0, "a lander state whose stamp is older than this (node clock, s) is "
-                                            "stale; 0 = never", 0.0, 1e6)
-    risk_map_timeout_s: float = parameter(0.0, "same for the risk map, s; 0 = never (maps are latched)", 0.0, 1e6)
+                                           "0 = only on request", 0.0, 100.0, "Hz")
+    state_timeout_s: float = parameter(1.0, "a lander state whose stamp is older than this (node clock) is "
+                                            "stale; 0 = never", 0.0, 1e6, "s")
+    risk_map_timeout_s: float = parameter(0.0, "same for the risk map; 0 = never (maps are latched)", 0.0, 1e6, "s")
     mcap_dir: str = parameter("log/difftraj", "MCAP log files in this directory; '' = no log")
     log_candidates: bool = parameter(True, "also log every candidate (PlanCandidates, ~190 of the ~205 KiB per plan)")
     frame_id: str = parameter("map", "inertial frame (z up) expected on inputs and used on outputs")
@@ -52,22 +44,18 @@ class NodeSettings:
                                     0.0, 1.0)
     autostart: bool = parameter(True, "configure and activate at startup; false: wait for planner/change_state "
                                       "(read only at startup)")
-    log_split_size_mib: float = parameter(512.0, "start a new log file before one grows past this size, MiB "
-                                                 "(0 = never; else >= 1)", 0.0, 1e7)
-    log_split_duration_s: float = parameter(3600.0, "start a new log file when one spans this long, node clock s "
-                                                    "(0 = never)", 0.0, 1e9)
+    log_split_size_mib: float = parameter(512.0, "start a new log file before one grows past this size "
+                                                 "(0 = never; else >= 1)", 0.0, 1e7, "MiB")
+    log_split_duration_s: float = parameter(3600.0, "start a new log file when one spans this long, node clock "
+                                                    "(0 = never)", 0.0, 1e9, "s")
     log_max_files: int = parameter(0, "log files of one run kept, the oldest removed (0 = all)", 0, 1000000)
 
     def __post_init__(self):
-        for name in ("replan_rate_hz", "state_timeout_s", "risk_map_timeout_s", "log_split_duration_s"):
-            as_scalar(name, getattr(self, name), 0.0)
-        size = as_scalar("log_split_size_mib", self.log_split_size_mib, 0.0)
-        if 0.0 < size < MIN_SPLIT_SIZE_MIB:
+        check_declared(self)
+        if 0.0 < self.log_split_size_mib < MIN_SPLIT_SIZE_MIB:
             raise ConfigError("log_split_size_mib", f"must be 0 (never split) or >= {MIN_SPLIT_SIZE_MIB:g} MiB "
-                                                    f"(a plan with its candidates takes ~0.2 MiB), got {size:g}")
-        as_int("log_max_files", self.log_max_files, 0)
-        as_scalar("unknown_risk", self.unknown_risk, 0.0, 1.0)
-        as_int("torch_threads", self.torch_threads, 1)
+                                                    f"(a plan with its candidates takes ~0.2 MiB), "
+                                                    f"got {self.log_split_size_mib:g}")
         if not self.frame_id:
             raise ConfigError("frame_id", "must not be empty")
 
@@ -82,7 +70,13 @@ class NodeSettings:
 
 
 NODE_FIELDS = tuple(f.name for f in dataclasses.fields(NodeSettings))
-NODE_METADATA = {f.name: f.metadata for f in dataclasses.fields(NodeSettings)}
+
+
+@functools.cache
+def declarations():
+    """``{flat name: (Spec, default)}`` of every planner-node parameter (node settings, then the planner's)."""
+    return {name: (spec, _plain(value))
+            for name, (spec, value) in {**flat_settings(NodeSettings()), **flat_settings(PlannerConfig())}.items()}
 
 
 def default_parameters():
@@ -91,24 +85,9 @@ def default_parameters():
 
 
 def flatten_planner(config):
-    """Flat parameters of a :class:`PlannerConfig` (vehicle fields filled from :class:`Problem`)."""
-    out = {}
-    for f in dataclasses.fields(config):
-        value = getattr(config, f.name)
-        if f.name == "glideslope_deg":
-            out[f.name] = 0.0 if value is None else float(value)
-        elif f.name == "vehicle":
-            vehicle = {name: value.get(name, getattr(Problem, name)) for name in VEHICLE_FIELDS}
-            out.update({f"vehicle.{name}": _plain(v) for name, v in vehicle.items()})
-        elif f.name == "composition":
-            for term in dataclasses.fields(value):
-                section = getattr(value, term.name)
-                out.update({f"composition.{term.name}.{k}": _plain(v) for k, v in dataclasses.asdict(section).items()})
-        elif f.name == "scvx":
-            out.update({f"scvx.{k}": _plain(v) for k, v in dataclasses.asdict(value).items()})
-        else:
-            out[f.name] = _plain(value)
-    return out
+    """Flat parameters of a :class:`PlannerConfig`: nested sections as dotted names, the vehicle fields it
+    leaves out filled from :class:`~difftraj_ros.vehicle.problem.Problem`, None as the spec's ``off`` value."""
+    return {name: _plain(value) for name, (_, value) in flat_settings(config).items()}
 
 
 def _plain(value):
@@ -123,32 +102,12 @@ def from_parameters(params):
     if unknown:
         raise ConfigError(unknown[0], f"unknown parameter; known: {sorted(known)}")
     values = {**known, **params}
-    for name, value in values.items():
-        if isinstance(value, float) and not math.isfinite(value):
-            raise ConfigError(name, f"must be finite, got {value}")
     node = NodeSettings(**{name: values[name] for name in NODE_FIELDS})
-    top, nested = {}, {"vehicle": {}, "composition": {}, "scvx": {}}
-    for name, value in values.items():
-        if name in NODE_FIELDS:
-            continue
-        head, _, rest = name.partition(".")
-        if rest:
-            nested[head][rest] = value
-        else:
-            top[name] = value
-    top["glideslope_deg"] = top["glideslope_deg"] if top["glideslope_deg"] > 0 else None
-    vehicle = dict(nested["vehicle"])
-    vehicle["landing_box"] = tuple(vehicle["landing_box"])
-    composition = {}
-    for name, value in nested["composition"].items():
-        term, _, key = name.partition(".")
-        composition.setdefault(term, {})[key] = value
+    planner = nested_settings({name: value for name, value in values.items() if name not in NODE_FIELDS})
     try:
-        config = PlannerConfig(**top, vehicle=vehicle, composition=CompositionConfig.from_mapping(composition),
-                               scvx=ScvxSettings(**nested["scvx"]))
+        return node, PlannerConfig.from_mapping(planner)
     except TypeError as exc:
         raise ConfigError("parameters", str(exc)) from exc
-    return node, config
 
 
 def read_parameter_file(path):

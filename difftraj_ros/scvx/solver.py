@@ -35,7 +35,7 @@ from typing import List
 import numpy as np
 
 from difftraj_ros.core import layout as L
-from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar
+from difftraj_ros.core.validation import ConfigError, check_declared, parameter
 from difftraj_ros.scvx.clarabel_backend import ClarabelSubproblem  # the default: loaded with the solver
 from difftraj_ros.scvx.discretization import discretize
 from difftraj_ros.scvx.scaling import Scaling
@@ -73,38 +73,33 @@ class ScvxSettings:
     :data:`~subproblem.CLARABEL_TOLERANCES` (``inexact_tolerance`` 0: always tight; docs/scvx.md).
     """
 
-    max_iterations: int = 50
-    virtual_control_weight: float = 1e3
-    trust_penalty: float = 0.02
-    trust_penalty_fuel: float = 0.3
-    escalate_after: int = 20
-    escalate_factor: float = 4.0
-    tol_step: float = 5e-2
-    tol_defect: float = 3e-5
-    t_f_min: float = 0.2
-    t_f_max: float = 30.0
-    t_f_step: float = 0.4
-    rk4_substeps: int = 4
-    backend: str = "clarabel"
-    inexact_tolerance: float = 1e-4
-    inexact_above: float = 4.0
+    # One iteration is a discretization and an SOCP, 10-40 ms; the planner checks its deadline between them.
+    max_iterations: int = parameter(50, "iteration limit", 1, 500)
+    virtual_control_weight: float = parameter(1e3, "w_nu, L1 penalty on the scaled virtual control", 1.0, 1e7)
+    trust_penalty: float = parameter(0.02, "w_Delta, PTR penalty on the scaled step (minimum time)", 1e-4, 100.0)
+    trust_penalty_fuel: float = parameter(0.3, "w_Delta for minimum fuel", 1e-4, 100.0)
+    escalate_after: int = parameter(20, "iterations before w_Delta grows on a solve still cycling", 1, 500)
+    escalate_factor: float = parameter(4.0, "growth of w_Delta per escalation (every 10 iterations, at most x64)",
+                                       1.0, 100.0)
+    tol_step: float = parameter(5e-2, "stationary when the sub-problem moves no scaled variable by more than this",
+                                1e-6, 10.0)
+    tol_defect: float = parameter(3e-5, "converged when the nonlinear defects are below this", 1e-9, 1.0)
+    t_f_min: float = parameter(0.2, "least final time (non-dimensional)", 0.01, 100.0)
+    t_f_max: float = parameter(30.0, "largest final time (non-dimensional)", 0.1, 1000.0)
+    t_f_step: float = parameter(0.4, "largest relative change of t_f per iteration", 0.01, 0.99)
+    # The discretization takes 0.47 ms per substep (64: 30 ms, once per iteration; 1e9 allocated 15 GiB).
+    rk4_substeps: int = parameter(4, "RK4 substeps per interval in the FOH discretization", 1, 64)
+    backend: str = parameter("clarabel", "sub-problem solver: clarabel (matrices assembled directly) or cvxpy "
+                                         "(DPP-compiled)", choices=BACKENDS)
+    inexact_tolerance: float = parameter(1e-4, "Clarabel gap/feasibility tolerance while the last step exceeds "
+                                               "inexact_above x tol_step (0: always tight)", 0.0, 0.1)
+    inexact_above: float = parameter(4.0, "step (in tol_step) above which sub-problems are solved inexactly",
+                                     1.0, 1000.0)
 
     def __post_init__(self):
-        as_int("max_iterations", self.max_iterations, 1)
-        as_int("rk4_substeps", self.rk4_substeps, 1)
-        as_int("escalate_after", self.escalate_after, 1)
-        object.__setattr__(self, "escalate_factor", as_scalar("escalate_factor", self.escalate_factor, 1.0))
-        for name in ("virtual_control_weight", "trust_penalty", "trust_penalty_fuel", "tol_step", "tol_defect",
-                     "t_f_min", "t_f_max"):
-            object.__setattr__(self, name, as_scalar(name, getattr(self, name), 0.0, low_open=True))
+        check_declared(self)
         if not self.t_f_min < self.t_f_max:
             raise ConfigError("t_f_min", f"need t_f_min < t_f_max, got {self.t_f_min} >= {self.t_f_max}")
-        object.__setattr__(self, "t_f_step", as_scalar("t_f_step", self.t_f_step, 0.0, 1.0, low_open=True,
-                                                       high_open=True))
-        as_choice("backend", self.backend, BACKENDS)
-        object.__setattr__(self, "inexact_tolerance", as_scalar("inexact_tolerance", self.inexact_tolerance, 0.0, 1.0,
-                                                                high_open=True))
-        object.__setattr__(self, "inexact_above", as_scalar("inexact_above", self.inexact_above, 1.0))
 
 
 @dataclass

@@ -5,11 +5,13 @@ from pathlib import Path
 
 import pytest
 
-from difftraj_ros.core.validation import ConfigError
-from difftraj_ros.planning.config import REFINEMENT_SCVX
+from difftraj_ros.composition.composed import CompositionConfig
+from difftraj_ros.core.validation import ENTRIES, SPEC, ConfigError
+from difftraj_ros.planning.config import REFINEMENT_SCVX, PlannerConfig
 from difftraj_ros.ros.parameter_handler import check_arguments, describe, parameter_help, parameter_table
 from difftraj_ros.ros.parameters import (
     NodeSettings,
+    declarations,
     default_parameters,
     flatten_planner,
     from_parameters,
@@ -106,24 +108,53 @@ def test_valid_parameter_files_pass(tmp_path):
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "planner_node.md"
 
 
-def test_every_parameter_has_a_description_and_the_ends_of_its_range_are_valid():
-    for name, default in default_parameters().items():
+# Ends that are refused only together with another setting's default (the checks of the pair).
+COUPLED = {"vehicle.m_dry": "below wet mass", "vehicle.T_min": "exceeds maximum thrust",
+           "vehicle.T_max": "exceeds maximum thrust", "scvx.t_f_min": "t_f_min < t_f_max",
+           "scvx.t_f_max": "t_f_min < t_f_max"}
+FREE_TEXT = ("model_path", "mcap_dir", "frame_id")   # strings without a list of choices
+
+
+def test_every_setting_is_declared_with_a_description_and_numbers_with_a_range():
+    sections = (NodeSettings, PlannerConfig, ScvxSettings, CompositionConfig, *map(type, (
+        CompositionConfig().glideslope, CompositionConfig().risk, CompositionConfig().mcmc)))
+    for cls in sections:   # a field added without parameter() (or a section) fails here
+        for f in dataclasses.fields(cls):
+            default = f.default if f.default_factory is dataclasses.MISSING else f.default_factory()
+            assert SPEC in f.metadata or ENTRIES in f.metadata or dataclasses.is_dataclass(default), f.name
+    for name, (spec, default) in declarations().items():
+        assert spec.description, name
+        if isinstance(default, bool):
+            continue
+        if isinstance(default, str):
+            assert spec.choices or name in FREE_TEXT, f"{name}: a string setting needs its choices"
+            assert not spec.choices or default in spec.choices, name
+        else:
+            assert spec.range is not None, f"{name}: a number needs a range"
+
+
+def test_the_ends_of_every_range_are_valid_and_beyond_them_refused():
+    for name, (spec, default) in declarations().items():
+        if spec.range is None:
+            continue
+        kind = type(default[0]) if isinstance(default, list) else type(default)
+        for value, outside in ((spec.low, spec.low - 1), (spec.high, spec.high + 1)):
+            as_set = (lambda v: [kind(v)] * len(default)) if isinstance(default, list) else kind
+            try:
+                from_parameters({name: as_set(value)})
+            except ConfigError as exc:
+                assert name in COUPLED and COUPLED[name] in str(exc), (name, value, exc)
+            with pytest.raises(ConfigError, match=name.rsplit(".", 1)[-1]):
+                from_parameters({name: as_set(outside)})
+
+
+def test_the_descriptors_advertise_the_declarations():
+    for name, (spec, default) in declarations().items():
         descriptor = describe(name)
-        assert descriptor.description, name
+        assert descriptor.description == spec.text
         bounds = descriptor.integer_range or descriptor.floating_point_range
-        if bounds:   # the descriptor's range and the validation agree on its ends
-            low, high = bounds[0].from_value, bounds[0].to_value
-            assert low <= default <= high, name
-            for value in (low, high):
-                from_parameters({name: type(default)(value)})
-
-
-def test_node_settings_metadata_is_what_the_descriptors_advertise():
-    for f in dataclasses.fields(NodeSettings):
-        descriptor = describe(f.name)
-        assert descriptor.description == f.metadata["description"]
-        bounds = descriptor.integer_range or descriptor.floating_point_range
-        assert (None if not bounds else (bounds[0].from_value, bounds[0].to_value)) == f.metadata["range"]
+        scalar = isinstance(default, (int, float)) and not isinstance(default, bool)
+        assert (None if not bounds else (bounds[0].from_value, bounds[0].to_value)) == (spec.range if scalar else None)
 
 
 def test_the_documentation_table_and_help_are_generated_from_the_declarations():
