@@ -200,7 +200,7 @@ def test_the_cold_start_cell_is_the_nearest_low_risk_cell_inside_the_cone(obstac
 
 
 def test_a_missed_deadline_is_a_timeout(planner_pipeline, obstacle_map):
-    plan = Planner(planner_pipeline, PlannerConfig(**{**SMALL, "deadline_s": 1e-3})).plan(Problem().x0, obstacle_map)
+    plan = Planner(planner_pipeline, PlannerConfig(**SMALL)).plan(Problem().x0, obstacle_map, deadline_s=1e-3)
     assert plan.status == PlanStatus.TIMEOUT and "deadline" in plan.message
     assert plan.trajectory is None
 
