@@ -22,24 +22,22 @@ node's touchdown channels, ``layout.TOUCHDOWN``) set to their clean values, as t
 sampler presents them at every noise level. No dataset is needed: ``x_0`` and their conditions
 come from the caller (``difftraj distill`` samples the teacher on Table 2 conditions).
 
-Runs are resumable as ``training.Trainer``: the full state goes to ``OUT.state.pt`` every
-``checkpoint_every`` steps, the EMA student to ``OUT``; rerunning the same command resumes.
+Runs are resumable as ``training.Trainer`` (the loop is ``training_loop.TrainingLoop``): the full
+state goes to ``OUT.state.pt`` every ``checkpoint_every`` steps, the EMA student to ``OUT``;
+rerunning the same command resumes.
 """
 
 import dataclasses
 import math
-import time
-from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar
-from difftraj_ros.diffusion.checkpoint import ModelFileError, read_checkpoint, save_model
+from difftraj_ros.diffusion.checkpoint import read_checkpoint
 from difftraj_ros.diffusion.conditioning import condition_input, drop_masks
-from difftraj_ros.diffusion.model import build_model
+from difftraj_ros.diffusion.training_loop import TrainingLoop
 
 STATE_FORMAT = "difftraj_ros.distill_state"
 
@@ -78,13 +76,6 @@ class DistillConfig:
         for name in ("condition_dropout", "site_dropout", "inpaint_fraction"):
             as_scalar(name, getattr(self, name), 0.0, 1.0)
 
-    def learning_rate_at(self, step):
-        """Linear warm-up to ``learning_rate``, then cosine decay to ``final_lr_fraction`` of it."""
-        if step < self.warmup_steps:
-            return self.learning_rate * (step + 1) / self.warmup_steps
-        progress = min((step - self.warmup_steps) / max(self.steps - self.warmup_steps, 1), 1.0)
-        floor = self.final_lr_fraction
-        return self.learning_rate * (floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * progress)))
 
 
 def inpainted_mask(horizon, channels):
@@ -95,41 +86,34 @@ def inpainted_mask(horizon, channels):
     return mask
 
 
-class Distiller:
+class Distiller(TrainingLoop):
     """``Distiller(teacher, samples, conditions, out, config).run()``.
 
     ``teacher``: a conditioned energy ``TrajectoryPipeline``; ``samples (N, K, C)`` physical
     teacher samples and ``conditions (N, D)`` their physical conditions; ``validation`` an optional
     ``(samples, conditions)`` pair held out for the validation loss (fixed t and noise); ``init``
-    an optional model file of the same network whose weights the student starts from.
+    an optional model file of the same network whose weights the student starts from. The loop,
+    resume and checkpoints are ``training_loop.TrainingLoop``'s; ``self.model`` is the student.
     """
 
+    STATE_FORMAT = STATE_FORMAT
+    LABEL = "distilling"
+    VALIDATION = ("val_loss", "val_relative")
+
     def __init__(self, teacher, samples, conditions, out, config=None, validation=None, init=None):
-        self.config = config = config or DistillConfig()
+        config = config or DistillConfig()
         if not (teacher.model.has_energy and teacher.conditioned):
             raise ConfigError("teacher", "distillation needs a conditioned energy model")
-        if config.threads:
-            torch.set_num_threads(config.threads)
-        torch.manual_seed(config.seed)
-        self.teacher, self.out, self.device = teacher, Path(out), teacher.device
-        self.state_path = self.out.with_name(self.out.name + ".state.pt")
-        info = teacher.info
-        self.model_config = dict(info["model"], parameterization=config.parameterization)
-        steps = teacher.schedule.train_steps
-        self.student = build_model(**self.model_config, diffusion_steps=steps).to(self.device)
-        self.ema = build_model(**self.model_config, diffusion_steps=steps).to(self.device)
+        super().__init__(config, out, teacher.device)
+        self.teacher = teacher
         self.init = str(init) if init is not None else None
-        if init is not None:
-            self.student.load_state_dict(read_checkpoint(init)["state_dict"])
-        self.ema.load_state_dict(self.student.state_dict())
-        self.ema.eval()
-        self.optimizer = torch.optim.Adam(self.student.parameters(), lr=config.learning_rate)
-        self.generator = torch.Generator().manual_seed(config.seed)
+        init_state = read_checkpoint(init)["state_dict"] if init is not None else None
+        self.build_model(dict(teacher.info["model"], parameterization=config.parameterization),
+                         teacher.schedule.train_steps, init_state)
+        self.scaler, self.condition_scaler = teacher.scaler, teacher.condition_scaler
         self.x0, self.cond = self._tensors(samples, conditions)
         self.mask = inpainted_mask(teacher.horizon, teacher.channels).to(self.device)
         self.val = self._validation_set(validation) if validation is not None else None
-        self.step, self.wall_s = 0, 0.0
-        self.history = {"step": [], "train_loss": [], "val_loss": [], "val_relative": [], "lr": []}
 
     def _tensors(self, samples, conditions):
         samples, conditions = np.asarray(samples, dtype=float), np.asarray(conditions, dtype=float)
@@ -152,47 +136,16 @@ class Distiller:
                             for i in range(0, len(x0), 256)])
         return x_t, t, cond, target
 
-    # --- state -----------------------------------------------------------------------------------
-    def _fingerprint(self):
-        return {"config": dataclasses.asdict(self.config), "n_samples": int(len(self.x0)), "init": self.init,
+    def fingerprint_fields(self):
+        return {"n_samples": int(len(self.x0)), "init": self.init,
                 "teacher": self.teacher.info.get("training", {}).get("config")}
 
-    def provenance(self):
-        last = {key: values[-1] for key, values in self.history.items() if values}
+    def provenance_fields(self):
         return {"distilled_from": self.teacher.info.get("source", "energy teacher"),
                 "teacher_training": {k: v for k, v in self.teacher.info.get("training", {}).items()
                                      if k != "history"},
-                "n_samples": int(len(self.x0)), "init": self.init, "steps": self.step,
-                "config": dataclasses.asdict(self.config),
-                "wall_s": round(self.wall_s, 1), "last": last, "history": self.history}
+                "n_samples": int(len(self.x0)), "init": self.init}
 
-    def save_state(self):
-        state = {"format": STATE_FORMAT, "fingerprint": self._fingerprint(), "step": self.step,
-                 "model": self.student.state_dict(), "ema": self.ema.state_dict(),
-                 "optimizer": self.optimizer.state_dict(), "generator": self.generator.get_state(),
-                 "history": self.history, "wall_s": self.wall_s}
-        tmp = self.state_path.with_name(self.state_path.name + ".tmp")
-        self.state_path.parent.mkdir(parents=True, exist_ok=True)
-        torch.save(state, tmp)
-        tmp.replace(self.state_path)
-        save_model(self.out, self.model_config, self.ema, self.teacher.scaler, self.teacher.schedule.train_steps,
-                   self.provenance(), self.teacher.condition_scaler)
-
-    def try_resume(self):
-        """Load ``OUT.state.pt`` if present; returns the step resumed from (0 if none)."""
-        if not self.state_path.exists():
-            return 0
-        state = read_checkpoint(self.state_path)
-        if state.get("format") != STATE_FORMAT or state["fingerprint"] != self._fingerprint():
-            raise ModelFileError(self.state_path, "is not the state of this distillation run; delete it to start over")
-        self.student.load_state_dict(state["model"])
-        self.ema.load_state_dict(state["ema"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.generator.set_state(state["generator"])
-        self.history, self.step, self.wall_s = state["history"], int(state["step"]), float(state["wall_s"])
-        return self.step
-
-    # --- loop ------------------------------------------------------------------------------------
     def batch(self):
         """One training batch ``(x_t, t, cond, ε_T)`` (module docstring)."""
         cfg, gen = self.config, self.generator
@@ -214,55 +167,15 @@ class Distiller:
             return error.mean()
         return (error / self.teacher.schedule.alpha_bar_at(t).to(x_t.dtype).to(self.device)).mean()
 
-    def train_step(self):
-        x_t, t, cond, target = self.batch()
-        for group in self.optimizer.param_groups:
-            group["lr"] = self.config.learning_rate_at(self.step)
-        self.student.train()
-        loss = self.loss(self.student, x_t, t, cond, target)
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(self.student.parameters(), self.config.grad_clip)
-        self.optimizer.step()
-        with torch.no_grad():
-            decay = min(self.config.ema_decay, (1 + self.step) / (10 + self.step))
-            for ema_p, p in zip(self.ema.parameters(), self.student.parameters()):
-                ema_p.lerp_(p, 1 - decay)
-        self.step += 1
-        return float(loss.detach())
+    def batch_loss(self):
+        return self.loss(self.model, *self.batch())
 
-    def validation_loss(self):
-        """``(loss, mean ‖ε_S − ε_T‖² / mean ‖ε_T‖²)`` of the EMA student on the held-out set."""
+    def validation_values(self):
+        """The EMA student's loss and ``mean ‖ε_S − ε_T‖² / mean ‖ε_T‖²`` on the held-out set (NaN without one)."""
         if self.val is None:
-            return math.nan, math.nan
+            return {"val_loss": math.nan, "val_relative": math.nan}
         x_t, t, cond, target = self.val
         with torch.inference_mode():
             eps = self.ema.eps(x_t, t, cond)
             loss = float(self.loss(self.ema, x_t, t, cond, target))
-        return loss, float(((eps - target) ** 2).mean() / (target ** 2).mean())
-
-    def run(self, resume=True, progress=True):
-        """Distill to ``config.steps``; returns the provenance written into the model file."""
-        cfg = self.config
-        if resume and self.try_resume():
-            print(f"resuming from step {self.step} ({self.state_path})")
-        bar = tqdm(total=cfg.steps, initial=self.step, desc="distilling", unit="step", disable=not progress,
-                   dynamic_ncols=True)
-        running, count = 0.0, 0
-        started = time.perf_counter() - self.wall_s
-        while self.step < cfg.steps:
-            running += self.train_step()
-            count += 1
-            bar.update(1)
-            if self.step % cfg.validation_every == 0 or self.step == cfg.steps:
-                val, relative = self.validation_loss()
-                for key, value in (("step", self.step), ("train_loss", running / count), ("val_loss", val),
-                                   ("val_relative", relative), ("lr", cfg.learning_rate_at(self.step - 1))):
-                    self.history[key].append(value)
-                bar.set_postfix(loss=f"{running / count:.4f}", val=f"{val:.4f}", rel=f"{relative:.3f}")
-                running, count = 0.0, 0
-            if self.step % cfg.checkpoint_every == 0 or self.step == cfg.steps:
-                self.wall_s = time.perf_counter() - started
-                self.save_state()
-        bar.close()
-        return self.provenance()
+        return {"val_loss": loss, "val_relative": float(((eps - target) ** 2).mean() / (target ** 2).mean())}
