@@ -1,8 +1,9 @@
 """The layering rule, executable: the core imports no ROS, and imports only point down.
 
 Layers (an arrow ``a ← b`` means b may import a): core ← vehicle ← scvx ← planning,
-core ← diffusion ← composition ← planning, (vehicle, scvx) ← data, planning ← ros,
-anything but ros ← studies, everything ← bench. ``cli`` is exempt (it imports lazily per command).
+core ← diffusion ← composition ← planning, (vehicle, scvx, diffusion) ← data, planning ← ros,
+anything but ros ← studies, everything ← bench ← cli (the top: its command modules import lazily per
+command, ``test_lazy_imports.py``), and nothing imports ``cli``.
 """
 
 import ast
@@ -22,12 +23,13 @@ ALLOWED = {
     "diffusion": {"core"},
     "composition": {"core", "diffusion"},
     "planning": {"core", "vehicle", "scvx", "diffusion", "composition"},
-    "data": {"core", "vehicle", "scvx"},
+    "data": {"core", "vehicle", "scvx", "diffusion"},
     "ros": {"core", "vehicle", "scvx", "diffusion", "composition", "planning"},
     "studies": {"core", "vehicle", "scvx", "diffusion", "composition", "planning", "data"},
     "bench": {"core", "vehicle", "scvx", "diffusion", "composition", "planning", "data", "ros", "studies"},
+    "cli": {"core", "vehicle", "scvx", "diffusion", "composition", "planning", "data", "ros", "studies", "bench"},
 }
-ROS_FREE = sorted(set(ALLOWED) - {"ros", "bench"})
+ROS_FREE = sorted(set(ALLOWED) - {"ros", "bench", "cli"})
 
 
 def package_imports(path):

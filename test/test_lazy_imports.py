@@ -21,10 +21,25 @@ def loaded_after(code):
     return result.stdout.strip().splitlines()[-1]
 
 
+CLI_MODULES = sorted("difftraj_ros.cli." + path.stem for path in (CONFIG.parent / "difftraj_ros" / "cli").glob("*.py")
+                     if path.stem not in ("__init__", "__main__"))
+
+
 @pytest.mark.parametrize("module", ["difftraj_ros.scvx", "difftraj_ros.scvx.solver", "difftraj_ros.scvx.reference",
-                                    "difftraj_ros.cli"])
+                                    "difftraj_ros.cli", *CLI_MODULES])
 def test_importing_loads_no_torch_or_ros(module):
     assert loaded_after(f"import {module}") == "[]"
+
+
+def test_every_command_module_is_checked():
+    assert {"difftraj_ros.cli.solve", "difftraj_ros.cli.bench", "difftraj_ros.cli.node"} <= set(CLI_MODULES)
+
+
+def test_building_every_subcommand_parser_loads_no_torch_or_ros():
+    """``difftraj --help`` and any subcommand's parsing: every command module registered, no handler run."""
+    code = ("from difftraj_ros.cli import build_parser\n"
+            "build_parser().parse_args(['bench', 'planner', '--n', '1'])")
+    assert loaded_after(code) == "[]"
 
 
 def test_a_cold_cli_solve_loads_no_torch_or_ros():

@@ -171,6 +171,12 @@ def load(path):
     }
 
 
+def dataset_seed(path):
+    """The problem stream seed in a dataset folder's manifest; None for a bare array or without a manifest."""
+    manifest = Path(path) / MANIFEST
+    return read_mapping(manifest).get("seed") if manifest.is_file() else None
+
+
 def _coarse(reason):
     """``"infeasible: virtual control 0.12 did not vanish"`` -> ``"infeasible"``."""
     return reason.split(":", 1)[0].strip()

@@ -16,15 +16,13 @@ planner's ``warm_start: diffusion``):
 
 3. return the best one (physical ``(K, 17)``) and the wall time spent making it.
 
-``difftraj solve --warm-start diffusion`` runs in one short process, so by default it samples the
-distilled student in numpy (:mod:`~difftraj_ros.diffusion.numpy_student`, ``eps_student.npz``):
-no torch import (~1.4 s, more than the cold solve), ``CLI_STEPS`` DDIM steps, ranked by defect
-(:func:`numpy_guess`). A ``--model`` ``.pt`` file (or ``--criterion energy``: the bundled energy
-model) takes the torch path. This module imports torch only on that path.
+:func:`numpy_guess` does the same with the distilled student in numpy
+(:mod:`~difftraj_ros.diffusion.numpy_student`, ``eps_student.npz``, ``NUMPY_STEPS`` DDIM steps, by
+defect), without torch: ``difftraj solve --warm-start diffusion``'s default (``cli/solve.py``).
+This module imports torch only on the torch paths (:func:`candidates`, the ``energy`` ranking).
 """
 
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -37,7 +35,7 @@ GUESS_CRITERIA = ("defect", "energy")
 # DDIM steps per guess. Measured (evaluate warmstart --n 100, bundled model): best of 8 by defect
 # with 10 steps took 7 SCvx iterations (cold 15) and a 0.26 s guess; with 20 steps 8 and 0.54 s.
 GUESS_STEPS = 10
-CLI_STEPS = 5   # the numpy student's DDIM steps in `solve --warm-start diffusion` (docs/sampling.md: 2-10 measured)
+NUMPY_STEPS = 5   # the numpy student's DDIM steps in `solve --warm-start diffusion` (docs/sampling.md: 2-10 measured)
 
 
 def problem_condition(pipeline, problem):
@@ -86,7 +84,7 @@ def diffusion_guess(pipeline, problem, samples=8, criterion="defect", seed=0, co
     return batch[best], time.perf_counter() - start
 
 
-def numpy_guess(student, problem, samples=8, steps=CLI_STEPS, seed=0):
+def numpy_guess(student, problem, samples=8, steps=NUMPY_STEPS, seed=0):
     """``(guess (K, 17), seconds)``: the best by defect of ``samples`` samples of a
     :class:`~difftraj_ros.diffusion.numpy_student.NumpyStudent` conditioned on ``problem``, node 0
     and touchdown inpainted (as :func:`diffusion_guess`, without torch)."""
@@ -99,33 +97,3 @@ def numpy_guess(student, problem, samples=8, steps=CLI_STEPS, seed=0):
                            seed=seed)
     best = rank_samples(None, batch, "defect", gravity=problem.g)[0]
     return batch[best], time.perf_counter() - start
-
-
-def numpy_path(model, criterion="defect"):
-    """Whether ``solve --warm-start diffusion`` runs the numpy student: ``model`` a ``.npz``, or None with
-    the ``defect`` criterion (``energy`` needs an energy model: then the bundled teacher, in torch)."""
-    return Path(model).suffix == ".npz" if model is not None else criterion == "defect"
-
-
-def cli_guess(problem, model=None, device=None, samples=8, criterion="defect", steps=None):
-    """``difftraj solve --warm-start diffusion``: ``(guess, seconds)`` including the model load.
-
-    On the :func:`numpy_path` the numpy student (``CLI_STEPS`` steps, ``defect`` only, on the CPU);
-    otherwise the torch model file (``GUESS_STEPS``; None: the bundled energy model)."""
-    start = time.perf_counter()
-    if numpy_path(model, criterion):
-        from difftraj_ros.diffusion.numpy_student import NumpyStudent
-
-        if criterion != "defect":
-            raise ConfigError("--criterion", "the numpy student ranks by defect only (energy needs a .pt energy model)")
-        if device not in (None, "cpu"):
-            raise ConfigError("--device", "the numpy student runs on the CPU; give a .pt --model for another device")
-        student = NumpyStudent.from_file(model)
-        guess, _ = numpy_guess(student, problem, samples=samples, steps=CLI_STEPS if steps is None else steps)
-        return guess, time.perf_counter() - start
-    from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
-
-    pipeline = TrajectoryPipeline.from_file(model, device=device)
-    guess, _ = diffusion_guess(pipeline, problem, samples=samples, criterion=criterion,
-                               steps=GUESS_STEPS if steps is None else steps)
-    return guess, time.perf_counter() - start

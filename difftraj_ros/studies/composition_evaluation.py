@@ -21,7 +21,7 @@ noise and differ only by the composition.
   samples passing left and right of a waypoint (:func:`left_of_waypoint`).
 - cost: time per sample of each composition against the plain model, with and without MCMC.
 
-A conditioned model is sampled as the planner samples it (``conditions.planner_view``): sample
+A conditioned model is sampled as the planner samples it (``planner_view``): sample
 ``j`` conditioned on the initial state and vehicle of Table 2 draw ``j`` of stream 3 (for the
 inpainting study: on the inpainted initial state with the default vehicle), the landing site
 hidden, so that the composition chooses the site.
@@ -44,8 +44,8 @@ from difftraj_ros.composition import energies
 from difftraj_ros.composition.composed import ComposedSampler, CompositionConfig
 from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
+from difftraj_ros.data.conditions import state_condition, table2_conditions
 from difftraj_ros.studies import figures
-from difftraj_ros.studies.conditions import planner_view, state_condition, table2_conditions
 from difftraj_ros.studies.evaluation import format_number, json_safe
 
 GLIDESLOPE_DEG = 30.0
@@ -67,6 +67,13 @@ MCMC_VARIANTS = ("ula", "mala", "hmc")
 
 
 # --- glideslope ---------------------------------------------------------------------------------
+
+def planner_view(pipeline, conditions):
+    """Sampling options ``{condition, use_site: False}`` for a conditioned pipeline, ``{}`` otherwise: the
+    planner's view (start state and vehicle, the landing site hidden, so the composition chooses it);
+    an unconditioned model samples its prior."""
+    return {"condition": conditions, "use_site": False} if pipeline.conditioned else {}
+
 
 def glideslope_violations(trajectories, glideslope_deg):
     """``(N, K, 17) -> (N, K − 1)`` bool: :func:`energies.glideslope_violated` in float64."""

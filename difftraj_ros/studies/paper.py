@@ -117,8 +117,8 @@ def energy(pipeline, s, seed, out):
 
 def distribution(pipeline, s, seed, out, reference=HELD_OUT):
     from difftraj_ros.data import dataset
+    from difftraj_ros.data.conditions import training_pairs
     from difftraj_ros.studies.evaluation import evaluate_distribution
-    from difftraj_ros.studies.warmstart import training_pairs
     held_out = dataset.load(reference)
     r = evaluate_distribution(pipeline, held_out["trajectories"], n=s.distribution_n, seed=seed, steps=s.steps,
                               out_dir=out, conditions=training_pairs(held_out)[0])
@@ -130,7 +130,8 @@ def distribution(pipeline, s, seed, out, reference=HELD_OUT):
 
 def warmstart(pipeline, s, seed, out, data=TRAIN):
     from difftraj_ros.data import dataset
-    from difftraj_ros.studies.warmstart import evaluate_warmstart, training_pairs
+    from difftraj_ros.data.conditions import training_pairs
+    from difftraj_ros.studies.warm_start import evaluate_warmstart
     features, trajectories = training_pairs(dataset.load(data))
     r = evaluate_warmstart(pipeline, features, trajectories, n=s.warmstart_n, seed=seed + 2, steps=s.steps,
                            out_dir=out, progress=s.progress, regression_steps=s.regression_steps)

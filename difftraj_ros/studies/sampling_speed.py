@@ -37,13 +37,13 @@ from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.composition.projection import DenoisedProjection
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
+from difftraj_ros.data.conditions import table2_conditions
 from difftraj_ros.diffusion.conditioning import condition_vector
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 from difftraj_ros.planning.config import CONE_MARGIN, PlannerConfig
 from difftraj_ros.planning.planner import Planner
 from difftraj_ros.planning.ranking import INADMISSIBLE, candidate_scores, touchdown_inpainting
 from difftraj_ros.studies import figures
-from difftraj_ros.studies.conditions import table2_conditions
 from difftraj_ros.studies.evaluation import channel_statistics
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 from difftraj_ros.vehicle.problem import Problem

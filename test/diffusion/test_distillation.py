@@ -99,8 +99,8 @@ def test_the_shipped_student_matches_its_teacher_on_held_out_noised_inputs(bundl
 
     Measured: relative ε error 0.1 % at t = 900, 2 % at t = 300, 12 % at t = 30 (where ε_T is sharpest)."""
     from difftraj_ros.composition.composed import ComposedSampler
+    from difftraj_ros.data.conditions import table2_conditions
     from difftraj_ros.diffusion.checkpoint import BUNDLED_STUDENT
-    from difftraj_ros.studies.conditions import table2_conditions
 
     student = TrajectoryPipeline.from_file(BUNDLED_STUDENT, device="cpu")
     assert student.forward_only and student.info["condition"] == bundled_pipeline.info["condition"]

@@ -9,11 +9,11 @@ from conftest import SAMPLED_INDICES, sampled_problem
 from difftraj_ros.cli import main
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.data.conditions import training_set
 from difftraj_ros.diffusion.conditioning import CONDITION_DIM, condition_vector
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 from difftraj_ros.diffusion.training import TrainConfig, Trainer
 from difftraj_ros.planning.warm_start import boundary_inpainting, diffusion_guess, rank_samples
-from difftraj_ros.studies.conditions import training_set
 from difftraj_ros.vehicle.problem import Problem
 
 # 200 steps: enough for the 7 trajectories that a warm start from the tiny model converges.

@@ -7,7 +7,7 @@ from conftest import SAMPLED_INDICES, sampled_problem
 from difftraj_ros.core import layout as L
 from difftraj_ros.diffusion.conditioning import condition_vector
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
-from difftraj_ros.studies.warmstart import METHODS, RegressionBaseline, evaluate_warmstart, format_warmstart_report
+from difftraj_ros.studies.warm_start import METHODS, RegressionBaseline, evaluate_warmstart, format_warmstart_report
 
 
 def training_set(sampled_solutions):

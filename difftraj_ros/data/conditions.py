@@ -1,13 +1,9 @@
-"""Problem conditions for the studies: training pairs, Table 2 draws, and the planner's view.
+"""Problem conditions of the data: training sets and pairs, Table 2 draws, a start state's.
 
-A conditioned model (``diffusion/conditioning.py``) samples ``p(x | c)``; the studies condition it
-
-- for training and the distribution / warm-start studies, on each problem's full condition
-  (``condition_vector``, the landing site included);
-- for the composition studies (glideslope, risk, inpainting, cost), as the planner does: on a
-  problem's initial state and vehicle with the landing site hidden (``use_site=False``), so the
-  composition chooses where to land. ``planner_view`` returns these sampling options; for an
-  unconditioned model they are empty and the studies sample its prior as before.
+A conditioned model (``diffusion/conditioning.py``) samples ``p(x | c)``, ``c = condition_vector(problem)``
+``(20,)``. Training (``difftraj train``) and the distribution / warm-start studies use each problem's
+full condition, the landing site included; the composition studies condition as the planner does,
+on a start state and vehicle with the site hidden (``studies/composition_evaluation.planner_view``).
 """
 
 import numpy as np
@@ -53,6 +49,8 @@ def state_condition(state, vehicle=None):
     return condition_vector(problem)
 
 
-def planner_view(pipeline, conditions):
-    """Sampling options ``{condition, use_site: False}`` for a conditioned pipeline, ``{}`` otherwise."""
-    return {"condition": conditions, "use_site": False} if pipeline.conditioned else {}
+
+def training_pairs(dataset):
+    """``(conditions (N, 20), trajectories (N, K, 17))`` from a loaded dataset (``dataset.load``)."""
+    problems = [Problem.from_dict(params) for params in dataset["params"]]
+    return np.stack([condition_vector(p) for p in problems]), dataset["trajectories"]

@@ -31,7 +31,6 @@ from difftraj_ros.scvx.solver import solve
 from difftraj_ros.studies import figures
 from difftraj_ros.studies.evaluation import json_safe
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
-from difftraj_ros.vehicle.problem import Problem
 
 METHODS = ("cold", "diffusion", "best_of_n", "best_of_n_energy", "regression")
 SAME_COST_TOL = 0.01
@@ -180,9 +179,4 @@ def format_warmstart_report(report):
                      f"{speed:>24} {its:>8}")
     return "\n".join(lines)
 
-
-def training_pairs(dataset):
-    """``(conditions (N, 20), trajectories (N, K, 17))`` from a loaded dataset (``dataset.load``)."""
-    problems = [Problem.from_dict(params) for params in dataset["params"]]
-    return np.stack([condition_vector(p) for p in problems]), dataset["trajectories"]
 
