@@ -160,8 +160,9 @@ def _register_sample(sub):
     p.add_argument("--mcmc", choices=CORRECTORS,
                    help="MCMC corrector between reverse steps (default: config's mcmc.kind)")
     p.add_argument("--composition", help="composition weights YAML (default: built-in, as config/composition.yaml)")
-    p.add_argument("--problem", metavar="PROBLEM.json",
-                   help="condition a conditioned model on this problem (default: unconditional samples)")
+    p.add_argument("--problem", metavar="PROBLEM.json", action="append",
+                   help="condition a conditioned model on this problem (default: unconditional samples); repeated: "
+                        "the mixture of the conditionals (an energy model; default then the energy teacher)")
     p.add_argument("--free-site", action="store_true", help="with --problem: hide its landing site (as the planner)")
     p.add_argument("--guidance", type=float, default=0.0, metavar="W",
                    help="classifier-free guidance weight: E = (1 + W) E(x|c) - W E(x) (default 0)")
@@ -178,7 +179,8 @@ def composed_sampler(args):
     from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
     config = CompositionConfig.from_yaml(args.composition) if args.composition else CompositionConfig()
     mcmc = args.mcmc if args.mcmc is not None else config.mcmc.kind
-    pipeline = TrajectoryPipeline.from_file(args.model or default_model(mcmc != "none"), device=args.device)
+    energy = mcmc != "none" or len(args.problem or ()) > 1   # MCMC and mixture weights need energies
+    pipeline = TrajectoryPipeline.from_file(args.model or default_model(energy), device=args.device)
     return ComposedSampler(
         pipeline, config, glideslope_deg=args.glideslope,
         risk_map=load_risk_map(args.risk_map) if args.risk_map else None,
@@ -192,14 +194,15 @@ def cmd_sample(args):
 
     import numpy as np
     composed = composed_sampler(args)
-    condition = None
+    conditions = {}
     if args.problem:
         from difftraj_ros.diffusion.conditioning import condition_vector
         from difftraj_ros.vehicle.problem import Problem
-        condition = condition_vector(Problem.from_json(args.problem))
+        vectors = np.stack([condition_vector(Problem.from_json(path)) for path in args.problem])
+        conditions = {"condition": vectors[0]} if len(vectors) == 1 else {"mixture": vectors}
     start = time.perf_counter()
     samples = composed.sample(args.n, sampler=args.sampler, steps=args.steps, seed=args.seed,
-                              batch_size=args.batch_size, condition=condition, use_site=not args.free_site)
+                              batch_size=args.batch_size, use_site=not args.free_site, **conditions)
     elapsed = time.perf_counter() - start
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

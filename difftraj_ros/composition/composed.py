@@ -12,6 +12,9 @@ terms, ``energies.py``). With an ε-model and no corrector the loop is forward p
 is ``ε_θ(x, t | c)`` in every composition (``ModelEnergy``), guided with the sampler's ``guidance``
 weight w: ``ε = (1 + w) ε(x | c) − w ε(x)`` (classifier-free guidance; default 0, measured best in
 the README; not a ``CompositionConfig`` field, whose sections are the planner's ROS parameters).
+With ``mixture`` (conditions ``(M, D)``, ``difftraj sample --problem A --problem B``) the model term
+is the paper's mixture of the conditionals, ``p(x) = (1/M) Σ_m p(x | c_m)`` (``terms.Mixture``:
+``ε = Σ_m π_m ε(x | c_m)`` with ``π`` the per-sample posterior weights, which need energies).
 """
 
 import dataclasses
@@ -22,7 +25,7 @@ import torch
 from difftraj_ros.composition import energies
 from difftraj_ros.composition.loop import reverse_process
 from difftraj_ros.composition.mcmc import CORRECTORS, build_corrector
-from difftraj_ros.composition.terms import TIME_SCALINGS, ModelEnergy, Negation, TrajectoryEnergy
+from difftraj_ros.composition.terms import TIME_SCALINGS, Mixture, ModelEnergy, Negation, TrajectoryEnergy
 from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar, from_mapping, read_mapping
 from difftraj_ros.diffusion.samplers import build_scheduler, default_steps
 
@@ -141,15 +144,30 @@ class ComposedSampler:
         self.negated, self.alphas = negated, alphas
         self.kind = kind
 
-    def composed(self, cond=None):
-        """The composed term (energy ``E_t`` and score ``eps``) for a batch's condition input ``cond``."""
-        model = ModelEnergy(self.pipeline, cond, self.guidance)
+    def composed(self, cond=None, mixture=None):
+        """The composed term (energy ``E_t`` and score ``eps``) for a batch's condition input ``cond``,
+        or for the equal-weight mixture of the conditionals of the condition inputs ``mixture``."""
+        if mixture is not None:
+            model = Mixture(*(ModelEnergy(self.pipeline, c, self.guidance) for c in mixture))
+        else:
+            model = ModelEnergy(self.pipeline, cond, self.guidance)
         return Negation(model, self.negated, self.alphas) if self.negated else model
 
+    def _mixture(self, mixture, condition):
+        """``mixture`` as an ``(M, D)`` array, refused where a mixture cannot be sampled."""
+        mixture = np.asarray(mixture, dtype=float)
+        if condition is not None or mixture.ndim != 2 or len(mixture) < 1:
+            raise ConfigError("mixture", f"needs conditions (M, D) instead of one condition, got {mixture.shape}")
+        if not (self.pipeline.conditioned and self.pipeline.model.has_energy):
+            raise ConfigError("mixture", "a mixture of conditionals needs a conditioned energy model (its "
+                                         "weights are energies); this model is not one")
+        return mixture
+
     def sample(self, n, sampler="ddim", steps=None, seed=0, batch_size=1000, callback=None, condition=None,
-               use_site=True, should_stop=None, init=None, skip=0):
+               use_site=True, should_stop=None, init=None, skip=0, mixture=None):
         """``(n, K, 17)`` physical trajectories of the composed distribution, conditioned on
-        ``condition`` (``(D,)`` or ``(n, D)``; None: unconditional), the site hidden without ``use_site``.
+        ``condition`` (``(D,)`` or ``(n, D)``; None: unconditional) or on the ``mixture`` of the
+        conditions ``(M, D)`` (module docstring), the site hidden without ``use_site``.
 
         Reproducible for a ``seed``: batches of ``batch_size`` share one generator, so the result
         depends only on ``(n, batch_size, seed, sampler, steps)`` and the condition.
@@ -173,12 +191,14 @@ class ComposedSampler:
         if per_sample and len(condition) != n:
             raise ValueError(f"{len(condition)} conditions for {n} samples")
         init = None if init is None else pipeline.to_scaled(init)
+        mixture = None if mixture is None else self._mixture(mixture, condition)
         out = []
         for start in range(0, n, batch_size):
             count = min(batch_size, n - start)
             cond = pipeline.condition_input(condition[start:start + count] if per_sample else condition, count,
                                             use_site)
-            term = self.composed(cond)
+            term = self.composed(cond, None if mixture is None else
+                                 [pipeline.condition_input(c, count, use_site) for c in mixture])
             corrector = None
             if self.kind != "none":
                 options = self.config.mcmc

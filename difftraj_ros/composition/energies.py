@@ -18,10 +18,6 @@ composition (``composition.py``) turns them into log-density energies of the dif
 The two negated terms also come with closed-form gradients ``∇_z E`` of shape ``(B, K, 17)``
 (``glideslope_energy_grad``, ``risk_energy_grad``), so a score-form composition needs no autograd
 at all (``terms.TrajectoryEnergy.eps``); tests check them against autograd.
-- thrust bounds and fuel (product composition, positive penalties)::
-
-      E_thrust = λ Σ_k (relu(‖T_k‖ − T_max)² + relu(T_min − ‖T_k‖)²)
-      E_fuel   = λ (m_0 − m_K)
 """
 
 import math
@@ -98,17 +94,6 @@ def risk_energy_grad(z, risk_map, nodes, weights, threshold, penalty=1.0):
     grad = torch.zeros_like(z)
     grad[:, :, L.R_XY] = grad[:, :, L.R_XY].index_add(1, index, d_xy)
     return grad
-
-
-def thrust_bound_energy(z, T_min, T_max, penalty=1.0):
-    """``λ Σ_k relu(‖T_k‖ − T_max)² + relu(T_min − ‖T_k‖)²``, ``(B,)``."""
-    thrust = _smooth_norm(z[:, :, L.T])
-    return penalty * (torch.relu(thrust - T_max) ** 2 + torch.relu(T_min - thrust) ** 2).sum(dim=1)
-
-
-def fuel_energy(z, penalty=1.0):
-    """``λ (m_0 − m_K)``, ``(B,)``: fuel burnt."""
-    return penalty * (z[:, 0, L.M] - z[:, -1, L.M])
 
 
 # The guidance loop looks a map up at every diffusion step: one tensor copy per map, dtype and device.

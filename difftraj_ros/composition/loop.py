@@ -1,19 +1,17 @@
 """The one reverse-diffusion loop: known entries, composed ε, scheduler step, corrector, stop check.
 
-    x ~ N(0, I);  x ← known(x, t_0)
-    (or, from a clean ``init`` y with ``skip`` = s:  x = √ᾱ_{t_s} y + σ_{t_s} z;  x ← known(x, t_s);
-     the moves below start at step s: SDEdit's partial reverse process, a replan's few steps)
-    for each move of the plan (``samplers.resampling_plan``):
-        forward re-noising t → t'   x ← scheduler.renoise(x, t, t');  x ← known(x, t')
-        reverse step t → p          stop?  callback(t, x);  ε̂ = eps_fn(x, t)
+    x ~ N(0, I);  x ← known(x)
+    (or, from a clean ``init`` y with ``skip`` = s:  x = √ᾱ_{t_s} y + σ_{t_s} z;  x ← known(x);
+     the steps below start at step s: SDEdit's partial reverse process, a replan's few steps)
+    for each visited step t → p:    stop?  callback(t, x);  ε̂ = eps_fn(x, t)
                                     (denoised: ε̂ ← (x − √ᾱ_t P(known(x̂_0(ε̂)))) / σ_t,  ``projection.py``)
-                                    x ← scheduler.step(ε̂, t, x);  x ← corrector(x, p) (p ≥ 0);  x ← known(x, p)
+                                    x ← scheduler.step(ε̂, t, x);  x ← corrector(x, p) (p ≥ 0);  x ← known(x)
     callback(−1, x_0);  return x_0
 
 ``known`` is a :class:`Known` ``(mask, values)``: the entries ``mask`` of every iterate are set
-to ``values`` (scaled units; the clean values at every step, as Diffuser and the paper, or with
-``noised`` the values noised to the step's level, ``√ᾱ_p y + σ_p z``). ``should_stop()`` is asked
-before every network evaluation; when it returns True the loop ends and returns None.
+to ``values`` (scaled units; the clean values at every step, as Diffuser and the paper).
+``should_stop()`` is asked before every network evaluation; when it returns True the loop ends and
+returns None.
 
 With ``forward_only`` (an ε-network composed with closed-form gradients, no corrector) the loop
 runs under ``torch.inference_mode``: no autograd state at all. Otherwise (an energy model's
@@ -24,7 +22,7 @@ from dataclasses import dataclass
 
 import torch
 
-from difftraj_ros.diffusion.samplers import normal, resampling_plan
+from difftraj_ros.diffusion.samplers import normal
 
 
 @dataclass(frozen=True)
@@ -33,32 +31,25 @@ class Known:
 
     mask: torch.Tensor
     values: torch.Tensor
-    noised: bool = False
 
-    def __call__(self, x, t, scheduler, generator=None):
-        """``x`` with the known entries set (noised to step ``t`` with ``noised``; ``t = −1``: clean)."""
-        values = self.values.to(x.dtype)
-        if self.noised and t >= 0:
-            abar = scheduler.alpha_bar(t)
-            values = abar ** 0.5 * values + (1.0 - abar) ** 0.5 * normal(torch.broadcast_to(values, x.shape),
-                                                                          generator)
-        return torch.where(self.mask, values, x)
+    def __call__(self, x):
+        """``x`` with the known entries set to their clean values."""
+        return torch.where(self.mask, self.values.to(x.dtype), x)
 
 
 def reverse_process(eps_fn, scheduler, shape, steps, generator=None, device="cpu", dtype=torch.float32,
-                    known=None, corrector=None, callback=None, should_stop=None, resample=1, jump=1,
+                    known=None, corrector=None, callback=None, should_stop=None,
                     forward_only=False, denoised=None, init=None, skip=0):
     """Draw ``x_T ~ N(0, I)`` of ``shape`` and run the reverse process to ``x_0`` (module docstring).
 
     ``eps_fn(x, t) -> ε̂`` (``x (B, ...)``, ``t`` an int step); ``scheduler`` from
     ``samplers.build_scheduler``, ``steps`` its network evaluations; ``generator`` a CPU
     ``torch.Generator`` for all noise; ``corrector(x, p) -> x`` (``mcmc.py``); ``callback(t, x)``
-    with the sample before every reverse step and ``(−1, x_0)`` at the end; ``resample``, ``jump``:
-    RePaint resampling; ``denoised(x̂_0) -> x̂_0'`` a projection of the denoised estimate;
-    ``init`` (scaled, broadcastable to ``shape``) with ``skip`` in ``0..steps−1``: start from ``init``
-    noised to the level of the schedule's step ``skip`` and run only the last ``steps − skip``
-    network evaluations (``skip = 0`` without ``init``). Returns ``x_0`` on ``device``, or None when
-    ``should_stop()`` said so.
+    with the sample before every reverse step and ``(−1, x_0)`` at the end; ``denoised(x̂_0) -> x̂_0'``
+    a projection of the denoised estimate; ``init`` (scaled, broadcastable to ``shape``) with ``skip``
+    in ``0..steps−1``: start from ``init`` noised to the level of the schedule's step ``skip`` and run
+    only the last ``steps − skip`` network evaluations (``skip = 0`` without ``init``). Returns ``x_0``
+    on ``device``, or None when ``should_stop()`` said so.
     """
     scheduler.set_timesteps(steps)
     levels = scheduler.timesteps + [-1]
@@ -70,26 +61,21 @@ def reverse_process(eps_fn, scheduler, shape, steps, generator=None, device="cpu
             abar = scheduler.alpha_bar(levels[skip])
             x = abar ** 0.5 * torch.broadcast_to(init.to(device, dtype), shape) + (1.0 - abar) ** 0.5 * x
         if known is not None:
-            x = known(x, levels[skip], scheduler, generator)
-        for i, j in resampling_plan(len(scheduler.timesteps) - skip, resample, jump):
-            i, j = i + skip, j + skip
-            t, p = levels[i], levels[j]
-            if j < i:
-                x = scheduler.renoise(x, t, p, generator)
-            else:
-                if should_stop is not None and should_stop():
-                    return None
-                if callback is not None:
-                    callback(t, x)
-                eps = eps_fn(x, t)
-                if denoised is not None:   # P sees the known entries' clean values (the apex's height, node 0)
-                    x0 = scheduler.predicted_x0(eps, t, x)
-                    eps = scheduler.eps_from_x0(denoised(x0 if known is None else known(x0, -1, scheduler)), t, x)
-                x = scheduler.step(eps, t, x, generator)
-                if corrector is not None and p >= 0:
-                    x = corrector(x, p)
+            x = known(x)
+        for t, p in zip(levels[skip:], levels[skip + 1:]):
+            if should_stop is not None and should_stop():
+                return None
+            if callback is not None:
+                callback(t, x)
+            eps = eps_fn(x, t)
+            if denoised is not None:   # P sees the known entries' clean values (the apex's height, node 0)
+                x0 = scheduler.predicted_x0(eps, t, x)
+                eps = scheduler.eps_from_x0(denoised(x0 if known is None else known(x0)), t, x)
+            x = scheduler.step(eps, t, x, generator)
+            if corrector is not None and p >= 0:
+                x = corrector(x, p)
             if known is not None:
-                x = known(x, p, scheduler, generator)
+                x = known(x)
         if callback is not None:
             callback(-1, x)
     return x

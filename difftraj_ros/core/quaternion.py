@@ -53,12 +53,6 @@ def from_euler_deg(roll_deg, pitch_deg, yaw_deg):
     ])
 
 
-def tilt_angle(q):
-    """Angle (rad) between the body z axis and the inertial z axis: ``acos(1 - 2(x² + y²))``."""
-    q = np.asarray(q, dtype=float)
-    return np.arccos(np.clip(1.0 - 2.0 * (q[..., 1] ** 2 + q[..., 2] ** 2), -1.0, 1.0))
-
-
 def to_euler_deg(q):
     """``(roll, pitch, yaw)`` in degrees of a unit quaternion: the inverse of :func:`from_euler_deg`
     (pitch in [−90°, 90°])."""

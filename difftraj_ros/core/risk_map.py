@@ -26,7 +26,6 @@ Files
     :class:`Ellipse` holds radians.
 """
 
-import json
 import math
 import zipfile
 from dataclasses import dataclass
@@ -348,11 +347,6 @@ def random_obstacle_field(rng, count=OBSTACLE_COUNT, semi_axis_range=SEMI_AXIS_R
     return [Ellipse(a=rng.uniform(semi_low, semi_high), b=rng.uniform(semi_low, semi_high),
                     h=rng.uniform(x_low, x_high), k=rng.uniform(y_low, y_high), alpha=rng.uniform(0.0, math.pi))
             for _ in range(n)]
-
-
-def save_obstacles(path, obstacles):
-    """Write ``obstacles`` (Ellipses) as a JSON list of ``{a, b, h, k, alpha_deg}``."""
-    Path(path).write_text(json.dumps([obstacle.to_mapping() for obstacle in obstacles], indent=2) + "\n")
 
 
 def load_obstacles(path):

@@ -15,13 +15,6 @@ step after ``t`` is ``p = prev_timestep(t)``, ``p = −1`` (``ᾱ = 1``) after t
               D = (1 + 1/(2r)) x̂_0(t) − 1/(2r) x̂_0(t'),   x_p = (σ_p/σ_t) x_t + √ᾱ_p (1 − e^{−h}) D;
               first order (= DDIM, η = 0) at the first and the final step (``lower_order_final``)
 
-Resampling (RePaint, Lugmayr et al. 2022; ``resampling_plan``): on arriving at every ``jump``-th
-visited step the sample is sent back ``jump`` steps by the forward process (``renoise``) and
-denoised again, ``resample − 1`` times::
-
-    x_{t'} = √(ᾱ_{t'} / ᾱ_t) x_t + √(1 − ᾱ_{t'} / ᾱ_t) z
-
-With an exact score this leaves every marginal unchanged. The multistep DPM++ 2M does not resample.
 All noise is drawn from a CPU ``torch.Generator`` and moved to ``x``'s device, so a seed fixes the result.
 """
 
@@ -30,27 +23,6 @@ import math
 import torch
 
 from difftraj_ros.diffusion.choices import DEFAULT_DDIM_STEPS, SAMPLERS
-
-
-def resampling_plan(count, resample=1, jump=1):
-    """Moves ``(i, j)`` between indices into a sequence of ``count`` steps (index ``count``: clean data).
-
-    ``j = i + 1`` is a reverse step, ``j = i − jump`` a forward re-noising (module docstring).
-    The plan starts at 0, ends at ``count`` and holds ``count + (resample − 1) · jump · ⌊(count − 1) / jump⌋``
-    reverse steps (network evaluations).
-    """
-    if resample < 1 or jump < 1:
-        raise ValueError(f"resample and jump must be >= 1, got {resample}, {jump}")
-    remaining = {i: resample - 1 for i in range(jump, count, jump)}
-    plan, i = [], 0
-    while i < count:
-        plan.append((i, i + 1))
-        i += 1
-        if remaining.get(i, 0) > 0:
-            remaining[i] -= 1
-            plan.append((i, i - jump))
-            i -= jump
-    return plan
 
 
 def normal(like, generator):
@@ -104,11 +76,6 @@ class DDIMScheduler:
         x = math.sqrt(abar_p) * x0 + math.sqrt(max(1.0 - abar_p - s * s, 0.0)) * eps
         return x + s * normal(x, generator) if s > 0 else x   # β̃ = 0 at the last step
 
-    def renoise(self, x, t, to, generator=None):
-        """Forward process from step ``t`` to the noisier ``to`` (RePaint)."""
-        ratio = self.alpha_bar(to) / self.alpha_bar(t)
-        return math.sqrt(ratio) * x + math.sqrt(1.0 - ratio) * normal(x, generator)
-
 
 class DPMSolverScheduler(DDIMScheduler):
     """DPM-Solver++ (2M), deterministic; first order at the first and the final step."""
@@ -137,9 +104,6 @@ class DPMSolverScheduler(DDIMScheduler):
             r = (lam_t - last[0]) / h
             d = (1.0 + 0.5 / r) * x0 - (0.5 / r) * last[1]
         return math.sqrt((1.0 - abar_p) / (1.0 - abar_t)) * x + math.sqrt(abar_p) * (-math.expm1(-h)) * d
-
-    def renoise(self, x, t, to, generator=None):
-        raise ValueError("the multistep dpmpp2m sampler does not resample; use ddim or ddpm")
 
 
 def build_scheduler(sampler, schedule):

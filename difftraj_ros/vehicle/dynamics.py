@@ -95,11 +95,6 @@ def _written(writer, shape):
     return value
 
 
-def _outer(a, b):
-    """``a ⊗ b`` flattened per batch row: ``(n, da), (n, db) -> (n, da · db)``."""
-    return (a[:, :, None] * b[:, None, :]).reshape(a.shape[0], -1)
-
-
 # The quaternion terms as coefficient tensors of the writers above, so that a batch costs a handful
 # of matrix products instead of ~60 elementwise operations (the writers stay the definition).
 _DCM_QUADRATIC = _bilinear_coefficients(  # (q ⊗ q) → C(q) − I by polarization of the quadratic form

@@ -34,17 +34,12 @@ def test_glideslope_violation_matches_hand_values():
     assert energies.glideslope_violated(z.detach(), 30.0).tolist() == [[True, False]]
 
 
-@pytest.mark.parametrize("name", ["glideslope", "thrust", "fuel"])
-def test_energy_gradients_match_finite_differences(name, rng):
+def test_the_glideslope_energy_gradient_matches_finite_differences(rng):
     z0 = trajectory(rng.normal(size=(6, 3)) + [0, 0, 3], thrust=(0.3, -0.2, 2.5))
     z0.data[0, :, L.T] += torch.tensor(rng.normal(size=(6, 3)) * 2)
 
     def energy(z):
-        if name == "glideslope":
-            return energies.glideslope_energy(z, 25.0, penalty=3.0)
-        if name == "thrust":
-            return energies.thrust_bound_energy(z, 1.0, 2.0, penalty=3.0)
-        return energies.fuel_energy(z, penalty=3.0)
+        return energies.glideslope_energy(z, 25.0, penalty=3.0)
 
     (grad,) = torch.autograd.grad(energy(z0).sum(), z0)
     z = z0.detach()
@@ -54,13 +49,6 @@ def test_energy_gradients_match_finite_differences(name, rng):
         dz[0, k, c] = h
         fd = (energy(z + dz) - energy(z - dz)) / (2 * h)
         assert float(grad[0, k, c]) == pytest.approx(float(fd), rel=1e-5, abs=1e-8)
-
-
-def test_thrust_and_fuel_energies_hand_values():
-    z = trajectory([[0, 0, 3], [0, 0, 2], [0, 0, 0]], masses=[2.0, 1.9, 1.7])
-    z.data[0, :, L.T] = torch.tensor([[0.0, 0.0, 3.0], [0.0, 0.0, 0.5], [0.0, 0.0, 1.5]], dtype=torch.float64)
-    assert float(energies.thrust_bound_energy(z, 1.0, 2.0).detach()) == pytest.approx(1.0 + 0.25, rel=1e-6)
-    assert float(energies.fuel_energy(z, penalty=2.0).detach()) == pytest.approx(0.6)
 
 
 def test_bad_glideslope_angle_is_rejected():

@@ -101,25 +101,3 @@ def test_known_entries_hold_at_every_step_and_at_the_end():
     seen = []
     out = run(schedule, (4, 3, 2), steps=6, known=Known(mask, values), callback=lambda t, x: seen.append(x))
     assert all(bool((x[:, 0, 1] == 7.0).all()) for x in seen) and bool((out[:, 0, 1] == 7.0).all())
-
-
-def test_dpm_solver_does_not_resample():
-    with pytest.raises(ValueError, match="resample"):
-        run(NoiseSchedule(100), (2, 2), "dpmpp2m", 10, resample=2)
-
-
-@pytest.mark.parametrize("sampler", ["ddpm", "ddim"])
-def test_resample_one_is_the_plain_sampler(sampler):
-    schedule = NoiseSchedule(100)
-    plain = run(schedule, (5, 3), sampler, 20, seed=2)
-    once = run(schedule, (5, 3), sampler, 20, seed=2, resample=1, jump=5)
-    assert torch.equal(plain, once)
-
-
-@pytest.mark.parametrize("jump", [1, 5])
-def test_resampling_with_an_exact_score_keeps_the_distribution(jump):
-    """1000 steps: each revisit adds the per-step discretization error (with 200, jump 1: std −5 %)."""
-    schedule = NoiseSchedule(1000)
-    x = run(schedule, (4000, 2), "ddpm", resample=3, jump=jump, dtype=torch.float64)
-    assert float(x.mean()) == pytest.approx(MU, abs=0.02)
-    assert float(x.std()) == pytest.approx(S, rel=0.05)

@@ -136,3 +136,25 @@ def test_inpainting_input_errors(tmp_path):
     path.write_text(json.dumps({"node": 0}))
     with pytest.raises(ConfigError, match="non-empty list"):
         Inpainting.from_json(path, K)
+
+
+def test_a_mixture_of_two_landing_sites_lands_at_each_and_one_component_is_the_conditional(bundled_pipeline):
+    """The paper's mixture (``sample(mixture=...)``, ``difftraj sample --problem A --problem B``)."""
+    import dataclasses
+
+    from difftraj_ros.diffusion.conditioning import condition_vector
+    from difftraj_ros.vehicle.problem import Problem
+
+    base = Problem.from_json("config/default_problem.json")
+    a, b = (condition_vector(dataclasses.replace(base, landing_site=site)) for site in ((2.0, 2.0), (-2.0, -2.0)))
+    composed = ComposedSampler(bundled_pipeline)
+    assert np.array_equal(composed.sample(2, steps=10, seed=0, mixture=[a]),
+                          composed.sample(2, steps=10, seed=0, condition=a))
+    landing = composed.sample(8, steps=10, seed=0, mixture=[a, b])[:, -1, L.R_XY]
+    to_a, to_b = (np.linalg.norm(landing - site, axis=1) for site in ((2.0, 2.0), (-2.0, -2.0)))
+    assert np.all(np.minimum(to_a, to_b) < 1.0) and (to_a < 1.0).any() and (to_b < 1.0).any()
+
+
+def test_a_mixture_needs_a_conditioned_energy_model(pipeline):
+    with pytest.raises(ConfigError, match="conditioned energy model"):
+        ComposedSampler(pipeline).sample(2, steps=3, mixture=np.zeros((2, 20)))

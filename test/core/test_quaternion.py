@@ -93,16 +93,3 @@ def test_euler_is_intrinsic_zyx(angles):
                           axis_angle([1, 0, 0], roll))
     np.testing.assert_allclose(q, expected, atol=1e-12)
     assert np.linalg.norm(q) == pytest.approx(1.0, abs=1e-12)
-
-
-def test_tilt_angle_of_pure_roll_and_pitch():
-    assert np.degrees(Q.tilt_angle(Q.from_euler_deg(30.0, 0.0, 0.0))) == pytest.approx(30.0, abs=1e-9)
-    assert np.degrees(Q.tilt_angle(Q.from_euler_deg(0.0, -25.0, 0.0))) == pytest.approx(25.0, abs=1e-9)
-    assert np.degrees(Q.tilt_angle(Q.from_euler_deg(0.0, 0.0, 80.0))) == pytest.approx(0.0, abs=1e-6)  # yaw only
-
-
-def test_tilt_angle_is_angle_between_body_and_inertial_z(rng):
-    q = random_unit_quaternions(rng, 40)
-    body_z_in_inertial = Q.to_dcm(q)[:, :, 2]
-    expected = np.arccos(np.clip(body_z_in_inertial[:, 2], -1.0, 1.0))
-    np.testing.assert_allclose(Q.tilt_angle(q), expected, atol=1e-7)

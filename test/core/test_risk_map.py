@@ -14,7 +14,6 @@ from difftraj_ros.core.risk_map import (
     load_obstacles,
     load_risk_map,
     random_obstacle_field,
-    save_obstacles,
 )
 from difftraj_ros.core.validation import ConfigError
 
@@ -199,7 +198,7 @@ def test_occupancy_grid_unknown_cells_are_maximal_risk():
 def test_obstacle_json_round_trip(tmp_path):
     obstacles = random_obstacle_field(11)
     path = tmp_path / "field.json"
-    save_obstacles(path, obstacles)
+    path.write_text(json.dumps([obstacle.to_mapping() for obstacle in obstacles]))
     assert set(json.loads(path.read_text())[0]) == {"a", "b", "h", "k", "alpha_deg"}
     loaded = load_obstacles(path)
     assert len(loaded) == len(obstacles)

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from difftraj_ros.diffusion.samplers import build_scheduler, resampling_plan
+from difftraj_ros.diffusion.samplers import build_scheduler
 from difftraj_ros.diffusion.schedule import NoiseSchedule
 
 
@@ -37,13 +37,3 @@ def test_dpm_solver_first_step_equals_ddim_and_the_second_uses_the_history():
     assert not torch.allclose(dpm.step(eps + 1.0, t1, x), ddim.step(eps + 1.0, t1, x))
     dpm.set_timesteps(6)   # a new sequence forgets the history
     torch.testing.assert_close(dpm.step(eps, t0, x), ddim.step(eps, t0, x))
-
-
-@pytest.mark.parametrize("resample, jump", [(3, 1), (3, 4)])
-def test_resampling_plan_walks_to_the_end_with_the_stated_reverse_steps(resample, jump):
-    count = 10
-    plan = resampling_plan(count, resample, jump)
-    assert plan[0][0] == 0 and plan[-1][1] == count
-    assert all(b == a + 1 or b == a - jump for a, b in plan)
-    assert all(later[0] == earlier[1] for earlier, later in zip(plan, plan[1:]))
-    assert sum(b == a + 1 for a, b in plan) == count + (resample - 1) * jump * ((count - 1) // jump)
