@@ -139,7 +139,8 @@ def test_the_v_loss_is_the_eps_loss_over_alpha_bar(solved_trajectories):
     x0, model = trainer.train_data[:1], trainer.model
     t, noise = torch.tensor([30]), torch.randn(x0.shape, generator=torch.Generator().manual_seed(1))
     x_t = trainer.schedule.add_noise(x0, noise, t)
-    eps_loss = float(((model.eps(x_t, t) - noise) ** 2).mean())
+    with torch.no_grad():
+        eps_loss = float(((model.eps(x_t, t) - noise) ** 2).mean())
     alpha_bar = float(trainer.schedule.alpha_bar_at(t))
     assert float(model.loss(x0, t, noise, trainer.schedule)) == pytest.approx(eps_loss / alpha_bar, rel=1e-4)
 
