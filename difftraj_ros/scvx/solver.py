@@ -24,6 +24,15 @@ small step cannot come from a penalty holding the iterates back: it is a fixed p
 map, a KKT point of the discretized problem. With defects left the iterations go on (the L1
 penalty keeps pulling them down) until the step falls below ``FIXED_POINT`` times that
 tolerance: then the problem is locally infeasible.
+
+Early infeasibility (a stall): from iteration ``2 · STALL_WINDOW`` on, a solve whose smallest defect
+of the last ``STALL_WINDOW`` iterations is still above ``STALL_DECREASE`` times the smallest
+before them (less than a 10 % decrease), and above ``STALL_DEFECT × tol_defect``, ends
+``"infeasible: defect stalled ..."`` instead of running to ``max_iterations``: the virtual
+control the dynamics need no longer shrinks, whatever the trust penalty. Chosen by measurement
+(docs/scvx.md): on ``bench scvx --n 40`` every solve that ended at the iteration limit stalls by
+iteration 20–22 and no converged solve meets the test before it converged (the slowest, 28
+iterations, plateaus for 8 iterations near defect 0.09 before converging).
 """
 
 import math
@@ -147,6 +156,18 @@ _SUBPROBLEMS = threading.local()  # per thread: a sub-problem's data is mutated 
 ESCALATE_EVERY = 10  # the window of the cycling test, and the least gap between two escalations
 MAX_ESCALATION = 64.0  # w_Δ grows to at most this multiple of its nominal value
 FIXED_POINT = 0.01  # a step below this fraction of tol_step with defects left: stationary, infeasible
+STALL_WINDOW = 10  # iterations over which the smallest defect must fall ...
+STALL_DECREASE = 0.9  # ... below this fraction of the smallest before them, or the solve has stalled
+STALL_DEFECT = 10.0  # a stall counts only with defects above this multiple of tol_defect
+
+
+def _stalled(defects, floor):
+    """The smallest defect of the last STALL_WINDOW iterations when the solve has stalled (module
+    docstring), else None. ``defects``: one per iteration so far; ``floor``: the least defect that counts."""
+    if len(defects) < 2 * STALL_WINDOW:
+        return None
+    recent, before = min(defects[-STALL_WINDOW:]), min(defects[:-STALL_WINDOW])
+    return recent if recent > STALL_DECREASE * before and recent > floor else None
 
 
 def _subproblem(problem, settings):
@@ -301,6 +322,11 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None, should_sto
         if not inexact and step <= FIXED_POINT * tol_step:
             # The iterates no longer move at all yet defects remain: locally infeasible.
             reason = f"infeasible: stationary with defect {defect:.3g} (virtual control did not vanish)"
+            break
+        stalled = _stalled([h["defect"] for h in history if "defect" in h], STALL_DEFECT * settings.tol_defect)
+        if stalled is not None:
+            reason = (f"infeasible: defect stalled at {stalled:.3g} (no {100 * (1 - STALL_DECREASE):.0f} % decrease "
+                      f"in the last {STALL_WINDOW} iterations)")
             break
         recent = [h["cost"] for h in history[-ESCALATE_EVERY:-1]]
         if (iteration >= max(settings.escalate_after, last_escalation + ESCALATE_EVERY)
