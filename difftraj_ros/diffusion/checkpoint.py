@@ -78,8 +78,12 @@ def save_model(path, model_config, model, scaler, diffusion_steps, training=None
 def read_checkpoint(path):
     """``torch.load(path, weights_only=True)`` with clear errors for missing or unreadable files."""
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise ModelFileError(path, "no such file")
+    if path.is_dir():
+        raise ModelFileError(path, "is a directory, not a model file (.pt)")
+    if not path.is_file():
+        raise ModelFileError(path, "not a regular file (a device or a pipe), not a model file (.pt)")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 — torch raises many types for corrupt files

@@ -315,13 +315,20 @@ class Planner:
     def uncovered(self, problem, risk_map):
         """Why ``risk_map`` holds no landing site reachable in ``problem`` (None: it does): no mapped
         cell lies in the landing box and, with a glideslope, under the start's cone."""
-        if reachable_cells(risk_map, problem)[1].any():
+        cells, ok = reachable_cells(risk_map, problem)
+        if ok.any():
             return None
         x_min, x_max, y_min, y_max = risk_map.extent
+        mapped = f"risk map [{x_min:.4g}, {x_max:.4g}] x [{y_min:.4g}, {y_max:.4g}] m"
         box = self.config.landing_box
-        cone = f" under the {self.config.glideslope_deg:g} deg glideslope" if self.config.glideslope_deg else ""
-        return (f"risk map [{x_min:.4g}, {x_max:.4g}] x [{y_min:.4g}, {y_max:.4g}] m does not cover the reachable "
-                f"landing area (landing box [{box.x_min:g}, {box.x_max:g}] x [{box.y_min:g}, {box.y_max:g}]{cone})")
+        if self.config.glideslope_deg and problem.box.contains(cells).any():   # the map covers the box: the cone
+            x, y, altitude = (float(c) for c in problem.r0)
+            radius = altitude / math.tan(math.radians(self.config.glideslope_deg))
+            return (f"no cell centre of the {mapped} in the landing box lies under the {self.config.glideslope_deg:g} "
+                    f"deg glideslope from the state: at altitude {altitude:.3g} a site must lie within about "
+                    f"{radius:.3g} m of ({x:.3g}, {y:.3g})")
+        return (f"{mapped} does not cover the reachable landing area (landing box [{box.x_min:g}, {box.x_max:g}] x "
+                f"[{box.y_min:g}, {box.y_max:g}])")
 
     # --- the plan -----------------------------------------------------------------------------
 

@@ -8,7 +8,9 @@ Parameters
     ``problem_file`` (string, '' = the built-in ``Problem()``): a problem JSON/YAML file.
     ``sample_seed`` (int, -1): -1 uses the problem; >= 0 uses the initial state of the Table-2
     draw ``ProblemDistribution().sample(problem_rng(sample_seed, sample_index))`` (then
-    ``problem_file`` must be empty).
+    ``problem_file`` must be empty) with the default vehicle's wet mass (``Problem.m_wet``, as
+    ``difftraj bench planner`` does): Table 2's masses describe other vehicles, and about 6.5 % of
+    them lie at or below the planner's default dry mass, which the planner refuses.
     ``sample_index`` (int, 0): index of that draw in the stream ``sample_seed``.
     ``rate_hz`` (float, 2.0): publishing rate, > 0.
     ``frame_id`` (string, 'map'): header frame.
@@ -56,6 +58,10 @@ class LanderStatePublisher(Node):
         self._publisher = self.create_publisher(LanderState, LANDER_STATE, DEPTH)
         self._timer = self.create_timer(1.0 / rate, self._publish)
         x0 = self._x0
+        if x0[layout.M] <= Problem.m_dry:   # only a problem file can hold one: say so once, at startup
+            self.get_logger().warning(
+                f"mass {x0[layout.M]:.6g} is not above the default dry mass {Problem.m_dry:g}: a planner with "
+                "default vehicle parameters refuses these states (set its vehicle.m_dry below the mass)")
         self.get_logger().info(
             f"publishing {self._publisher.topic_name} at {rate} Hz "
             f"({'forever' if self._forever else f'{self._remaining} messages'}) "
@@ -82,7 +88,9 @@ class LanderStatePublisher(Node):
             return Problem().x0, "the default Problem()"
         if problem_file:
             raise ConfigError("sample_seed", f"set problem_file ({problem_file!r}) or sample_seed ({seed}), not both")
-        return ProblemDistribution().sample(problem_rng(seed, index)).x0, f"Table-2 draw {index} of stream {seed}"
+        x0 = ProblemDistribution().sample(problem_rng(seed, index)).x0
+        x0[layout.M] = Problem.m_wet
+        return x0, f"Table-2 draw {index} of stream {seed} with the default wet mass {Problem.m_wet:g}"
 
     def _publish(self):
         self._publisher.publish(state_to_msg(self._x0, self.get_clock().now().to_msg(), self._frame_id))

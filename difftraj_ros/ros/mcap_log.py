@@ -377,8 +377,8 @@ def recover(src, dst):
     """
     src, dst = Path(src), Path(dst)
     if src.resolve() == dst.resolve() or (dst.exists() and os.path.samefile(src, dst)):
-        raise ValueError(f"recover: destination {dst} is the source file; choose another path "
-                         f"or use recover_in_place")
+        raise ValueError(f"recover: destination {dst} is the source file; choose another --out, or leave "
+                         f"--out out to recover the file in place (the original kept as .bak)")
     with open(src, "rb") as stream:
         records = _complete_records(stream, src)
         header = next(records, None)

@@ -77,8 +77,13 @@ class BagReplayer:
     def __init__(self, node, path, rate=1.0, loop=False, topics=None, outputs=False, clock=False):
         self._context = node.context
         path = Path(path)
+        if path.is_dir():
+            found = sorted(path.glob("*.mcap"))
+            hint = f" (it holds {len(found)}: e.g. {found[0]})" if found else " (it holds none)"
+            raise IsADirectoryError(f"bag {path} is a directory; give one .mcap file{hint}")
         if not path.is_file():
-            raise FileNotFoundError(f"bag {path} does not exist")
+            raise FileNotFoundError(f"bag {path} does not exist" if not path.exists()
+                                    else f"bag {path} is not a regular file")
         rate = float(rate)
         if not (math.isfinite(rate) and rate > 0.0):
             raise ValueError(f"rate must be a finite number > 0, got {rate}")
@@ -192,10 +197,21 @@ def build_parser():
                         help="also replay the planner's own outputs (planner/*, /diagnostics); default: inputs only")
     parser.add_argument("--clock", action="store_true",
                         help="publish /clock from the bag's log times (for nodes with use_sim_time:=true)")
-    parser.add_argument("--wait-for-subscribers", type=float, default=2.0, metavar="SECONDS",
+    parser.add_argument("--wait-for-subscribers", type=non_negative_seconds, default=2.0, metavar="SECONDS",
                         help="before playing, wait up to this long for every topic to have a subscriber; "
                              "exit 1 if some has none (default 2; 0: start at once, no check)")
     return parser
+
+
+def non_negative_seconds(text):
+    """argparse type: a finite number of seconds >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not (math.isfinite(value) and value >= 0.0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds >= 0, got {text}")
+    return value
 
 
 def main(argv=None):

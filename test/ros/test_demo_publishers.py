@@ -18,6 +18,8 @@ from ros_support import spin_until
 
 from difftraj_ros.core.risk_map import RiskMap, load_obstacles, random_obstacle_field
 from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.planning.config import PlannerConfig
+from difftraj_ros.planning.planner import Planner
 from difftraj_ros.ros.conversions import risk_map_from_msg, state_from_msg
 from difftraj_ros.ros.interfaces import MAP_QOS, RISK_MAP
 from difftraj_ros.ros.lander_state_publisher import LanderStatePublisher
@@ -106,10 +108,29 @@ def test_risk_map_malformed_obstacles_file(ros_context, tmp_path):
                          parameter_overrides=parameters(obstacles_file=str(tmp_path / "bad.json")))
 
 
+def sampled_state(seed, index):
+    """A Table 2 draw's initial state with the default vehicle's wet mass (what the stand-in publishes)."""
+    x0 = ProblemDistribution().sample(problem_rng(seed, index)).x0
+    x0[-1] = Problem.m_wet
+    return x0
+
+
+def test_sampled_states_are_ones_the_default_planner_accepts(ros_context, bundled_pipeline):
+    # sample_seed 6 once published masses below the default dry mass (6.5 % of Table 2 draws), refused
+    planner = Planner(bundled_pipeline, PlannerConfig())
+    light = [i for i in range(200) if ProblemDistribution().sample(problem_rng(6, i)).m_wet <= Problem.m_dry]
+    assert light   # the draws that were refused
+    for index in light[:3]:
+        publisher = LanderStatePublisher(context=ros_context, parameter_overrides=parameters(
+            sample_seed=6, sample_index=index))
+        assert planner.check_state(publisher.x0) == [], index
+        publisher.destroy_node()
+
+
 @pytest.mark.parametrize("values, expected", [
     ({}, Problem().x0),
     ({"problem_file": str(DEFAULT_PROBLEM)}, Problem.from_json(DEFAULT_PROBLEM).x0),
-    ({"sample_seed": 7, "sample_index": 2}, ProblemDistribution().sample(problem_rng(7, 2)).x0),
+    ({"sample_seed": 7, "sample_index": 2}, sampled_state(7, 2)),
 ], ids=["default", "problem_file", "sampled"])
 def test_lander_state_messages_convert_back(ros_context, executor, values, expected):
     publisher = LanderStatePublisher(context=ros_context, parameter_overrides=parameters(
