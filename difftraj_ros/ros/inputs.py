@@ -55,9 +55,18 @@ def check_state(msg, frame_id):
     return conversions.state_from_msg(msg)
 
 
-def check_risk_map(msg, frame_id, unknown_risk):
-    """RiskMap of OccupancyGrid ``msg`` in ``frame_id``; raises InvalidMessage with the reason."""
+def check_risk_map(msg, frame_id, unknown_risk, max_cells=None):
+    """RiskMap of OccupancyGrid ``msg`` in ``frame_id``; raises InvalidMessage with the reason.
+
+    A map of more than ``max_cells`` cells (None: any size) is refused before it is converted: the
+    planner's time and memory grow with the map (docs/planner_node.md, "Bounded inputs").
+    """
     _check_frame(RISK_MAP, msg, frame_id)
+    cells = msg.info.width * msg.info.height
+    if max_cells is not None and cells > max_cells:
+        raise conversions.InvalidMessage("OccupancyGrid.info", f"{msg.info.width} x {msg.info.height} = {cells} "
+                                                               f"cells is more than max_risk_map_cells {max_cells}: "
+                                                               "send a coarser map")
     return conversions.risk_map_from_msg(msg, unknown_risk=unknown_risk)
 
 
@@ -156,7 +165,7 @@ class InputCache:
             if what == STATE:
                 value = check_state(msg, settings.frame_id)
             else:
-                value = check_risk_map(msg, settings.frame_id, settings.unknown_risk)
+                value = check_risk_map(msg, settings.frame_id, settings.unknown_risk, settings.max_risk_map_cells)
         except conversions.InvalidMessage as exc:
             self._rejected[what] = str(exc)
             return False, self.rejections.reject(what, str(exc))
@@ -184,8 +193,11 @@ class InputCache:
             judged.insert(0, (STATE, settings.state_timeout_s))
         for what, limit in judged:
             age = now - conversions.stamp_to_seconds(self._taken[what].msg.header.stamp)
-            if limit > 0 and not -limit <= age <= limit:
+            if limit > 0 and age > limit:
                 return PlanStatus.STALE_INPUT, f"{what} stamp is {age:.3g} s old (limit {limit:g} s)"
+            if limit > 0 and age < -limit:   # a clock off between the sender and this node, or a bad stamp
+                return PlanStatus.STALE_INPUT, (f"{what} stamp is {-age:.3g} s in the future of the node clock "
+                                                f"(limit {limit:g} s): the sender's clock or stamp is wrong")
         return None
 
 

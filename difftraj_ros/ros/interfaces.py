@@ -5,7 +5,7 @@ Names are relative (resolved against the node's namespace and remappings, as nav
 the graph (the MCAP log, for instance) asks the publisher or subscription (``.topic_name``).
 """
 
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 PLANNER_NODE = "planner"
 
@@ -27,6 +27,13 @@ PLAN_SERVICE = "planner/plan"            # std_srvs/Trigger: plan once from the 
 PLAN_ACTION = "planner/plan_landing"     # difftraj_msgs/action/PlanLanding
 
 DEPTH = 10   # queue depth of every volatile topic
+# The plan_landing action's goal, cancel and result services: reliable, keep last 100 requests, so a
+# burst of goals (and their result requests) waits in DDS until the server takes it, where rclpy's
+# default (depth 10) drops all but the last 10. What is accepted is the goal queue's decision
+# (``goal_queue``, planner_action.py).
+ACTION_REQUEST_DEPTH = 100
+ACTION_SERVICE_QOS = QoSProfile(depth=ACTION_REQUEST_DEPTH, history=HistoryPolicy.KEEP_LAST,
+                                reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 # A map: reliable and transient local with depth 1, so a late subscriber gets the latest one.
 MAP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 

@@ -14,6 +14,11 @@ Order and times
     :class:`~difftraj_ros.ros.mcap_log.McapLog` enforces it), and its publish time is when the
     message arrived (inputs) or was published (outputs).
 
+A cap per plan
+    :meth:`PlanLog.start_plan` opens a plan's byte budget; records written with ``capped=True``
+    after it (the plan's inputs and outputs; never its status) are dropped once the plan's
+    records would pass the budget, and :attr:`PlanLog.dropped` names them for the plan's status.
+
 Faults
     - A directory that cannot be opened (full disk, read-only, not a directory): the node runs
       without a log; :attr:`PlanLog.fault` says why.
@@ -59,6 +64,8 @@ class PlanLog:
         self._retry_at = 0.0
         self._latched = {}         # topic -> (msg, type name, data, publish time) of the newest transient-local
         self._latched_in_file = set()   # topics whose latched record the current file holds
+        self._plan_budget = None   # bytes a plan's capped records may still take (None: no cap)
+        self.dropped = []          # topics of the current plan's records dropped by its cap, in order
         if self.directory is not None:
             with self._lock:
                 self._open()
@@ -68,9 +75,15 @@ class PlanLog:
         """The file being written (None: no log now)."""
         return self._log.path if self._log is not None else None
 
-    def write(self, records, now_ns):
+    def start_plan(self, limit_bytes):
+        """A plan's records begin: its capped records may take ``limit_bytes`` (0: no cap)."""
+        with self._lock:
+            self._plan_budget, self.dropped = (limit_bytes or None), []
+
+    def write(self, records, now_ns, capped=False):
         """Write ``[(topic, msg, transient_local, publish_time_ns or None)]`` at node time ``now_ns`` and
-        flush; a transient-local message already in the file is skipped. A failure is a fault, not an error."""
+        flush; a transient-local message already in the file is skipped, and with ``capped`` a record
+        past the plan's budget (:meth:`start_plan`) is dropped. A failure is a fault, not an error."""
         if self.directory is None:
             return
         batch = []
@@ -79,7 +92,13 @@ class PlanLog:
                 latched = self._latched.get(topic)
                 if latched is not None and latched[0] is msg and topic in self._latched_in_file:
                     continue
-            batch.append((topic, msg, type_name_of(msg), serialize_message(msg), transient_local,
+            data = serialize_message(msg)
+            if capped and self._plan_budget is not None:
+                if len(data) > self._plan_budget:
+                    self.dropped.append(topic)
+                    continue
+                self._plan_budget -= len(data)
+            batch.append((topic, msg, type_name_of(msg), data, transient_local,
                           now_ns if publish_time_ns is None else publish_time_ns))
         with self._lock:
             if self._log is None:

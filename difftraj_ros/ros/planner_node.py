@@ -9,7 +9,13 @@ or label, that the current state does not offer is answered ``success=false``:
 - **activate** creates the inputs (:mod:`inputs`), outputs (:mod:`plan_outputs`), the
   ``planner/plan`` service (std_srvs/Trigger), the ``planner/plan_landing`` action
   (:mod:`planner_action`), the input poll timer and the replan timer;
-- **deactivate** and **cleanup** undo them in reverse order; cleanup closes the log.
+- **deactivate** and **cleanup** undo them in reverse order; cleanup closes the log. First every
+  request in flight ends: new goals are refused, the plan in progress stops within one sampling
+  step or SCvx iteration (``CANCELED``, "aborted: the node is deactivating"), waiting goals are
+  aborted with that status, and the action server is destroyed only once every accepted goal's
+  result is with it (at most :data:`SETTLE_TIMEOUT_S`). Shutdown (SIGINT/SIGTERM in
+  :func:`~difftraj_ros.ros.runner.run_node`) does the same while the executor still spins
+  (:meth:`PlannerNode.begin_shutdown`).
 
 One path plans: the replan timer, the service and the action all call :meth:`PlannerNode.execute`
 with a :class:`~difftraj_ros.ros.plan_request.ExecuteRequest`; it takes the plan lock, takes the
@@ -22,6 +28,7 @@ Time: everything (replan timer, staleness, stamps, log times) uses the node cloc
 arrived, plans report ``NO_INPUT`` and ``/diagnostics`` says so.
 """
 
+import functools
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -57,16 +64,23 @@ POLL_PERIOD_S = 0.1           # steady timer: take the newest inputs, report due
 CLOCK_WARNING_PERIOD_S = 1.0  # how often /diagnostics says that no /clock has arrived
 CONFIGURE_ERRORS = (ConfigError, ModelFileError, ValueError, TypeError, OSError)
 LOCK_POLL_S = 0.02            # how often a request waiting for the plan in progress checks should_stop
+SETTLE_TIMEOUT_S = 10.0       # deactivate waits this long at most for the goals' results to be with the server
+DISCOVERY_S = 1.0             # the console script looks this long (from construction) for a node of its own name
+RESULT_SEND_S = 0.2           # a result response this recent may still be in flight: the server stays that long
 
 
 class PlannerNode(LifecycleNode):
     """The planner node. ``pipeline`` is used while ``model_path`` is '' (tests share one loaded model).
 
     With ``autostart`` a configuration error raises at construction (ConfigError / ModelFileError).
+    ``refuse_duplicate`` (the console script): another node of the same name in the graph, seen
+    within :data:`DISCOVERY_S` of construction, before activation, raises ConfigError (as nav2
+    refuses to start twice under one name: both would plan every request under one name).
     """
 
-    def __init__(self, pipeline=None, **node_options):
+    def __init__(self, pipeline=None, refuse_duplicate=False, **node_options):
         super().__init__(NODE_NAME, **node_options)
+        created = time.monotonic()
         # A transition id that is not valid in the current state is answered success=false (rclpy would raise).
         self._rcl_change_state = self._service_change_state.callback
         self._service_change_state.callback = self._on_change_state
@@ -82,6 +96,7 @@ class PlannerNode(LifecycleNode):
         self.last_accepted = None   # the last accepted Plan, the next plan's `previous` (Planner.plan)
         self.inputs = self.outputs = None   # InputCache and PlanOutputs while active
         self._service = self._action = self._poll_timer = self.timer = None
+        self._closing = None          # why requests in flight are being stopped (deactivate, shutdown), or None
         self._clock_warned_at = 0.0
         try:
             self.parameters = ParameterHandler(self, lambda: self.configuration, self._apply_configuration, pipeline)
@@ -95,8 +110,27 @@ class PlannerNode(LifecycleNode):
                 error = self.configure_error
                 self.destroy_node()
                 raise error
+        if refuse_duplicate:
+            self._refuse_duplicate(created + DISCOVERY_S)
+        if self._autostarting:
             self.trigger_activate()
             self._autostarting = False
+
+    def _refuse_duplicate(self, until):
+        """Raise ConfigError (after destroying this node) when another node of this name is in the graph
+        (discovery looked until monotonic time ``until``)."""
+        me = (self.get_name(), self.get_namespace())
+        while True:
+            if self.get_node_names_and_namespaces().count(me) > 1:   # the graph lists this node too
+                fqn = self.get_fully_qualified_name()
+                domain = self.context.get_domain_id()
+                self.destroy_node()
+                raise ConfigError("node", f"another node named {fqn} is already running in ROS domain {domain}: "
+                                          "stop it, or start this one under another name (--ros-args -r __node:=NAME "
+                                          "or -r __ns:=/NAMESPACE)")
+            if time.monotonic() >= until:
+                return
+            time.sleep(0.05)
 
     # --- views of the inputs ----------------------------------------------------------------------
 
@@ -169,8 +203,9 @@ class PlannerNode(LifecycleNode):
     def on_activate(self, state):
         self.inputs = InputCache(self, lambda: self.settings, self._report_rejections)
         self.outputs = PlanOutputs(self, self.settings.frame_id, NODE_NAME)
+        self._closing = None
         self._service = self.create_service(Trigger, names.PLAN_SERVICE, self._on_plan_request)
-        self._action = PlanLandingServer(self)
+        self._action = PlanLandingServer(self, lambda: self.settings.goal_queue)
         # its own group: on a multi-threaded executor the inputs are polled while a plan runs
         self._poll_timer = self.create_timer(POLL_PERIOD_S, self._poll, clock=Clock(clock_type=ClockType.STEADY_TIME),
                                              callback_group=MutuallyExclusiveCallbackGroup())
@@ -178,7 +213,7 @@ class PlannerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_deactivate(self, state):
-        self._deactivate()
+        self._deactivate("the node is deactivating")
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state):
@@ -186,12 +221,41 @@ class PlannerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state):
-        self._deactivate()
+        self._deactivate("the node is shutting down")
         self._cleanup()
         return TransitionCallbackReturn.SUCCESS
 
-    def _deactivate(self):
-        with self.plan_lock:   # a plan in flight finishes (and is logged) first
+    def begin_shutdown(self):
+        """Stop every request in flight (as deactivate does) while the executor still spins; returns
+        :meth:`settled`, which the caller spins until (then :meth:`destroy_node`)."""
+        self._stop_requests("the node is shutting down")
+        return self.settled
+
+    def settled(self):
+        """Whether no plan runs and every accepted goal's result is with the action server."""
+        if not self.plan_lock.acquire(blocking=False):
+            return False
+        self.plan_lock.release()
+        return self._action is None or self._action.settled()
+
+    def _stop_requests(self, reason):
+        """Refuse new goals, stop the plan in progress within one step or iteration, abort waiting goals."""
+        self._closing = reason
+        if self._action is not None:
+            self._action.close(reason)
+
+    def _deactivate(self, reason):
+        self._stop_requests(reason)
+        deadline = time.monotonic() + SETTLE_TIMEOUT_S
+        while not self.settled() and time.monotonic() < deadline:
+            time.sleep(LOCK_POLL_S)   # on a multi-threaded executor the goals' callbacks run meanwhile
+        if self._action is not None:
+            if self._action.settled():   # the last result response leaves before its service goes away
+                time.sleep(max(self._action.last_result_at + RESULT_SEND_S - time.monotonic(), 0.0))
+            else:
+                self.get_logger().warning(f"{reason}: plan_landing goals still running after {SETTLE_TIMEOUT_S:g} s "
+                                          "(a single-threaded executor cannot finish them); their results are lost")
+        with self.plan_lock:   # the plan in flight has stopped (and is logged) first
             for timer in (self.timer, self._poll_timer):
                 if timer is not None:
                     self.destroy_timer(timer)
@@ -305,17 +369,27 @@ class PlannerNode(LifecycleNode):
                 return None
         else:
             while not self.plan_lock.acquire(timeout=LOCK_POLL_S):
-                if request.should_stop is not None and request.should_stop():
-                    plan = Plan(PlanStatus.CANCELED, "canceled while waiting for the plan in progress")
+                if self._stopped(request):
+                    message = self._stop_message("canceled while waiting for the plan in progress")
+                    plan = Plan(PlanStatus.CANCELED, message)
                     return Attempt(plan, self.outputs.unplanned_trajectory_msg(plan.status, plan.message, 0), 0)
         try:
             return self._attempt(request)
         finally:
             self.plan_lock.release()
 
+    def _stopped(self, request):
+        """Whether ``request`` must end now: its own ``should_stop()``, or the node is deactivating or shutting down."""
+        return self._closing is not None or (request.should_stop is not None and bool(request.should_stop()))
+
+    def _stop_message(self, message):
+        return f"aborted: {self._closing} ({message})" if self._closing is not None else message
+
     def _attempt(self, request):
         self.plan_id += 1
         plan_id, start = self.plan_id, time.perf_counter()
+        if self.log is not None:
+            self.log.start_plan(int(self.settings.log_plan_limit_mib * 2**20))
         self.inputs.take()
         blocked = self._blocked(request)
         state_msg = state = None
@@ -334,13 +408,15 @@ class PlannerNode(LifecycleNode):
         else:
             risk_map = self.inputs.latest(RISK_MAP)
             self._log([(self.inputs.subscriptions[RISK_MAP].topic_name, risk_map.msg, True, risk_map.arrival_ns),
-                       (self.inputs.subscriptions[STATE].topic_name, state_msg, False, arrival)])
+                       (self.inputs.subscriptions[STATE].topic_name, state_msg, False, arrival)], capped=True)
             try:
                 plan = self._worker.submit(self.planner.plan, state, risk_map.value, deadline_s=request.deadline_s,
-                                           should_stop=request.should_stop, progress=request.progress,
+                                           should_stop=lambda: self._stopped(request), progress=request.progress,
                                            previous=self.last_accepted).result()
             except Exception as exc:  # noqa: BLE001 -- the node keeps serving; the reason goes out
                 plan = self._internal_error(plan_id, exc)
+            if plan.status == PlanStatus.CANCELED:
+                plan.message = self._stop_message(plan.message)
         try:
             trajectory = self._publish(plan, plan_id, state_msg, start)
         except Exception as exc:  # noqa: BLE001
@@ -358,9 +434,10 @@ class PlannerNode(LifecycleNode):
     def _publish(self, plan, plan_id, state_msg, start):
         """Publish and log an attempt's outputs; the status last, so it carries this attempt's log fault."""
         trajectory, records = self.outputs.publish_plan(plan, plan_id, state_msg, self.settings.log_candidates)
-        self._log(records)
+        self._log(records, capped=True)
         total = time.perf_counter() - start
-        self._log([self.outputs.publish_status(plan, plan_id, total, self._log_fault_note())])
+        note = self._log_fault_note() + self._log_dropped_note()
+        self._log([self.outputs.publish_status(plan, plan_id, total, note)])
         self.outputs.publish_outcome(plan, plan_id, total)
         return trajectory
 
@@ -369,10 +446,16 @@ class PlannerNode(LifecycleNode):
     def _open_log(self, settings):
         return PlanLog(settings.mcap_dir, self._on_log_event, **settings.log_limits())
 
-    def _log(self, records):
-        """Write ``(topic, msg, transient_local, publish time ns or None)`` records at the node's now."""
+    def _log(self, records, capped=False):
+        """Write ``(topic, msg, transient_local, publish time ns or None)`` records at the node's now
+        (``capped``: a plan's inputs and outputs, within ``log_plan_limit_mib``)."""
         if self.log is not None and records:
-            self.log.write(records, self.get_clock().now().nanoseconds)
+            self.log.write(records, self.get_clock().now().nanoseconds, capped=capped)
+
+    def _log_dropped_note(self):
+        dropped = self.log.dropped if self.log is not None else []
+        return (f" [MCAP log: {', '.join(dropped)} not logged: this plan's records would pass log_plan_limit_mib "
+                f"{self.settings.log_plan_limit_mib:g}]" if dropped else "")
 
     def _log_fault_note(self):
         fault = self.log.fault if self.log is not None else None
@@ -394,7 +477,7 @@ class PlannerNode(LifecycleNode):
 
     def destroy_node(self):
         if self.activated:
-            self._deactivate()
+            self._deactivate("the node is shutting down")
         self.close_log()
         self._worker.shutdown(wait=True)
         return super().destroy_node()
@@ -402,7 +485,8 @@ class PlannerNode(LifecycleNode):
 
 def main(argv=None):
     """Console script ``planner [--ros-args -p name:=value --params-file FILE]``; exit 2 on a bad start."""
-    return run_node(PlannerNode, argv, check=lambda args: check_arguments(args, NODE_NAME, default_parameters()),
+    return run_node(functools.partial(PlannerNode, refuse_duplicate=True), argv,
+                    check=lambda args: check_arguments(args, NODE_NAME, default_parameters()),
                     executor_factory=lambda context: MultiThreadedExecutor(num_threads=3, context=context),
                     help_text=lambda: node_help(NODE_NAME, USAGE, parameter_help()))
 

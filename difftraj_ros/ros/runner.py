@@ -2,12 +2,16 @@
 several on one executor in this process (:func:`in_process_graph`: the demo, the benchmark).
 
 A signal only sets a flag; the node finishes the callback in flight (a plan, a log write) and is
-then destroyed, which closes its MCAP log, so a stopped node leaves a complete file.
+then destroyed, which closes its MCAP log, so a stopped node leaves a complete file. A node with
+``begin_shutdown()`` (the planner) is first asked to stop its requests in flight, and the executor
+spins on until it has (at most :data:`SHUTDOWN_GRACE_S`): so an action goal in flight gets its
+aborted result before the server goes away.
 """
 
 import signal
 import sys
 import threading
+import time
 from contextlib import contextmanager
 
 import rclpy
@@ -20,6 +24,7 @@ from difftraj_ros.core.validation import ConfigError
 
 # ValueError covers ModelFileError (diffusion.checkpoint), so the stand-in publishers need not import torch.
 STARTUP_ERRORS = (ConfigError, ParameterException, ValueError, OSError)
+SHUTDOWN_GRACE_S = 10.0   # how long a stopping node may spin to finish its requests in flight
 
 
 def wants_help(argv):
@@ -77,6 +82,7 @@ def run_node(factory, argv=None, parse_args=None, check=None, executor_factory=S
         executor.add_node(node)
         while not stop.is_set() and context.ok() and not getattr(node, "finished", False):
             executor.spin_once(timeout_sec=0.1)
+        wind_down(node, executor, context)
         return 0
     finally:
         if node is not None:
@@ -84,6 +90,16 @@ def run_node(factory, argv=None, parse_args=None, check=None, executor_factory=S
         context.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+def wind_down(node, executor, context):
+    """Let ``node`` finish its requests in flight (``begin_shutdown()`` returns when it has), spinning."""
+    begin = getattr(node, "begin_shutdown", None)
+    if begin is None or not context.ok():
+        return
+    settled, deadline = begin(), time.monotonic() + SHUTDOWN_GRACE_S
+    while not settled() and time.monotonic() < deadline and context.ok():
+        executor.spin_once(timeout_sec=0.05)
 
 
 def node_help(program, doc, parameters=""):

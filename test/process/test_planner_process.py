@@ -64,19 +64,20 @@ def logged_trajectory(path):
     return messages.trajectory_from_msg(decode(logged))
 
 
-def ros_env(domain):
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="OFF", ROS_DOMAIN_ID=str(domain),
+def ros_env(domain, discovery="OFF"):
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE=discovery, ROS_DOMAIN_ID=str(domain),
                AMENT_PREFIX_PATH=os.environ.get("AMENT_PREFIX_PATH") or sys.prefix, PYTHONUNBUFFERED="1")
     env.pop("ROS_LOCALHOST_ONLY", None)
     return env
 
 
-def start(args, domain, out_dir, name="proc"):
-    """Popen ``python args...`` in the repository with stdout/stderr going to files in ``out_dir``."""
+def start(args, domain, out_dir, name="proc", discovery="OFF"):
+    """Popen ``python args...`` in the repository with stdout/stderr going to files in ``out_dir``
+    (``discovery``: ROS_AUTOMATIC_DISCOVERY_RANGE; LOCALHOST where two processes talk)."""
     stdout = open(out_dir / f"{name}.out", "w")
     stderr = open(out_dir / f"{name}.err", "w")
     try:
-        process = subprocess.Popen([sys.executable, *map(str, args)], cwd=REPO, env=ros_env(domain),
+        process = subprocess.Popen([sys.executable, *map(str, args)], cwd=REPO, env=ros_env(domain, discovery),
                                    stdout=stdout, stderr=stderr, text=True)
     finally:
         stdout.close()
@@ -383,6 +384,95 @@ def test_a_sigkilled_planners_log_is_recovered_by_the_cli(domain, tmp_path):
     backup = log.with_name(log.name + ".bak")
     assert backup.read_bytes() == cut_bytes and not has_footer(backup)
     assert not log.with_name(log.name + ".recovering").exists()
+
+
+GOAL_CLIENT = textwrap.dedent("""
+    import time
+    import numpy as np
+    import rclpy
+    from difftraj_msgs.action import PlanLanding
+    from difftraj_msgs.msg import LanderState
+    from nav_msgs.msg import OccupancyGrid
+    from rclpy.action import ActionClient
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
+    from difftraj_ros.ros import conversions as messages
+    from difftraj_ros.ros.interfaces import LANDER_STATE, MAP_QOS, PLAN_ACTION, RISK_MAP
+    from difftraj_ros.vehicle.problem import Problem
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Node("goal_client", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    map_pub = node.create_publisher(OccupancyGrid, RISK_MAP, MAP_QOS)
+    map_pub.publish(messages.risk_map_to_msg(RiskMap.from_obstacles(random_obstacle_field(np.random.default_rng(0))),
+                                             node.get_clock().now().to_msg(), "map"))
+    client = ActionClient(node, PlanLanding, PLAN_ACTION)
+    assert client.wait_for_server(timeout_sec=60.0), "no action server"
+    feedback = []
+    goal = PlanLanding.Goal(state=messages.state_to_msg(Problem().x0, node.get_clock().now().to_msg(), "map"),
+                            use_state=True, deadline_s=30.0)
+
+    def spin_until(condition, timeout):
+        end = time.monotonic() + timeout
+        while not condition() and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        return condition()
+
+    for _ in range(50):   # the map is transient local: a goal before it arrives ends NO_INPUT at once
+        sent = client.send_goal_async(goal, feedback_callback=feedback.append)
+        assert spin_until(sent.done, 30.0) and sent.result().accepted, "goal not accepted"
+        result = sent.result().get_result_async()
+        if spin_until(lambda: feedback or result.done(), 60.0) and feedback:
+            break
+        time.sleep(0.2)
+    print("PLANNING", flush=True)
+    if spin_until(result.done, 60.0):
+        r = result.result()
+        print("RESULT", r.status, r.result.trajectory.status, r.result.trajectory.status_message, flush=True)
+    else:
+        print("NO RESULT", flush=True)
+""")
+
+
+def test_sigterm_during_a_slow_goal_delivers_its_aborted_result(domain, tmp_path):
+    planner = start(["-m", "difftraj_ros.ros.planner_node", "--ros-args", "-p", f"mcap_dir:={tmp_path / 'log'}",
+                     "-p", "replan_rate_hz:=0.0", "-p", "site_selection:=composition", "-p", "candidates:=400",
+                     "-p", "steps:=50", "-p", "torch_threads:=1"], domain, tmp_path, "planner", discovery="LOCALHOST")
+    script = tmp_path / "goal_client.py"
+    script.write_text(GOAL_CLIENT)
+    client = start([script], domain, tmp_path, "client", discovery="LOCALHOST")
+    try:
+        assert wait_for(lambda: "PLANNING" in output(client)[0], 120.0, client), "{}\n{}".format(*output(client))
+        planner.send_signal(signal.SIGTERM)
+        assert finish(planner, 30.0) == 0, output(planner)[1][-3000:]
+        assert finish(client, 30.0) == 0, output(client)[1][-3000:]
+    finally:
+        for process in (planner, client):
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    [line] = [line for line in output(client)[0].splitlines() if line.startswith(("RESULT", "NO RESULT"))]
+    # GoalStatus.STATUS_ABORTED, Trajectory.STATUS_CANCELED with the reason
+    assert line.startswith("RESULT 6 15 aborted: the node is shutting down"), line
+
+
+def test_a_second_planner_of_the_same_name_is_refused_with_one_line(domain, tmp_path):
+    args = ["-m", "difftraj_ros.ros.planner_node", "--ros-args", "-p", "replan_rate_hz:=0.0"]
+    first = start([*args, "-p", f"mcap_dir:={tmp_path / 'a'}"], domain, tmp_path, "first", discovery="LOCALHOST")
+    try:
+        assert wait_for(lambda: "planning:" in "".join(output(first)), 120.0, first), output(first)
+        second = start([*args, "-p", f"mcap_dir:={tmp_path / 'b'}"], domain, tmp_path, "second",
+                       discovery="LOCALHOST")
+        assert finish(second, 120.0) == 2
+        out, err = output(second)
+        assert "another node named /planner is already running" in err and len(err.strip().splitlines()) == 1, err
+        assert first.poll() is None   # the first one goes on
+    finally:
+        first.send_signal(signal.SIGTERM)
+        finish(first, 30.0)
 
 
 # --- 5. the demo main job ------------------------------------------------------------------------

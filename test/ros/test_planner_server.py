@@ -312,6 +312,69 @@ def test_a_canceled_goal_ends_within_a_sampling_step(threaded, ros_context, bund
     assert harness.planner.last_plan.status == PlanStatus.CANCELED
 
 
+BURST = 50
+
+
+def test_every_goal_of_a_burst_is_answered_and_every_accepted_goal_gets_a_result(
+        threaded, ros_context, bundled_pipeline, tmp_path, obstacle_map):
+    # 50 goals sent without spinning in between, each from its own state: rclpy's default depth of 10
+    # on the goal and result services lost half of them. The goal queue accepts goal_queue (10) at
+    # a time and rejects the rest; every goal is answered, every accepted one gets a terminal result.
+    harness = Harness(threaded, ros_context, bundled_pipeline, tmp_path)
+    harness.send_map(obstacle_map)
+    assert spin_until(threaded, lambda: harness.planner.risk_map is not None)
+    client = ActionClient(harness.node, PlanLanding, PLAN_ACTION)
+    assert client.wait_for_server(timeout_sec=5.0)
+    rng = np.random.default_rng(1)
+    sent = []
+    for _ in range(BURST):
+        state = Problem().x0.copy()
+        state[:2] += rng.uniform(-0.3, 0.3, 2)
+        sent.append(client.send_goal_async(PlanLanding.Goal(
+            state=messages.state_to_msg(state, harness.now(), "map"), use_state=True, deadline_s=0.5)))
+    assert spin_until(threaded, lambda: all(s.done() for s in sent), timeout=60.0), \
+        f"{sum(not s.done() for s in sent)} of {BURST} goals never answered"
+    accepted = [s.result() for s in sent if s.result().accepted]
+    assert len(accepted) >= harness.planner.settings.goal_queue
+    results = [handle.get_result_async() for handle in accepted]
+    assert spin_until(threaded, lambda: all(r.done() for r in results), timeout=180.0), \
+        f"{sum(not r.done() for r in results)} of {len(accepted)} accepted goals got no result"
+    outcomes = collections.Counter((r.result().status, PlanStatus(r.result().result.trajectory.status).name)
+                                   for r in results)
+    assert {status for status, _ in outcomes} <= {4, 6}, outcomes   # GoalStatus SUCCEEDED / ABORTED
+    assert all(name in ("OK", "OK_COLD_START", "TIMEOUT", "FAILED") for _, name in outcomes), outcomes
+    print(f"burst of {BURST}: {len(accepted)} accepted, {BURST - len(accepted)} rejected; results {dict(outcomes)}")
+
+
+def test_deactivating_during_a_slow_goal_aborts_it_and_the_waiting_one_with_their_results_delivered(
+        threaded, ros_context, bundled_pipeline, tmp_path, obstacle_map):
+    # 400 candidates and 50 steps: several seconds of sampling; deactivated at the 2nd step.
+    harness = Harness(threaded, ros_context, bundled_pipeline, tmp_path, candidates=400, steps=50)
+    harness.send_map(obstacle_map)
+    harness.send_state()
+    assert spin_until(threaded, lambda: harness.planner.state is not None and harness.planner.risk_map is not None)
+    client = ActionClient(harness.node, PlanLanding, PLAN_ACTION)
+    change_state = harness.node.create_client(ChangeState, "planner/change_state")
+    assert client.wait_for_server(timeout_sec=5.0)
+    feedback = []
+    sent = [client.send_goal_async(PlanLanding.Goal(use_state=False), feedback_callback=lambda f: feedback.append(f))
+            for _ in range(2)]   # the second one waits for the first
+    assert spin_until(threaded, lambda: all(s.done() for s in sent)) and all(s.result().accepted for s in sent)
+    results = [s.result().get_result_async() for s in sent]
+    assert spin_until(threaded, lambda: len(feedback) >= 2, timeout=60.0)
+    deactivated = call(threaded, change_state, ChangeState.Request(
+        transition=Transition(id=Transition.TRANSITION_DEACTIVATE)), timeout=60.0)
+    assert deactivated.success
+    assert spin_until(threaded, lambda: all(r.done() for r in results), timeout=10.0), "a goal got no result"
+    for result in (r.result() for r in results):
+        assert result.status == 6, result.status   # GoalStatus.STATUS_ABORTED
+        trajectory = result.result.trajectory
+        assert trajectory.status == PlanStatus.CANCELED and "aborted: the node is deactivating" in \
+            trajectory.status_message, trajectory.status_message
+    assert {f.feedback.stage for f in feedback} == {"sampling"}   # stopped within the sampling
+    assert harness.planner.last_plan.status == PlanStatus.CANCELED and not harness.planner.activated
+
+
 # --- log faults ---------------------------------------------------------------------------------
 
 def test_a_log_that_cannot_be_opened_is_reported_and_the_node_plans_without_it(
