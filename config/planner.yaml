@@ -32,9 +32,9 @@ planner:
     warm_start: divert          # a target's warm start: divert (the free-site solution), diffusion or none
     reachability: true          # screen each site with the 3-DoF reachability SOCP before refining it
     projection: true            # glideslope by projecting denoised estimates (with thrust bounds, box), not negation
-    candidates: 64              # diffusion samples per sampling
+    candidates: 16              # diffusion samples per sampling
     sampler: ddim               # ddim, ddpm or dpmpp2m
-    steps: 10                   # reverse steps
+    steps: 4                    # reverse steps
     seed: 0                     # sampling seed: the same inputs give the same plan
     max_refinements: 4          # candidates refined with SCvx before the cold start
     glideslope_deg: 30.0        # glideslope cone, composed into sampling and imposed on SCvx; 0 = off
@@ -50,7 +50,7 @@ planner:
     range_margin: 0.25          # training range widened by this fraction of its width on both sides
     replan_tolerance: 0.1       # replan from the last accepted plan when the state is within this of it
                                 # (max of position and velocity offsets); 0 = always plan fresh
-    replan_steps: 5             # reverse steps (the last of steps) a replan's samples run from the noised previous plan
+    replan_steps: 2             # reverse steps (the last of steps) a replan's samples run from the noised previous plan
 
     vehicle:                    # the vehicle (the lander state gives position, velocity, attitude, rate, mass)
       m_dry: 2.2
@@ -65,7 +65,7 @@ planner:
     composition:                # as config/composition.yaml
       glideslope: {alpha: 0.3, penalty: 0.03, time_scaling: constant}
       risk:
-        alpha: 0.3
+        alpha: 0.05               # the planner's (config/composition.yaml: the paper's 0.3; planning/config.py says why)
         penalty: 2.0
         threshold: 1.0
         nodes: [-5, -4, -3, -2, -1]

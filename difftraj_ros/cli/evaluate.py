@@ -36,7 +36,8 @@ def _register_distribution(evaluate_sub):
     model_options(e)
     add(e, "n", "samples and reference trajectories (default 1000)", default=1000)
     e.add_argument("--reference", default="data/heldout",
-                   help="held-out dataset folder, seed not used in training (default data/heldout)")
+                   help="held-out dataset folder, seed not used in training (default data/heldout); a free-site "
+                        "one (difftraj dataset --free-site) is compared with site-hidden samples")
     sampler_options(e)
     add(e, "seed", "sampling seed (default 0)", default=0)
     add(e, "out", "folder for report.json and figures", default=OUT_DEFAULT)
@@ -64,8 +65,10 @@ def cmd_evaluate_distribution(args):
     reference = held_out["trajectories"]
     if len(reference) < args.n:
         print(f"note: only {len(reference)} converged reference trajectories for --n {args.n}")
+    free_site = dataset.is_free_site(args.reference)   # its diverts: the site is what the model must predict
     report = evaluate_distribution(pipeline, reference, n=args.n, seed=args.seed, sampler=args.sampler,
-                                   steps=args.steps, out_dir=args.out, conditions=training_pairs(held_out)[0])
+                                   steps=args.steps, out_dir=args.out, conditions=training_pairs(held_out)[0],
+                                   use_site=not free_site)
     print(format_distribution_report(report))
     print(f"wrote {args.out}/report.json and {len(report['figures'])} figures")
     return 0

@@ -6,7 +6,7 @@ from typing import Optional
 
 import numpy as np
 
-from difftraj_ros.composition.composed import CompositionConfig
+from difftraj_ros.composition.composed import CompositionConfig, RiskTerm
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.geometry import LandingBox
 from difftraj_ros.core.validation import Spec, check_declared, entries, from_mapping, parameter
@@ -24,13 +24,18 @@ CONE_MARGIN = 0.9   # a landing site is reachable when the start is this far ins
 # Candidates landing this close to a site where SCvx did not converge are skipped (`bench planner --n 60`:
 # radius 0 → 42 plans from a candidate, p90 1.93 s; 0.3 → 44, 2.11 s; 1.0 → 43, 1.34 s).
 FAILED_SITE_RADIUS = 1.0
-# `bench planner --n 60` (bundled model): 10 steps p50 0.69 s, 41 plans from a candidate; 20 steps
-# p50 1.17 s, 39; 56 and 55 of 60 accepted with the cold start.
-PLANNER_DDIM_STEPS = 10
+# The planner's sampling (models/planner.pt, 24 requests side by side with the baseline, load 4-7): 16
+# candidates x 4 DDIM steps p50 0.095 s, median t_f ratio 1.000; 2 steps: t_f 1.21x; 6 steps or 32
+# candidates: p50 0.12 s, no better (docs/measurements.md#planner-node).
+PLANNER_CANDIDATES = 16
+PLANNER_DDIM_STEPS = 4
+# The risk negation's weight where the planner composes it (the paper's 0.3 moves the samples far from the
+# optimum: median t_f 1.08x the baseline's and 9 SCvx iterations; 0.05: 1.000x, 4 iterations, risk 0.024).
+PLANNER_RISK_ALPHA = 0.05
 # Replanning from the previous plan (planning/replan.py): the state must lie within this distance
 # (max of the position and velocity offsets, non-dimensional) of the plan; 0 turns it off.
 REPLAN_TOLERANCE = 0.1
-REPLAN_STEPS = 5   # reverse steps (of ``steps``) run from the previous plan noised to that level
+REPLAN_STEPS = 2   # reverse steps (of ``steps``) run from the previous plan noised to that level
 
 OUT_OF_RANGE_ACTIONS = ("cold_start", "reject")
 # `bench planner --baseline`: the composition's candidate boxes (docs/measurements.md#planner-node).
@@ -92,7 +97,7 @@ class PlannerConfig:
                                        "(and the thrust bounds and landing box) instead of composing it by negation")
     # One reverse step of 1024 candidates: 0.6 s (student) / 1.35 s (energy teacher) on 2 loaded cores, and
     # the deadline is checked between network evaluations; each candidate logs 2.7 KB.
-    candidates: int = parameter(64, "diffusion samples per sampling", 1, 1024)
+    candidates: int = parameter(PLANNER_CANDIDATES, "diffusion samples per sampling", 1, 1024)
     sampler: str = parameter("ddim", "reverse sampler", choices=SAMPLERS)
     # At most the model's schedule allows (the bundled models: 1000; checked against the model on set).
     steps: int = parameter(PLANNER_DDIM_STEPS, "reverse diffusion steps", 1, 1000)
@@ -128,7 +133,8 @@ class PlannerConfig:
                                                 "replan's samples run from the previous plan noised to that level",
                                   1, 1000)
     vehicle: dict = entries(VEHICLE_FIELDS, Problem)
-    composition: CompositionConfig = field(default_factory=CompositionConfig)
+    composition: CompositionConfig = field(default_factory=lambda: CompositionConfig(
+        risk=RiskTerm(alpha=PLANNER_RISK_ALPHA)))
     scvx: ScvxSettings = field(default_factory=lambda: ScvxSettings(**REFINEMENT_SCVX))
 
     def __post_init__(self):

@@ -284,9 +284,9 @@ def timed_solve(request, trail, config, problem, guess=None, t_f_guess=None):
 def ensemble_mean(samples):
     """The mean ``(K, 17)`` of ``samples (N, K, 17)``, quaternions renormalized: the estimate of the optimum
     that averages the model's per-sample errors out; entries equal in every sample (the inpainted ones)
-    stay exact. Measured on a free-site model: its site lies 0.22 from the free-site optimum (median of 10
-    requests) where the sample of least predicted t_f lies 1.1 away, and a warm solve from it takes 5 SCvx
-    iterations instead of 8 (docs/measurements.md#planner-node)."""
+    stay exact. Measured with the bundled planner model (16 requests, 16 samples, 4 steps): its site lies
+    0.13 from the free-site optimum (median) where the sample of least predicted t_f lies 0.33 away, and a
+    warm solve from it in a 1 m box takes a median 4 SCvx iterations instead of 5 (docs/measurements.md)."""
     mean = np.where(np.all(samples == samples[0], axis=0), samples[0], np.mean(samples, axis=0))
     mean[:, L.Q] /= np.maximum(np.linalg.norm(mean[:, L.Q], axis=1, keepdims=True), 1e-9)
     return mean
@@ -553,8 +553,9 @@ class Planner:
 
     def compose_and_refine(self, request, trail):
         """The ``composition`` selection (module docstring): sample with the site hidden (from the previous
-        plan noised, when replanning), refine the samples' mean, then the samples in cost order; then the
-        no-model plan (``divert``)."""
+        plan noised, when replanning); refine the samples' mean, then the admissible samples in cost order,
+        then the admissible cells nearest the mean's site from samples given each cell; then the no-model
+        plan (``divert``)."""
         inpainting = Inpainting.initial_state(request.state, self.horizon).merged(
             touchdown_inpainting(request.problem, self.horizon))
         # A conditioned model sees this state and vehicle; the site stays hidden (the risk negation picks it).
@@ -574,17 +575,27 @@ class Planner:
         trail.time_ranking = time.perf_counter() - begin
         request.report.best = (mean, float(trail.scores[mean]))
 
-        def guess(index, target):   # a mean on risky ground: the samples given the safe cell instead
-            if trail.scores[index] < INADMISSIBLE:
-                return candidates[index]
-            return self._site_given_mean(request, trail, target.anchor)
+        def site_given(target):   # the model's estimate of the optimum to the target's cell
+            return lambda: self._site_given_mean(request, trail, target.anchor)
 
-        return self._refine_in_order(request, trail, order, guess)
+        def proposals():
+            for index in order:
+                target = self._target(request, trail, index)
+                if target is not None:
+                    yield index, target, (lambda i=index: candidates[i]) if trail.scores[index] < INADMISSIBLE \
+                        else site_given(target)
+            config = self.config   # the cells nearest the predicted divert site, as the baseline's
+            for target in targets(request.risk_map, request.problem, config.risk_threshold,
+                                  candidates[mean, -1, L.R_XY], config.site_box_width, config.max_refinements,
+                                  FAILED_SITE_RADIUS):
+                yield mean, target, site_given(target)
+
+        return self._refine_in_order(request, trail, proposals())
 
     def retrieve_and_refine(self, request, trail):
         """The ``retrieval`` selection (:mod:`~difftraj_ros.planning.retrieval`): the ``candidates`` library
         trajectories nearest in condition, refined nearest first as the composition refines its samples (one
-        on risky ground at the admissible cell nearest its site); then the no-model plan."""
+        on risky ground in the box of the admissible cell nearest its site); then the no-model plan."""
         begin = time.perf_counter()
         if self._library is None:
             self._library = TrajectoryLibrary.from_file()
@@ -594,7 +605,9 @@ class Planner:
         begin = time.perf_counter()
         self._rank(request, trail, candidates)
         trail.time_ranking = time.perf_counter() - begin
-        return self._refine_in_order(request, trail, range(len(candidates)), lambda index, target: candidates[index])
+        proposals = ((index, self._target(request, trail, index), lambda i=index: candidates[i])
+                     for index in range(len(candidates)))
+        return self._refine_in_order(request, trail, ((i, t, g) for i, t, g in proposals if t is not None))
 
     def _rank(self, request, trail, candidates):
         """The candidates, their site risks and costs (:func:`~difftraj_ros.planning.ranking.candidate_costs`)
@@ -603,26 +616,33 @@ class Planner:
         trail.sample_risks, mapped = self._risks(request, candidates)
         trail.scores = candidate_costs(candidates, trail.sample_risks, self.config, mapped=mapped)
 
-    def _refine_in_order(self, request, trail, order, guess):
-        """Refine ``trail.samples[i]`` for ``i`` in ``order`` (at most ``max_refinements``), each warm from
-        ``guess(i, target)`` with its site free in the safe box around its site (``target``); the first
-        accepted is the plan; then the no-model plan (``divert``). ``guess`` returns None when stopped."""
-        config, candidates = self.config, trail.samples
-        failed_sites = []
-        for index in order:
+    def _target(self, request, trail, index):
+        """Where candidate ``index`` is refined: the safe box centred near its site when that is admissible,
+        else the box of the admissible cell nearest its site, extending away from it (None: no admissible cell)."""
+        config, site = self.config, trail.samples[index, -1, L.R_XY]
+        if trail.scores[index] < INADMISSIBLE:
+            return safe_box(request.risk_map, request.problem, config.risk_threshold, site, config.site_box_width)
+        if not np.all(np.isfinite(site)):
+            return None
+        nearest = targets(request.risk_map, request.problem, config.risk_threshold, site, config.site_box_width, 1,
+                          0.0)
+        return nearest[0] if nearest else None
+
+    def _refine_in_order(self, request, trail, proposals):
+        """Refine ``proposals``, ``(candidate index, target, guess())`` (at most ``max_refinements``), each
+        warm from ``guess()`` with its site free in the target's box; one whose anchor lies near an anchor
+        that failed is skipped (it poses nearly the same problem). The first accepted is the plan; then the
+        no-model plan (``divert``). ``guess()`` returns None when the plan was stopped."""
+        config = self.config
+        failed = []
+        for index, target, guess in proposals:
             if trail.refinements >= config.max_refinements:
                 break
-            site = candidates[index, -1, L.R_XY]
-            # Candidates near a site that failed pose nearly the same problem and fail alike.
-            if any(np.linalg.norm(site - failed) < FAILED_SITE_RADIUS for failed in failed_sites):
+            if any(np.linalg.norm(target.anchor - site) < FAILED_SITE_RADIUS for site in failed):
                 continue
-            target = safe_box(request.risk_map, request.problem, config.risk_threshold, site, config.site_box_width)
-            if target is None:
-                trail.rejections.append(f"no admissible landing site (risk <= {config.risk_threshold:g})")
-                break
             if not self._fits(request, trail):
                 return self._out_of_time(request, trail)
-            start = guess(index, target)
+            start = guess()
             if start is None:
                 return self._stopped(request, trail, "sampling")
             request.report("refining", trail.refinements + 1, config.max_refinements)
@@ -632,8 +652,10 @@ class Planner:
                 return self._stopped(request, trail, f"refining candidate {index}")
             if attempt.accepted:
                 return trail.plan(PlanStatus.OK, "", attempt, stage="candidate", selected=int(index))
-            trail.rejections.append(f"candidate {index}: {attempt.rejection}")
-            failed_sites.append(site)
+            trail.rejections.append(f"candidate {index} at {np.round(target.anchor, 2).tolist()}: {attempt.rejection}")
+            failed.append(target.anchor)
+        if not trail.refinements and not failed:
+            trail.rejections.append(f"no admissible landing site (risk <= {config.risk_threshold:g})")
         return self.divert_and_targets(request, trail, use_model=False)
 
     def _site_given_mean(self, request, trail, site):

@@ -221,13 +221,14 @@ def _energy_record(pipeline, role, step, x):
 
 
 def evaluate_distribution(pipeline, reference, n=1000, seed=0, sampler="ddim", steps=None, out_dir=None,
-                          energy_samples=ENERGY_SAMPLES, problem=None, conditions=None):
+                          energy_samples=ENERGY_SAMPLES, problem=None, conditions=None, use_site=True):
     """Compare ``n`` samples of ``pipeline`` with optimizer trajectories ``reference (N, K, 17)``.
 
     The first ``n`` reference trajectories are used. With ``conditions (N, 20)`` (the reference
     problems' ``condition_vector``) and a conditioned model, sample ``i`` is drawn conditioned on
     reference problem ``i``, so both sets cover the same problems; the report then also has the
-    paired error: per trajectory the worst node-channel ``|sample − reference| / IQR``.
+    paired error: per trajectory the worst node-channel ``|sample − reference| / IQR``; ``use_site=False``
+    hides the landing site (free-site references: the model predicts where the optimum lands).
     ``energy_samples`` trajectories are sampled again (unconditioned) for the negative-energy
     record (0, or a model without energy, skips it). With ``out_dir``, writes the figures and
     ``report.json`` there. Returns the report, a JSON-serializable dict (see
@@ -245,7 +246,7 @@ def evaluate_distribution(pipeline, reference, n=1000, seed=0, sampler="ddim", s
         n = len(reference)
     start = time.perf_counter()
     samples = ComposedSampler(pipeline).sample(n, sampler=sampler, steps=steps, seed=seed, callback=count_steps,
-                                               condition=condition)
+                                               condition=condition, use_site=use_site)
     sample_time_s = time.perf_counter() - start
     scale = pipeline.scaler.unit
     rows = channel_statistics(samples, reference, scale)

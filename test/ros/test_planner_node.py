@@ -33,8 +33,9 @@ def test_a_plan_from_state_and_map_is_feasible_low_risk_published_and_logged(har
     problem = harness.planner.planner.config.problem_for(Problem().x0, (msg.landing_site.x, msg.landing_site.y))
     assert final_error(problem, trajectory, t_f) <= 1e-3                      # nonlinear propagation
     assert max(constraint_violations(problem, trajectory).values()) <= 1e-4
-    assert obstacle_map.lookup(trajectory[-1, 0:2]) <= 0.2 and msg.landing_risk <= 0.2
-    assert msg.status == Trajectory.STATUS_OK and msg.candidates_sampled == 16 and msg.scvx_iterations >= 1
+    # The node's map is the OccupancyGrid's whole percents: the float map may read up to half a percent more.
+    assert obstacle_map.lookup(trajectory[-1, 0:2]) <= 0.2 + 0.005 and msg.landing_risk <= 0.2
+    assert msg.status == Trajectory.STATUS_OK and msg.candidates_sampled == 17 and msg.scvx_iterations >= 1
     assert msg.propagation_error <= 1e-3 and msg.time_sampling > 0 and msg.time_refining > 0
     status = harness.received["status"][-1]
     assert status.accepted and status.plan_id == msg.plan_id and status.time_total >= status.time_refining
@@ -49,7 +50,7 @@ def test_a_plan_from_state_and_map_is_feasible_low_risk_published_and_logged(har
             "/planner/path", "/planner/status"} <= set(decoded)
     logged = decoded["/planner/trajectory"]
     assert [p.x for p in logged.positions] == [p.x for p in msg.positions]
-    assert len(decoded["/planner/plan_candidates"].candidates) == 16
+    assert len(decoded["/planner/plan_candidates"].candidates) == 17   # 16 samples and their mean
     assert decoded["/lander/state"].position.z == Problem().x0[2]
 
 
