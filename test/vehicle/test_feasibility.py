@@ -18,7 +18,7 @@ FINAL_ERROR_TOL = 1e-3
 CONSTRAINT_TOL = 1e-6
 QUATERNION_NORM_TOL = 1e-3
 # The fixed-step propagation against a tight adaptive one: 1e-6, a thousandth of the 1e-3 verdict threshold
-# (measured: at most ~5e-7 on 300 real and perturbed trajectories, a few 1e-9 on the default problem's solution).
+# (measured: at most 4.9e-7 on the sampled problems below, 6.3e-8 on 301 planner-style and perturbed trajectories).
 AGREEMENT_TOL = 1e-6
 
 
@@ -118,7 +118,7 @@ def test_the_state_inside_an_interval_agrees_with_a_tight_adaptive_solve(default
 
 
 def test_a_plan_off_by_a_thousandth_is_rejected_as_the_tight_solve_rejects_it(default_solution):
-    """Near the threshold: thrust 0.1 % low (a miss of a few 1e-3), the verdict and the miss as the reference's."""
+    """Near the threshold: thrust 0.1 % low misses by more than 1e-3; the verdict and the miss are the reference's."""
     problem, sol = default_solution
     weak = sol.trajectory.copy()
     weak[:, L.T] *= 0.999
