@@ -131,7 +131,8 @@ def format_report(report):
         f"by status {statuses}",
         f"  accepted plans landing risk max {np.nanmax(risks):.3f}; SCvx iterations median "
         f"{np.nanmedian(iterations):.0f}, refinements per plan mean {np.mean([r['refinements'] for r in rows]):.2f}",
-        f"  model sampled  {sum(r.get('sampled', 0) > 0 for r in rows)}/{len(rows)} plans; by stage "
+        f"  candidates     drawn in {sum(r.get('sampled', 0) > 0 for r in rows)}/{len(rows)} plans (sampled or "
+        f"retrieved); by stage "
         f"{_counts(r['stage'] or '-' for r in rows)}; from a candidate: SCvx iterations median "
         f"{_median(r['scvx_iterations'] for r in accepted if r['stage'] == 'candidate')}",
         f"  MCAP log       {report['log_bytes'] / len(rows) / 1024:.0f} KiB per plan ({report['log']})",

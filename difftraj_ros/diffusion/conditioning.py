@@ -39,12 +39,16 @@ def condition_vector(problem):
 class ConditionScaler:
     """``(c − center) / scale`` per entry; fit as mean / std on the training conditions.
 
-    A constant entry (ω_z0 is always 0) gets scale 1. ``center``, ``scale``: float64 ``(D,)``.
+    A constant entry (ω_z0 is always 0) gets scale 1. ``center``, ``scale``: float64 ``(D,)``. ``low``,
+    ``high`` (``(D,)`` or None in files written before them): the training conditions' range per entry,
+    the model's range of validity (the planner's ``out_of_range``).
     """
 
-    def __init__(self, center, scale):
+    def __init__(self, center, scale, low=None, high=None):
         self.center = np.asarray(center, dtype=np.float64).reshape(-1)
         self.scale = np.asarray(scale, dtype=np.float64).reshape(-1)
+        self.low = None if low is None else np.asarray(low, dtype=np.float64).reshape(-1)
+        self.high = None if high is None else np.asarray(high, dtype=np.float64).reshape(-1)
         if self.center.shape != self.scale.shape or not (np.all(np.isfinite(self.center))
                                                          and np.all(np.isfinite(self.scale))
                                                          and np.all(self.scale > 0)):
@@ -54,17 +58,19 @@ class ConditionScaler:
     def fit(cls, conditions):
         conditions = np.asarray(conditions, dtype=np.float64)
         std = conditions.std(axis=0)
-        return cls(conditions.mean(axis=0), np.where(std > MIN_SCALE, std, 1.0))
+        return cls(conditions.mean(axis=0), np.where(std > MIN_SCALE, std, 1.0), conditions.min(axis=0),
+                   conditions.max(axis=0))
 
     def transform(self, c):
         return (np.asarray(c, dtype=np.float64) - self.center) / self.scale
 
     def to_dict(self):
-        return {"names": list(CONDITION_NAMES), "center": self.center.tolist(), "scale": self.scale.tolist()}
+        bounds = {} if self.low is None else {"low": self.low.tolist(), "high": self.high.tolist()}
+        return {"names": list(CONDITION_NAMES), "center": self.center.tolist(), "scale": self.scale.tolist(), **bounds}
 
     @classmethod
     def from_dict(cls, data):
-        return cls(data["center"], data["scale"])
+        return cls(data["center"], data["scale"], data.get("low"), data.get("high"))
 
 
 def condition_input(scaled, use_condition, use_site):

@@ -71,6 +71,8 @@ from difftraj_ros.planning.defect import translational_defect
 from difftraj_ros.planning.ranking import (
     INADMISSIBLE,
     candidate_costs,
+    condition_quantities,
+    model_ranges,
     reachable_cells,
     state_quantities,
     touchdown_inpainting,
@@ -301,7 +303,8 @@ class Planner:
         self.config = config or PlannerConfig()
         self._library = library   # the retrieval selection's TrajectoryLibrary (None: the bundled one, on first use)
         self.horizon = pipeline.horizon
-        self.training_ranges = training_ranges(ProblemDistribution(), self.config.range_margin)
+        self.training_ranges = model_ranges(pipeline.condition_scaler, self.config.range_margin) \
+            or training_ranges(ProblemDistribution(), self.config.range_margin)
 
     def warm_up(self):
         """Build the SCvx sub-problems (once per thread) and run the sampler once."""
@@ -331,8 +334,9 @@ class Planner:
         return problems
 
     def out_of_range(self, state):
-        """Names of the state quantities outside the (widened) training range, with their values."""
-        values = state_quantities(state)
+        """Names of the state quantities outside the (widened) training range, with their values: the
+        model's own (its training conditions' state entries) where its file records them, else Table 2's."""
+        values = state_quantities(state) | condition_quantities(state)
         return [f"{name} = {values[name]:.3g} not in [{low:.3g}, {high:.3g}]"
                 for name, (low, high) in self.training_ranges.items() if not low <= values[name] <= high]
 

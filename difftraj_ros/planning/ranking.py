@@ -11,6 +11,7 @@ from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.geometry import glideslope_excess
 from difftraj_ros.core.quaternion import to_euler_deg
+from difftraj_ros.diffusion.conditioning import CONDITION_NAMES
 from difftraj_ros.planning.config import CONE_MARGIN
 from difftraj_ros.planning.defect import translational_defect
 from difftraj_ros.scvx.solver import estimate_t_f
@@ -113,4 +114,24 @@ def training_ranges(distribution, margin):
         low, high = getattr(distribution, name)
         pad = margin * (high - low)
         out[name] = (low - pad, high + pad)
+    return out
+
+
+def condition_quantities(state):
+    """The state entries of a model's condition (:data:`~difftraj_ros.diffusion.conditioning.CONDITION_NAMES`:
+    ``r_x0 … w_z0, m_wet``) of ``state (14,)``."""
+    return dict(zip(CONDITION_NAMES[:L.STATE_DIM], (float(x) for x in state)))
+
+
+def model_ranges(condition_scaler, margin):
+    """``{name: (low, high)}`` of the state entries of a model's training conditions (its ``ConditionScaler``'s
+    ``low``/``high``), each widened by ``margin`` times its width; None when the model records no range (then
+    the planner uses Table 2's, :func:`training_ranges`). Entries constant in training (ω_z0) get no range."""
+    if condition_scaler is None or condition_scaler.low is None:
+        return None
+    out = {}
+    for name, low, high in zip(CONDITION_NAMES[:L.STATE_DIM], condition_scaler.low, condition_scaler.high):
+        if high > low:
+            pad = margin * (high - low)
+            out[name] = (float(low - pad), float(high + pad))
     return out

@@ -329,3 +329,14 @@ def test_the_strategies_are_registered_by_name():
     assert PlannerConfig(site_selection="divert", warm_start="diffusion").uses_model
     with pytest.raises(ConfigError, match="site_selection"):
         PlannerConfig(site_selection="nearest")
+
+
+def test_the_training_range_is_the_models_own_where_its_file_records_it(planner, bundled_pipeline):
+    """The planner model learned in-flight states (Bellman tails): a slow descent is in its range, not Table 2's."""
+    state = Problem().x0.copy()
+    state[L.V] = (-0.1, 0.1, -0.2)
+    assert planner.out_of_range(state) == []
+    table2 = Planner(bundled_pipeline, planner.config)   # the energy model records no range: Table 2 widened
+    assert any(reason.startswith("v_z0") for reason in table2.out_of_range(state))
+    state[L.R_Z] = 9.0
+    assert any(reason.startswith("r_z0") for reason in planner.out_of_range(state))
