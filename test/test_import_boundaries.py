@@ -2,8 +2,8 @@
 
 Layers (an arrow ``a ← b`` means b may import a): core ← vehicle ← scvx ← planning,
 core ← diffusion ← composition ← planning, (vehicle, scvx, diffusion) ← data, planning ← ros,
-anything but ros ← studies, everything ← bench ← cli (the top: its command modules import lazily per
-command, ``test_lazy_imports.py``), and nothing imports ``cli``.
+core ← figures ← (ros, studies), anything but ros ← studies, everything ← bench ← cli (the top: its
+command modules import lazily per command, ``test_lazy_imports.py``), and nothing imports ``cli``.
 """
 
 import ast
@@ -18,16 +18,19 @@ PACKAGE = Path(__file__).resolve().parents[1] / "difftraj_ros"
 # What each subpackage may import from the package (besides itself).
 ALLOWED = {
     "core": set(),
+    "figures": {"core"},
     "vehicle": {"core"},
     "scvx": {"core", "vehicle"},
     "diffusion": {"core"},
     "composition": {"core", "diffusion"},
     "planning": {"core", "vehicle", "scvx", "diffusion", "composition"},
     "data": {"core", "vehicle", "scvx", "diffusion"},
-    "ros": {"core", "vehicle", "scvx", "diffusion", "composition", "planning"},
-    "studies": {"core", "vehicle", "scvx", "diffusion", "composition", "planning", "data"},
-    "bench": {"core", "vehicle", "scvx", "diffusion", "composition", "planning", "data", "ros", "studies"},
-    "cli": {"core", "vehicle", "scvx", "diffusion", "composition", "planning", "data", "ros", "studies", "bench"},
+    "ros": {"core", "vehicle", "scvx", "diffusion", "composition", "planning", "figures"},
+    "studies": {"core", "vehicle", "scvx", "diffusion", "composition", "planning", "data", "figures"},
+    "bench": {"core", "vehicle", "scvx", "diffusion", "composition", "planning", "data", "ros", "studies",
+              "figures"},
+    "cli": {"core", "vehicle", "scvx", "diffusion", "composition", "planning", "data", "ros", "studies", "bench",
+            "figures"},
 }
 ROS_FREE = sorted(set(ALLOWED) - {"ros", "bench", "cli"})
 

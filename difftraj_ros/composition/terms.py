@@ -17,7 +17,7 @@ an ε-predicting network composes by negation with forward passes only, and the 
 bring closed-form gradients (``energies.py``). Only the mixture's weights, Metropolis-corrected
 MCMC (``mcmc.py``) and ranking by energy need energy values, i.e. an energy model.
 
-Term scales. The learned model's log-density energy is ``Ê_θ / σ_t`` (``diffusion_model.py``),
+Term scales. The learned model's log-density energy is ``Ê_θ / σ_t`` (``model.log_density_energy``),
 so ``ModelEnergy`` alone reproduces the plain sampler. An analytic energy ``f(z)`` on physical
 trajectories (``energies.py``) is written in the paper's units, where ``ε = ∇E / σ_t``; its
 log-density energy is therefore ``w s(t) f(z) / σ_t²`` (``TrajectoryEnergy``). In DDIM this moves

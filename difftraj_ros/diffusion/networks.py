@@ -1,8 +1,8 @@
 """U-Net backbones ``f(x, t)`` over a ``(B, K, C)`` trajectory batch (K nodes, C = 17 channels).
 
 Both map a robust-scaled trajectory batch and integer diffusion steps ``t`` of shape ``(B,)`` to
-an output of the same shape ``(B, K, C)``; ``diffusion_model.py`` turns it into an energy or an
-ε-prediction. Every nonlinearity is smooth (Mish / SiLU), so the energy has a smooth gradient.
+an output of the same shape ``(B, K, C)``; ``model.TrajectoryDiffusion`` turns it into an energy or
+an ε-prediction. Every nonlinearity is smooth (Mish / SiLU), so the energy has a smooth gradient.
 
 - ``TemporalUNet1d``: Conv1d over the K nodes with the C channels as features (as Diffuser /
   Diffusion Policy), kernel 5, GroupNorm, Mish, two stride-2 levels (20 → 10 → 5 nodes).

@@ -17,7 +17,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
-from difftraj_ros.planning.figure import plot_plan
+from difftraj_ros.figures.plan import plot_plan
 from difftraj_ros.ros.interfaces import LANDER_STATE, PLAN_SERVICE, RISK_MAP, TRAJECTORY
 from difftraj_ros.ros.lander_state_publisher import LanderStatePublisher
 from difftraj_ros.ros.planner_node import PlannerNode

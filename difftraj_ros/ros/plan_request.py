@@ -18,7 +18,7 @@ class ExecuteRequest:
 
 
 @dataclass(frozen=True)
-class Attempt:
+class ExecuteResult:
     """What :meth:`PlannerNode.execute` did: the plan, its Trajectory message and id (0: not run)."""
 
     plan: Plan

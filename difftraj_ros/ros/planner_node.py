@@ -44,7 +44,7 @@ from difftraj_ros.ros.parameter_handler import ParameterHandler, check_arguments
 from difftraj_ros.ros.parameters import default_parameters
 from difftraj_ros.ros.plan_log import PlanLog
 from difftraj_ros.ros.plan_outputs import PlanOutputs
-from difftraj_ros.ros.plan_request import Attempt, ExecuteRequest
+from difftraj_ros.ros.plan_request import ExecuteRequest, ExecuteResult
 from difftraj_ros.ros.planner_action import PlanLandingServer
 from difftraj_ros.ros.runner import node_help, run_node
 
@@ -298,7 +298,7 @@ class PlannerNode(LifecycleNode):
 
         Takes :attr:`plan_lock` itself: ``wait`` false returns None when another plan runs;
         ``wait`` true waits for it, unless ``request.should_stop()`` turns true first (then a
-        CANCELED :class:`Attempt` with plan_id 0, neither published nor logged).
+        CANCELED :class:`ExecuteResult` with plan_id 0, neither published nor logged).
         """
         if not wait:
             if not self.plan_lock.acquire(blocking=False):
@@ -307,7 +307,7 @@ class PlannerNode(LifecycleNode):
             while not self.plan_lock.acquire(timeout=LOCK_POLL_S):
                 if request.should_stop is not None and request.should_stop():
                     plan = Plan(PlanStatus.CANCELED, "canceled while waiting for the plan in progress")
-                    return Attempt(plan, self.outputs.unplanned_trajectory_msg(plan.status, plan.message, 0), 0)
+                    return ExecuteResult(plan, self.outputs.unplanned_trajectory_msg(plan.status, plan.message, 0), 0)
         try:
             return self._attempt(request)
         finally:
@@ -349,7 +349,7 @@ class PlannerNode(LifecycleNode):
         self.last_plan = plan
         if plan.status.accepted:   # the next attempt starts from it when its state lies near it
             self.last_accepted = plan
-        return Attempt(plan, trajectory, plan_id)
+        return ExecuteResult(plan, trajectory, plan_id)
 
     def _internal_error(self, plan_id, exc):
         self.get_logger().error(f"plan {plan_id} failed: {exc!r}")

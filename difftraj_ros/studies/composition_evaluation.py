@@ -46,7 +46,7 @@ from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
 from difftraj_ros.data.conditions import state_condition, table2_conditions
 from difftraj_ros.studies import figures
-from difftraj_ros.studies.evaluation import format_number, json_safe
+from difftraj_ros.studies.reporting import format_number, json_safe
 
 GLIDESLOPE_DEG = 30.0
 GLIDESLOPE_GOAL = 0.01      # composed share of violating segments

@@ -30,6 +30,7 @@ from difftraj_ros.core import layout as L
 from difftraj_ros.scvx.discretization import discretize
 from difftraj_ros.scvx.solver import estimate_t_f
 from difftraj_ros.studies import figures
+from difftraj_ros.studies.reporting import format_number, json_safe
 from difftraj_ros.vehicle.dynamics import LanderDynamics
 from difftraj_ros.vehicle.problem import Problem
 
@@ -290,17 +291,6 @@ def _write_figures(samples, reference, records, out_dir):
     return [Path(path).name for path in paths]
 
 
-def json_safe(value):
-    """``value`` with every NaN or infinite float (a diverged sample) replaced by None, for strict JSON."""
-    if isinstance(value, dict):
-        return {key: json_safe(item) for key, item in value.items()}
-    if isinstance(value, list):
-        return [json_safe(item) for item in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def _summary(values):
     """``count``, ``mean``, ``median``, ``p95``, ``max`` of the finite ``values`` (None when empty)."""
     values = np.asarray(values, float)
@@ -363,11 +353,6 @@ def _ratio_range(row):
     if row["std_ratio_min"] is None:
         return "n/a"
     return f"{format_number(row['std_ratio_min'], '.2f')}–{format_number(row['std_ratio_max'], '.2f')}"
-
-
-def format_number(value, spec):
-    """``value`` formatted with ``spec``, or "n/a" for None (a non-finite value in the report)."""
-    return "n/a" if value is None else format(value, spec)
 
 
 def _verdict(passes):

@@ -12,7 +12,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from difftraj_ros.core import layout as L
-from difftraj_ros.planning.figure import VIOLATION_COLOR, draw_risk_map, save_figure
+from difftraj_ros.figures.plan import VIOLATION_COLOR, draw_risk_map, save_figure
 
 DIFFUSION_COLOR = "tab:green"
 OPTIMIZER_COLOR = "black"

@@ -23,7 +23,8 @@ from tqdm import tqdm
 
 from difftraj_ros.studies import composition_evaluation as ce
 from difftraj_ros.studies import figures
-from difftraj_ros.studies.evaluation import json_safe, record_energies
+from difftraj_ros.studies.evaluation import record_energies
+from difftraj_ros.studies.reporting import json_safe
 
 # The paper's numbers (paper.tex; the timing figures as quoted in issue 21).
 PAPER = {"glideslope": "4.5 % of 950 segments composed vs ~10 % plain (30°, 50 trajectories)",

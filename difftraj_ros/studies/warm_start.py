@@ -29,7 +29,7 @@ from difftraj_ros.diffusion.scaler import RobustScaler
 from difftraj_ros.planning.warm_start import candidates, problem_condition, rank_samples
 from difftraj_ros.scvx.solver import solve
 from difftraj_ros.studies import figures
-from difftraj_ros.studies.evaluation import json_safe
+from difftraj_ros.studies.reporting import json_safe
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 
 METHODS = ("cold", "diffusion", "best_of_n", "best_of_n_energy", "regression")
