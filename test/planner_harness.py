@@ -28,7 +28,7 @@ from difftraj_ros.ros.interfaces import (
     RISK_MAP,
     TRAJECTORY,
 )
-from difftraj_ros.ros.mcap_log import has_footer
+from difftraj_ros.ros.mcap_reader import has_footer
 from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.vehicle.problem import Problem
 

@@ -46,7 +46,7 @@ def cmd_replay(args):
 
 
 def cmd_mcap_recover(args):
-    from difftraj_ros.ros.mcap_log import recover, recover_in_place
+    from difftraj_ros.ros.mcap_recovery import recover, recover_in_place
     if args.out:
         count = recover(args.file, args.out)
         print(f"recovered {count} messages from {args.file} into {args.out}")

@@ -4,14 +4,16 @@ Files
     ``planner_<UTC time>.mcap`` in the log directory, one after the other (rosbag2's
     ``--max-bag-size`` / ``--max-bag-duration``): before a batch of records is written, the file
     is closed (complete: summary and footer) and a new one opened when the batch would take the
-    file past ``split_bytes`` (less :data:`SUMMARY_RESERVE` for the summary), or when its first
-    message is ``split_duration_ns`` old (node clock). A new file
+    file past ``split_bytes`` (less :data:`SUMMARY_RESERVE` and the chunk indexes for the summary),
+    or when its first message is ``split_duration_ns`` old (node clock). The files are zstd-chunked
+    and indexed, one chunk per batch (flushed at its end), so readers seek instead of scanning,
+    and a crash loses at most the batch being written. A new file
     starts with the latest transient-local records (the risk map), so each file replays alone.
     With ``max_files`` only that many files of this run are kept (oldest removed).
 
 Order and times
     Each record's log time is the node clock when it is written (non-decreasing within a file,
-    :class:`~difftraj_ros.ros.mcap_log.McapLog` enforces it), and its publish time is when the
+    :class:`~difftraj_ros.ros.mcap_writer.McapLog` enforces it), and its publish time is when the
     message arrived (inputs) or was published (outputs).
 
 Faults
@@ -33,7 +35,8 @@ from pathlib import Path
 
 from rclpy.serialization import serialize_message
 
-from difftraj_ros.ros.mcap_log import McapLog, type_name_of
+from difftraj_ros.ros.mcap_schema import type_name_of
+from difftraj_ros.ros.mcap_writer import McapLog
 
 RETRY_S = 5.0   # wait at least this long (monotonic s) after a fault before trying a new file
 SUMMARY_RESERVE = 64 * 1024   # bytes kept free under split_bytes for the summary written at close
@@ -115,7 +118,8 @@ class PlanLog:
         if self.split_duration_ns and now_ns - log.first_log_time_ns >= self.split_duration_ns:
             return True
         size = sum(len(data) + len(topic) + RECORD_OVERHEAD for topic, _, _, data, _, _ in batch)
-        return bool(self.split_bytes) and log.bytes_written + size + SUMMARY_RESERVE > self.split_bytes
+        summary = SUMMARY_RESERVE + log.chunk_index_bytes(size)
+        return bool(self.split_bytes) and log.bytes_written + size + summary > self.split_bytes
 
     def _split(self):
         """Close the current file and continue in a new one (with the latched records first)."""
@@ -138,7 +142,7 @@ class PlanLog:
     def _open(self):
         name = datetime.now(timezone.utc).strftime("planner_%Y%m%dT%H%M%S_%fZ.mcap")
         try:
-            self._log = McapLog(self.directory / name)
+            self._log = McapLog(self.directory / name, chunked=True)
         except OSError as exc:
             self._log = None
             self.fault = f"cannot open a log in {self.directory}: {exc}; planning goes on without a log"

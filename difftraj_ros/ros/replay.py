@@ -1,4 +1,4 @@
-"""Replaying an MCAP bag (see :mod:`difftraj_ros.ros.mcap_log`) onto ROS topics with its recorded timing.
+"""Replaying an MCAP bag (see :mod:`difftraj_ros.ros.mcap_writer`) onto ROS topics with its recorded timing.
 
 Timing
     Message ``i`` is published ``(t_i − t_0) / rate`` after playback starts (``t``: log times),
@@ -47,7 +47,8 @@ from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from difftraj_ros.ros.interfaces import DEPTH, MAP_QOS, is_planner_output
-from difftraj_ros.ros.mcap_log import message_class, read_messages
+from difftraj_ros.ros.mcap_reader import read_messages
+from difftraj_ros.ros.mcap_schema import message_class
 
 NODE_NAME = "difftraj_replay"
 MAP_TYPE = "nav_msgs/msg/OccupancyGrid"
@@ -58,7 +59,7 @@ ACK_TIMEOUT = Duration(seconds=1.0)   # main: wait this long for subscribers to 
 
 
 def replay_qos(logged):
-    """The publisher QoS for a :class:`~difftraj_ros.ros.mcap_log.LoggedMessage`'s channel."""
+    """The publisher QoS for a :class:`~difftraj_ros.ros.mcap_reader.LoggedMessage`'s channel."""
     if logged.transient_local or logged.type_name == MAP_TYPE:
         return MAP_QOS
     return QoSProfile(depth=DEPTH, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
@@ -184,7 +185,7 @@ class BagReplayer:
 def build_parser():
     parser = argparse.ArgumentParser(
         prog="replay", description="Replay an MCAP bag onto ROS topics with its recorded timing.")
-    parser.add_argument("bag", help="MCAP file (as written by difftraj_ros.ros.mcap_log or rosbag2)")
+    parser.add_argument("bag", help="MCAP file (as written by difftraj_ros.ros.mcap_writer or rosbag2)")
     parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor, > 0 (default 1)")
     parser.add_argument("--loop", action="store_true", help="start again at the end, until interrupted")
     parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="replay only these topics")

@@ -28,7 +28,7 @@ from ros_support import spin_until
 from difftraj_ros.ros import conversions as messages
 from difftraj_ros.ros.demo import BUNDLED_BAG
 from difftraj_ros.ros.interfaces import LANDER_STATE, MAP_QOS, RISK_MAP
-from difftraj_ros.ros.mcap_log import TruncatedLogError, decode, has_footer, read_messages
+from difftraj_ros.ros.mcap_reader import TruncatedLogError, decode, has_footer, read_messages
 from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.ros.replay import BagReplayer
 from difftraj_ros.vehicle.problem import Problem

@@ -20,18 +20,10 @@ from rosbags.highlevel import AnyReader
 from rosbags.interfaces import QosDurability
 from std_msgs.msg import String
 
-from difftraj_ros.ros.mcap_log import (
-    DEFINITION_SEPARATOR,
-    LoggedMessage,
-    McapLog,
-    TruncatedLogError,
-    decode,
-    message_definition,
-    read_messages,
-    recover,
-    recover_in_place,
-    type_name_of,
-)
+from difftraj_ros.ros.mcap_reader import LoggedMessage, TruncatedLogError, decode, read_messages
+from difftraj_ros.ros.mcap_recovery import recover, recover_in_place
+from difftraj_ros.ros.mcap_schema import DEFINITION_SEPARATOR, message_definition, type_name_of
+from difftraj_ros.ros.mcap_writer import McapLog
 
 REPO = Path(__file__).resolve().parents[2]
 SECOND = 1_000_000_000
@@ -213,7 +205,7 @@ def test_every_write_reaches_the_file_at_once(tmp_path):
 WRITER_SCRIPT = textwrap.dedent("""
     import os, sys
     from std_msgs.msg import String
-    from difftraj_ros.ros.mcap_log import McapLog
+    from difftraj_ros.ros.mcap_writer import McapLog
     log = McapLog(sys.argv[1])
     log.write("/map", String(data="map"), log_time_ns=0, transient_local=True)
     count = int(sys.argv[2])

@@ -6,6 +6,7 @@ import threading
 import numpy as np
 from difftraj_msgs.msg import LanderState
 from log_readers import read_everywhere
+from mcap.reader import make_reader
 from nav_msgs.msg import OccupancyGrid
 from planner_harness import FAST, Harness
 from rclpy.node import Node
@@ -17,7 +18,7 @@ from difftraj_ros.core.layout import CHANNELS, HORIZON
 from difftraj_ros.ros import conversions as messages
 from difftraj_ros.ros.demo import run_demo
 from difftraj_ros.ros.interfaces import LANDER_STATE, MAP_QOS, RISK_MAP
-from difftraj_ros.ros.mcap_log import has_footer
+from difftraj_ros.ros.mcap_reader import has_footer
 from difftraj_ros.ros.plan_log import SUMMARY_RESERVE, PlanLog
 from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.vehicle.problem import Problem
@@ -106,7 +107,7 @@ def attempt_records(index):
 
 
 def test_an_hour_of_1_hz_replanning_splits_into_complete_files_within_the_size(tmp_path, obstacle_map):
-    split_bytes = 2 * MIB
+    split_bytes = MIB // 2   # zstd chunks: ~0.65 kB a plan, so a size split every ~800 s
     events = []
     log = PlanLog(tmp_path, lambda *event: events.append(event), split_bytes=split_bytes,
                   split_duration_ns=1200 * SECOND)
@@ -119,7 +120,10 @@ def test_an_hour_of_1_hz_replanning_splits_into_complete_files_within_the_size(t
     plans = 0
     for path in files:
         assert has_footer(path) and path.stat().st_size <= split_bytes
+        with open(path, "rb") as stream:   # indexed: a reader seeks to the chunks, no scan
+            summary = make_reader(stream).get_summary()
         topics = read_everywhere(path)
+        assert len(summary.chunk_indexes) >= 1 and summary.statistics.message_count == len(topics)
         assert topics[0] == "/landing/risk_map" and topics.count("/landing/risk_map") == 1   # each replays alone
         plans += topics.count("/planner/trajectory")
     assert plans == 3600

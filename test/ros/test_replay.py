@@ -15,7 +15,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile
 from ros_support import spin_until
 from std_msgs.msg import String
 
-from difftraj_ros.ros.mcap_log import LoggedMessage, McapLog, TruncatedLogError
+from difftraj_ros.ros.mcap_reader import LoggedMessage, TruncatedLogError
+from difftraj_ros.ros.mcap_writer import McapLog
 from difftraj_ros.ros.replay import BagReplayer, replay_qos
 
 REPO = Path(__file__).resolve().parents[2]
