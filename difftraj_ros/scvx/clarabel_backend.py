@@ -108,7 +108,17 @@ class ClarabelSubproblem:
         block(np.arange(2 * m), np.concatenate([nu_p, nu_m]), -1.0, np.zeros(2 * m))
         n_nonneg = count[0] - n_zero
         cones += [clarabel.ZeroConeT(n_zero), clarabel.NonnegativeConeT(n_nonneg)]
-        # --- second-order cones, one per node (s = b − A ẑ = (bound, vector)) ------------------
+        cones += self._second_order_cones(problem, scaling, block)
+        self.static = (np.concatenate(rows), np.concatenate(cols), np.concatenate(vals))
+        self.b = np.concatenate(b)
+        self.cones, self.n_rows = cones, count[0]
+        self._iteration_pattern()
+
+    def _second_order_cones(self, problem, scaling, block):
+        """The second-order cones, one per node and bound (``s = b − A ẑ = (bound, vector)``), through
+        ``block``; returns their cones in order."""
+        s, K, sx, su = self.structure, self.structure.K, scaling.x, scaling.u
+        ix, iu, cones = self.ix, self.iu, []
         cos_g = max(problem.cos_gimbal_max, 0.0)
         for k in range(K):
             block(np.arange(1, 4), iu[k], -su, [problem.T_max, 0.0, 0.0, 0.0])
@@ -127,10 +137,12 @@ class ClarabelSubproblem:
                 block(np.array([0, 1, 2, 1, 2]), [ix[k, L.R_Z], ix[k, 0], ix[k, 1], ix[K - 1, 0], ix[K - 1, 1]],
                       np.array([-1.0, -tan, -tan, tan, tan]) * sr, np.zeros(3))
                 cones.append(clarabel.SecondOrderConeT(3))
-        self.static = (np.concatenate(rows), np.concatenate(cols), np.concatenate(vals))
-        self.b = np.concatenate(b)
-        self.cones, self.n_rows = cones, count[0]
-        # per-iteration pattern: dynamics rows × [x̂ₖ, ûₖ, ûₖ₊₁, σ̂] and the T_min rows × ûₖ
+        return cones
+
+    def _iteration_pattern(self):
+        """The entries written per iteration: dynamics rows × [x̂ₖ, ûₖ, ûₖ₊₁, σ̂] and the T_min rows × ûₖ;
+        the virtual-control penalty of the linear cost."""
+        K, ix, iu = self.structure.K, self.ix, self.iu
         kk = np.arange(K - 1)
         dyn_cols = np.concatenate([np.broadcast_to(ix[:-1, None, :], (K - 1, N, N)),
                                    np.broadcast_to(iu[:-1, None, :], (K - 1, N, P_)),

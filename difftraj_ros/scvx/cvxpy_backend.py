@@ -16,6 +16,34 @@ from difftraj_ros.core import layout as L
 from difftraj_ros.scvx.subproblem import SubproblemResult, clarabel_tolerances, fuel_model
 
 
+def _parameters(K, n, p):
+    """The Parameters of the SOCP over ``K`` nodes, ``n`` states and ``p`` controls, by name."""
+    return {
+        # [A_k | B⁻_k | B⁺_k] stacked over k: one Parameter, one value assignment per iteration.
+        "dynamics": cp.Parameter(((K - 1) * n, n + 2 * p)),
+        "Sigma": cp.Parameter((K - 1, n)),
+        "z": cp.Parameter((K - 1, n)),
+        "X_ref": cp.Parameter((K, n)),       # scaled
+        "U_ref": cp.Parameter((K, p)),       # scaled
+        "sigma_ref": cp.Parameter(),         # scaled
+        "thrust_dir": cp.Parameter((K, p)),
+        "w_delta": cp.Parameter(nonneg=True),
+        "sigma_low": cp.Parameter(), "sigma_high": cp.Parameter(),
+        "scale_x": cp.Parameter(n, pos=True),
+        "inverse_scale_x": cp.Parameter(n, pos=True),
+        "inverse_scale_u": cp.Parameter(p, pos=True),
+        "inverse_scale_sigma": cp.Parameter(pos=True),
+        "x0": cp.Parameter(n),
+        "x_final": cp.Parameter(n - 1),  # r, v, q, ω at the last node (mass free)
+        "m_dry": cp.Parameter(),
+        "T_min": cp.Parameter(),
+        "T_max": cp.Parameter(nonneg=True),
+        "cos_gimbal": cp.Parameter(nonneg=True),
+        "tilt_bound": cp.Parameter(nonneg=True),
+        "w_max": cp.Parameter(nonneg=True),
+    }
+
+
 class CvxpySubproblem:
     """The parameterized SOCP for one :class:`~subproblem.Structure`."""
 
@@ -25,30 +53,7 @@ class CvxpySubproblem:
         self.w_nu = virtual_control_weight
         X, U, sigma = cp.Variable((K, n)), cp.Variable((K, p)), cp.Variable()
         nu_h = cp.Variable((K - 1, n))                           # scaled virtual control
-        P = self.params = {
-            # [A_k | B⁻_k | B⁺_k] stacked over k: one Parameter, one value assignment per iteration.
-            "dynamics": cp.Parameter(((K - 1) * n, n + 2 * p)),
-            "Sigma": cp.Parameter((K - 1, n)),
-            "z": cp.Parameter((K - 1, n)),
-            "X_ref": cp.Parameter((K, n)),       # scaled
-            "U_ref": cp.Parameter((K, p)),       # scaled
-            "sigma_ref": cp.Parameter(),         # scaled
-            "thrust_dir": cp.Parameter((K, p)),
-            "w_delta": cp.Parameter(nonneg=True),
-            "sigma_low": cp.Parameter(), "sigma_high": cp.Parameter(),
-            "scale_x": cp.Parameter(n, pos=True),
-            "inverse_scale_x": cp.Parameter(n, pos=True),
-            "inverse_scale_u": cp.Parameter(p, pos=True),
-            "inverse_scale_sigma": cp.Parameter(pos=True),
-            "x0": cp.Parameter(n),
-            "x_final": cp.Parameter(n - 1),  # r, v, q, ω at the last node (mass free)
-            "m_dry": cp.Parameter(),
-            "T_min": cp.Parameter(),
-            "T_max": cp.Parameter(nonneg=True),
-            "cos_gimbal": cp.Parameter(nonneg=True),
-            "tilt_bound": cp.Parameter(nonneg=True),
-            "w_max": cp.Parameter(nonneg=True),
-        }
+        P = self.params = _parameters(K, n, p)
         rows = lambda v, count: np.ones((count, 1)) @ cp.reshape(v, (1, v.shape[0]), order="C")  # noqa: E731
         nu = cp.multiply(rows(P["scale_x"], K - 1), nu_h)
         initial = [i for i in range(n) if not (s.free_attitude and i in range(L.Q.start, L.Q.stop))]
