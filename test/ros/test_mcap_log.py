@@ -1,4 +1,5 @@
-"""MCAP logs: schema text, round trips checked by rclpy and by independent readers, recovery."""
+"""MCAP logs (ros/mcap_writer, mcap_reader, mcap_recovery): round trips checked by rclpy and by independent
+readers, unknown types named, recovery of cut-off files; the schema text is test_mcap_schema.py's."""
 
 import os
 import signal
@@ -8,7 +9,6 @@ import textwrap
 from pathlib import Path
 
 import pytest
-from ament_index_python.packages import get_package_share_directory
 from builtin_interfaces.msg import Time
 from difftraj_msgs.msg import Trajectory
 from geometry_msgs.msg import Point, Quaternion, Vector3
@@ -22,7 +22,7 @@ from std_msgs.msg import String
 
 from difftraj_ros.ros.mcap_reader import LoggedMessage, TruncatedLogError, decode, read_messages
 from difftraj_ros.ros.mcap_recovery import recover, recover_in_place
-from difftraj_ros.ros.mcap_schema import DEFINITION_SEPARATOR, message_definition, type_name_of
+from difftraj_ros.ros.mcap_schema import message_definition
 from difftraj_ros.ros.mcap_writer import McapLog
 
 REPO = Path(__file__).resolve().parents[2]
@@ -72,36 +72,6 @@ def write_sample_log(path, chunked=False):
     return written
 
 
-# --- schema text ---------------------------------------------------------------------------------
-
-def msg_sections(definition):
-    """``{name: text}`` of a concatenated definition (the root under ``None``)."""
-    parts = definition.split(DEFINITION_SEPARATOR + "\n")
-    sections = {None: parts[0]}
-    for part in parts[1:]:
-        header, text = part.split("\n", 1)
-        assert header.startswith("MSG: ")
-        assert header[5:] not in sections, f"{header} appears twice"
-        sections[header[5:]] = text
-    return sections
-
-
-def test_definition_holds_the_type_then_every_nested_type_once():
-    sections = msg_sections(message_definition("difftraj_msgs/msg/Trajectory"))
-    assert sections[None].strip() == (REPO / "msg_schemas/msg/Trajectory.msg").read_text().strip()
-    assert set(sections) == {None, "std_msgs/Header", "builtin_interfaces/Time", "geometry_msgs/Point",
-                             "geometry_msgs/Vector3", "geometry_msgs/Quaternion"}
-    time_msg = Path(get_package_share_directory("builtin_interfaces")) / "msg" / "Time.msg"
-    assert sections["builtin_interfaces/Time"].strip() == time_msg.read_text().strip()
-
-
-def test_definition_resolves_same_package_names():
-    # MapMetaData refers to geometry_msgs/Pose, whose fields say just "Point" and "Quaternion".
-    sections = msg_sections(message_definition("nav_msgs/msg/OccupancyGrid"))
-    assert set(sections) == {None, "std_msgs/Header", "builtin_interfaces/Time", "nav_msgs/MapMetaData",
-                             "geometry_msgs/Pose", "geometry_msgs/Point", "geometry_msgs/Quaternion"}
-
-
 def test_unknown_types_are_named(tmp_path):
     with pytest.raises(ValueError, match="nope_msgs/msg/Missing"):
         message_definition("nope_msgs/msg/Missing")
@@ -113,13 +83,6 @@ def test_unknown_types_are_named(tmp_path):
         message_definition("std_msgs/msg/NoSuchType")
     with pytest.raises(ValueError, match="expected 'package/msg/Type'"):
         message_definition("String")
-
-
-def test_type_name_of_instances_and_classes():
-    assert type_name_of(String()) == "std_msgs/msg/String"
-    assert type_name_of(Trajectory) == "difftraj_msgs/msg/Trajectory"
-    with pytest.raises(TypeError, match="not a ROS message"):
-        type_name_of(3.0)
 
 
 # --- writing and reading -------------------------------------------------------------------------
