@@ -36,7 +36,7 @@ import torch
 from tqdm import tqdm
 
 from difftraj_ros.core import layout as L
-from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar
+from difftraj_ros.core.validation import ConfigError, check_declared, parameter
 from difftraj_ros.diffusion.checkpoint import ModelFileError, read_checkpoint, save_model
 from difftraj_ros.diffusion.conditioning import condition_input, drop_masks
 from difftraj_ros.diffusion.model import build_model
@@ -48,35 +48,25 @@ STATE_FORMAT = "difftraj_ros.distill_state"
 class DistillConfig:
     """Distillation settings; the defaults fit ~30 min of one shared CPU core."""
 
-    steps: int = 10000
-    batch_size: int = 64
-    learning_rate: float = 1e-3
-    warmup_steps: int = 200
-    final_lr_fraction: float = 0.05
-    grad_clip: float = 1.0
-    ema_decay: float = 0.998
-    condition_dropout: float = 0.1     # as the teacher's training (config/train.yaml)
-    site_dropout: float = 0.2
-    inpaint_fraction: float = 0.5
-    validation_every: int = 250
-    checkpoint_every: int = 250
-    parameterization: str = "v"
-    seed: int = 0
-    threads: int = 1
+    steps: int = parameter(10000, "optimizer steps", 1, 10**9)
+    batch_size: int = parameter(64, "trajectories per optimizer step", 1, 65536)
+    learning_rate: float = parameter(1e-3, "Adam peak learning rate", 1e-9, 1.0)
+    warmup_steps: int = parameter(200, "linear warm-up steps, then cosine decay", 0, 10**9)
+    final_lr_fraction: float = parameter(0.05, "the decay ends at this fraction of the peak", 1e-6, 1.0)
+    grad_clip: float = parameter(1.0, "gradient-norm clip", 1e-9, 1e9)
+    ema_decay: float = parameter(0.998, "EMA of the weights", 0.0, 0.999999)
+    # as the teacher's training (config/train.yaml)
+    condition_dropout: float = parameter(0.1, "share of batch entries trained unconditionally", 0.0, 1.0)
+    site_dropout: float = parameter(0.2, "of the rest, share with the landing site hidden", 0.0, 1.0)
+    inpaint_fraction: float = parameter(0.5, "share of batch entries with inpainted nodes", 0.0, 1.0)
+    validation_every: int = parameter(250, "steps between validation losses", 1, 10**9)
+    checkpoint_every: int = parameter(250, "steps between checkpoints", 1, 10**9)
+    parameterization: str = parameter("v", "what the student predicts", choices=("eps", "v"))
+    seed: int = parameter(0, "seed of the weights, the batches and the noise", 0, 2**63 - 1)
+    threads: int = parameter(1, "torch CPU threads (0: torch's default)", 0, 1024)
 
     def __post_init__(self):
-        as_choice("parameterization", self.parameterization, ("eps", "v"))
-        for name in ("steps", "batch_size", "validation_every", "checkpoint_every"):
-            as_int(name, getattr(self, name), 1)
-        as_int("seed", self.seed, 0)
-        as_int("warmup_steps", self.warmup_steps, 0)
-        as_int("threads", self.threads, 0)
-        as_scalar("learning_rate", self.learning_rate, 0.0, low_open=True)
-        as_scalar("final_lr_fraction", self.final_lr_fraction, 0.0, 1.0, low_open=True)
-        as_scalar("grad_clip", self.grad_clip, 0.0, low_open=True)
-        as_scalar("ema_decay", self.ema_decay, 0.0, 1.0, high_open=True)
-        for name in ("condition_dropout", "site_dropout", "inpaint_fraction"):
-            as_scalar(name, getattr(self, name), 0.0, 1.0)
+        check_declared(self)
 
     def learning_rate_at(self, step):
         """Linear warm-up to ``learning_rate``, then cosine decay to ``final_lr_fraction`` of it."""

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from difftraj_ros.core.validation import ConfigError, as_choice, as_int, as_scalar, load_yaml
+from difftraj_ros.core.validation import ConfigError, check_declared, load_yaml, parameter
 from difftraj_ros.diffusion.checkpoint import ModelFileError, read_checkpoint, save_model
 from difftraj_ros.diffusion.conditioning import FLAGS, ConditionScaler, condition_input, drop_masks
 from difftraj_ros.diffusion.model import PARAMETERIZATIONS, build_model
@@ -43,49 +43,32 @@ STATE_FORMAT = "difftraj_ros.train_state"
 class TrainConfig:
     """Mirrors ``config/train.yaml``; see the comments there."""
 
-    architecture: str = "unet1d"
-    parameterization: str = "energy"
-    widths: tuple = (32, 64, 64)
-    time_dim: int = 64
-    diffusion_steps: int = 1000
-    batch_size: int = 64
-    steps: int = 20000
-    learning_rate: float = 1e-3
-    warmup_steps: int = 200
-    final_lr_fraction: float = 0.05
-    grad_clip: float = 1.0
-    ema_decay: float = 0.998
-    validation_fraction: float = 0.05
-    validation_every: int = 250
-    checkpoint_every: int = 250
-    seed: int = 0
-    threads: int = 1
-    conditioned: bool = True
-    condition_dropout: float = 0.1
-    site_dropout: float = 0.2
-    scaling: str = "per_channel"
+    architecture: str = parameter("unet1d", "network", choices=sorted(ARCHITECTURES))
+    parameterization: str = parameter("energy", "what the network predicts", choices=PARAMETERIZATIONS)
+    widths: tuple = parameter((32, 64, 64), "channels per U-Net level", 1, 4096)
+    time_dim: int = parameter(64, "sinusoidal time-embedding width", 1, 4096)
+    diffusion_steps: int = parameter(1000, "T of the cosine schedule", 2, 100000)
+    batch_size: int = parameter(64, "trajectories per optimizer step", 1, 65536)
+    steps: int = parameter(20000, "optimizer steps", 1, 10**9)
+    learning_rate: float = parameter(1e-3, "Adam peak learning rate", 1e-9, 1.0)
+    warmup_steps: int = parameter(200, "linear warm-up steps, then cosine decay", 0, 10**9)
+    final_lr_fraction: float = parameter(0.05, "the decay ends at this fraction of the peak", 1e-6, 1.0)
+    grad_clip: float = parameter(1.0, "gradient-norm clip", 1e-9, 1e9)
+    ema_decay: float = parameter(0.998, "EMA of the weights (the EMA weights are shipped)", 0.0, 0.999999)
+    validation_fraction: float = parameter(0.05, "share of the dataset held out for the validation loss", 0.0, 0.49)
+    validation_every: int = parameter(250, "steps between validation losses", 1, 10**9)
+    checkpoint_every: int = parameter(250, "steps between checkpoints", 1, 10**9)
+    seed: int = parameter(0, "seed of the weights, the split, the batches and the noise", 0, 2**63 - 1)
+    threads: int = parameter(1, "torch CPU threads (0: torch's default)", 0, 1024)
+    conditioned: bool = parameter(True, "condition on the problem's parameters (FiLM)")
+    condition_dropout: float = parameter(0.1, "share of batch entries trained unconditionally", 0.0, 1.0)
+    site_dropout: float = parameter(0.2, "of the rest, share with the landing site hidden", 0.0, 1.0)
+    scaling: str = parameter("per_channel", "trajectory scaling", choices=SCALINGS)
 
     def __post_init__(self):
-        as_choice("architecture", self.architecture, sorted(ARCHITECTURES))
-        as_choice("parameterization", self.parameterization, PARAMETERIZATIONS)
-        as_choice("scaling", self.scaling, SCALINGS)
-        object.__setattr__(self, "widths", tuple(as_int("widths", w, 1) for w in self.widths))
-        for name in ("time_dim", "diffusion_steps", "batch_size", "steps", "validation_every", "checkpoint_every",
-                     "threads"):
-            as_int(name, getattr(self, name), 1)
-        as_int("seed", self.seed, 0)
+        check_declared(self)
         if not self.widths:
             raise ConfigError("widths", "must list at least one channel count")
-        as_scalar("learning_rate", self.learning_rate, 0.0, low_open=True)
-        as_scalar("ema_decay", self.ema_decay, 0.0, 1.0, high_open=True)
-        if not 0 <= self.validation_fraction < 0.5:
-            raise ConfigError("validation_fraction", f"must be in [0, 0.5), got {self.validation_fraction!r}")
-        if not 0 < self.final_lr_fraction <= 1:
-            raise ConfigError("final_lr_fraction", f"must be in (0, 1], got {self.final_lr_fraction!r}")
-        for name in ("condition_dropout", "site_dropout"):
-            as_scalar(name, getattr(self, name), 0.0, 1.0)
-        if self.warmup_steps < 0 or self.threads < 0 or not self.grad_clip > 0:
-            raise ConfigError("warmup_steps/threads/grad_clip", "warmup_steps, threads >= 0 and grad_clip > 0")
 
     @classmethod
     def from_yaml(cls, path):
