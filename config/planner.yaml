@@ -1,6 +1,8 @@
 # Parameters of the planner node (ROS 2 parameter file):
 #   planner --ros-args --params-file config/planner.yaml
 # The node's built-in defaults are these values (test/ros/test_parameters.py checks that).
+# Each is declared once, with its description and range, in its dataclass (`planner --help` and
+# docs/planner_node.md list them); a value outside its range is refused.
 # Units: non-dimensional (Table 1), angles in degrees at this boundary.
 planner:
   ros__parameters:

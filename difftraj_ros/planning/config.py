@@ -105,7 +105,7 @@ class PlannerConfig:
     constraint_tolerance: float = parameter(1e-4, "max violation of any node constraint (non-dimensional)", 1e-9, 1.0)
     # A plan holds the plan lock (goals, the service and the timer wait) for up to its deadline.
     deadline_s: float = parameter(3.0, "wall-clock budget of one plan (checked at every sampling step and SCvx "
-                                       "iteration)", 0.01, 3600.0, "s")
+                                       "iteration)", 1e-6, 3600.0, "s")
     cold_start: bool = parameter(True, "try a cold-start SCvx solve when every candidate fails")
     out_of_range: str = parameter("cold_start", "what a state outside the model's training range gets",
                                   choices=OUT_OF_RANGE_ACTIONS)

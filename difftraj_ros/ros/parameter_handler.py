@@ -6,10 +6,13 @@ and nav2's ``parameter_handler.hpp``):
 
 - **on-set** (:meth:`ParameterHandler._validate`): only the names this node owns are looked at
   (``use_sim_time`` and the other names rclpy declares pass through untouched); the complete new
-  configuration is built and checked (values, ranges, the model file, the model's weights and
-  horizon) with no side effect on the node; a failure refuses the change with the reason.
+  configuration is built and checked (values, ranges, the model file, the model's weights, horizon
+  and noise levels) with no side effect on the node; a failure refuses the change with the reason.
+  The descriptors carry the declared ranges, so rclpy refuses a number outside one before.
 - **post-set** (:meth:`ParameterHandler._apply`): hands the validated :class:`Configuration`
-  to the node, which applies it (new planner, warm-up, log directory, timer).
+  to the node, which stages it and returns at once; its planner thread builds and warms up the
+  newest one, once per burst of sets, and puts it in force between plans
+  (``PlannerNode._apply_configuration``).
 
 At startup, :func:`check_arguments` reads the parameter files and ``-p`` names of the command
 line before rclpy does, so a misspelt name, a file without a section for this node, or an
@@ -17,6 +20,7 @@ unreadable or malformed file ends startup with one line naming it instead of bei
 a traceback from rcl).
 """
 
+import os
 from dataclasses import dataclass
 
 import torch
@@ -39,6 +43,7 @@ from difftraj_ros.ros.parameters import (
 # Names rclpy (not this node) declares or interprets; they may appear in this node's section.
 ROS_NAMES = ("use_sim_time", "start_type_description_service")
 ROS_PREFIXES = ("qos_overrides.",)
+LOADED_MODELS = 2   # model files kept loaded (parameter sets switching between them load neither again)
 
 
 def describe(name):
@@ -91,12 +96,16 @@ class Configuration:
 
 
 def check_model(pipeline, config, where="model_path"):
-    """Refuse a model with non-finite weights, one whose horizon the composition does not fit, or a
-    forward-only model under an MCMC corrector (which needs energies)."""
+    """Refuse a model with non-finite weights, one whose horizon the composition does not fit, one with
+    fewer noise levels than ``steps``, or a forward-only model under an MCMC corrector (which needs
+    energies): the settings that fail only with the model."""
     for name, tensor in pipeline.model.state_dict().items():
         if torch.is_floating_point(tensor) and not bool(torch.isfinite(tensor).all()):
             raise ConfigError(where, f"the model has non-finite weights ({name})")
     config.composition.risk.check_horizon(pipeline.horizon)
+    most = pipeline.schedule.sampling_start + 1   # the model's noise levels a reverse process can visit
+    if config.steps > most:
+        raise ConfigError("steps", f"at most {most} with this model (its noise schedule), got {config.steps}")
     if pipeline.forward_only and config.composition.mcmc.kind != "none":
         raise ConfigError("composition.mcmc.kind", f"{config.composition.mcmc.kind} needs an energy model; "
                                                    f"{where} is forward-only (eps/v)")
@@ -122,6 +131,7 @@ class ParameterHandler:
     def __init__(self, node, current, apply, pipeline=None):
         self.node, self._current, self._apply_to_node = node, current, apply
         self._injected = pipeline
+        self._models = {}   # (file, mtime, size) → TrajectoryPipeline, see _load
         self._pending = None
         self.owned = tuple(default_parameters())
         for name, value in default_parameters().items():
@@ -141,19 +151,31 @@ class ParameterHandler:
     def configuration(self, values):
         """A :class:`Configuration` from flat values; raises ConfigError/ModelFileError naming the cause."""
         settings, config = from_parameters(values)
-        current = self._current()
         model_file = settings.model_path or str(default_model(config.composition.mcmc.kind != "none"))
         if self._injected is not None and settings.model_path == NodeSettings.model_path:
             pipeline = self._injected
-        elif current is not None and model_file == current.model_file:
-            pipeline = current.pipeline
         else:
-            try:
-                pipeline = TrajectoryPipeline.from_file(model_file)
-            except ModelFileError as exc:   # torch's own reasons run to paragraphs: keep the first sentence
-                raise ConfigError("model_path", first_sentence(str(exc))) from exc
+            pipeline = self._load(model_file)
         check_model(pipeline, config)
         return Configuration(settings, config, pipeline, model_file)
+
+    def _load(self, model_file):
+        """The model of ``model_file``, loaded once while the file is unchanged: the last
+        :data:`LOADED_MODELS` stay (a set toggling the corrector switches between the bundled two)."""
+        try:
+            stat = os.stat(model_file)
+        except OSError:
+            stat = None   # from_file says why
+        key = (model_file, stat and stat.st_mtime_ns, stat and stat.st_size)
+        if stat is None or key not in self._models:
+            try:
+                self._models[key] = TrajectoryPipeline.from_file(model_file)
+            except ModelFileError as exc:   # torch's own reasons run to paragraphs: keep the first sentence
+                raise ConfigError("model_path", first_sentence(str(exc))) from exc
+        self._models[key] = self._models.pop(key)   # the most recent last
+        while len(self._models) > LOADED_MODELS:
+            self._models.pop(next(iter(self._models)))
+        return self._models[key]
 
     def _validate(self, changes):
         mine = [p for p in changes if p.name in self.owned]

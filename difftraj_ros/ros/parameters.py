@@ -39,7 +39,9 @@ class NodeSettings:
     mcap_dir: str = parameter("log/difftraj", "MCAP log files in this directory; '' = no log")
     log_candidates: bool = parameter(True, "also log every candidate (PlanCandidates, ~190 of the ~205 KiB per plan)")
     frame_id: str = parameter("map", "inertial frame (z up) expected on inputs and used on outputs")
-    torch_threads: int = parameter(1, "torch intra-op threads for sampling", 1, 256)
+    # Each torch thread maps ~16 MB (stacks): 64 add ~1 GB to the planner's 1.3 GB; 256 ran a 4 GiB address
+    # space cap out, and libgomp ends the process when it cannot start a thread.
+    torch_threads: int = parameter(1, "torch intra-op threads for sampling", 1, 64)
     unknown_risk: float = parameter(1.0, "risk of unmapped terrain (off the map, OccupancyGrid -1 cells), 0..1",
                                     0.0, 1.0)
     autostart: bool = parameter(True, "configure and activate at startup; false: wait for planner/change_state "

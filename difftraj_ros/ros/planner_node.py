@@ -77,6 +77,13 @@ class PlannerNode(LifecycleNode):
         # Every warm-up and plan runs on this one thread: SCvx caches its compiled sub-problem per
         # thread, so a plan from a fresh executor thread would otherwise compile inside its deadline.
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
+        # Parameter sets staged for the planner thread to build (see _apply_configuration).
+        self._staging = threading.Lock()
+        self._staged = self._ready = self._build = None
+        self._closing = False
+        # The plan triggers' own group: parameter and lifecycle services (the default group) are
+        # answered while a plan runs.
+        self._plan_group = MutuallyExclusiveCallbackGroup()
         self.plan_id = 0
         self.last_plan = None
         self.last_accepted = None   # the last accepted Plan, the next plan's `previous` (Planner.plan)
@@ -169,7 +176,8 @@ class PlannerNode(LifecycleNode):
     def on_activate(self, state):
         self.inputs = InputCache(self, lambda: self.settings, self._report_rejections)
         self.outputs = PlanOutputs(self, self.settings.frame_id, NODE_NAME)
-        self._service = self.create_service(Trigger, names.PLAN_SERVICE, self._on_plan_request)
+        self._service = self.create_service(Trigger, names.PLAN_SERVICE, self._on_plan_request,
+                                            callback_group=self._plan_group)
         self._action = PlanLandingServer(self)
         # its own group: on a multi-threaded executor the inputs are polled while a plan runs
         self._poll_timer = self.create_timer(POLL_PERIOD_S, self._poll, clock=Clock(clock_type=ClockType.STEADY_TIME),
@@ -207,6 +215,8 @@ class PlannerNode(LifecycleNode):
 
     def _cleanup(self):
         self.close_log()
+        with self._staging:
+            self._staged = self._ready = None
         self.configuration = self.planner = None
 
     @property
@@ -217,20 +227,84 @@ class PlannerNode(LifecycleNode):
     # --- parameters -------------------------------------------------------------------------------
 
     def _apply_configuration(self, configuration, changed):
-        """Put a validated configuration in force (post-set, or configure): no-op when unconfigured."""
-        if self.configuration is None and changed:
-            return   # configure reads the parameters
+        """Put a validated configuration in force: at configure now; after a set (post-set, on the
+        executor) it is only staged and the call returns at once. The planner thread then builds
+        the newest staged one (a new planner, warmed up, when the planner configuration or the model
+        changed): once per burst of sets, as each build takes whatever was staged last. It goes in
+        force between plans: a plan in progress keeps its configuration, the next one waits for the
+        build in progress and uses it."""
+        if self.configuration is None:
+            if not changed:   # configure (a set while unconfigured: configure reads the parameters)
+                planner = self._worker.submit(self._built, configuration, None).result()
+                with self.plan_lock:
+                    self._put_in_force(configuration, planner)
+            return
+        with self._staging:
+            self._staged = configuration
+            if self._build is None:
+                self._build = self._worker.submit(self._build_staged)
+
+    def _built(self, configuration, base):
+        """On the planner thread: the planner for ``configuration``: ``base``'s ``(configuration,
+        planner)`` one if the planner configuration and the model are the same, else a new one, warmed
+        up (a changed cvxpy structure compiles now, not inside a plan's deadline)."""
+        if base is not None and (configuration.config, configuration.pipeline) == (base[0].config, base[0].pipeline):
+            return base[1]
+        planner = Planner(configuration.pipeline, configuration.config)
+        planner.warm_up()
+        return planner
+
+    def _build_staged(self):
+        """On the planner thread: build the newest staged configuration and leave it ready; sets that
+        arrived during the build get one more; then it goes in force as soon as no plan runs."""
+        with self._staging:
+            configuration, self._staged = self._staged, None
+            base = self._ready or ((self.configuration, self.planner) if self.configuration is not None else None)
+        try:
+            ready = configuration, self._built(configuration, base)
+        except Exception as exc:  # noqa: BLE001 -- validated, so unexpected: the old configuration stays
+            self.get_logger().error(f"parameters not applied: building the planner failed: {exc!r}")
+            ready = None
+        with self._staging:
+            if self._closing:
+                self._build = None
+                return
+            self._ready = ready or self._ready
+            self._build = self._worker.submit(self._build_staged) if self._staged is not None else None
+        threading.Thread(target=self._take_ready, kwargs={"lock": True}, daemon=True).start()
+
+    def _take_ready(self, lock=False, wait=False):
+        """Put the built configuration in force (under the plan lock: ``lock`` takes it); ``wait``: first
+        wait for the build in progress."""
+        if lock:
+            with self.plan_lock:
+                return self._take_ready(wait=wait)
+        build = self._build
+        if wait and build is not None:
+            build.result()
+        with self._staging:
+            ready, self._ready = self._ready, None
+        if ready is not None and self.configuration is not None and not self._closing:   # not after a cleanup
+            self._put_in_force(*ready)
+
+    def settle_configuration(self):
+        """Wait until every parameter set so far is in force; returns the :class:`Configuration`."""
+        while True:
+            with self._staging:
+                build = self._build
+            if build is None:
+                break
+            build.result()
+        self._take_ready(lock=True)
+        return self.configuration
+
+    def _put_in_force(self, configuration, planner):
+        """Under the plan lock: ``configuration`` and its planner in force, with their effects on the node."""
         old = self.configuration
         torch.set_num_threads(configuration.settings.torch_threads)
-        planner = self.planner
-        if old is None or (configuration.config, configuration.pipeline) != (old.config, old.pipeline):
-            planner = Planner(configuration.pipeline, configuration.config)
-            # a changed cvxpy structure compiles now, not inside a plan's deadline
-            self._worker.submit(planner.warm_up).result()
-        with self.plan_lock:
-            self.configuration, self.planner = configuration, planner
-            if self.outputs is not None:
-                self.outputs.frame_id = configuration.settings.frame_id
+        self.configuration, self.planner = configuration, planner
+        if self.outputs is not None:
+            self.outputs.frame_id = configuration.settings.frame_id
         if old is None:
             return
         if configuration.settings.log_settings() != old.settings.log_settings():
@@ -246,7 +320,8 @@ class PlannerNode(LifecycleNode):
             self.destroy_timer(self.timer)
             self.timer = None
         if self.settings.replan_rate_hz > 0:
-            self.timer = self.create_timer(1.0 / self.settings.replan_rate_hz, self._on_timer)
+            self.timer = self.create_timer(1.0 / self.settings.replan_rate_hz, self._on_timer,
+                                           callback_group=self._plan_group)
 
     # --- inputs and housekeeping ------------------------------------------------------------------
 
@@ -314,6 +389,7 @@ class PlannerNode(LifecycleNode):
             self.plan_lock.release()
 
     def _attempt(self, request):
+        self._take_ready(wait=True)   # parameters set before this plan: their build, in force
         self.plan_id += 1
         plan_id, start = self.plan_id, time.perf_counter()
         self.inputs.take()
@@ -393,6 +469,8 @@ class PlannerNode(LifecycleNode):
             self.log = None
 
     def destroy_node(self):
+        with self._staging:
+            self._closing = True   # a build in progress puts nothing in force
         if self.activated:
             self._deactivate()
         self.close_log()

@@ -151,6 +151,7 @@ def test_parameters_are_validated_at_startup_and_on_set(executor, ros_context, b
     assert harness.planner.planner.config.sampler == "ddim"
     results = harness.planner.set_parameters([Parameter("candidates", value=8), Parameter("glideslope_deg", value=0.0)])
     assert all(result.successful for result in results)
+    harness.planner.settle_configuration()   # built off the executor
     assert harness.planner.planner.config.candidates == 8 and harness.planner.planner.config.glideslope_deg is None
 
 

@@ -135,6 +135,7 @@ def test_names_the_node_does_not_own_pass_through_and_changes_apply_after_valida
         assert not result.successful and reason in result.reason, (name, result.reason)
     assert planner.planner is before and planner.get_parameter("composition.mcmc.steps").value == 2
     [result] = planner.set_parameters([Parameter("candidates", value=8)])
+    planner.settle_configuration()   # built off the executor
     assert result.successful and planner.planner is not before and planner.planner.config.candidates == 8
 
 
