@@ -2,6 +2,7 @@
 bad input, MCAP log. One Context per test on a reserved domain with discovery off (ros_support)."""
 
 import re
+import threading
 import time
 
 import numpy as np
@@ -13,7 +14,7 @@ from rclpy.parameter import Parameter
 from ros_support import spin_until
 
 from difftraj_ros.core.validation import ConfigError
-from difftraj_ros.planning.planner import PlanStatus
+from difftraj_ros.planning.planner import Planner, PlanStatus
 from difftraj_ros.ros import conversions as messages
 from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
@@ -280,3 +281,29 @@ def test_the_next_plan_starts_from_the_last_accepted_one_when_the_state_lies_on_
     assert again.status.accepted and harness.planner.last_accepted is again
     harness.settle()
     assert "replan: from the previous plan" in harness.received["status"][-1].status_message
+
+
+def test_sets_during_a_plan_are_answered_at_once_built_once_and_used_by_the_next_plan(harness, obstacle_map,
+                                                                                       monkeypatch):
+    warm_ups = []
+    real_warm_up = Planner.warm_up
+    monkeypatch.setattr(Planner, "warm_up", lambda planner: (warm_ups.append(planner.config.candidates),
+                                                             real_warm_up(planner)))
+    harness.send_map(obstacle_map)
+    harness.send_state()
+    harness.settle()
+    plans = []
+    running = threading.Thread(target=lambda: plans.append(harness.planner.plan_now()))
+    running.start()
+    assert spin_until(harness.executor, harness.planner.plan_lock.locked, timeout=10.0)
+    for candidates in range(8, 28):   # a burst of sets while the plan runs
+        start = time.monotonic()
+        [result] = harness.planner.set_parameters([Parameter("candidates", value=candidates)])
+        assert result.successful and time.monotonic() - start < 1.0
+    running.join(timeout=300.0)
+    assert len(plans[0].candidates) == 16            # the plan in progress kept its configuration
+    harness.planner.settle_configuration()
+    assert warm_ups == [27]                           # one build for the burst, of its last value
+    harness.send_state()
+    harness.settle()
+    assert len(harness.planner.plan_now().candidates) == 27
