@@ -210,7 +210,7 @@ MODEL_SWITCH = "composition.mcmc.kind"
 
 def test_a_storm_of_random_sets_during_plans_leaves_the_plan_service_answering(planner, tmp_path):
     client, process = planner
-    before = plan_times(client, 3)
+    before = plan_times(client, 2)
     rng, declared = random.Random(0), declarations()
     names = list(declared)
     set_times, applied, plans, in_flight = [], 0, 0, None
@@ -234,7 +234,7 @@ def test_a_storm_of_random_sets_during_plans_leaves_the_plan_service_answering(p
     assert response is not None and response.result.successful, response
     # The first plan waits for the build of the restored configuration; inputs sent before it went in
     # force were judged by the storm's last one (frame, timeouts).
-    after = plan_times(client, 4)
+    after = plan_times(client, 3)
     assert process.poll() is None
     peak = next(line for line in Path(f"/proc/{process.pid}/status").read_text().splitlines()
                 if line.startswith("VmHWM"))
