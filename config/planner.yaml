@@ -20,7 +20,7 @@ planner:
                                 # ~0.7 GiB/h with log_candidates, ~30 MB/h without
     log_split_duration_s: 3600.0  # new log file when one spans this long (node clock s; 0 = never)
     log_max_files: 0            # log files of one run kept, oldest removed (0 = all: ~17 GiB a day at 1 Hz)
-    max_risk_map_cells: 1000000  # a risk map with more cells is refused (INVALID_INPUT); the previous one stays
+    max_risk_map_cells: 65536   # a risk map with more cells (256 x 256) is refused (INVALID_INPUT); the last one stays
     log_plan_limit_mib: 8.0     # log bytes per plan: its records past this are not logged, the status says so (0 = no cap)
     goal_queue: 10              # plan_landing goals accepted and unfinished at once (planning included); more: rejected
 

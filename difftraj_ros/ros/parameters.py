@@ -57,7 +57,7 @@ class NodeSettings:
     log_split_duration_s: float = parameter(3600.0, "start a new log file when one spans this long, node clock s "
                                                     "(0 = never)", 0.0, 1e9)
     log_max_files: int = parameter(0, "log files of one run kept, the oldest removed (0 = all)", 0, 1000000)
-    max_risk_map_cells: int = parameter(1000000, "a risk map with more cells (width x height) is refused as invalid "
+    max_risk_map_cells: int = parameter(65536, "a risk map with more cells (width x height) is refused as invalid "
                                                  "input (the previous map stays in use)", 1, 100000000)
     log_plan_limit_mib: float = parameter(8.0, "MCAP log bytes per plan, MiB: a plan's input and output records "
                                                "past it are not logged, and its status says which (0 = no cap)",

@@ -80,6 +80,10 @@ def test_checkpoint_round_trip(tiny_model_file, solved_trajectories):
 def test_bad_model_files_give_clear_errors(tiny_model_file, tmp_path):
     with pytest.raises(ModelFileError, match="no such file"):
         load_model(tmp_path / "missing.pt")
+    with pytest.raises(ModelFileError, match="is a directory, not a model file"):
+        load_model(tmp_path)
+    with pytest.raises(ModelFileError, match="not a regular file"):
+        load_model("/dev/zero")
     truncated = tmp_path / "truncated.pt"
     truncated.write_bytes(tiny_model_file.read_bytes()[:1000])
     with pytest.raises(ModelFileError, match="truncated or corrupt"):

@@ -291,7 +291,7 @@ def test_recover_copies_a_complete_file(tmp_path):
 
 def test_recover_refuses_bad_paths(tmp_path):
     write_sample_log(tmp_path / "log.mcap")
-    with pytest.raises(ValueError, match="is the source file"):
+    with pytest.raises(ValueError, match="is the source file; choose another --out, or leave --out out"):
         recover(tmp_path / "log.mcap", tmp_path / "." / "log.mcap")
     (tmp_path / "text.mcap").write_text("not mcap")
     with pytest.raises(ValueError, match="not an MCAP file"):

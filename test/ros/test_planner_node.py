@@ -12,6 +12,7 @@ from planner_harness import Harness
 from rclpy.parameter import Parameter
 from ros_support import spin_until
 
+from difftraj_ros.core.risk_map import RiskMap
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.planning.planner import PlanStatus
 from difftraj_ros.ros import conversions as messages
@@ -127,7 +128,13 @@ def test_stale_and_out_of_range_states_are_reported(executor, ros_context, bundl
     harness.send_state(stamp=messages.seconds_to_stamp(old))
     harness.settle()
     response = harness.request_plan()
-    assert not response.success and "STALE_INPUT" in response.message and "30" in response.message
+    assert not response.success and "STALE_INPUT" in response.message
+    assert re.search(r"stamp is 3\d(\.\d+)? s old", response.message), response.message
+    harness.send_state(stamp=messages.seconds_to_stamp(old + 630.0))   # 600 s ahead of the node clock
+    harness.settle()
+    response = harness.request_plan()
+    assert "STALE_INPUT" in response.message and re.search(r"stamp is (59\d|600) s in the future", response.message), \
+        response.message   # not "-600 s old"
     state = Problem().x0.copy()
     state[2] = 9.0
     harness.send_state(state)
@@ -231,6 +238,38 @@ def test_candidates_can_be_left_out_of_the_log(executor, ros_context, bundled_pi
     with open(log, "rb") as stream:
         topics = {m.channel.topic for m in read_ros2_messages(stream)}
     assert "/planner/trajectory" in topics and "/planner/plan_candidates" not in topics
+
+
+def test_a_map_of_more_cells_than_the_limit_is_refused_and_the_previous_one_stays(
+        executor, ros_context, bundled_pipeline, tmp_path, obstacle_map):
+    harness = Harness(executor, ros_context, bundled_pipeline, tmp_path, max_risk_map_cells=80 * 80)
+    harness.send_state()
+    harness.send_map(obstacle_map)
+    assert spin_until(executor, lambda: harness.planner.risk_map is not None)
+    fine = RiskMap(np.zeros((81, 80)), obstacle_map.origin, obstacle_map.resolution)   # one row too many
+    harness.send_map(fine)
+    harness.settle()
+    assert harness.planner.risk_map.risk.shape == (80, 80)   # the previous map stays in use
+    [(status, message)] = [s for s in harness.statuses() if s[0] == PlanStatus.INVALID_INPUT]
+    assert "80 x 81 = 6480 cells is more than max_risk_map_cells 6400" in message, message
+
+
+def test_a_plans_log_records_past_its_cap_are_left_out_and_the_status_says_which(
+        executor, ros_context, bundled_pipeline, tmp_path, obstacle_map):
+    # 0.05 MiB: the map (6 KiB), the state and the trajectory fit, the candidates (~190 KiB) do not
+    harness = Harness(executor, ros_context, bundled_pipeline, tmp_path, log_plan_limit_mib=0.05)
+    harness.send_map(obstacle_map)
+    harness.send_state()
+    harness.settle()
+    assert harness.request_plan().success
+    status = harness.received["status"][-1].status_message
+    assert "/planner/plan_candidates not logged: this plan's records would pass log_plan_limit_mib 0.05" in status
+    harness.planner.close_log()
+    [log] = tmp_path.glob("*.mcap")
+    with open(log, "rb") as stream:
+        topics = {m.channel.topic for m in read_ros2_messages(stream)}
+    assert {"/planner/trajectory", "/planner/status", "/landing/risk_map"} <= topics
+    assert "/planner/plan_candidates" not in topics
 
 
 def test_a_plan_takes_the_newest_valid_state_of_a_burst_and_counts_only_the_newer_invalid_ones(harness,

@@ -196,6 +196,18 @@ def test_a_map_far_from_the_reachable_area_fails_with_the_reason(harness):
     assert "does not cover the reachable landing area" in response.message
 
 
+def test_a_state_too_low_for_any_cell_under_the_glideslope_says_so(harness, obstacle_map):
+    harness.send_map(obstacle_map)   # it covers the landing box: only the glideslope cone misses every cell
+    state = Problem().x0.copy()
+    state[2] = 1e-6
+    harness.send_state(state)
+    harness.settle()
+    response = harness.request_plan()
+    assert not response.success and "does not cover" not in response.message
+    assert "under the 30 deg glideslope from the state: at altitude 1e-06 a site must lie within about 1.73e-06 m" \
+        in response.message, response.message
+
+
 # --- the action ---------------------------------------------------------------------------------
 
 @pytest.fixture

@@ -16,7 +16,7 @@ from ros_support import spin_until
 from std_msgs.msg import String
 
 from difftraj_ros.ros.mcap_log import LoggedMessage, McapLog, TruncatedLogError
-from difftraj_ros.ros.replay import BagReplayer, replay_qos
+from difftraj_ros.ros.replay import BagReplayer, build_parser, replay_qos
 
 REPO = Path(__file__).resolve().parents[2]
 TENTH = 100_000_000   # ns
@@ -174,6 +174,16 @@ def test_main_reports_a_missing_bag(tmp_path):
     process = replay_process(tmp_path / "missing.mcap")
     _, err = process.communicate(timeout=60)
     assert process.returncode == 1 and "missing.mcap does not exist" in err
+
+
+def test_main_reports_a_directory_and_refuses_a_negative_wait(tmp_path, capsys):
+    (tmp_path / "planner_1.mcap").write_bytes(b"")
+    process = replay_process(tmp_path)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 1 and "is a directory; give one .mcap file (it holds 1: e.g." in err, err
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["bag.mcap", "--wait-for-subscribers", "-1"])
+    assert "must be a finite number of seconds >= 0, got -1" in capsys.readouterr().err
 
 
 def test_main_fails_when_no_subscriber_matches(bag):

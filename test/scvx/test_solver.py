@@ -107,6 +107,25 @@ def test_infeasible_problem_is_reported_not_converged():
     assert sol.trajectory.shape == (problem.K, L.CHANNELS)
 
 
+def test_a_stalled_solve_ends_early_as_infeasible():
+    # thrust-to-weight 0.83: the defects cycle around 0.3-0.7 and never fall (docs/scvx.md)
+    problem = Problem(T_max=2.5)
+    sol = scvx.solve(problem)
+    assert not sol.converged and sol.reason.startswith("infeasible: defect stalled"), sol.reason
+    assert 2 * scvx.STALL_WINDOW <= sol.iterations < scvx.ScvxSettings().max_iterations
+
+
+@pytest.mark.parametrize("defects, stalled", [
+    ([1.0] * 19, None),                                      # too few iterations to judge
+    ([1.0] * 10 + [0.95] * 10, 0.95),                        # less than a 10 % decrease: stalled
+    ([1.0] * 10 + [0.85] * 10, None),                        # a 15 % decrease: still progressing
+    ([1.0] * 10 + [1e-5] * 10, None),                        # a big decrease
+    ([1e-4] * 20, None),                                     # below STALL_DEFECT x tol_defect: never a stall
+])
+def test_the_stall_test(defects, stalled):
+    assert scvx._stalled(defects, scvx.STALL_DEFECT * scvx.ScvxSettings().tol_defect) == stalled
+
+
 def _stationarity_check(problem, cold):
     """Converged means stationary: the sub-problem solved about the solution gives it back, so a
     solve started there stops at once and moves nothing. (The restart first projects the guess,
