@@ -41,9 +41,6 @@ planner:
     max_refinements: 4          # candidates refined with SCvx before the cold start
     glideslope_deg: 30.0        # glideslope cone, composed into sampling and imposed on SCvx; 0 = off
     risk_threshold: 0.05        # highest acceptable landing-site risk (risk = OccupancyGrid value / 100)
-    risk_weight: 10.0           # ranking score = risk_weight * risk + fuel_weight * fuel + defect_weight * defect
-    fuel_weight: 1.0
-    defect_weight: 1.0
     propagation_tolerance: 0.001  # max miss of the nonlinear propagation at touchdown (position, velocity)
     constraint_tolerance: 0.0001  # max violation of any node constraint
     deadline_s: 3.0             # wall-clock budget of one plan

@@ -110,10 +110,6 @@ class PlannerConfig:
                                                 off=0.0)
     risk_threshold: float = parameter(0.05, "highest acceptable landing-site risk, 0..1 (also what the targets "
                                             "must meet)", 0.0, 1.0)
-    # Only the ratios of the ranking weights matter.
-    risk_weight: float = parameter(10.0, "ranking weight of the site risk", 0.0, 1e6)
-    fuel_weight: float = parameter(1.0, "ranking weight of the fuel", 0.0, 1e6)
-    defect_weight: float = parameter(1.0, "ranking weight of the translational dynamics defect", 0.0, 1e6)
     propagation_tolerance: float = parameter(1e-3, "max miss of the nonlinear propagation at touchdown "
                                                    "(non-dimensional)", 1e-9, 1.0)
     constraint_tolerance: float = parameter(1e-4, "max violation of any node constraint (non-dimensional)", 1e-9, 1.0)

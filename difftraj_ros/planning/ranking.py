@@ -13,7 +13,6 @@ from difftraj_ros.core.geometry import glideslope_excess
 from difftraj_ros.core.quaternion import to_euler_deg
 from difftraj_ros.diffusion.conditioning import CONDITION_NAMES
 from difftraj_ros.planning.config import CONE_MARGIN
-from difftraj_ros.planning.defect import translational_defect
 from difftraj_ros.scvx.solver import estimate_t_f
 from difftraj_ros.vehicle.problem import Problem
 
@@ -32,19 +31,6 @@ def candidate_costs(candidates, risks, config, mapped=None):
     else:
         cost = np.array([estimate_t_f(candidate) for candidate in candidates])
     return _admissible(candidates, cost, risks, config, mapped)
-
-
-def candidate_scores(candidates, risks, config, gravity=(0.0, 0.0, -1.0), mapped=None):
-    """Ranking score ``(N,)`` of ``candidates (N, K, 17)`` with site risks ``(N,)``: lower is better.
-
-    ``score = w_risk·R(site) + w_fuel·(m_0 − m_K) + w_defect·d`` with ``d`` the translational
-    defect (:func:`~difftraj_ros.planning.defect.translational_defect`); inadmissible candidates add
-    :data:`INADMISSIBLE` (:func:`_admissible`).
-    """
-    fuel = candidates[:, 0, L.M] - candidates[:, -1, L.M]
-    defect = translational_defect(candidates, gravity)
-    score = config.risk_weight * risks + config.fuel_weight * fuel + config.defect_weight * defect
-    return _admissible(candidates, score, risks, config, mapped)
 
 
 def _admissible(candidates, score, risks, config, mapped):

@@ -42,7 +42,7 @@ from difftraj_ros.diffusion.conditioning import condition_vector
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 from difftraj_ros.planning.config import CONE_MARGIN, PlannerConfig
 from difftraj_ros.planning.planner import Planner
-from difftraj_ros.planning.ranking import INADMISSIBLE, candidate_scores, touchdown_inpainting
+from difftraj_ros.planning.ranking import INADMISSIBLE, candidate_costs, touchdown_inpainting
 from difftraj_ros.studies import figures
 from difftraj_ros.studies.evaluation import channel_statistics
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
@@ -81,7 +81,6 @@ def sampling_grid(models, requests, candidates=(8, 16, 32, 64), steps=(2, 3, 5, 
     wall ms of a warm ``sample`` call, glideslope-violating segment share, admitted share (the
     ranking's admissibility), mean landing risk of the best admitted candidate."""
     config = config or PlannerConfig()
-    gravity = Problem().g
     rows = []
     for count in candidates:
         for step_count in steps:
@@ -103,7 +102,7 @@ def sampling_grid(models, requests, candidates=(8, 16, 32, 64), steps=(2, 3, 5, 
                     risks[finite] = risk_map.lookup(sites[finite])
                     mapped = np.zeros(len(z), dtype=bool)
                     mapped[finite] = risk_map.contains(sites[finite])
-                    scores = candidate_scores(z, risks, config, gravity, mapped=mapped)
+                    scores = candidate_costs(z, risks, config, mapped=mapped)
                     cell["admitted"].append(float(np.mean(scores < INADMISSIBLE)))
                     if scores.min() < INADMISSIBLE:
                         cell["best"].append(float(risks[np.argmin(scores)]))
