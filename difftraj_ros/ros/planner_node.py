@@ -65,7 +65,9 @@ CLOCK_WARNING_PERIOD_S = 1.0  # how often /diagnostics says that no /clock has a
 CONFIGURE_ERRORS = (ConfigError, ModelFileError, ValueError, TypeError, OSError)
 LOCK_POLL_S = 0.02            # how often a request waiting for the plan in progress checks should_stop
 SETTLE_TIMEOUT_S = 10.0       # deactivate waits this long at most for the goals' results to be with the server
-DISCOVERY_S = 1.0             # the console script looks this long (from construction) for a node of its own name
+# The console script looks this long (from construction) for a node of its own name: 1 s missed the first
+# planner under the full suite's load once configure became quick (the planner model loads in milliseconds).
+DISCOVERY_S = 2.0
 RESULT_SEND_S = 0.2           # a result response this recent may still be in flight: the server stays that long
 
 
@@ -110,6 +112,8 @@ class PlannerNode(LifecycleNode):
         except ConfigError:
             self.destroy_node()
             raise
+        if refuse_duplicate:   # before configure, whose log lines would precede the one-line refusal
+            self._refuse_duplicate(created + DISCOVERY_S)
         self._autostarting = self.get_parameter("autostart").value
         if self._autostarting:
             self.trigger_configure()
@@ -117,8 +121,6 @@ class PlannerNode(LifecycleNode):
                 error = self.configure_error
                 self.destroy_node()
                 raise error
-        if refuse_duplicate:
-            self._refuse_duplicate(created + DISCOVERY_S)
         if self._autostarting:
             self.trigger_activate()
             self._autostarting = False

@@ -341,9 +341,9 @@ def test_sets_during_a_plan_are_answered_at_once_built_once_and_used_by_the_next
         [result] = harness.planner.set_parameters([Parameter("candidates", value=candidates)])
         assert result.successful and time.monotonic() - start < 1.0
     running.join(timeout=300.0)
-    assert len(plans[0].candidates) == 16            # the plan in progress kept its configuration
+    assert len(plans[0].candidates) == 16 + 1        # the plan in progress kept its configuration (and the mean)
     harness.planner.settle_configuration()
     assert warm_ups == [27]                           # one build for the burst, of its last value
     harness.send_state()
     harness.settle()
-    assert len(harness.planner.plan_now().candidates) == 27
+    assert len(harness.planner.plan_now().candidates) == 27 + 1
