@@ -65,7 +65,9 @@ CLOCK_WARNING_PERIOD_S = 1.0  # how often /diagnostics says that no /clock has a
 CONFIGURE_ERRORS = (ConfigError, ModelFileError, ValueError, TypeError, OSError)
 LOCK_POLL_S = 0.02            # how often a request waiting for the plan in progress checks should_stop
 SETTLE_TIMEOUT_S = 10.0       # deactivate waits this long at most for the goals' results to be with the server
-DISCOVERY_S = 1.0             # the console script looks this long (from construction) for a node of its own name
+# The console script looks this long (from construction, configure included) for a node of its own name:
+# on the loaded 2 cores another process's node took 2-3 s to appear in the graph.
+DISCOVERY_S = 5.0
 RESULT_SEND_S = 0.2           # a result response this recent may still be in flight: the server stays that long
 
 

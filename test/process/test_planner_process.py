@@ -208,7 +208,7 @@ def test_the_planner_executable_stops_cleanly_on_a_signal(domain, tmp_path, sig)
 
 # Once failed: a Ctrl-C inside numpy's C initialisation surfaced as an ImportError (now only noted
 # during the imports), and the interpreter's exit re-raised a caught one (exit -2/-6; now os._exit).
-# Not covered: the first ~0.15 s on a loaded machine, where the interpreter itself starts (site, runpy).
+# Not covered: the first ~50-80 ms, where the interpreter itself starts (site, runpy): docs/planner_node.md.
 @pytest.mark.parametrize("delay_s", [0.3, 0.8, 1.5, 2.5, 3.0, 4.0])
 def test_sigint_at_any_moment_of_startup_exits_0_with_at_most_one_line(domain, tmp_path, delay_s):
     # as the installed console script runs it (setup.py: planner = difftraj_ros_launch:planner)
@@ -468,7 +468,9 @@ def test_a_second_planner_of_the_same_name_is_refused_with_one_line(domain, tmp_
                        discovery="LOCALHOST")
         assert finish(second, 120.0) == 2
         out, err = output(second)
-        assert "another node named /planner is already running" in err and len(err.strip().splitlines()) == 1, err
+        refusal = err.strip().splitlines()[-1]   # after configure's one "planning: ..." line
+        assert refusal.startswith("error: node: another node named /planner is already running"), err
+        assert "Traceback" not in err and err.count("error:") == 1, err
         assert first.poll() is None   # the first one goes on
     finally:
         first.send_signal(signal.SIGTERM)
