@@ -65,9 +65,10 @@ CLOCK_WARNING_PERIOD_S = 1.0  # how often /diagnostics says that no /clock has a
 CONFIGURE_ERRORS = (ConfigError, ModelFileError, ValueError, TypeError, OSError)
 LOCK_POLL_S = 0.02            # how often a request waiting for the plan in progress checks should_stop
 SETTLE_TIMEOUT_S = 10.0       # deactivate waits this long at most for the goals' results to be with the server
-# The console script looks this long (from construction) for a node of its own name: 1 s missed the first
-# planner under the full suite's load once configure became quick (the planner model loads in milliseconds).
-DISCOVERY_S = 2.0
+# The console script looks this long (from construction, before configure: its log lines would precede the
+# one-line refusal) for a node of its own name: on the loaded 2 cores another process's node took 2-3 s to
+# appear in the graph.
+DISCOVERY_S = 3.0
 RESULT_SEND_S = 0.2           # a result response this recent may still be in flight: the server stays that long
 
 
