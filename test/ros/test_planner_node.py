@@ -329,6 +329,11 @@ def test_sets_during_a_plan_are_answered_at_once_built_once_and_used_by_the_next
     real_warm_up = Planner.warm_up
     monkeypatch.setattr(Planner, "warm_up", lambda planner: (warm_ups.append(planner.config.candidates),
                                                              real_warm_up(planner)))
+    # A plan long enough for the whole burst to arrive while it runs (a default plan takes ~0.1 s).
+    [result] = harness.planner.set_parameters([Parameter("steps", value=400)])
+    assert result.successful
+    harness.planner.settle_configuration()
+    warm_ups.clear()
     harness.send_map(obstacle_map)
     harness.send_state()
     harness.settle()
