@@ -50,6 +50,19 @@ def time_mlp(embed_dim, hidden):
                          nn.Linear(hidden, hidden))
 
 
+def embedding(network, x, t, cond):
+    """The ``(B, E)`` embedding of steps ``t (B,)`` and, for a conditioned ``network`` (``condition_dim`` > 0),
+    its condition input ``cond (B, condition_dim)`` concatenated (None: the all-zero unconditional input)."""
+    emb = network.time(t.to(x.dtype))
+    if network.condition_dim:
+        if cond is None:
+            cond = torch.zeros(x.shape[0], network.condition_dim, dtype=x.dtype, device=x.device)
+        return torch.cat([emb, network.condition(cond.to(x.dtype))], dim=1)
+    if cond is not None:
+        raise ValueError("this network is unconditioned; it takes no condition")
+    return emb
+
+
 def _groups(channels):
     return 8 if channels % 8 == 0 else 1
 
@@ -115,13 +128,7 @@ class TemporalUNet1d(nn.Module):
 
     def forward(self, x, t, cond=None):
         """``x (B, K, C)``, ``t (B,)``, ``cond (B, condition_dim)`` or None → ``(B, K, C)``."""
-        emb = self.time(t.to(x.dtype))
-        if self.condition_dim:
-            if cond is None:
-                cond = torch.zeros(x.shape[0], self.condition_dim, dtype=x.dtype, device=x.device)
-            emb = torch.cat([emb, self.condition(cond.to(x.dtype))], dim=1)
-        elif cond is not None:
-            raise ValueError("this network is unconditioned; it takes no condition")
+        emb = embedding(self, x, t, cond)
         h = x.transpose(1, 2)
         skips = []
         for block1, block2, downsample in self.down:
@@ -227,13 +234,7 @@ class TrajectoryMLP(nn.Module):
 
     def forward(self, x, t, cond=None):
         """``x (B, K, C)``, ``t (B,)``, ``cond (B, condition_dim)`` or None → ``(B, K, C)``."""
-        emb = self.time(t.to(x.dtype))
-        if self.condition_dim:
-            if cond is None:
-                cond = torch.zeros(x.shape[0], self.condition_dim, dtype=x.dtype, device=x.device)
-            emb = torch.cat([emb, self.condition(cond.to(x.dtype))], dim=1)
-        elif cond is not None:
-            raise ValueError("this network is unconditioned; it takes no condition")
+        emb = embedding(self, x, t, cond)
         h = self.inner(x.reshape(x.shape[0], -1))
         for block in self.blocks:
             h = block(h, emb)
