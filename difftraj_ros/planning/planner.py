@@ -579,19 +579,21 @@ class Planner:
         trail.time_ranking = time.perf_counter() - begin
         request.report.best = (mean, float(trail.scores[mean]))
 
+        config = self.config
+
         def site_given(target):   # the model's estimate of the optimum to the target's cell
             return lambda: self._site_given_mean(request, trail, target.anchor)
 
         def proposals():
-            for index in order:
+            for index in order:   # a mean on risky ground goes to the nearest safe cell, from samples given it
                 target = self._target(request, trail, index)
-                if target is not None:
-                    yield index, target, (lambda i=index: candidates[i]) if trail.scores[index] < INADMISSIBLE \
-                        else site_given(target)
-            config = self.config   # the cells nearest the predicted divert site, as the baseline's
-            for target in targets(request.risk_map, request.problem, config.risk_threshold,
-                                  candidates[mean, -1, L.R_XY], config.site_box_width, config.max_refinements,
-                                  FAILED_SITE_RADIUS):
+                if target is None:
+                    continue
+                admissible = trail.scores[index] < INADMISSIBLE
+                yield index, target, (lambda i=index: candidates[i]) if admissible else site_given(target)
+            nearest = targets(request.risk_map, request.problem, config.risk_threshold, candidates[mean, -1, L.R_XY],
+                              config.site_box_width, config.max_refinements, FAILED_SITE_RADIUS)
+            for target in nearest:   # the cells nearest the predicted divert site, as the baseline's
                 yield mean, target, site_given(target)
 
         return self._refine_in_order(request, trail, proposals())
@@ -609,9 +611,9 @@ class Planner:
         begin = time.perf_counter()
         self._rank(request, trail, candidates)
         trail.time_ranking = time.perf_counter() - begin
-        proposals = ((index, self._target(request, trail, index), lambda i=index: candidates[i])
-                     for index in range(len(candidates)))
-        return self._refine_in_order(request, trail, ((i, t, g) for i, t, g in proposals if t is not None))
+        placed = ((index, self._target(request, trail, index)) for index in range(len(candidates)))
+        return self._refine_in_order(request, trail, ((index, target, lambda i=index: candidates[i])
+                                                      for index, target in placed if target is not None))
 
     def _rank(self, request, trail, candidates):
         """The candidates, their site risks and costs (:func:`~difftraj_ros.planning.ranking.candidate_costs`)
