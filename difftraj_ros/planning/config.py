@@ -38,7 +38,7 @@ REPLAN_TOLERANCE = 0.1
 REPLAN_STEPS = 2   # reverse steps (of ``steps``) run from the previous plan noised to that level
 
 OUT_OF_RANGE_ACTIONS = ("cold_start", "reject")
-# `bench planner --baseline`: the composition's candidate boxes (docs/measurements.md#planner-node).
+# The composition's safe boxes: 0.5, 1 and 2 m measured alike (30 requests: 5 SCvx iterations, t_f 1.000 each).
 SITE_BOX_WIDTH = 1.0
 
 # Vehicle fields of Problem the planner takes from its configuration (the state gives the rest), declared
@@ -60,9 +60,9 @@ class PlannerConfig:
     """Planner settings (the ``planner`` section of ``config/planner.yaml``).
 
     ``site_selection``: a strategy of :data:`~difftraj_ros.planning.strategies.SITE_SELECTIONS`:
-    ``composition`` (the default, the paper's: risk-negated samples with the site hidden, ranked by
-    predicted cost under the risk threshold, refined in safe boxes up to ``site_box_width`` wide, then
-    the divert) or ``divert`` (a free-site SCvx solve first, then the admissible cells nearest to its site
+    ``composition`` (the default, the paper's: samples with the site hidden, their mean and then the
+    admissible ones by predicted cost refined in safe boxes up to ``site_box_width`` wide, then the
+    divert), ``retrieval`` (the nearest dataset trajectories refined the same way) or ``divert`` (a free-site SCvx solve first, then the admissible cells nearest to its site
     with safe boxes up to ``target_width`` wide, warm-started by ``warm_start``, one of
     :data:`~difftraj_ros.planning.strategies.WARM_STARTS`); see :mod:`~difftraj_ros.planning.planner`.
     ``candidates``: diffusion samples per sampling.
