@@ -62,8 +62,9 @@ class PlannerConfig:
     ``site_selection``: a strategy of :data:`~difftraj_ros.planning.strategies.SITE_SELECTIONS`:
     ``composition`` (the default, the paper's: samples with the site hidden, their mean and then the
     admissible ones by predicted cost refined in safe boxes up to ``site_box_width`` wide, then the
-    divert), ``retrieval`` (the nearest dataset trajectories refined the same way) or ``divert`` (a free-site SCvx solve first, then the admissible cells nearest to its site
-    with safe boxes up to ``target_width`` wide, warm-started by ``warm_start``, one of
+    divert), ``retrieval`` (the nearest dataset trajectories refined the same way) or ``divert`` (a
+    free-site SCvx solve first, then the admissible cells nearest to its site with safe boxes up to
+    ``target_width`` wide, warm-started by ``warm_start``, one of
     :data:`~difftraj_ros.planning.strategies.WARM_STARTS`); see :mod:`~difftraj_ros.planning.planner`.
     ``candidates``: diffusion samples per sampling.
     ``reachability``: screen every site with the 3-DoF test (:mod:`~difftraj_ros.planning.reachability`)
