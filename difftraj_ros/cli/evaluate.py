@@ -41,6 +41,9 @@ def _register_distribution(evaluate_sub):
     sampler_options(e)
     add(e, "seed", "sampling seed (default 0)", default=0)
     add(e, "out", "folder for report.json and figures", default=OUT_DEFAULT)
+    e.add_argument("--planner-view", action="store_true",
+                   help="sample as the planner does (node 0 and the touchdown inpainted from each reference) and "
+                        "judge the inner nodes only")
     e.set_defaults(func=cmd_evaluate_distribution)
 
 
@@ -68,7 +71,7 @@ def cmd_evaluate_distribution(args):
     free_site = dataset.is_free_site(args.reference)   # its diverts: the site is what the model must predict
     report = evaluate_distribution(pipeline, reference, n=args.n, seed=args.seed, sampler=args.sampler,
                                    steps=args.steps, out_dir=args.out, conditions=training_pairs(held_out)[0],
-                                   use_site=not free_site)
+                                   use_site=not free_site, planner_view=args.planner_view)
     print(format_distribution_report(report))
     print(f"wrote {args.out}/report.json and {len(report['figures'])} figures")
     return 0

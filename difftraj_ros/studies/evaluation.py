@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from difftraj_ros.composition.composed import ComposedSampler
+from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.core import layout as L
 from difftraj_ros.scvx.discretization import discretize
 from difftraj_ros.scvx.solver import estimate_t_f
@@ -222,14 +223,17 @@ def _energy_record(pipeline, role, step, x):
 
 
 def evaluate_distribution(pipeline, reference, n=1000, seed=0, sampler="ddim", steps=None, out_dir=None,
-                          energy_samples=ENERGY_SAMPLES, problem=None, conditions=None, use_site=True):
+                          energy_samples=ENERGY_SAMPLES, problem=None, conditions=None, use_site=True,
+                          planner_view=False):
     """Compare ``n`` samples of ``pipeline`` with optimizer trajectories ``reference (N, K, 17)``.
 
     The first ``n`` reference trajectories are used. With ``conditions (N, 20)`` (the reference
     problems' ``condition_vector``) and a conditioned model, sample ``i`` is drawn conditioned on
     reference problem ``i``, so both sets cover the same problems; the report then also has the
     paired error: per trajectory the worst node-channel ``|sample − reference| / IQR``; ``use_site=False``
-    hides the landing site (free-site references: the model predicts where the optimum lands).
+    hides the landing site (free-site references: the model predicts where the optimum lands);
+    ``planner_view`` samples as the planner does, node 0 and the touchdown channels of sample ``i``
+    inpainted from reference ``i``, and judges the inner nodes ``1 … K−2`` only.
     ``energy_samples`` trajectories are sampled again (unconditioned) for the negative-energy
     record (0, or a model without energy, skips it). With ``out_dir``, writes the figures and
     ``report.json`` there. Returns the report, a JSON-serializable dict (see
@@ -246,11 +250,20 @@ def evaluate_distribution(pipeline, reference, n=1000, seed=0, sampler="ddim", s
         condition = np.asarray(conditions, float)[:len(reference)]
         n = len(reference)
     start = time.perf_counter()
-    samples = ComposedSampler(pipeline).sample(n, sampler=sampler, steps=steps, seed=seed, callback=count_steps,
-                                               condition=condition, use_site=use_site)
+    options = dict(sampler=sampler, steps=steps, callback=count_steps, use_site=use_site)
+    if planner_view:
+        samples = np.concatenate([
+            ComposedSampler(pipeline, inpainting=boundary_inpainting(optimum)).sample(
+                1, seed=seed + i, condition=None if condition is None else condition[i], **options)
+            for i, optimum in enumerate(reference)])
+    else:
+        samples = ComposedSampler(pipeline).sample(n, seed=seed, condition=condition, **options)
     sample_time_s = time.perf_counter() - start
     scale = pipeline.scaler.unit
-    rows = channel_statistics(samples, reference, scale)
+    rows = channel_statistics(samples[:, 1:-1], reference[:, 1:-1], scale) if planner_view else \
+        channel_statistics(samples, reference, scale)
+    for row in rows if planner_view else ():   # node numbers of the whole trajectory
+        row.update({key: value + 1 for key, value in row.items() if key.endswith("node") and value is not None})
     judged = [row for row in rows if row["passes"] is not None]
     defects = {"samples": dynamics_defect(samples, scale, problem),
                "reference": dynamics_defect(reference, scale, problem)}
@@ -280,6 +293,16 @@ def evaluate_distribution(pipeline, reference, n=1000, seed=0, sampler="ddim", s
         with open(Path(out_dir) / "report.json", "w") as f:
             json.dump(report, f, indent=2, allow_nan=False)
     return report
+
+
+def boundary_inpainting(trajectory):
+    """The planner's inpainting of ``trajectory (K, 17)``'s own ends: node 0's state and the last node's
+    touchdown channels (the site left free)."""
+    horizon = len(trajectory)
+    touchdown = [{"node": horizon - 1, "channel": c, "value": float(trajectory[-1, c])}
+                 for c in range(L.TOUCHDOWN.start, L.TOUCHDOWN.stop)]
+    return Inpainting.initial_state(trajectory[0, :L.STATE_DIM], horizon).merged(
+        Inpainting.from_entries(touchdown, horizon))
 
 
 def _write_figures(samples, reference, records, out_dir):

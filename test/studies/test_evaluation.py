@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from difftraj_ros.core import layout as L
+from difftraj_ros.diffusion.conditioning import condition_vector
 from difftraj_ros.diffusion.model import build_model
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 from difftraj_ros.diffusion.scaler import RobustScaler
@@ -129,3 +130,20 @@ def test_evaluate_distribution_writes_report_and_figures(tiny_pipeline, solved_t
     text = evaluation.format_distribution_report(report)
     assert all(name in text for name in L.CHANNEL_NAMES)
     assert "dynamics defect" in text and "mass non-increasing" in text
+
+
+def test_the_planner_view_inpaints_each_samples_ends_from_its_reference(planner_pipeline, sampled_solutions):
+    """Site hidden, node 0 and the touchdown from each reference, the inner nodes judged."""
+    problems = [problem for problem, _ in sampled_solutions.values()]
+    reference = np.stack([solution.trajectory for _, solution in sampled_solutions.values()])
+    conditions = np.stack([condition_vector(problem) for problem in problems])
+    fixed = set(zip(evaluation.boundary_inpainting(reference[0]).nodes,
+                    evaluation.boundary_inpainting(reference[0]).channels))
+    last = reference.shape[1] - 1
+    assert fixed == {(0, c) for c in range(L.STATE_DIM)} | {(last, c) for c in range(2, 13)}   # the site free
+    report = evaluation.evaluate_distribution(planner_pipeline, reference, n=len(reference), steps=4,
+                                              conditions=conditions, use_site=False, planner_view=True,
+                                              energy_samples=0)
+    assert report["n_samples"] == len(reference) and report["steps"] == 4
+    assert all(1 <= row["worst_node"] <= last - 1 for row in report["channels"])   # inner nodes
+    assert report["paired_error_iqr"] is not None
