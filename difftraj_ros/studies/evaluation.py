@@ -230,15 +230,12 @@ def evaluate_distribution(pipeline, reference, n=1000, seed=0, sampler="ddim", s
     The first ``n`` reference trajectories are used. With ``conditions (N, 20)`` (the reference
     problems' ``condition_vector``) and a conditioned model, sample ``i`` is drawn conditioned on
     reference problem ``i``, so both sets cover the same problems; the report then also has the
-    paired error: per trajectory the worst node-channel ``|sample − reference| / IQR``; ``use_site=False``
-    hides the landing site (free-site references: the model predicts where the optimum lands);
-    ``planner_view`` samples as the planner does, node 0 and the touchdown channels of sample ``i``
-    inpainted from reference ``i``, and judges the inner nodes ``1 … K−2`` only.
-    ``energy_samples`` trajectories are sampled again (unconditioned) for the negative-energy
-    record (0, or a model without energy, skips it). With ``out_dir``, writes the figures and
-    ``report.json`` there. Returns the report, a JSON-serializable dict (see
-    :func:`format_distribution_report`).
-    """
+    paired error: per trajectory the worst node-channel ``|sample − reference| / IQR``. ``use_site=False``
+    hides the site (free-site references); ``planner_view`` inpaints both ends from each reference, as the
+    planner samples, and judges the inner nodes only. ``energy_samples`` trajectories are sampled again
+    (unconditioned) for the negative-energy record (0, or a model without energy, skips it). With
+    ``out_dir``, writes the figures and ``report.json`` there. Returns the report, a JSON-serializable
+    dict (see :func:`format_distribution_report`)."""
     reference = np.asarray(reference, float)[:n]
     visits = {"steps": 0, "batches": 0}
 
@@ -251,19 +248,11 @@ def evaluate_distribution(pipeline, reference, n=1000, seed=0, sampler="ddim", s
         n = len(reference)
     start = time.perf_counter()
     options = dict(sampler=sampler, steps=steps, callback=count_steps, use_site=use_site)
-    if planner_view:
-        samples = np.concatenate([
-            ComposedSampler(pipeline, inpainting=boundary_inpainting(optimum)).sample(
-                1, seed=seed + i, condition=None if condition is None else condition[i], **options)
-            for i, optimum in enumerate(reference)])
-    else:
-        samples = ComposedSampler(pipeline).sample(n, seed=seed, condition=condition, **options)
+    samples = (_planner_view_samples(pipeline, reference, condition, seed, options) if planner_view
+               else ComposedSampler(pipeline).sample(n, seed=seed, condition=condition, **options))
     sample_time_s = time.perf_counter() - start
     scale = pipeline.scaler.unit
-    rows = channel_statistics(samples[:, 1:-1], reference[:, 1:-1], scale) if planner_view else \
-        channel_statistics(samples, reference, scale)
-    for row in rows if planner_view else ():   # node numbers of the whole trajectory
-        row.update({key: value + 1 for key, value in row.items() if key.endswith("node") and value is not None})
+    rows = (_inner_statistics if planner_view else channel_statistics)(samples, reference, scale)
     judged = [row for row in rows if row["passes"] is not None]
     defects = {"samples": dynamics_defect(samples, scale, problem),
                "reference": dynamics_defect(reference, scale, problem)}
@@ -293,6 +282,22 @@ def evaluate_distribution(pipeline, reference, n=1000, seed=0, sampler="ddim", s
         with open(Path(out_dir) / "report.json", "w") as f:
             json.dump(report, f, indent=2, allow_nan=False)
     return report
+
+
+def _inner_statistics(samples, reference, scale):
+    """:func:`channel_statistics` over the inner nodes ``1 … K−2``, numbered as in the whole trajectory."""
+    rows = channel_statistics(samples[:, 1:-1], reference[:, 1:-1], scale)
+    for row in rows:
+        row.update({key: value + 1 for key, value in row.items() if key.endswith("node") and value is not None})
+    return rows
+
+
+def _planner_view_samples(pipeline, reference, condition, seed, options):
+    """One sample per reference trajectory, its ends inpainted from it (:func:`boundary_inpainting`)."""
+    return np.concatenate([
+        ComposedSampler(pipeline, inpainting=boundary_inpainting(optimum)).sample(
+            1, seed=seed + i, condition=None if condition is None else condition[i], **options)
+        for i, optimum in enumerate(reference)])
 
 
 def boundary_inpainting(trajectory):
