@@ -114,9 +114,7 @@ def format_report(report):
     rows = report["rows"]
     latency = np.array([r["latency_s"] for r in rows])
     split = {key: np.array([r[key] for r in rows]) for key in ("time_sampling", "time_ranking", "time_refining")}
-    statuses = {}
-    for r in rows:
-        statuses[r["status"]] = statuses.get(r["status"], 0) + 1
+    statuses = _counts(r["status"] for r in rows)
     accepted = [r for r in rows if r["accepted"]]
     risks = np.array([r["landing_risk"] for r in accepted] or [np.nan])
     iterations = np.array([r["scvx_iterations"] for r in accepted] or [np.nan])

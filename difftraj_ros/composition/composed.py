@@ -147,7 +147,8 @@ class ComposedSampler:
         if kind != "none" and not pipeline.model.has_energy:
             raise ConfigError("mcmc", f"the {kind} corrector needs energies; this model predicts ε directly "
                                       "(use an energy model, or mcmc none)")
-        self.negated, self.alphas = negated, alphas
+        kept = [i for i, alpha in enumerate(alphas) if alpha != 0.0]   # a zero-weight term changes nothing
+        self.negated, self.alphas = [negated[i] for i in kept], [alphas[i] for i in kept]
         self.kind = kind
 
     def composed(self, cond=None, mixture=None):

@@ -161,10 +161,7 @@ def load(path):
         raise ConfigError(str(path), f"not a dataset: no {RECORDS} (written by generate)")
     manifest_path = folder / MANIFEST
     manifest = read_mapping(manifest_path) if manifest_path.is_file() else None
-    by_index = {}
-    for record in _read_records(records_path)[0]:
-        by_index.setdefault(record["index"], record)  # a duplicate (two runs) keeps the first
-    records = [by_index[i] for i in sorted(by_index)]
+    records = _records_by_index(records_path)
     ok = [r for r in records if r["converged"]]
     K = len(ok[0]["trajectory"]) if ok else Problem.K
 
@@ -190,10 +187,7 @@ def load_free_site(path):
     path = Path(path)
     if not is_free_site(path):
         raise ConfigError(str(path), "not a free-site dataset (difftraj dataset --free-site)")
-    by_index = {}
-    for record in _read_records(path / RECORDS)[0]:
-        by_index.setdefault(record["index"], record)
-    return training_solves([by_index[i] for i in sorted(by_index)])
+    return training_solves(_records_by_index(path / RECORDS))
 
 
 def is_free_site(path):
@@ -256,6 +250,14 @@ def _open_manifest(path, n, seed, distribution, settings, free_site=None):
     tmp = manifest_path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(manifest, indent=2) + "\n")
     os.replace(tmp, manifest_path)  # atomic: a crash never leaves a half-written manifest
+
+
+def _records_by_index(path):
+    """The records of a ``records.jsonl`` in index order; of a duplicate (two runs) the first counts."""
+    by_index = {}
+    for record in _read_records(path)[0]:
+        by_index.setdefault(record["index"], record)
+    return [by_index[i] for i in sorted(by_index)]
 
 
 def _mode(free_site):

@@ -513,14 +513,12 @@ class Planner:
         """``(guess (K, 17) or None, selected sample)``: the best by defect of ``candidates`` samples
         conditioned on the state, vehicle and ``site (2,)``, node 0 and touchdown inpainted; from
         ``init (K, 17)`` noised (the last ``replan_steps`` steps) when given, else from noise."""
-        problem = request.at(site)
-        samples = self._sample(request, trail, boundary_inpainting(problem, self.horizon),
-                               problem_condition(self.pipeline, problem), use_site=True, risk_map=None, init=init)
+        samples = self._site_given_samples(request, trail, site, init)
         if samples is None:
             return None, -1
         trail.samples = samples
         trail.sample_risks = request.risk_map.lookup(samples[:, -1, L.R_XY])
-        trail.scores = translational_defect(samples, problem.g)
+        trail.scores = translational_defect(samples, request.problem.g)
         best = int(np.argmin(np.where(np.isfinite(trail.scores), trail.scores, np.inf)))   # closest to feasible
         return samples[best], best
 
@@ -544,8 +542,6 @@ class Planner:
             projection = DenoisedProjection(self.pipeline, config.glideslope_deg, (p.T_min, p.T_max),
                                             site=not use_site and config.glideslope_deg is not None,
                                             landing_box=tuple(config.landing_box))
-        if config.composition.risk.alpha == 0.0:
-            risk_map = None   # a zero-weight negation changes nothing: skip its gradients
         sampler = ComposedSampler(self.pipeline, config.composition,
                                   glideslope_deg=None if projection else config.glideslope_deg,
                                   risk_map=risk_map, inpainting=inpainting, projection=projection)
@@ -664,12 +660,17 @@ class Planner:
             trail.rejections.append(f"no admissible landing site (risk <= {config.risk_threshold:g})")
         return self.divert_and_targets(request, trail, use_model=False)
 
-    def _site_given_mean(self, request, trail, site):
-        """The mean of ``candidates`` samples conditioned on the state, vehicle and ``site (2,)`` (node 0 and the
-        touchdown inpainted): the model's estimate of the optimum to that site; None when the plan was stopped."""
+    def _site_given_samples(self, request, trail, site, init=None):
+        """``candidates`` samples conditioned on the state, vehicle and ``site (2,)``, node 0 and the touchdown
+        inpainted (from ``init`` noised, see :meth:`_sample`); None when the plan was stopped."""
         problem = request.at(site)
-        samples = self._sample(request, trail, boundary_inpainting(problem, self.horizon),
-                               problem_condition(self.pipeline, problem), use_site=True, risk_map=None)
+        return self._sample(request, trail, boundary_inpainting(problem, self.horizon),
+                            problem_condition(self.pipeline, problem), use_site=True, risk_map=None, init=init)
+
+    def _site_given_mean(self, request, trail, site):
+        """The mean of the site-given samples (:meth:`_site_given_samples`): the model's estimate of the
+        optimum to that site; None when the plan was stopped."""
+        samples = self._site_given_samples(request, trail, site)
         return None if samples is None else ensemble_mean(samples)
 
     @staticmethod

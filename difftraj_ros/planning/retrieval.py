@@ -18,15 +18,16 @@ from pathlib import Path
 import numpy as np
 
 from difftraj_ros.core.validation import ConfigError
-from difftraj_ros.diffusion.conditioning import SITE, condition_vector
+from difftraj_ros.diffusion.conditioning import SITE, ConditionScaler, condition_vector
 
 BUNDLED_LIBRARY = Path(__file__).resolve().parents[1] / "models" / "retrieval.npz"
 STATE_AND_VEHICLE = slice(0, SITE.start)
-MIN_SCALE = 1e-8
 
 
 class TrajectoryLibrary:
-    """``conditions (N, 18)``, ``trajectories (N, K, 17)``; distances in units of ``scale`` about ``center``."""
+    """``conditions (N, 18)``, ``trajectories (N, K, 17)``; distances in units of ``scale`` about ``center``
+    (default: the conditions' mean and std, a
+    :class:`~difftraj_ros.diffusion.conditioning.ConditionScaler` as a model's)."""
 
     def __init__(self, conditions, trajectories, center=None, scale=None):
         self.conditions = np.asarray(conditions, dtype=float)
@@ -35,10 +36,8 @@ class TrajectoryLibrary:
                 or len(self.conditions) == 0:
             raise ConfigError("library", f"expected (N, 18) conditions and (N, K, 17) trajectories, got "
                                          f"{self.conditions.shape} and {self.trajectories.shape}")
-        std = self.conditions.std(axis=0)
-        self.center = self.conditions.mean(axis=0) if center is None else np.asarray(center, dtype=float)
-        self.scale = np.where(std > MIN_SCALE, std, 1.0) if scale is None else np.asarray(scale, dtype=float)
-        self._scaled = (self.conditions - self.center) / self.scale
+        self.scaler = ConditionScaler.fit(self.conditions) if center is None else ConditionScaler(center, scale)
+        self._scaled = self.scaler.transform(self.conditions)
 
     @classmethod
     def from_solves(cls, problems, trajectories):
@@ -59,12 +58,12 @@ class TrajectoryLibrary:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         np.savez_compressed(path, conditions=self.conditions, trajectories=self.trajectories.astype(np.float16),
-                            center=self.center, scale=self.scale)
+                            center=self.scaler.center, scale=self.scaler.scale)
         return path
 
     def nearest(self, problem, k):
         """``(k, K, 17)`` float64: the trajectories of the ``k`` conditions nearest to ``problem``'s, nearest first."""
-        query = (condition_vector(problem)[STATE_AND_VEHICLE] - self.center) / self.scale
+        query = self.scaler.transform(condition_vector(problem)[STATE_AND_VEHICLE])
         distance = np.linalg.norm(self._scaled - query, axis=1)
         k = min(int(k), len(distance))
         order = np.argpartition(distance, k - 1)[:k]
