@@ -22,3 +22,7 @@ conditioned: true             # condition on the problem's parameters (FiLM; dif
 condition_dropout: 0.1        # share of batch entries trained unconditionally (classifier-free guidance)
 site_dropout: 0.2             # of the rest, share with the landing site hidden (the planner's free site)
 scaling: per_channel          # per_channel (pooled over nodes) or per_node (diffusion/scaler.py; measured: README)
+inpaint_fraction: 0.0         # share of entries shown node 0 and the touchdown clean (out of the loss)
+basis_points: []              # spline control points of r, v, q, w, m (empty: none; needs parameterization v)
+basis_degree: 3               # degree of that spline basis
+t_max: schedule               # training steps up to T - 1 (schedule) or the sampling start (sampling)

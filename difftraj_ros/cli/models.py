@@ -28,6 +28,9 @@ def _register_dataset(sub):
                    help="free-site records: each draw's divert (site free, the planner's glideslope), its in-flight "
                         "tails and a nearby fixed site (data/free_site.py; with config/dataset_free_site.yaml "
                         "for the planner's vehicle)")
+    p.add_argument("--near-sites", type=int,
+                   help="with --free-site: fixed sites near each divert's site, solved warm (default: "
+                        "FreeSiteSettings.near_sites, 3); they give the site-hidden samples their spread")
     p.set_defaults(func=cmd_dataset)
 
 
@@ -35,12 +38,19 @@ def cmd_dataset(args):
     import json
 
     from difftraj_ros.data import dataset
-    from difftraj_ros.data.free_site import FreeSiteSettings
     result = dataset.generate(args.out, n=args.n, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
                               distribution=distribution(args.distribution), settings=scvx_settings(args.settings),
-                              free_site=FreeSiteSettings() if args.free_site else None)
+                              free_site=free_site_settings(args))
     print(json.dumps(result, indent=1))
     return 0
+
+
+def free_site_settings(args):
+    """The free-site settings of ``difftraj dataset`` (None: a fixed-site dataset)."""
+    from difftraj_ros.data.free_site import FreeSiteSettings
+    if not args.free_site:
+        return None
+    return FreeSiteSettings() if args.near_sites is None else FreeSiteSettings(near_sites=args.near_sites)
 
 
 def _register_train(sub):

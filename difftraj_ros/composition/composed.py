@@ -151,6 +151,17 @@ class ComposedSampler:
         self.negated, self.alphas = [negated[i] for i in kept], [alphas[i] for i in kept]
         self.kind = kind
 
+    def _denoised(self, known):
+        """The map of the denoised estimate at every step: the ``projection`` (if any), then, for a model with a
+        smooth basis, the nearest smooth trajectory through the known entries (``basis.project_known``), so that
+        the composed terms and the projection never leave the basis and the inpainting stays exact."""
+        basis = self.pipeline.model.basis
+        if basis is None:
+            return self.projection
+        mask = None if known is None else known.mask
+        projection = self.projection or (lambda x0: x0)
+        return lambda x0: basis.project_known(projection(x0) if known is None else known(projection(x0)), mask)
+
     def composed(self, cond=None, mixture=None):
         """The composed term (energy ``E_t`` and score ``eps``) for a batch's condition input ``cond``,
         or for the equal-weight mixture of the conditionals of the condition inputs ``mixture``."""
@@ -214,7 +225,7 @@ class ComposedSampler:
             x = reverse_process(term.eps, scheduler, (count, pipeline.horizon, pipeline.channels), steps,
                                 generator, pipeline.device, known=known, corrector=corrector, callback=callback,
                                 should_stop=should_stop, forward_only=pipeline.forward_only and corrector is None,
-                                denoised=self.projection, init=init, skip=skip)
+                                denoised=self._denoised(known), init=init, skip=skip)
             if x is None:
                 return None
             z = pipeline.to_physical(x)

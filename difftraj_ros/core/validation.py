@@ -156,7 +156,8 @@ class Spec:
 
     def check(self, name, value, default):
         """``value`` as the type of ``default`` (a float default makes it a float, a tuple default a
-        tuple of its first entry's type), refused with a :class:`ConfigError` outside this spec."""
+        tuple of its first entry's type, an empty one a tuple of ints), refused with a :class:`ConfigError`
+        outside this spec."""
         if self.off is not None and (value is None or (isinstance(value, (int, float)) and value == self.off)):
             return None
         if isinstance(default, bool):
@@ -166,7 +167,7 @@ class Spec:
         if isinstance(default, tuple):
             if isinstance(value, (str, bytes, dict)) or not hasattr(value, "__iter__"):
                 raise ConfigError(name, f"expected a list, got {value!r}")
-            return tuple(self.check(name, entry, default[0]) for entry in value)
+            return tuple(self.check(name, entry, default[0] if default else 0) for entry in value)
         if isinstance(default, int):
             return as_int(name, value, self.low, self.high)
         if isinstance(default, float):

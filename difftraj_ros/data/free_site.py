@@ -39,7 +39,7 @@ class FreeSiteSettings:
     glideslope_deg: float = 30.0
     tails: int = 3
     tail_fractions: Tuple[float, float] = (0.1, 0.7)
-    near_sites: int = 1
+    near_sites: int = 3
     near_site_offsets: Tuple[float, float] = (0.3, 1.5)
 
     def __post_init__(self):
@@ -118,7 +118,9 @@ def solve_free_site_index(seed, index, distribution, settings, free_site):
 def training_solves(records):
     """``[(problem dict, trajectory (K, 17), site_given)]`` of the converged solves of free-site records:
     each divert and tail twice, site hidden (its own optimum) and site given (the site it reached, where
-    the same trajectory is optimal), each near site once, site given."""
+    the same trajectory is optimal); each near site twice too, site given and site hidden: with the site
+    hidden a state's samples then scatter around its divert by the near-site offsets, which is what lets
+    the planner's risk composition move them to safe ground on either side of a hazard."""
     out = []
     for record in records:
         if not record.get("converged"):
@@ -129,6 +131,9 @@ def training_solves(records):
                 out.append((solved["problem"], trajectory, False))
                 site = [float(s) for s in trajectory[-1, L.R_XY]]
                 out.append(({**solved["problem"], "landing_site": site}, trajectory, True))
-        out.extend((s["problem"], np.array(s["trajectory"], dtype=float), True)
-                   for s in record.get("near_sites", []) if s["converged"])
+        for near in record.get("near_sites", []):
+            if near["converged"]:
+                trajectory = np.array(near["trajectory"], dtype=float)
+                out.append((near["problem"], trajectory, True))
+                out.append(({**near["problem"], "landing_site": None}, trajectory, False))
     return out

@@ -51,7 +51,7 @@ def planner_model(needs_energy):
 
 
 MODEL_KEYS = ("architecture", "parameterization", "horizon", "channels", "widths", "time_dim")
-OPTIONAL_MODEL_KEYS = {"condition_dim": 0}   # absent in version 1 files
+OPTIONAL_MODEL_KEYS = {"condition_dim": 0, "basis": None}   # absent in older files
 
 
 class ModelFileError(ValueError):
@@ -64,6 +64,7 @@ class ModelFileError(ValueError):
 def model_file_dict(model_config, model, scaler, diffusion_steps, training=None, condition_scaler=None):
     model_entry = {key: model_config[key] for key in MODEL_KEYS}
     model_entry["condition_dim"] = int(model_config.get("condition_dim", 0))
+    model_entry["basis"] = model_config.get("basis")
     return {
         "format": FORMAT, "format_version": FORMAT_VERSION,
         "model": model_entry,

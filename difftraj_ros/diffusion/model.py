@@ -26,6 +26,12 @@ so an error δ in the network output moves ``x̂_0`` by ``σ_t δ`` at every noi
 ε-network's error moves it by ``(σ_t / √ᾱ_t) δ`` (×100 at ``sampling_start``): what a few-step
 sampler's first steps need. It is a forward-only ε-model like ``"eps"`` (``has_energy`` False).
 
+With a smooth ``basis`` (:class:`~difftraj_ros.diffusion.basis.SplineBasis`, the ``"v"`` parameterization)
+the denoised estimate is projected onto it at every noise level, ``x̂_0 = Π (√ᾱ_t x − σ_t v_θ)``, and
+``ε_θ = (x − √ᾱ_t x̂_0) / σ_t``: the state part of every ``x̂_0``, and so of a sample (a DDIM step's last
+``x̂_0``), is a spline decoded by one fixed matrix, whatever the network's error. Training matches the
+same projected estimate (the v-loss of ``v̂ = (√ᾱ_t x_t − x̂_0) / σ_t``).
+
 A conditioned model (``condition_dim`` > 0, ``conditioning.py``) takes ``cond (B, condition_dim)``
 in every call: ``f_θ(x, t, c)``, ``Ê_θ(x, t | c)``; ``cond=None`` is its unconditional model
 (the condition dropped, as in training). Classifier-free guidance with weight ``w`` is, in the
@@ -36,6 +42,7 @@ is ``ε = (1 + w) ε(x | c) − w ε(x)``.
 import torch
 from torch import nn
 
+from difftraj_ros.diffusion.basis import SplineBasis
 from difftraj_ros.diffusion.networks import build_network
 from difftraj_ros.diffusion.schedule import NoiseSchedule
 
@@ -44,14 +51,18 @@ PARAMETERIZATIONS = ("energy", "eps", "v")
 
 class TrajectoryDiffusion(nn.Module):
     """``parameterization`` ``"energy"``, ``"eps"`` or ``"v"``; ``network`` a ``networks`` backbone;
-    ``diffusion_steps`` T of the schedule (``"v"`` reads ᾱ_t from it)."""
+    ``diffusion_steps`` T of the schedule (``"v"`` reads ᾱ_t from it); ``basis`` a ``SplineBasis`` (``"v"``
+    only) or None."""
 
-    def __init__(self, network, parameterization="energy", diffusion_steps=1000):
+    def __init__(self, network, parameterization="energy", diffusion_steps=1000, basis=None):
         super().__init__()
         if parameterization not in PARAMETERIZATIONS:
             raise ValueError(f"unknown parameterization {parameterization!r}; expected one of {PARAMETERIZATIONS}")
+        if basis is not None and parameterization != "v":
+            raise ValueError(f"a smooth basis needs the 'v' parameterization, not {parameterization!r}")
         self.network = network
         self.parameterization = parameterization
+        self.basis = basis
         if parameterization == "v":   # not in the state dict: it follows from diffusion_steps
             self.register_buffer("alpha_bar", NoiseSchedule(diffusion_steps).alpha_bar.float(), persistent=False)
 
@@ -74,11 +85,18 @@ class TrajectoryDiffusion(nn.Module):
         """Network energy ``Ê_θ(x, t | c)``, shape ``(B,)``."""
         return self.point_energy(x, t, cond).sum(dim=(1, 2))
 
+    def _projected_x0(self, x, abar, v):
+        """``x̂_0 = Π (√ᾱ x − σ v)`` of a ``"v"`` model with a basis (module docstring)."""
+        return self.basis.project(abar.sqrt() * x - (1 - abar).sqrt() * v)
+
     def eps(self, x, t, cond=None, create_graph=False):
         """ε-prediction, shape of ``x``; ``create_graph`` keeps the graph for double backprop."""
         if self.parameterization == "v":
             abar = self.alpha_bar[t].to(x.dtype).view(-1, *(1,) * (x.dim() - 1))
-            return (1 - abar).sqrt() * x + abar.sqrt() * self.network(x, t, cond)
+            v = self.network(x, t, cond)
+            if self.basis is not None:
+                return (x - abar.sqrt() * self._projected_x0(x, abar, v)) / (1 - abar).sqrt()
+            return (1 - abar).sqrt() * x + abar.sqrt() * v
         if not self.has_energy:
             return self.network(x, t, cond)
         with torch.enable_grad():
@@ -98,7 +116,10 @@ class TrajectoryDiffusion(nn.Module):
             x_t = torch.where(known, x0, x_t)
         if self.parameterization == "v":
             abar = schedule.alpha_bar_at(t).to(x0.dtype).view(-1, *(1,) * (x0.dim() - 1))
-            error = self.network(x_t, t, cond) - (abar.sqrt() * noise - (1 - abar).sqrt() * x0)
+            v = self.network(x_t, t, cond)
+            if self.basis is not None:
+                v = (abar.sqrt() * x_t - self._projected_x0(x_t, abar, v)) / (1 - abar).sqrt()
+            error = v - (abar.sqrt() * noise - (1 - abar).sqrt() * x0)
         else:
             error = self.eps(x_t, t, cond, create_graph=self.training) - noise
         if known is None:
@@ -126,6 +147,8 @@ def log_density_energy(model, x, t, schedule, cond=None, guidance=0.0):
 
 
 def build_model(architecture="unet1d", parameterization="energy", horizon=20, channels=17, widths=None,
-                time_dim=None, condition_dim=0, diffusion_steps=1000):
+                time_dim=None, condition_dim=0, diffusion_steps=1000, basis=None):
+    """A :class:`TrajectoryDiffusion`; ``basis`` ``{"points": P, "degree": d}`` or None (no smooth basis)."""
+    smooth = SplineBasis(horizon, basis["points"], basis["degree"]) if basis else None
     return TrajectoryDiffusion(build_network(architecture, horizon, channels, widths, time_dim, condition_dim),
-                               parameterization, diffusion_steps)
+                               parameterization, diffusion_steps, smooth)

@@ -69,6 +69,9 @@ class TrainConfig:
     scaling: str = parameter("per_channel", "trajectory scaling", choices=SCALINGS)
     inpaint_fraction: float = parameter(0.0, "share of batch entries shown node 0 and the touchdown clean (left out "
                                              "of the loss), as the inpainting sampler shows them", 0.0, 1.0)
+    basis_points: tuple = parameter((), "spline control points of r, v, q, w and m (empty: no smooth basis; needs "
+                                        "the v parameterization)", 2, 1024)
+    basis_degree: int = parameter(3, "degree of the spline basis", 1, 16)
     t_max: str = parameter("schedule", "training steps drawn up to T - 1 (schedule) or the sampling start",
                            choices=T_MAX)
 
@@ -76,15 +79,21 @@ class TrainConfig:
         check_declared(self)
         if not self.widths:
             raise ConfigError("widths", "must list at least one channel count")
+        if self.basis_points and self.parameterization != "v":
+            raise ConfigError("basis_points", f"a smooth basis needs parameterization v, not {self.parameterization}")
+        if self.basis_points and self.scaling != "per_channel":   # per-node scaling would bend the splines
+            raise ConfigError("basis_points", "a smooth basis needs scaling per_channel")
 
     @classmethod
     def from_yaml(cls, path):
         return load_yaml(cls, path)
 
     def model_config(self, horizon, channels, condition_dim=0):
+        basis = {"points": list(self.basis_points), "degree": self.basis_degree} if self.basis_points else None
         return {"architecture": self.architecture, "parameterization": self.parameterization, "horizon": horizon,
                 "channels": channels, "widths": list(self.widths), "time_dim": self.time_dim,
-                "condition_dim": condition_dim}
+                "condition_dim": condition_dim,
+                "basis": basis}
 
 
 

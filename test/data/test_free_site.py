@@ -59,7 +59,7 @@ def test_training_solves_show_or_hide_the_site_as_the_data_says(free_site):
     solves = dataset.load_free_site(path)
     hidden = [(params, trajectory) for params, trajectory, given in solves if not given]
     given = [(params, trajectory) for params, trajectory, given in solves if given]
-    assert hidden and len(given) >= len(hidden)
+    assert hidden and len(given) == len(hidden)   # every solve both ways: near sites also site-hidden
     assert all(params["landing_site"] is None for params, _ in hidden)
     for params, trajectory in given:
         np.testing.assert_allclose(params["landing_site"], trajectory[-1, L.R_XY], atol=1e-6)

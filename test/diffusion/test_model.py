@@ -77,3 +77,22 @@ def test_the_mlp_network_is_conditioned_and_keeps_the_shape():
     assert not torch.allclose(out, model.network(x, t, None))   # the condition reaches the output
     with pytest.raises(ValueError, match="one width"):
         build_model("mlp", widths=(32, 64))
+
+
+def test_a_basis_model_denoises_into_the_spline_span_and_trains():
+    """x̂_0 = (x − σ ε) / √ᾱ of a v model with a basis is a spline in the state channels at every step."""
+    torch.manual_seed(0)
+    model = build_model("mlp", "v", widths=(32, 32), time_dim=16, basis={"points": [6, 10, 12, 12, 6], "degree": 3})
+    schedule = NoiseSchedule(1000)
+    x, t = torch.randn(3, 20, 17), torch.tensor([0, 300, 900])
+    abar = schedule.alpha_bar_at(t).float().view(-1, 1, 1)
+    x0 = (x - (1 - abar).sqrt() * model.eps(x, t)) / abar.sqrt()
+    torch.testing.assert_close(model.basis.project(x0), x0, atol=1e-4, rtol=1e-4)
+    loss = model.loss(torch.randn(3, 20, 17), t, torch.randn(3, 20, 17), schedule)
+    loss.backward()
+    assert torch.isfinite(loss) and model.network.inner.weight.grad is not None
+
+
+def test_a_basis_needs_the_v_parameterization():
+    with pytest.raises(ValueError, match="'v' parameterization"):
+        build_model("mlp", "eps", widths=(8,), time_dim=8, basis={"points": [6, 10, 12, 12, 6], "degree": 3})

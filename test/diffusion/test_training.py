@@ -173,3 +173,19 @@ def test_site_flags_must_match_the_data(solved_trajectories):
 def test_the_planner_training_config_loads():
     config = TrainConfig.from_yaml("config/train_planner.yaml")
     assert (config.architecture, config.parameterization, config.t_max) == ("mlp", "v", "sampling")
+
+
+def test_a_smooth_basis_model_round_trips_through_its_file(solved_trajectories, tmp_path):
+    config = tiny_config(architecture="mlp", parameterization="v", widths=(16, 16), basis_points=(6, 10, 12, 12, 6))
+    out = tmp_path / "basis.pt"
+    Trainer(config, solved_trajectories, out).run()
+    model, _, _, info = load_model(out)
+    assert info["model"]["basis"] == {"points": [6, 10, 12, 12, 6], "degree": 3}
+    assert model.basis is not None and model.basis.points == (6, 10, 12, 12, 6)
+
+
+def test_a_basis_is_refused_where_it_cannot_work():
+    with pytest.raises(ConfigError, match="basis_points"):
+        TrainConfig(parameterization="eps", basis_points=(6, 10, 12, 12, 6))
+    with pytest.raises(ConfigError, match="basis_points"):
+        TrainConfig(parameterization="v", scaling="per_node", basis_points=(6, 10, 12, 12, 6))
