@@ -26,9 +26,10 @@ planner:
     log_plan_limit_mib: 8.0     # log bytes per plan: its records past this are not logged, the status says so (0 = no cap)
     goal_queue: 10              # plan_landing goals accepted and unfinished at once (planning included); more: rejected
 
-    site_selection: composition # composition: site-hidden samples, their mean refined in a safe box, then the divert;
+    site_selection: composition # composition: site-hidden samples, their mean and the admissible ones refined in safe boxes;
                                 # divert: free-site SCvx first, then safe boxes nearest its site; retrieval: the
                                 # nearest dataset trajectories refined as composition's samples
+    fallback: divert            # tried without the model when the selection accepts nothing; none = straight to the cold start
     target_width: 0.3           # largest width of a target's safe box (0 = fixed sites)
     site_box_width: 1.0         # largest width of the safe box a composition candidate's site moves in
     warm_start: divert          # a target's warm start: divert (the free-site solution), diffusion or none

@@ -14,7 +14,8 @@ import time
 import numpy as np
 
 from difftraj_ros.core import layout as L
-from difftraj_ros.planning.planner import PlanRequest, PlanStatus, Reporter, Stop, Trail, timed_solve
+from difftraj_ros.planning.context import PlanContext, Reporter, Stop
+from difftraj_ros.planning.plan import PlanStatus
 from difftraj_ros.planning.sites import targets
 
 BASELINE_TRIES = 3
@@ -26,19 +27,18 @@ def baseline_plan(state, risk_map, config, tries=BASELINE_TRIES, deadline_s=None
     start = time.perf_counter()
     deadline_s = config.deadline_s if deadline_s is None else float(deadline_s)
     state = np.asarray(state, dtype=float)
-    request = PlanRequest(state, risk_map, config.problem_for(state, (0.0, 0.0)), config.seed,
+    context = PlanContext(state, risk_map, config.problem_for(state, (0.0, 0.0)), config, config.seed,
                           Stop(start + deadline_s, None), Reporter(start, None), deadline_s)
-    trail = Trail()
-    divert = timed_solve(request, trail, config, request.within(tuple(config.landing_box)))
+    divert = context.solve(context.within(tuple(config.landing_box)))
     if divert.accepted:
-        return trail.plan(PlanStatus.OK, "", divert, stage="divert")
-    trail.rejections.append(f"divert: {divert.rejection}")
+        return context.result(PlanStatus.OK, "", divert, stage="divert")
+    context.rejections.append(f"divert: {divert.rejection}")
     preferred = divert.site if np.all(np.isfinite(divert.site)) else state[L.R_XY]
-    for cell in targets(risk_map, request.problem, config.risk_threshold, preferred, 0.0, tries, 0.0):
-        if request.stop():
+    for cell in targets(risk_map, context.problem, config.risk_threshold, preferred, 0.0, tries, 0.0):
+        if context.stop():
             break
-        attempt = timed_solve(request, trail, config, request.at(cell.anchor))
+        attempt = context.solve(context.at(cell.anchor))
         if attempt.accepted:
-            return trail.plan(PlanStatus.OK_COLD_START, "", attempt, stage="cold start")
-        trail.rejections.append(f"cell {np.round(cell.anchor, 2).tolist()}: {attempt.rejection}")
-    return trail.plan(PlanStatus.FAILED, "; ".join(trail.rejections))
+            return context.result(PlanStatus.OK_COLD_START, "", attempt, stage="cold start")
+        context.rejections.append(f"cell {np.round(cell.anchor, 2).tolist()}: {attempt.rejection}")
+    return context.failed()

@@ -11,7 +11,7 @@ from difftraj_ros.core import layout as L
 from difftraj_ros.core.geometry import LandingBox
 from difftraj_ros.core.validation import Spec, check_declared, entries, from_mapping, parameter
 from difftraj_ros.diffusion.samplers import SAMPLERS
-from difftraj_ros.planning.strategies import SITE_SELECTIONS, WARM_STARTS
+from difftraj_ros.planning.selections import SITE_SELECTIONS, WARM_STARTS, load
 from difftraj_ros.scvx.solver import ScvxSettings
 from difftraj_ros.vehicle.problem import OBJECTIVES, Problem
 
@@ -38,6 +38,7 @@ REPLAN_TOLERANCE = 0.1
 REPLAN_STEPS = 2   # reverse steps (of ``steps``) run from the previous plan noised to that level
 
 OUT_OF_RANGE_ACTIONS = ("cold_start", "reject")
+NO_FALLBACK = "none"
 # The composition's safe boxes: 0.5, 1 and 2 m measured alike (30 requests: 5 SCvx iterations, t_f 1.000 each).
 SITE_BOX_WIDTH = 1.0
 
@@ -59,13 +60,15 @@ VEHICLE_FIELDS = {
 class PlannerConfig:
     """Planner settings (the ``planner`` section of ``config/planner.yaml``).
 
-    ``site_selection``: a strategy of :data:`~difftraj_ros.planning.strategies.SITE_SELECTIONS`:
+    ``site_selection``: one of :data:`~difftraj_ros.planning.selections.SITE_SELECTIONS`:
     ``composition`` (the default, the paper's: samples with the site hidden, their mean and then the
-    admissible ones by predicted cost refined in safe boxes up to ``site_box_width`` wide, then the
-    divert), ``retrieval`` (the nearest dataset trajectories refined the same way) or ``divert`` (a
-    free-site SCvx solve first, then the admissible cells nearest to its site with safe boxes up to
-    ``target_width`` wide, warm-started by ``warm_start``, one of
-    :data:`~difftraj_ros.planning.strategies.WARM_STARTS`); see :mod:`~difftraj_ros.planning.planner`.
+    admissible ones by predicted cost refined in safe boxes up to ``site_box_width`` wide), ``retrieval``
+    (the nearest dataset trajectories refined the same way) or ``divert`` (a free-site SCvx solve first,
+    then the admissible cells nearest to its site with safe boxes up to ``target_width`` wide, warm-started
+    by ``warm_start``, one of :data:`~difftraj_ros.planning.selections.WARM_STARTS`).
+    ``fallback``: the selection tried, without the model, when the selection accepts nothing (``none``: no
+    fallback); then, with ``cold_start``, the cold start: the chain :attr:`fallback_chain`, see
+    :mod:`~difftraj_ros.planning.planner`.
     ``candidates``: diffusion samples per sampling.
     ``reachability``: screen every site with the 3-DoF test (:mod:`~difftraj_ros.planning.reachability`)
     before a refinement is spent on it. ``projection``: impose the glideslope by projecting every denoised
@@ -83,10 +86,13 @@ class PlannerConfig:
     """
 
     site_selection: str = parameter("composition", "composition (the paper's: site-hidden samples, their mean "
-                                                   "refined in a safe box, then the divert), divert (free-site SCvx "
-                                                   "first, then safe boxes nearest its site) or retrieval (the "
+                                                   "and the admissible ones refined in safe boxes), divert (free-site "
+                                                   "SCvx first, then safe boxes nearest its site) or retrieval (the "
                                                    "nearest dataset trajectories refined as composition's samples)",
                                     choices=tuple(SITE_SELECTIONS))
+    fallback: str = parameter("divert", "site selection tried without the model when the selection accepts "
+                                        "nothing (none: straight to the cold start)",
+                              choices=(*SITE_SELECTIONS, NO_FALLBACK))
     target_width: float = parameter(0.3, "largest width of a target's safe box (0: fixed sites)", 0.0, 8.0)
     site_box_width: float = parameter(SITE_BOX_WIDTH, "largest width of the safe box a composition candidate's site "
                                                       "moves in (0: fixed sites)", 0.0, 8.0)
@@ -148,17 +154,22 @@ class PlannerConfig:
 
     def describe(self):
         """One line saying what a planner with this configuration does (the node's startup log)."""
-        line = SITE_SELECTIONS[self.site_selection].describe(self)
-        if self.cold_start:
-            line += "; cold start last"
+        chain = " -> ".join(self.fallback_chain + (("cold start",) if self.cold_start else ()))
+        line = f"planning: {load(SITE_SELECTIONS, self.site_selection).describe(self)}; fallback chain: {chain}"
         if self.replan_tolerance > 0.0:
             return line + f"; replans from the previous plan within {self.replan_tolerance:g}"
         return line + "; replans fresh"
 
     @property
+    def fallback_chain(self):
+        """The site selections a plan tries in turn, by name: ``site_selection``, then ``fallback`` (without the
+        model; skipped when it is the selection or ``none``); the cold start, with ``cold_start``, comes last."""
+        return tuple(dict.fromkeys(name for name in (self.site_selection, self.fallback) if name in SITE_SELECTIONS))
+
+    @property
     def uses_model(self):
         """Whether plans sample the diffusion model (composition, or diffusion warm starts)."""
-        return SITE_SELECTIONS[self.site_selection].uses_model(self)
+        return load(SITE_SELECTIONS, self.site_selection).uses_model(self)
 
     @property
     def landing_box(self):

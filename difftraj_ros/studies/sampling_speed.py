@@ -1,6 +1,6 @@
 """Sampling time and quality for the planner's use: energy teacher vs distilled ε student.
 
-The planner's sampling (``planning/planner.py``): the model conditioned on the state and vehicle
+The planner's sampling (``planning/sampling.py``): the model conditioned on the state and vehicle
 with the site hidden (``use_site=False``), node 0 inpainted to the state and the last node to
 touchdown, glideslope and risk-map negation composed (``ComposedSampler``). Requests are those of
 ``bench planner``: Table 2 initial states with the planner's vehicle (wet mass ``Problem().m_wet``)

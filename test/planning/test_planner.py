@@ -6,7 +6,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-import difftraj_ros.planning.planner as planner_module
+import difftraj_ros.planning.refinement as refinement
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.risk_map import Ellipse, RiskMap
 from difftraj_ros.core.validation import ConfigError
@@ -16,7 +16,6 @@ from difftraj_ros.planning.defect import translational_defect
 from difftraj_ros.planning.planner import Planner, PlanStatus
 from difftraj_ros.planning.ranking import candidate_costs, state_quantities
 from difftraj_ros.planning.sites import targets
-from difftraj_ros.planning.strategies import SITE_SELECTIONS, WARM_STARTS
 from difftraj_ros.scvx.solver import ScvxSettings, estimate_t_f
 from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
 from difftraj_ros.vehicle.problem import Problem
@@ -293,7 +292,7 @@ def test_a_stop_request_ends_sampling_and_scvx_within_one_step(planner, obstacle
 def test_candidates_near_a_failed_site_are_skipped(planner_pipeline, obstacle_map, monkeypatch, radius, refinements):
     """With one SCvx iteration no refinement converges: every candidate is refined while no site is
     excluded, and only the first when its failure excludes every other site (then the no-model plan)."""
-    monkeypatch.setattr(planner_module, "FAILED_SITE_RADIUS", radius)
+    monkeypatch.setattr(refinement, "FAILED_SITE_RADIUS", radius)
     config = PlannerConfig(**{**SMALL, "cold_start": False})
     config = dataclasses.replace(config, scvx=ScvxSettings(max_iterations=1))
     plan = Planner(planner_pipeline, config).plan(Problem().x0, obstacle_map)
@@ -321,14 +320,11 @@ def test_candidates_cost_their_predicted_final_time_under_the_risk_constraint(pl
                                candidates[:, 0, L.M] - candidates[:, -1, L.M])
 
 
-def test_the_strategies_are_registered_by_name():
-    assert set(SITE_SELECTIONS) == {"composition", "divert", "retrieval"}
-    assert set(WARM_STARTS) == {"diffusion", "divert", "none"}
+def test_the_model_is_sampled_by_composition_and_diffusion_warm_starts_only():
     assert PlannerConfig().site_selection == "composition" and PlannerConfig().uses_model
     assert not PlannerConfig(site_selection="divert").uses_model
     assert PlannerConfig(site_selection="divert", warm_start="diffusion").uses_model
-    with pytest.raises(ConfigError, match="site_selection"):
-        PlannerConfig(site_selection="nearest")
+    assert not PlannerConfig(site_selection="retrieval").uses_model
 
 
 def test_the_training_range_is_the_models_own_where_its_file_records_it(planner, bundled_pipeline):

@@ -1,0 +1,92 @@
+"""The planner's diffusion samples: the one sampler factory, the site-hidden and site-given samplings, their mean.
+
+:func:`planner_sampler` is how every planner sampling is set up (the composition's candidates, the divert's
+diffusion warm start, the replan's samples from the previous plan): the composed model of
+``config.composition``, the glideslope projected onto each denoised estimate (``projection``) or composed by
+negation, the risk map composed by negation where given, the inpainted entries exact.
+:class:`Sampling` draws ``candidates`` samples of one plan through it, reporting each step and timing it.
+"""
+
+import numpy as np
+
+from difftraj_ros.composition.composed import ComposedSampler
+from difftraj_ros.composition.inpainting import Inpainting
+from difftraj_ros.composition.projection import DenoisedProjection
+from difftraj_ros.core import layout as L
+from difftraj_ros.planning.ranking import touchdown_inpainting
+from difftraj_ros.planning.warm_start import boundary_inpainting, problem_condition
+
+
+def planner_sampler(pipeline, config, problem, inpainting, use_site, risk_map=None):
+    """The :class:`~difftraj_ros.composition.composed.ComposedSampler` of a planner sampling.
+
+    ``config``: a ``PlannerConfig``; ``problem``: the plan's problem (its thrust bounds bound the projection);
+    ``inpainting``: the entries fixed exactly; ``use_site``: whether the site is given (in the condition and
+    the inpainting) or hidden (then the projection also keeps the site in the landing box); ``risk_map``:
+    composed by negation (None: not composed)."""
+    projection = None
+    if config.projection:   # the denoised estimate projected onto the glideslope, thrust bounds and box
+        projection = DenoisedProjection(pipeline, config.glideslope_deg, (problem.T_min, problem.T_max),
+                                        site=not use_site and config.glideslope_deg is not None,
+                                        landing_box=tuple(config.landing_box))
+    return ComposedSampler(pipeline, config.composition, glideslope_deg=None if projection else config.glideslope_deg,
+                           risk_map=risk_map, inpainting=inpainting, projection=projection)
+
+
+def ensemble_mean(samples):
+    """The mean ``(K, 17)`` of ``samples (N, K, 17)``, quaternions renormalized: the estimate of the optimum
+    that averages the model's per-sample errors out; entries equal in every sample (the inpainted ones)
+    stay exact. Measured with the bundled planner model (16 requests, 16 samples, 4 steps): its site lies
+    0.13 from the free-site optimum (median) where the sample of least predicted t_f lies 0.33 away, and a
+    warm solve from it in a 1 m box takes a median 4 SCvx iterations instead of 5 (docs/measurements.md)."""
+    mean = np.where(np.all(samples == samples[0], axis=0), samples[0], np.mean(samples, axis=0))
+    mean[:, L.Q] /= np.maximum(np.linalg.norm(mean[:, L.Q], axis=1, keepdims=True), 1e-9)
+    return mean
+
+
+class Sampling:
+    """``candidates`` samples of one plan (a :class:`~difftraj_ros.planning.context.PlanContext`) from
+    ``pipeline`` (a :class:`~difftraj_ros.diffusion.pipeline.TrajectoryPipeline`) with ``config``'s sampler,
+    steps and seed; every method returns None when the plan was stopped."""
+
+    def __init__(self, pipeline, config):
+        self.pipeline, self.config, self.horizon = pipeline, config, pipeline.horizon
+
+    def site_hidden(self, context, init=None):
+        """Samples ``(candidates, K, 17)`` conditioned on the state and vehicle with the site hidden, node 0 and
+        the touchdown (site x, y free) inpainted, the risk map composed (the composition's candidates)."""
+        inpainting = Inpainting.initial_state(context.state, self.horizon).merged(
+            touchdown_inpainting(context.problem, self.horizon))
+        condition = problem_condition(self.pipeline, context.problem)
+        return self.sample(context, inpainting, condition, use_site=False, risk_map=context.risk_map, init=init)
+
+    def site_given(self, context, site, init=None):
+        """Samples ``(candidates, K, 17)`` conditioned on the state, vehicle and ``site (2,)``, node 0 and the
+        touchdown inpainted (from ``init`` noised, see :meth:`sample`)."""
+        problem = context.at(site)
+        return self.sample(context, boundary_inpainting(problem, self.horizon),
+                           problem_condition(self.pipeline, problem), use_site=True, init=init)
+
+    def site_given_mean(self, context, site):
+        """The :func:`ensemble_mean` of the :meth:`site_given` samples: the model's estimate of the optimum to
+        ``site (2,)``."""
+        samples = self.site_given(context, site)
+        return None if samples is None else ensemble_mean(samples)
+
+    def sample(self, context, inpainting, condition, use_site, risk_map=None, init=None):
+        """Samples ``(candidates, K, 17)`` of :func:`planner_sampler`; with ``init (K, 17)`` the reverse process
+        runs its last ``replan_steps`` (at most ``steps``) steps from ``init`` noised."""
+        config = self.config
+        skip = 0 if init is None else config.steps - min(config.replan_steps, config.steps)
+        count = config.steps - skip
+        visited = iter(range(1, count + 2))
+
+        def each_step(t, x):
+            if t >= 0:
+                context.report("sampling", min(next(visited), count), count)
+
+        with context.timing("sampling"):
+            sampler = planner_sampler(self.pipeline, config, context.problem, inpainting, use_site, risk_map)
+            return sampler.sample(config.candidates, sampler=config.sampler, steps=config.steps, seed=context.seed,
+                                  callback=each_step, condition=condition, use_site=use_site,
+                                  should_stop=context.stop, init=init, skip=skip)

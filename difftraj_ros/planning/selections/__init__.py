@@ -1,0 +1,54 @@
+"""Site selections by name, as nav2 loads a planner plugin: a name → ``"module:Class"`` table, loaded on use.
+
+A **site selection** decides where a fresh plan lands and how it gets there (``PlannerConfig.site_selection``
+names one of :data:`SITE_SELECTIONS`); a **warm start** gives the ``divert`` selection's target refinements
+their initial guess (``PlannerConfig.warm_start``, one of :data:`WARM_STARTS`). The configuration validates
+names against these tables without importing any algorithm; :func:`load` imports a class when a planner
+needs it. A new selection is one module with a :class:`SiteSelection` subclass and one line in the table.
+"""
+
+import importlib
+
+SITE_SELECTIONS = {
+    "composition": "difftraj_ros.planning.selections.composition:Composition",
+    "divert": "difftraj_ros.planning.selections.divert:Divert",
+    "retrieval": "difftraj_ros.planning.selections.retrieval:Retrieval",
+}
+WARM_STARTS = {
+    "diffusion": "difftraj_ros.planning.selections.divert:FromSamples",
+    "divert": "difftraj_ros.planning.selections.divert:FromDivert",
+    "none": "difftraj_ros.planning.selections.divert:Cold",
+}
+
+
+def load(table, name):
+    """The class that ``table`` (:data:`SITE_SELECTIONS` or :data:`WARM_STARTS`) names ``name``."""
+    module, _, attribute = table[name].partition(":")
+    return getattr(importlib.import_module(module), attribute)
+
+
+class SiteSelection:
+    """One site selection: built once per planner from its ``pipeline`` (a
+    :class:`~difftraj_ros.diffusion.pipeline.TrajectoryPipeline`) and ``config`` (a ``PlannerConfig``);
+    ``library``: the retrieval library where the planner was given one (None: the bundled one, on first use).
+
+    A subclass says which settings it reads and what it does (:meth:`describe`, part of the node's startup
+    line), whether it samples the model (:meth:`uses_model`) and plans (:meth:`plan`)."""
+
+    def __init__(self, pipeline, config, library=None):
+        self.pipeline, self.config, self.library = pipeline, config, library
+
+    @staticmethod
+    def uses_model(config):
+        """Whether this selection samples the diffusion model with ``config``."""
+        raise NotImplementedError
+
+    @staticmethod
+    def describe(config):
+        """What this selection does with ``config``, in a few words."""
+        raise NotImplementedError
+
+    def plan(self, context, use_model):
+        """The plan from ``context`` (a :class:`~difftraj_ros.planning.context.PlanContext`), sampling the model
+        only if ``use_model``; None when nothing was accepted (the planner's fallback chain goes on)."""
+        raise NotImplementedError
