@@ -15,7 +15,7 @@ import numpy as np
 
 from difftraj_ros.core import layout as L
 from difftraj_ros.planning.attempt import solve_and_check
-from difftraj_ros.planning.config import COLD_START_RESERVE_S
+from difftraj_ros.planning.config import COLD_START_RESERVE_S, FAILED_SITE_RADIUS
 from difftraj_ros.planning.plan import Plan, PlanStatus, Progress
 
 
@@ -74,8 +74,10 @@ class PlanContext:
     What the steps leave: ``rejections`` (why each try failed, in order), ``refinements`` and ``iterations``
     (SCvx solves and their iterations), ``last_duration`` (s, the last solve), ``samples (N, K, 17)``,
     ``sample_risks (N,)`` and ``scores (N,)`` (the candidates drawn last), ``replan`` (the previous plan's
-    verdict), the wall times ``time_sampling``, ``time_ranking``, ``time_refining`` (s), and ``exhausted``:
-    a step found no refinement fits the deadline any more (the fallback chain goes straight to the cold start).
+    verdict), the wall times ``time_sampling``, ``time_ranking``, ``time_refining`` (s), ``exhausted``: a step
+    found no refinement fits the deadline any more (the fallback chain goes straight to the cold start), and
+    ``failed_sites``: the anchors ``(2,)`` whose refinement failed or that the reachability test refused, so
+    that no later step of the chain poses nearly the same problem again (:meth:`failed_near`).
     """
 
     def __init__(self, state, risk_map, problem, config, seed, stop, report, deadline_s, previous=None, replan=""):
@@ -84,7 +86,7 @@ class PlanContext:
         self.rejections, self.refinements, self.iterations, self.last_duration = [], 0, 0, 0.0
         self.samples = np.zeros((0, L.HORIZON, L.CHANNELS))
         self.sample_risks, self.scores = np.zeros(0), np.zeros(0)
-        self.replan, self.exhausted = replan, False
+        self.replan, self.exhausted, self.failed_sites = replan, False, []
         self.time_sampling = self.time_ranking = self.time_refining = 0.0
 
     # --- the problems of this plan ------------------------------------------------------------
@@ -114,6 +116,10 @@ class PlanContext:
         self.refinements += 1
         self.iterations += attempt.solution.iterations if attempt.solution is not None else 0
         return attempt
+
+    def failed_near(self, site):
+        """Whether ``site (2,)`` lies within ``FAILED_SITE_RADIUS`` of a site that already failed in this plan."""
+        return any(np.linalg.norm(np.asarray(site) - failed) < FAILED_SITE_RADIUS for failed in self.failed_sites)
 
     @contextmanager
     def timing(self, name):

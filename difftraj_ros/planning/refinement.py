@@ -7,7 +7,6 @@ plan's :class:`~difftraj_ros.planning.context.PlanContext` and leaves what it fo
 import numpy as np
 
 from difftraj_ros.core import layout as L
-from difftraj_ros.planning.config import FAILED_SITE_RADIUS
 from difftraj_ros.planning.plan import PlanStatus
 from difftraj_ros.planning.ranking import INADMISSIBLE, candidate_costs
 from difftraj_ros.planning.sites import safe_box, targets
@@ -53,14 +52,14 @@ def target_for(context, index):
 def refine_in_order(context, proposals):
     """Refine ``proposals``, ``(candidate index, target, guess())`` (at most ``max_refinements`` solves in the
     plan), each warm from ``guess()`` with its site free in the target's box; one whose anchor lies within
-    ``FAILED_SITE_RADIUS`` of an anchor that failed is skipped (it poses nearly the same problem).
+    ``FAILED_SITE_RADIUS`` of an anchor that failed in this plan is skipped (it poses nearly the same problem).
     ``guess()`` returns None when the plan was stopped. The first accepted is the plan (stage ``candidate``);
     None when none was (the fallback chain goes on)."""
-    config, failed = context.config, []
+    config, failed = context.config, context.failed_sites
     for index, target, guess in proposals:
         if context.refinements >= config.max_refinements:
             break
-        if any(np.linalg.norm(target.anchor - site) < FAILED_SITE_RADIUS for site in failed):
+        if context.failed_near(target.anchor):
             continue
         if not context.fits():
             return context.out_of_time()

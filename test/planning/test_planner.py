@@ -6,7 +6,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-import difftraj_ros.planning.refinement as refinement
+import difftraj_ros.planning.context as context_module
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.risk_map import Ellipse, RiskMap
 from difftraj_ros.core.validation import ConfigError
@@ -288,16 +288,19 @@ def test_a_stop_request_ends_sampling_and_scvx_within_one_step(planner, obstacle
 
 
 
-@pytest.mark.parametrize("radius, refinements", [(0.0, 3), (100.0, 1)])
-def test_candidates_near_a_failed_site_are_skipped(planner_pipeline, obstacle_map, monkeypatch, radius, refinements):
-    """With one SCvx iteration no refinement converges: every candidate is refined while no site is
-    excluded, and only the first when its failure excludes every other site (then the no-model plan)."""
-    monkeypatch.setattr(refinement, "FAILED_SITE_RADIUS", radius)
+@pytest.mark.parametrize("radius, refinements, fallback_targets", [(0.0, 3, 3), (100.0, 1, 0)])
+def test_candidates_near_a_failed_site_are_skipped(planner_pipeline, obstacle_map, monkeypatch, radius, refinements,
+                                                    fallback_targets):
+    """With one SCvx iteration no refinement converges: every candidate (or, none admissible, every cell near
+    the samples' mean) is refined while no site is excluded, and only the first when its failure excludes
+    every other site, in the composition and in the no-model fallback after it."""
+    monkeypatch.setattr(context_module, "FAILED_SITE_RADIUS", radius)
     config = PlannerConfig(**{**SMALL, "cold_start": False})
     config = dataclasses.replace(config, scvx=ScvxSettings(max_iterations=1))
     plan = Planner(planner_pipeline, config).plan(Problem().x0, obstacle_map)
-    refined = [r for r in plan.message.split("; ") if r.startswith("candidate")]
+    refined = [r for r in plan.message.split("; ") if r.startswith(("candidate", "cell"))]
     assert not plan.status.accepted and len(refined) == refinements, plan.message
+    assert sum(r.startswith("target") for r in plan.message.split("; ")) == fallback_targets, plan.message
     assert all("did not converge" in r for r in refined)
 
 

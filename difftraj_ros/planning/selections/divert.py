@@ -93,6 +93,8 @@ class Divert(SiteSelection):
             context.rejections.append(f"no admissible landing site (risk <= {config.risk_threshold:g})")
         reach = Reachability(context.problem, t_f_grid=grid_near(divert.solution.t_f if divert.converged else None))
         for number, target in enumerate(chosen, start=1):
+            if context.failed_near(target.anchor):   # the selection before this fallback already failed there
+                continue
             if config.reachability and not context.reachable(reach, target.anchor):
                 context.rejections.append(f"target {np.round(target.anchor, 2).tolist()}: unreachable (3-DoF)")
                 continue
@@ -109,6 +111,7 @@ class Divert(SiteSelection):
             if attempt.accepted:
                 return context.result(PlanStatus.OK, "", attempt, stage="target", selected=selected)
             context.rejections.append(f"target {np.round(target.anchor, 2).tolist()}: {attempt.rejection}")
+            context.failed_sites.append(target.anchor)
         return None
 
 
