@@ -3,6 +3,8 @@
 #   make test   set up .venv (if needed) and run the test suite on 2 cores
 #   make setup  only create .venv, install the package and build the difftraj_msgs interfaces into it
 #   make clean  remove .venv and build artefacts
+#   make planner-model  regenerate the planner's model from nothing: its free-site data, a held-out set of
+#               another seed, the training and the retrieval library (hours on 2 cores; every step resumes)
 
 PYTHON ?= python3
 VENV   := .venv
@@ -14,7 +16,7 @@ MSG_BUILD := build/difftraj_msgs
 demo test $(MSGS): export AMENT_PREFIX_PATH := $(abspath $(VENV))
 $(MSGS): export PATH := $(abspath $(VENV))/bin:$(PATH)
 
-.PHONY: setup demo test clean
+.PHONY: setup demo test clean planner-model
 
 setup: $(STAMP) $(MSGS)
 
@@ -49,6 +51,16 @@ $(MSGS): $(STAMP) msg_schemas/CMakeLists.txt msg_schemas/package.xml $(wildcard 
 	cmake --build $(MSG_BUILD) -j 2
 	cmake --install $(MSG_BUILD)
 	touch $@
+
+FREE_SITE_DRAWS ?= 10000
+FREE_SITE = $(VENV)/bin/difftraj dataset --free-site --distribution config/dataset_free_site.yaml --workers 2
+
+planner-model: $(STAMP)
+	$(FREE_SITE) --n $(FREE_SITE_DRAWS) --seed 0 --out data/free_site
+	$(FREE_SITE) --n 300 --seed 1 --out data/free_site_heldout
+	OMP_NUM_THREADS=1 $(VENV)/bin/difftraj train --data data/free_site --config config/train_planner.yaml \
+	  --out difftraj_ros/models/planner.pt
+	$(VENV)/bin/difftraj retrieval-library --data data/free_site --out difftraj_ros/models/retrieval.npz
 
 clean:
 	rm -rf $(VENV) build install log *.egg-info .pytest_cache

@@ -14,3 +14,4 @@ rk4_substeps: 4                   # RK4 substeps per interval in the FOH discret
 backend: clarabel                 # clarabel (matrices assembled directly) or cvxpy (DPP-compiled, Clarabel through cvxpy)
 inexact_tolerance: 1.0e-4         # Clarabel gap/feasibility tolerance of a sub-problem while the last step > inexact_above x tol_step ...
 inexact_above: 4.0                # ... (the first one included); the others at 1e-7 (inexact_tolerance 0: always 1e-7)
+stall_window: 10                  # infeasible when the smallest defect of the last 10 iterations fell < 10 % (from 20 on)

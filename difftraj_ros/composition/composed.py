@@ -26,6 +26,7 @@ from difftraj_ros.composition import energies
 from difftraj_ros.composition.loop import reverse_process
 from difftraj_ros.composition.mcmc import CORRECTORS, build_corrector
 from difftraj_ros.composition.terms import TIME_SCALINGS, Mixture, ModelEnergy, Negation, TrajectoryEnergy
+from difftraj_ros.core import layout as L
 from difftraj_ros.core.validation import (
     ConfigError,
     as_choice,
@@ -126,7 +127,7 @@ class ComposedSampler:
         self.projection = projection
         self.guidance = as_scalar("guidance", guidance, 0.0)
         self.inpainting = inpainting
-        negated, alphas = [], []
+        negated, alphas, sharpen = [], [], []
         if glideslope_deg is not None:
             glideslope = self.config.glideslope
             negated.append(TrajectoryEnergy(
@@ -134,6 +135,7 @@ class ComposedSampler:
                 time_scaling=glideslope.time_scaling,
                 grad=lambda z: energies.glideslope_energy_grad(z, glideslope_deg, glideslope.penalty)))
             alphas.append(glideslope.alpha)
+            sharpen.append(True)    # the paper's 1.3 / 0.3
         if risk_map is not None:
             risk = self.config.risk   # distinct names: each lambda reads its own term when called
             risk.check_horizon(pipeline.horizon)
@@ -142,6 +144,7 @@ class ComposedSampler:
                                             time_scaling=risk.time_scaling,
                                             grad=lambda z: energies.risk_energy_grad(z, *arguments)))
             alphas.append(risk.alpha)
+            sharpen.append(False)   # the paper's p_traj / p_risk^α
         kind = mcmc if mcmc is not None else self.config.mcmc.kind
         as_choice("mcmc", kind, CORRECTORS)
         if kind != "none" and not pipeline.model.has_energy:
@@ -149,16 +152,20 @@ class ComposedSampler:
                                       "(use an energy model, or mcmc none)")
         kept = [i for i, alpha in enumerate(alphas) if alpha != 0.0]   # a zero-weight term changes nothing
         self.negated, self.alphas = [negated[i] for i in kept], [alphas[i] for i in kept]
+        self.sharpen = [sharpen[i] for i in kept]
         self.kind = kind
 
     def _denoised(self, known):
         """The map of the denoised estimate at every step: the ``projection`` (if any), then, for a model with a
-        smooth basis, the nearest smooth trajectory through the known entries (``basis.project_known``), so that
-        the composed terms and the projection never leave the basis and the inpainting stays exact."""
+        smooth basis, the nearest smooth trajectory through the known entries and the landing site
+        (``basis.project_known``), so that the composed terms and the projection never leave the basis, the
+        inpainting stays exact and a site the projection moved stays moved."""
         basis = self.pipeline.model.basis
         if basis is None:
             return self.projection
-        mask = None if known is None else known.mask
+        mask = torch.zeros(self.pipeline.horizon, self.pipeline.channels, dtype=torch.bool, device=self.pipeline.device)
+        mask[-1, L.R_XY] = True   # the landing site as the model and the projection left it: the curve is fit to it
+        mask = mask if known is None else mask | known.mask
         projection = self.projection or (lambda x0: x0)
         return lambda x0: basis.project_known(projection(x0) if known is None else known(projection(x0)), mask)
 
@@ -169,7 +176,7 @@ class ComposedSampler:
             model = Mixture(*(ModelEnergy(self.pipeline, c, self.guidance) for c in mixture))
         else:
             model = ModelEnergy(self.pipeline, cond, self.guidance)
-        return Negation(model, self.negated, self.alphas) if self.negated else model
+        return Negation(model, self.negated, self.alphas, self.sharpen) if self.negated else model
 
     def _mixture(self, mixture, condition):
         """``mixture`` as an ``(M, D)`` array, refused where a mixture cannot be sampled."""

@@ -21,8 +21,12 @@ Term scales. The learned model's log-density energy is ``Ê_θ / σ_t`` (``model
 so ``ModelEnergy`` alone reproduces the plain sampler. An analytic energy ``f(z)`` on physical
 trajectories (``energies.py``) is written in the paper's units, where ``ε = ∇E / σ_t``; its
 log-density energy is therefore ``w s(t) f(z) / σ_t²`` (``TrajectoryEnergy``). In DDIM this moves
-the predicted ``x̂_0`` by a fixed ``−w s(t) ∇ₓ f`` at every step, whatever the noise level.
-``s(t)`` is the time scaling: ``constant`` (1) or ``sine`` (the paper's ``sin(π t / T)``).
+the predicted ``x̂_0`` by ``−w s(t) ∇ₓ f / √ᾱ_t``: a hundred times more at the sampling start (ᾱ = 1e-4)
+than near the data. ``s(t)`` is the time scaling: ``constant`` (1), ``sine`` (the paper's
+``sin(π t / T)``) or ``signal``: the term's negation weight follows the signal in the sample,
+``α_j(t) = α_j √ᾱ_t`` (:meth:`TrajectoryEnergy.alpha_scale`), so that the negation moves ``x̂_0`` by at most
+``α (w ∇ₓ f + σ_t ε_θ)`` at every step, whatever the noise level: a few-step sampler's first step, from almost
+pure noise, is not thrown off by a composition it cannot yet resolve.
 
 Inpainting (the paper's Dirac-delta equality constraints) is not an energy: see
 :mod:`difftraj_ros.composition.inpainting`.
@@ -34,7 +38,7 @@ import torch
 
 from difftraj_ros.diffusion.model import log_density_energy
 
-TIME_SCALINGS = ("constant", "sine")
+TIME_SCALINGS = ("constant", "sine", "signal")
 
 
 def _check_weights(name, weights):
@@ -85,9 +89,14 @@ class TrajectoryEnergy:
         self.scale = torch.as_tensor(pipeline.scaler.scale, dtype=torch.float32, device=pipeline.device)
 
     def time_scale(self, t):
+        """``s(t)`` of the energy (module docstring)."""
         if self.time_scaling == "sine":
             return math.sin(math.pi * t / self.schedule.train_steps)
         return 1.0
+
+    def alpha_scale(self, t):
+        """The factor of this term's negation weight at step ``t``: ``√ᾱ_t`` for ``signal``, else 1."""
+        return math.sqrt(float(self.schedule.alpha_bar[int(t)])) if self.time_scaling == "signal" else 1.0
 
     def __call__(self, x, t):
         z = x * self.scale.to(x.dtype) + self.center.to(x.dtype)
@@ -120,29 +129,47 @@ class Product:
 
 class Negation:
     """``(1 + Σ_j α_j) E_base − Σ_j α_j E_j`` (Du et al.); one term with α = 0.3 is the paper's
-    α₁ = 1.3, α₂ = 0.3, and α = 0 is the base model alone.
+    α₁ = 1.3, α₂ = 0.3, and α = 0 is the base model alone. A term with ``sharpen`` False leaves the base's
+    weight at 1: ``E_base − α_j E_j``, the paper's ``p_avoid ∝ p_traj / p_risk^α`` (its risk-map equation).
+    The ``1 + α`` weight sharpens the base; at high noise that moves the denoised estimate by ``α σ_t ε_θ``,
+    about ``α x_t``: noise (measured with the planner's spline model, 4 steps: risk α = 1 with the sharpening
+    made the samples 22x rougher than the plain model's).
 
-    ``negated`` is one term or a list, ``alpha`` one weight or one per term.
+    ``negated`` is one term or a list, ``alpha`` and ``sharpen`` one value or one per term.
     """
 
-    def __init__(self, base, negated, alpha=0.3):
+    def __init__(self, base, negated, alpha=0.3, sharpen=True):
         self.base = base
         self.negated = list(negated) if isinstance(negated, (list, tuple)) else [negated]
         alpha = list(alpha) if isinstance(alpha, (list, tuple)) else [alpha] * len(self.negated)
-        if len(alpha) != len(self.negated):
-            raise ValueError(f"negation has {len(self.negated)} negated terms but {len(alpha)} weights")
+        sharpen = list(sharpen) if isinstance(sharpen, (list, tuple)) else [sharpen] * len(self.negated)
+        if not len(alpha) == len(sharpen) == len(self.negated):
+            raise ValueError(f"negation has {len(self.negated)} negated terms but {len(alpha)} weights and "
+                             f"{len(sharpen)} sharpen flags")
         self.alpha = _check_weights("negation", alpha)
+        self.sharpen = [bool(flag) for flag in sharpen]
+
+    def alphas(self, t):
+        """The negation weights at step ``t``: ``α_j`` times the term's ``alpha_scale(t)`` where it has one."""
+        return [alpha * (term.alpha_scale(t) if hasattr(term, "alpha_scale") else 1.0)
+                for alpha, term in zip(self.alpha, self.negated)]
+
+    def base_weight(self, alphas):
+        """``1 + Σ α_j`` over the sharpening terms."""
+        return 1.0 + sum(alpha for alpha, sharpen in zip(alphas, self.sharpen) if sharpen)
 
     def __call__(self, x, t):
-        energy = (1.0 + sum(self.alpha)) * self.base(x, t)
-        for alpha, term in zip(self.alpha, self.negated):
+        alphas = self.alphas(t)
+        energy = self.base_weight(alphas) * self.base(x, t)
+        for alpha, term in zip(alphas, self.negated):
             if alpha != 0.0:
                 energy = energy - alpha * term(x, t)
         return energy
 
     def eps(self, x, t):
-        eps = (1.0 + sum(self.alpha)) * self.base.eps(x, t)
-        for alpha, term in zip(self.alpha, self.negated):
+        alphas = self.alphas(t)
+        eps = self.base_weight(alphas) * self.base.eps(x, t)
+        for alpha, term in zip(alphas, self.negated):
             if alpha != 0.0:
                 eps = eps - alpha * term.eps(x, t)
         return eps

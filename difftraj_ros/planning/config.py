@@ -19,6 +19,9 @@ from difftraj_ros.vehicle.problem import OBJECTIVES, Problem
 # warm starts take a median 6; the failing candidates are sites infeasible under the glideslope, where
 # SCvx cycles to its cap. Cap 50: 56/60 accepted, p90 2.52 s; 25: 56/60, p90 1.93 s; 15: 54/60.
 REFINEMENT_SCVX = {"max_iterations": 25}
+# A warm refinement starts near its optimum: one whose defect has not fallen 10 % in 4 iterations (tested from
+# iteration 8 on) is not converging (cold solves keep the solver's window: a cold solve may plateau for 8).
+WARM_STALL_WINDOW = 4
 COLD_START_RESERVE_S = 0.5   # time kept for the cold start (a cold solve: median 0.34 s, README)
 CONE_MARGIN = 0.9   # a landing site is reachable when the start is this far inside its glideslope cone
 # Candidates landing this close to a site where SCvx did not converge are skipped (`bench planner --n 60`:
@@ -39,6 +42,8 @@ REPLAN_STEPS = 2   # reverse steps (of ``steps``) run from the previous plan noi
 
 OUT_OF_RANGE_ACTIONS = ("cold_start", "reject")
 NO_FALLBACK = "none"
+# Site-hidden samples steered towards admissible ground by at most this much per reverse step (m).
+SITE_STEERING_STEP = 0.5
 # The composition's safe boxes: 0.5, 1 and 2 m measured alike (30 requests: 5 SCvx iterations, t_f 1.000 each).
 SITE_BOX_WIDTH = 1.0
 
@@ -102,6 +107,9 @@ class PlannerConfig:
                                          "refining it")
     projection: bool = parameter(True, "impose the glideslope by projecting each denoised estimate onto its cone "
                                        "(and the thrust bounds and landing box) instead of composing it by negation")
+    site_steering_step: float = parameter(SITE_STEERING_STEP, "largest move per reverse step of a site-hidden "
+                                                              "sample's landing site towards the nearest admissible "
+                                                              "cell (0: off, the risk negation alone)", 0.0, 8.0, "m")
     # One reverse step of 1024 candidates: 0.6 s (student) / 1.35 s (energy teacher) on 2 loaded cores, and
     # the deadline is checked between network evaluations; each candidate logs 2.7 KB.
     candidates: int = parameter(PLANNER_CANDIDATES, "diffusion samples per sampling", 1, 1024)

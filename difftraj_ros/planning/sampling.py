@@ -11,9 +11,9 @@ import numpy as np
 
 from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.composition.inpainting import Inpainting
-from difftraj_ros.composition.projection import DenoisedProjection
+from difftraj_ros.composition.projection import DenoisedProjection, SafeSiteSteering
 from difftraj_ros.core import layout as L
-from difftraj_ros.planning.ranking import touchdown_inpainting
+from difftraj_ros.planning.ranking import reachable_cells, touchdown_inpainting
 from difftraj_ros.planning.warm_start import boundary_inpainting, problem_condition
 
 
@@ -29,8 +29,29 @@ def planner_sampler(pipeline, config, problem, inpainting, use_site, risk_map=No
         projection = DenoisedProjection(pipeline, config.glideslope_deg, (problem.T_min, problem.T_max),
                                         site=not use_site and config.glideslope_deg is not None,
                                         landing_box=tuple(config.landing_box))
+    steering = site_steering(pipeline, config, problem, risk_map) if not use_site else None
+    if steering is not None:
+        projection = steering if projection is None else _chained(projection, steering)
     return ComposedSampler(pipeline, config.composition, glideslope_deg=None if projection else config.glideslope_deg,
                            risk_map=risk_map, inpainting=inpainting, projection=projection)
+
+
+def site_steering(pipeline, config, problem, risk_map):
+    """The :class:`~difftraj_ros.composition.projection.SafeSiteSteering` of a site-hidden sampling over
+    ``risk_map``: towards the admissible cells (risk at most ``risk_threshold``, in the landing box, under a
+    reachable cone), ``site_steering_step`` per reverse step; None without a map, with a step of 0 or with no
+    admissible cell (the risk negation alone then)."""
+    if risk_map is None or not config.site_steering_step:
+        return None
+    _, reachable = reachable_cells(risk_map, problem)
+    safe = reachable & (risk_map.risk <= config.risk_threshold)
+    if not safe.any():
+        return None
+    return SafeSiteSteering(pipeline, safe, risk_map.origin, risk_map.resolution, config.site_steering_step)
+
+
+def _chained(first, second):
+    return lambda x0: second(first(x0))
 
 
 def ensemble_mean(samples):

@@ -25,8 +25,8 @@ map, a KKT point of the discretized problem. With defects left the iterations go
 penalty keeps pulling them down) until the step falls below ``FIXED_POINT`` times that
 tolerance: then the problem is locally infeasible.
 
-Early infeasibility (a stall): from iteration ``2 · STALL_WINDOW`` on, a solve whose smallest defect
-of the last ``STALL_WINDOW`` iterations is still above ``STALL_DECREASE`` times the smallest
+Early infeasibility (a stall): from iteration ``2 · stall_window`` on, a solve whose smallest defect
+of the last ``stall_window`` iterations is still above ``STALL_DECREASE`` times the smallest
 before them (less than a 10 % decrease), and above ``STALL_DEFECT × tol_defect``, ends
 ``"infeasible: defect stalled ..."`` instead of running to ``max_iterations``: the virtual
 control the dynamics need no longer shrinks, whatever the trust penalty. Chosen by measurement
@@ -104,6 +104,8 @@ class ScvxSettings:
                                                "inexact_above x tol_step (0: always tight)", 0.0, 0.1)
     inexact_above: float = parameter(4.0, "step (in tol_step) above which sub-problems are solved inexactly",
                                      1.0, 1000.0)
+    stall_window: int = parameter(10, "iterations over which the smallest defect must fall by 10 % (the stall test "
+                                      "runs from twice this many on)", 1, 250)
 
     def __post_init__(self):
         check_declared(self)
@@ -151,17 +153,16 @@ _SUBPROBLEMS = threading.local()  # per thread: a sub-problem's data is mutated 
 ESCALATE_EVERY = 10  # the window of the cycling test, and the least gap between two escalations
 MAX_ESCALATION = 64.0  # w_Δ grows to at most this multiple of its nominal value
 FIXED_POINT = 0.01  # a step below this fraction of tol_step with defects left: stationary, infeasible
-STALL_WINDOW = 10  # iterations over which the smallest defect must fall ...
 STALL_DECREASE = 0.9  # ... below this fraction of the smallest before them, or the solve has stalled
 STALL_DEFECT = 10.0  # a stall counts only with defects above this multiple of tol_defect
 
 
-def _stalled(defects, floor):
-    """The smallest defect of the last STALL_WINDOW iterations when the solve has stalled (module
-    docstring), else None. ``defects``: one per iteration so far; ``floor``: the least defect that counts."""
-    if len(defects) < 2 * STALL_WINDOW:
+def _stalled(defects, floor, window):
+    """The smallest defect of the last ``window`` iterations when the solve has stalled (module docstring),
+    else None. ``defects``: one per iteration so far; ``floor``: the least defect that counts."""
+    if len(defects) < 2 * window:
         return None
-    recent, before = min(defects[-STALL_WINDOW:]), min(defects[:-STALL_WINDOW])
+    recent, before = min(defects[-window:]), min(defects[:-window])
     return recent if recent > STALL_DECREASE * before and recent > floor else None
 
 
@@ -318,10 +319,11 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None, should_sto
             # The iterates no longer move at all yet defects remain: locally infeasible.
             reason = f"infeasible: stationary with defect {defect:.3g} (virtual control did not vanish)"
             break
-        stalled = _stalled([h["defect"] for h in history if "defect" in h], STALL_DEFECT * settings.tol_defect)
+        stalled = _stalled([h["defect"] for h in history if "defect" in h], STALL_DEFECT * settings.tol_defect,
+                           settings.stall_window)
         if stalled is not None:
             reason = (f"infeasible: defect stalled at {stalled:.3g} (no {100 * (1 - STALL_DECREASE):.0f} % decrease "
-                      f"in the last {STALL_WINDOW} iterations)")
+                      f"in the last {settings.stall_window} iterations)")
             break
         recent = [h["cost"] for h in history[-ESCALATE_EVERY:-1]]
         if (iteration >= max(settings.escalate_after, last_escalation + ESCALATE_EVERY)

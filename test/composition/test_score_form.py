@@ -82,7 +82,8 @@ def test_analytic_term_score_is_sigma_times_its_energy_gradient(pipeline):
 
 
 def test_composed_score_equals_the_gradient_of_the_composed_energy(pipeline, risk_map):
-    """Energy model: score form (1 + Σα) ε − Σ α σ∇E_j is σ∇ of the energy form, term by term."""
+    """Energy model: score form (1 + α_glideslope) ε − Σ α σ∇E_j is σ∇ of the energy form, term by term (the
+    risk term does not sharpen the model: the paper's p_traj / p_risk^α)."""
     config = CompositionConfig.from_mapping({"glideslope": {"alpha": 0.4, "penalty": 5.0}, "risk": {"alpha": 0.2}})
     term = ComposedSampler(pipeline, config, glideslope_deg=30.0, risk_map=risk_map).composed()
     x, t = torch.randn(4, K, 17), 25
@@ -90,7 +91,7 @@ def test_composed_score_equals_the_gradient_of_the_composed_energy(pipeline, ris
     energy_form = sigma * autograd(lambda x: term(x, t), x)
     torch.testing.assert_close(term.eps(x, t), energy_form, rtol=1e-4, atol=1e-4)
     glideslope, risk = term.negated
-    linear = 1.6 * pipeline.eps(x, t) - 0.4 * glideslope.eps(x, t) - 0.2 * risk.eps(x, t)
+    linear = 1.4 * pipeline.eps(x, t) - 0.4 * glideslope.eps(x, t) - 0.2 * risk.eps(x, t)
     torch.testing.assert_close(term.eps(x, t), linear)
 
 
@@ -114,7 +115,7 @@ def test_an_eps_model_composes_by_negation_with_forward_passes_only(eps_pipeline
     with torch.inference_mode():
         composed = term.eps(x, t)
         plain = eps_pipeline.eps(x, t)
-    torch.testing.assert_close(composed, 1.6 * plain - 0.3 * glideslope.eps(x, t) - 0.3 * risk.eps(x, t))
+    torch.testing.assert_close(composed, 1.3 * plain - 0.3 * glideslope.eps(x, t) - 0.3 * risk.eps(x, t))
     with pytest.raises(TypeError, match="no energy"):
         term(x, t)
     state = np.array([1.5, -1.0, 3.0, -0.3, -0.4, -0.8, 1, 0, 0, 0, 0.1, -0.1, 0, 4.0])

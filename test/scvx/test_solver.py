@@ -112,7 +112,9 @@ def test_a_stalled_solve_ends_early_as_infeasible():
     problem = Problem(T_max=2.5)
     sol = scvx.solve(problem)
     assert not sol.converged and sol.reason.startswith("infeasible: defect stalled"), sol.reason
-    assert 2 * scvx.STALL_WINDOW <= sol.iterations < scvx.ScvxSettings().max_iterations
+    assert 2 * scvx.ScvxSettings().stall_window <= sol.iterations < scvx.ScvxSettings().max_iterations
+    short = scvx.solve(problem, settings=scvx.ScvxSettings(stall_window=3))   # a warm refinement's window
+    assert short.reason.startswith("infeasible: defect stalled") and 6 <= short.iterations < sol.iterations
 
 
 @pytest.mark.parametrize("defects, stalled", [
@@ -123,7 +125,7 @@ def test_a_stalled_solve_ends_early_as_infeasible():
     ([1e-4] * 20, None),                                     # below STALL_DEFECT x tol_defect: never a stall
 ])
 def test_the_stall_test(defects, stalled):
-    assert scvx._stalled(defects, scvx.STALL_DEFECT * scvx.ScvxSettings().tol_defect) == stalled
+    assert scvx._stalled(defects, scvx.STALL_DEFECT * scvx.ScvxSettings().tol_defect, 10) == stalled
 
 
 def _stationarity_check(problem, cold):
