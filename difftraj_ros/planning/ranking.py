@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 
-from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.geometry import glideslope_excess
 from difftraj_ros.core.quaternion import to_euler_deg
@@ -55,14 +54,6 @@ def reachable(start, site, glideslope_deg):
     apex = np.concatenate([np.asarray(site, dtype=float), np.zeros(np.shape(site)[:-1] + (1,))], axis=-1)
     lowered = start * np.array([1.0, 1.0, CONE_MARGIN])
     return glideslope_excess(lowered, apex, math.tan(math.radians(glideslope_deg))) <= 0.0
-
-
-def touchdown_inpainting(problem, horizon):
-    """The last node's altitude, velocity, attitude and rate fixed to touchdown (site x, y free)."""
-    final = problem.final_state()
-    channels = range(L.TOUCHDOWN.start, L.TOUCHDOWN.stop)
-    return Inpainting.from_entries([{"node": horizon - 1, "channel": c, "value": float(final[c])}
-                                    for c in channels], horizon)
 
 
 def reachable_cells(risk_map, problem):

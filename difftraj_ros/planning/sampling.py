@@ -10,27 +10,31 @@ negation, the risk map composed by negation where given, the inpainted entries e
 import numpy as np
 
 from difftraj_ros.composition.composed import ComposedSampler
-from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.composition.projection import DenoisedProjection
 from difftraj_ros.core import layout as L
-from difftraj_ros.planning.ranking import touchdown_inpainting
-from difftraj_ros.planning.warm_start import boundary_inpainting, problem_condition
+from difftraj_ros.planning.inpainting import problem_inpainting
+from difftraj_ros.planning.warm_start import problem_condition
 
 
-def planner_sampler(pipeline, config, problem, inpainting, use_site, risk_map=None):
-    """The :class:`~difftraj_ros.composition.composed.ComposedSampler` of a planner sampling.
+def planner_sampler(pipeline, config, problem, site_given, risk_map=None):
+    """``(sampler, options)``: the :class:`~difftraj_ros.composition.composed.ComposedSampler` of a planner
+    sampling and the ``condition`` and ``use_site`` keywords of its ``sample``.
 
-    ``config``: a ``PlannerConfig``; ``problem``: the plan's problem (its thrust bounds bound the projection);
-    ``inpainting``: the entries fixed exactly; ``use_site``: whether the site is given (in the condition and
-    the inpainting) or hidden (then the projection also keeps the site in the landing box); ``risk_map``:
-    composed by negation (None: not composed)."""
+    ``config``: a ``PlannerConfig``; ``problem``: the plan's problem: its initial state and touchdown are
+    inpainted exactly (:func:`~difftraj_ros.planning.inpainting.problem_inpainting`), its thrust bounds bound
+    the projection, and it is the model's condition; ``site_given``: whether its landing site is given (in
+    the condition and the inpainting) or hidden (then the projection also keeps the site in the landing
+    box); ``risk_map``: composed by negation (None: not composed)."""
     projection = None
     if config.projection:   # the denoised estimate projected onto the glideslope, thrust bounds and box
         projection = DenoisedProjection(pipeline, config.glideslope_deg, (problem.T_min, problem.T_max),
-                                        site=not use_site and config.glideslope_deg is not None,
+                                        site=not site_given and config.glideslope_deg is not None,
                                         landing_box=tuple(config.landing_box))
-    return ComposedSampler(pipeline, config.composition, glideslope_deg=None if projection else config.glideslope_deg,
-                           risk_map=risk_map, inpainting=inpainting, projection=projection)
+    sampler = ComposedSampler(pipeline, config.composition,
+                              glideslope_deg=None if projection else config.glideslope_deg, risk_map=risk_map,
+                              inpainting=problem_inpainting(problem, pipeline.horizon, site_given),
+                              projection=projection)
+    return sampler, {"condition": problem_condition(pipeline, problem), "use_site": site_given}
 
 
 def ensemble_mean(samples):
@@ -55,17 +59,12 @@ class Sampling:
     def site_hidden(self, context, init=None):
         """Samples ``(candidates, K, 17)`` conditioned on the state and vehicle with the site hidden, node 0 and
         the touchdown (site x, y free) inpainted, the risk map composed (the composition's candidates)."""
-        inpainting = Inpainting.initial_state(context.state, self.horizon).merged(
-            touchdown_inpainting(context.problem, self.horizon))
-        condition = problem_condition(self.pipeline, context.problem)
-        return self.sample(context, inpainting, condition, use_site=False, risk_map=context.risk_map, init=init)
+        return self.sample(context, context.problem, site_given=False, risk_map=context.risk_map, init=init)
 
     def site_given(self, context, site, init=None):
         """Samples ``(candidates, K, 17)`` conditioned on the state, vehicle and ``site (2,)``, node 0 and the
         touchdown inpainted (from ``init`` noised, see :meth:`sample`)."""
-        problem = context.at(site)
-        return self.sample(context, boundary_inpainting(problem, self.horizon),
-                           problem_condition(self.pipeline, problem), use_site=True, init=init)
+        return self.sample(context, context.at(site), site_given=True, init=init)
 
     def site_given_mean(self, context, site):
         """The :func:`ensemble_mean` of the :meth:`site_given` samples: the model's estimate of the optimum to
@@ -73,9 +72,9 @@ class Sampling:
         samples = self.site_given(context, site)
         return None if samples is None else ensemble_mean(samples)
 
-    def sample(self, context, inpainting, condition, use_site, risk_map=None, init=None):
-        """Samples ``(candidates, K, 17)`` of :func:`planner_sampler`; with ``init (K, 17)`` the reverse process
-        runs its last ``replan_steps`` (at most ``steps``) steps from ``init`` noised."""
+    def sample(self, context, problem, site_given, risk_map=None, init=None):
+        """Samples ``(candidates, K, 17)`` of :func:`planner_sampler` for ``problem``; with ``init (K, 17)`` the
+        reverse process runs its last ``replan_steps`` (at most ``steps``) steps from ``init`` noised."""
         config = self.config
         skip = 0 if init is None else config.steps - min(config.replan_steps, config.steps)
         count = config.steps - skip
@@ -86,7 +85,6 @@ class Sampling:
                 context.report("sampling", min(next(visited), count), count)
 
         with context.timing("sampling"):
-            sampler = planner_sampler(self.pipeline, config, context.problem, inpainting, use_site, risk_map)
+            sampler, options = planner_sampler(self.pipeline, config, problem, site_given, risk_map)
             return sampler.sample(config.candidates, sampler=config.sampler, steps=config.steps, seed=context.seed,
-                                  callback=each_step, condition=condition, use_site=use_site,
-                                  should_stop=context.stop, init=init, skip=skip)
+                                  callback=each_step, should_stop=context.stop, init=init, skip=skip, **options)

@@ -26,10 +26,10 @@ import time
 
 import numpy as np
 
-from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.diffusion.conditioning import condition_vector
 from difftraj_ros.planning.defect import translational_defect
+from difftraj_ros.planning.inpainting import problem_inpainting
 
 GUESS_CRITERIA = ("defect", "energy")
 # DDIM steps per guess. Measured (evaluate warmstart --n 100, bundled model): best of 8 by defect
@@ -43,17 +43,12 @@ def problem_condition(pipeline, problem):
     return condition_vector(problem) if pipeline.conditioned else None
 
 
-def boundary_inpainting(problem, horizon):
-    """Node 0 fixed to the initial state and node K−1 to the touchdown state (mass left free)."""
-    final = [{"node": horizon - 1, "channel": c, "value": float(v)} for c, v in enumerate(problem.final_state())]
-    return Inpainting.initial_state(problem.x0, horizon).merged(Inpainting.from_entries(final, horizon))
-
-
 def candidates(pipeline, problem, samples, seed=0, composition=None, steps=GUESS_STEPS):
     """``(samples, K, 17)`` boundary-inpainted samples conditioned on ``problem``."""
     from difftraj_ros.composition.composed import ComposedSampler
 
-    composed = ComposedSampler(pipeline, composition, inpainting=boundary_inpainting(problem, pipeline.horizon))
+    inpainting = problem_inpainting(problem, pipeline.horizon, site=True)
+    composed = ComposedSampler(pipeline, composition, inpainting=inpainting)
     return composed.sample(samples, seed=seed, steps=steps, condition=problem_condition(pipeline, problem))
 
 
@@ -91,7 +86,7 @@ def numpy_guess(student, problem, samples=8, steps=NUMPY_STEPS, seed=0):
     if samples < 1:
         raise ConfigError("samples", f"must be >= 1, got {samples}")
     start = time.perf_counter()
-    known = boundary_inpainting(problem, student.horizon)
+    known = problem_inpainting(problem, student.horizon, site=True)
     condition = condition_vector(problem) if student.condition_scaler is not None else None
     batch = student.sample(samples, steps, known=(known.nodes, known.channels, known.values), condition=condition,
                            seed=seed)

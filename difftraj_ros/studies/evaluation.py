@@ -26,8 +26,8 @@ import numpy as np
 import torch
 
 from difftraj_ros.composition.composed import ComposedSampler
-from difftraj_ros.composition.inpainting import Inpainting
 from difftraj_ros.core import layout as L
+from difftraj_ros.planning.inpainting import boundary_inpainting
 from difftraj_ros.scvx.discretization import discretize
 from difftraj_ros.scvx.solver import estimate_t_f
 from difftraj_ros.studies import figures
@@ -293,21 +293,15 @@ def _inner_statistics(samples, reference, scale):
 
 
 def _planner_view_samples(pipeline, reference, condition, seed, options):
-    """One sample per reference trajectory, its ends inpainted from it (:func:`boundary_inpainting`)."""
+    """One sample per reference trajectory, its ends inpainted from it as the planner inpaints (site hidden:
+    :func:`~difftraj_ros.planning.inpainting.boundary_inpainting`)."""
+    def ends(optimum):
+        return boundary_inpainting(optimum[0, :L.STATE_DIM], optimum[-1], len(optimum), site=False)
+
     return np.concatenate([
-        ComposedSampler(pipeline, inpainting=boundary_inpainting(optimum)).sample(
+        ComposedSampler(pipeline, inpainting=ends(optimum)).sample(
             1, seed=seed + i, condition=None if condition is None else condition[i], **options)
         for i, optimum in enumerate(reference)])
-
-
-def boundary_inpainting(trajectory):
-    """The planner's inpainting of ``trajectory (K, 17)``'s own ends: node 0's state and the last node's
-    touchdown channels (the site left free)."""
-    horizon = len(trajectory)
-    touchdown = [{"node": horizon - 1, "channel": c, "value": float(trajectory[-1, c])}
-                 for c in range(L.TOUCHDOWN.start, L.TOUCHDOWN.stop)]
-    return Inpainting.initial_state(trajectory[0, :L.STATE_DIM], horizon).merged(
-        Inpainting.from_entries(touchdown, horizon))
 
 
 def _write_figures(samples, reference, records, out_dir):

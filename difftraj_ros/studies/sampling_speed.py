@@ -1,8 +1,8 @@
 """Sampling time and quality for the planner's use: energy teacher vs distilled ε student.
 
-The planner's sampling (``planning/sampling.py``): the model conditioned on the state and vehicle
-with the site hidden (``use_site=False``), node 0 inpainted to the state and the last node to
-touchdown, glideslope and risk-map negation composed (``ComposedSampler``). Requests are those of
+The planner's sampling, by construction (:func:`~difftraj_ros.planning.sampling.planner_sampler`): the model
+conditioned on the state and vehicle with the site hidden, node 0 inpainted to the state and the last node
+to touchdown, the glideslope by projection (``projection``) or negation, the risk map by negation. Requests are those of
 ``bench planner``: Table 2 initial states with the planner's vehicle (wet mass ``Problem().m_wet``)
 over a random 4-obstacle Algorithm-1 map each.
 
@@ -33,16 +33,15 @@ import torch
 
 from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.composition.energies import glideslope_violated
-from difftraj_ros.composition.inpainting import Inpainting
-from difftraj_ros.composition.projection import DenoisedProjection
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
 from difftraj_ros.data.conditions import table2_conditions
-from difftraj_ros.diffusion.conditioning import condition_vector
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
-from difftraj_ros.planning.config import CONE_MARGIN, PlannerConfig
+from difftraj_ros.planning.config import PlannerConfig
 from difftraj_ros.planning.planner import Planner
-from difftraj_ros.planning.ranking import INADMISSIBLE, candidate_costs, touchdown_inpainting
+from difftraj_ros.planning.ranking import INADMISSIBLE, candidate_costs
+from difftraj_ros.planning.refinement import site_risks
+from difftraj_ros.planning.sampling import planner_sampler
 from difftraj_ros.studies import figures
 from difftraj_ros.studies.evaluation import channel_statistics
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
@@ -59,27 +58,12 @@ def planner_requests(n, seed=0):
     return requests
 
 
-def planner_sampler(pipeline, config, state, risk_map, projection=False):
-    """``(ComposedSampler, condition options)`` exactly as the planner samples its candidates; with
-    ``projection`` True also projecting x̂₀ onto the glideslope cone and the thrust bounds, with
-    ``"site"`` also its landing site into the landing box and the start's reachable disc."""
-    problem = config.problem_for(state, (0, 0), pipeline.horizon)
-    horizon = pipeline.horizon
-    inpainting = Inpainting.initial_state(state, horizon).merged(touchdown_inpainting(problem, horizon))
-    projector = (DenoisedProjection(pipeline, config.glideslope_deg, (problem.T_min, problem.T_max),
-                                    site=projection == "site", landing_box=tuple(config.landing_box),
-                                    height_factor=CONE_MARGIN) if projection else None)
-    sampler = ComposedSampler(pipeline, config.composition, glideslope_deg=config.glideslope_deg, risk_map=risk_map,
-                              inpainting=inpainting, projection=projector)
-    return sampler, {"condition": condition_vector(problem) if pipeline.conditioned else None, "use_site": False}
-
-
-def sampling_grid(models, requests, candidates=(8, 16, 32, 64), steps=(2, 3, 5, 10), sampler="ddim",
-                  config=None, projection=False):
+def sampling_grid(models, requests, candidates=(8, 16, 32, 64), steps=(2, 3, 5, 10), sampler="ddim", config=None):
     """One row per ``(model, candidates, steps)`` for ``models`` ``{name: pipeline}``, timed
     alternately on each request (so a changing machine load hits every model alike): median / p90
-    wall ms of a warm ``sample`` call, glideslope-violating segment share, admitted share (the
-    ranking's admissibility), mean landing risk of the best admitted candidate."""
+    wall ms of a warm ``sample`` call of the planner's sampler with ``config`` (a ``PlannerConfig``; None:
+    the default), glideslope-violating segment share, admitted share (the ranking's admissibility), mean
+    landing risk of the best admitted candidate."""
     config = config or PlannerConfig()
     rows = []
     for count in candidates:
@@ -87,7 +71,9 @@ def sampling_grid(models, requests, candidates=(8, 16, 32, 64), steps=(2, 3, 5, 
             cells = {name: {"times": [], "violated": [], "admitted": [], "best": []} for name in models}
             for index, (state, risk_map) in enumerate(requests):
                 for name, pipeline in models.items():
-                    composed, options = planner_sampler(pipeline, config, state, risk_map, projection)
+                    problem = config.problem_for(state, (0.0, 0.0), pipeline.horizon)
+                    composed, options = planner_sampler(pipeline, config, problem, site_given=False,
+                                                        risk_map=risk_map)
                     if index == 0:   # warm: one-off allocations are not charged to the first request
                         composed.sample(count, sampler=sampler, steps=step_count, seed=index, **options)
                     start = time.perf_counter()
@@ -96,19 +82,14 @@ def sampling_grid(models, requests, candidates=(8, 16, 32, 64), steps=(2, 3, 5, 
                     cell["times"].append(time.perf_counter() - start)
                     cell["violated"].append(
                         float(glideslope_violated(torch.as_tensor(z), config.glideslope_deg).double().mean()))
-                    sites = z[:, -1, L.R_XY]
-                    finite = np.all(np.isfinite(sites), axis=1)
-                    risks = np.ones(len(z))
-                    risks[finite] = risk_map.lookup(sites[finite])
-                    mapped = np.zeros(len(z), dtype=bool)
-                    mapped[finite] = risk_map.contains(sites[finite])
+                    risks, mapped = site_risks(risk_map, z)
                     scores = candidate_costs(z, risks, config, mapped=mapped)
                     cell["admitted"].append(float(np.mean(scores < INADMISSIBLE)))
                     if scores.min() < INADMISSIBLE:
                         cell["best"].append(float(risks[np.argmin(scores)]))
             for name, cell in cells.items():
                 rows.append({"model": name, "candidates": count, "steps": step_count, "sampler": sampler,
-                             "projection": projection, "p50_ms": 1e3 * float(np.median(cell["times"])),
+                             "projection": config.projection, "p50_ms": 1e3 * float(np.median(cell["times"])),
                              "p90_ms": 1e3 * float(np.percentile(cell["times"], 90)),
                              "glideslope_violating_share": float(np.mean(cell["violated"])),
                              "admitted_share": float(np.mean(cell["admitted"])),
@@ -184,14 +165,13 @@ def main(argv=None):
     report = {"load_before": os.getloadavg(), "threads": torch.get_num_threads()}
     if not args.skip_grid:
         requests = planner_requests(args.requests, seed=0)
-        report["grid"] = sampling_grid(models, requests)
-        report["grid_projection"] = sampling_grid(models, requests, projection=True)
-        report["grid_projection_site"] = sampling_grid(models, requests, projection="site")
+        report["grid"] = sampling_grid(models, requests, config=PlannerConfig(projection=False))
+        report["grid_projection"] = sampling_grid(models, requests)
         report["grid_dpmpp2m"] = sampling_grid(models, requests, candidates=(16, 64), steps=(3, 5, 10),
                                                sampler="dpmpp2m")
         report["load_after_grid"] = os.getloadavg()
-        figures.plot_sampling_grid({"negation": report["grid"], "negation + projection (site)":
-                                    report["grid_projection_site"]}, Path(args.out).with_suffix(".png"))
+        figures.plot_sampling_grid({"negation": report["grid"], "projection (the planner's)":
+                                    report["grid_projection"]}, Path(args.out).with_suffix(".png"))
     if args.plans:
         requests = planner_requests(args.plans, seed=11)
         report["plans"] = []

@@ -9,7 +9,8 @@ from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.diffusion.checkpoint import BUNDLED_STUDENT
 from difftraj_ros.diffusion.numpy_student import BUNDLED_NUMPY_STUDENT, NumpyStudent, export
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
-from difftraj_ros.planning.warm_start import boundary_inpainting, numpy_guess, problem_condition
+from difftraj_ros.planning.inpainting import problem_inpainting
+from difftraj_ros.planning.warm_start import numpy_guess, problem_condition
 from difftraj_ros.scvx.solver import solve
 from difftraj_ros.vehicle.feasibility import final_error
 from difftraj_ros.vehicle.problem import Problem
@@ -39,7 +40,7 @@ def test_the_numpy_network_equals_torch(student, numpy_student, t, conditioned):
 @pytest.mark.parametrize("steps", [2, 5, 10])
 def test_numpy_samples_equal_the_torch_sampler_from_the_same_noise(student, numpy_student, steps):
     problem = Problem()
-    known = boundary_inpainting(problem, 20)
+    known = problem_inpainting(problem, 20, site=True)
     composed = ComposedSampler(student, inpainting=known)
     expected = composed.sample(4, steps=steps, seed=3, condition=problem_condition(student, problem))
     noise = torch.randn((4, 20, 17), generator=torch.Generator().manual_seed(3)).numpy()   # the loop's x_T

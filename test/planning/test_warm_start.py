@@ -13,7 +13,7 @@ from difftraj_ros.data.conditions import training_set
 from difftraj_ros.diffusion.conditioning import CONDITION_DIM, condition_vector
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 from difftraj_ros.diffusion.training import TrainConfig, Trainer
-from difftraj_ros.planning.warm_start import boundary_inpainting, diffusion_guess, rank_samples
+from difftraj_ros.planning.warm_start import diffusion_guess, rank_samples
 from difftraj_ros.vehicle.problem import Problem
 
 # 200 steps: enough for the 7 trajectories that a warm start from the tiny model converges.
@@ -55,15 +55,6 @@ def test_condition_vector_holds_the_sampled_parameters():
     np.testing.assert_allclose(features[:3], problem.r0)
     np.testing.assert_allclose(features[-2:], problem.landing_site)
     assert features[17] == np.radians(problem.gimbal_max_deg)
-
-
-def test_boundary_inpainting_fixes_both_ends_but_not_the_final_mass():
-    problem = Problem()
-    constraints = boundary_inpainting(problem, 20)
-    entries = dict(zip(zip(constraints.nodes, constraints.channels), constraints.values))
-    assert all(entries[(0, c)] == v for c, v in enumerate(problem.x0))
-    assert all(entries[(19, c)] == v for c, v in enumerate(problem.final_state()))
-    assert (19, L.M) not in entries and len(entries) == 14 + 13
 
 
 @pytest.mark.parametrize("criterion", ["defect", "energy"])

@@ -11,6 +11,7 @@ from difftraj_ros.diffusion.model import build_model
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 from difftraj_ros.diffusion.scaler import RobustScaler
 from difftraj_ros.diffusion.schedule import NoiseSchedule
+from difftraj_ros.planning.inpainting import boundary_inpainting
 from difftraj_ros.studies import evaluation
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -137,8 +138,8 @@ def test_the_planner_view_inpaints_each_samples_ends_from_its_reference(planner_
     problems = [problem for problem, _ in sampled_solutions.values()]
     reference = np.stack([solution.trajectory for _, solution in sampled_solutions.values()])
     conditions = np.stack([condition_vector(problem) for problem in problems])
-    fixed = set(zip(evaluation.boundary_inpainting(reference[0]).nodes,
-                    evaluation.boundary_inpainting(reference[0]).channels))
+    ends = boundary_inpainting(reference[0, 0, :L.STATE_DIM], reference[0, -1], reference.shape[1], site=False)
+    fixed = set(zip(ends.nodes, ends.channels))
     last = reference.shape[1] - 1
     assert fixed == {(0, c) for c in range(L.STATE_DIM)} | {(last, c) for c in range(2, 13)}   # the site free
     report = evaluation.evaluate_distribution(planner_pipeline, reference, n=len(reference), steps=4,

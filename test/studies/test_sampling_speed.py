@@ -11,7 +11,7 @@ def test_grid_rows_per_model_and_setting(tiny_model_file, tmp_path):
     tiny = TrajectoryPipeline.from_file(tiny_model_file, device="cpu")
     requests = planner_requests(2, seed=0)
     assert len(requests) == 2 and requests[0][0].shape == (14,)
-    rows = sampling_grid({"a": tiny, "b": tiny}, requests, candidates=(3,), steps=(2, 3), projection="site")
+    rows = sampling_grid({"a": tiny, "b": tiny}, requests, candidates=(3,), steps=(2, 3))
     assert [(r["model"], r["steps"]) for r in rows] == [("a", 2), ("b", 2), ("a", 3), ("b", 3)]
     for row in rows:
         assert row["p50_ms"] > 0 and 0.0 <= row["glideslope_violating_share"] <= 1.0
