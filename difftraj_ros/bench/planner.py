@@ -33,6 +33,7 @@ from tqdm import tqdm
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
 from difftraj_ros.planning.baseline import baseline_plan
+from difftraj_ros.planning.config import renamed
 from difftraj_ros.ros import conversions as messages
 from difftraj_ros.ros.interfaces import LANDER_STATE, MAP_QOS, RISK_MAP
 from difftraj_ros.ros.planner_node import PlannerNode
@@ -51,7 +52,7 @@ def bench_planner(n=50, seed=0, out_dir="out/bench_planner", parameters=None, re
     distribution, mass = ProblemDistribution(), Problem().m_wet
     rows = []
     with in_process_graph() as (context, executor):
-        overrides = {"mcap_dir": str(out_dir), "replan_rate_hz": 0.0, **(parameters or {})}
+        overrides = {"mcap_dir": str(out_dir), "replan_rate_hz": 0.0, **renamed(parameters or {})}
         planner = PlannerNode(context=context,
                               parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
         executor.add_node(planner)
@@ -263,7 +264,7 @@ def bench_action_cancel(n=10, seed=0, parameters=None):
 
     context = rclpy.Context()
     rclpy.init(context=context)
-    overrides = {"mcap_dir": "", "replan_rate_hz": 0.0, **(parameters or {})}
+    overrides = {"mcap_dir": "", "replan_rate_hz": 0.0, **renamed(parameters or {})}
     planner = PlannerNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
     client_node = Node("bench_action_client", context=context)
     executor = MultiThreadedExecutor(num_threads=3, context=context)

@@ -1,9 +1,9 @@
 """The ``difftraj`` command: ``demo``, ``solve``, ``dataset``, ``train``, ``distill``, ``export-numpy``, ``sample``,
-``evaluate``, ``bench``, ``replay``, ``mcap``.
+``evaluate``, ``bench``, ``config``, ``replay``, ``mcap``.
 
 One module per group registers its subcommands (``register(subparsers)``): ``node`` (demo, replay,
-mcap), ``solve``, ``models`` (dataset, train, distill, export-numpy, sample), ``evaluate`` and
-``bench``; ``arguments`` holds what they share. Each subcommand has ``--help``. Imports are per
+mcap), ``solve``, ``models`` (dataset, train, distill, export-numpy, sample), ``evaluate``, ``bench`` and
+``config``; ``arguments`` holds what they share. Each subcommand has ``--help``. Imports are per
 command: the modules load no torch, cvxpy or ROS until a handler runs (``difftraj solve`` never
 does, nor ``--warm-start diffusion`` with the default numpy student; ``test/test_lazy_imports.py``).
 """
@@ -11,11 +11,11 @@ does, nor ``--warm-start diffusion`` with the default numpy student; ``test/test
 import argparse
 import sys
 
-from difftraj_ros.cli import bench, evaluate, models, node, solve
+from difftraj_ros.cli import bench, config, evaluate, models, node, solve
 from difftraj_ros.cli.arguments import torch_threads
 from difftraj_ros.core.validation import as_int
 
-GROUPS = (node, solve, models, evaluate, bench)   # in the order of `difftraj --help`
+GROUPS = (node, solve, models, evaluate, bench, config)   # in the order of `difftraj --help`
 
 
 def build_parser():

@@ -1,6 +1,8 @@
 """Planner settings: :class:`PlannerConfig` (the ``planner`` section of ``config/planner.yaml``)
 and the measured constants of the refinement stage."""
 
+import dataclasses
+import warnings
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -9,7 +11,14 @@ import numpy as np
 from difftraj_ros.composition.composed import CompositionConfig, RiskTerm
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.geometry import LandingBox
-from difftraj_ros.core.validation import Spec, check_declared, entries, from_mapping, parameter
+from difftraj_ros.core.validation import (
+    ConfigError,
+    Spec,
+    check_declared,
+    entries,
+    from_mapping,
+    parameter,
+)
 from difftraj_ros.diffusion.samplers import SAMPLERS
 from difftraj_ros.planning.selections import SITE_SELECTIONS, WARM_STARTS, load
 from difftraj_ros.scvx.solver import ScvxSettings
@@ -57,19 +66,96 @@ VEHICLE_FIELDS = {
 
 
 @dataclass(frozen=True)
+class CompositionSelection:
+    """The ``composition`` selection's settings (``selection.composition.*``)."""
+
+    site_box_width: float = parameter(SITE_BOX_WIDTH, "largest width of the safe box a candidate's site moves in "
+                                                      "(0: fixed sites)", 0.0, 8.0)
+
+    def __post_init__(self):
+        check_declared(self, "selection.composition.")
+
+
+@dataclass(frozen=True)
+class DivertSelection:
+    """The ``divert`` selection's settings (``selection.divert.*``)."""
+
+    target_width: float = parameter(0.3, "largest width of a target's safe box (0: fixed sites)", 0.0, 8.0)
+    warm_start: str = parameter("divert", "warm start of a target's refinement: divert (the free-site solution), "
+                                          "diffusion (samples given the target) or none", choices=tuple(WARM_STARTS))
+
+    def __post_init__(self):
+        check_declared(self, "selection.divert.")
+
+
+@dataclass(frozen=True)
+class RetrievalSelection:
+    """The ``retrieval`` selection's settings (``selection.retrieval.*``)."""
+
+    neighbours: int = parameter(PLANNER_CANDIDATES, "library trajectories nearest in condition, refined nearest "
+                                                    "first", 1, 1024)
+    site_box_width: float = parameter(SITE_BOX_WIDTH, "largest width of the safe box a retrieved trajectory's site "
+                                                      "moves in (0: fixed sites)", 0.0, 8.0)
+
+    def __post_init__(self):
+        check_declared(self, "selection.retrieval.")
+
+
+@dataclass(frozen=True)
+class SelectionSettings:
+    """Each site selection's own settings, a section per selection (``selection.<name>.*``)."""
+
+    composition: CompositionSelection = field(default_factory=CompositionSelection)
+    divert: DivertSelection = field(default_factory=DivertSelection)
+    retrieval: RetrievalSelection = field(default_factory=RetrievalSelection)
+
+    @classmethod
+    def from_mapping(cls, data):
+        sections = {f.name: f.type for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - set(sections))
+        if unknown:
+            raise ConfigError(f"selection.{unknown[0]}", f"unknown section; known: {sorted(sections)}")
+        return cls(**{name: from_mapping(sections[name], value) if isinstance(value, dict) else value
+                      for name, value in data.items()})
+
+
+# The flat names of settings that moved into a selection's section: still read, with a deprecation warning.
+DEPRECATED_NAMES = {
+    "target_width": ("selection.divert.target_width",),
+    "warm_start": ("selection.divert.warm_start",),
+    "site_box_width": ("selection.composition.site_box_width", "selection.retrieval.site_box_width"),
+}
+
+
+def renamed(flat):
+    """The dotted settings ``flat`` with each of :data:`DEPRECATED_NAMES` replaced by its new names (where
+    those are not given as well), one :class:`FutureWarning` line per old name."""
+    out = dict(flat)
+    for old, new in DEPRECATED_NAMES.items():
+        if old in out:
+            value = out.pop(old)
+            warnings.warn(f"planner setting {old!r} is deprecated: use {' and '.join(map(repr, new))}", FutureWarning,
+                          stacklevel=3)
+            out.update({name: value for name in new if name not in flat})
+    return out
+
+
+@dataclass(frozen=True)
 class PlannerConfig:
     """Planner settings (the ``planner`` section of ``config/planner.yaml``).
 
     ``site_selection``: one of :data:`~difftraj_ros.planning.selections.SITE_SELECTIONS`:
     ``composition`` (the default, the paper's: samples with the site hidden, their mean and then the
-    admissible ones by predicted cost refined in safe boxes up to ``site_box_width`` wide), ``retrieval``
-    (the nearest dataset trajectories refined the same way) or ``divert`` (a free-site SCvx solve first,
-    then the admissible cells nearest to its site with safe boxes up to ``target_width`` wide, warm-started
-    by ``warm_start``, one of :data:`~difftraj_ros.planning.selections.WARM_STARTS`).
+    admissible ones by predicted cost refined in safe boxes), ``retrieval`` (the nearest dataset trajectories
+    refined the same way) or ``divert`` (a free-site SCvx solve first, then the admissible cells nearest to its
+    site in safe boxes, warm-started); each reads its own section of ``selection``
+    (:class:`SelectionSettings`: ``selection.composition.site_box_width``, ``selection.divert.target_width``,
+    ``selection.divert.warm_start``, ``selection.retrieval.neighbours`` …; the old flat names
+    :data:`DEPRECATED_NAMES` still work, with a warning).
     ``fallback``: the selection tried, without the model, when the selection accepts nothing (``none``: no
     fallback); then, with ``cold_start``, the cold start: the chain :attr:`fallback_chain`, see
     :mod:`~difftraj_ros.planning.planner`.
-    ``candidates``: diffusion samples per sampling.
+    ``candidates``: diffusion samples per sampling (the composition's, and a diffusion warm start's).
     ``reachability``: screen every site with the 3-DoF test (:mod:`~difftraj_ros.planning.reachability`)
     before a refinement is spent on it. ``projection``: impose the glideslope by projecting every denoised
     estimate onto its cone, the thrust bounds and (site hidden) the landing box
@@ -93,11 +179,6 @@ class PlannerConfig:
     fallback: str = parameter("divert", "site selection tried without the model when the selection accepts "
                                         "nothing (none: straight to the cold start)",
                               choices=(*SITE_SELECTIONS, NO_FALLBACK))
-    target_width: float = parameter(0.3, "largest width of a target's safe box (0: fixed sites)", 0.0, 8.0)
-    site_box_width: float = parameter(SITE_BOX_WIDTH, "largest width of the safe box a composition candidate's site "
-                                                      "moves in (0: fixed sites)", 0.0, 8.0)
-    warm_start: str = parameter("divert", "warm start of a target's refinement: divert (the free-site solution), "
-                                          "diffusion or none", choices=tuple(WARM_STARTS))
     reachability: bool = parameter(True, "screen each landing site with the 3-DoF reachability test before "
                                          "refining it")
     projection: bool = parameter(True, "impose the glideslope by projecting each denoised estimate onto its cone "
@@ -135,6 +216,7 @@ class PlannerConfig:
     replan_steps: int = parameter(REPLAN_STEPS, "reverse diffusion steps (the last of steps, at most steps) a "
                                                 "replan's samples run from the previous plan noised to that level",
                                   1, 1000)
+    selection: SelectionSettings = field(default_factory=SelectionSettings)
     vehicle: dict = entries(VEHICLE_FIELDS, Problem)
     composition: CompositionConfig = field(default_factory=lambda: CompositionConfig(
         risk=RiskTerm(alpha=PLANNER_RISK_ALPHA)))
@@ -142,6 +224,8 @@ class PlannerConfig:
 
     def __post_init__(self):
         check_declared(self)
+        if isinstance(self.selection, dict):
+            object.__setattr__(self, "selection", SelectionSettings.from_mapping(self.selection))
         if isinstance(self.composition, dict):
             object.__setattr__(self, "composition", CompositionConfig.from_mapping(self.composition))
         if isinstance(self.scvx, dict):
@@ -150,6 +234,16 @@ class PlannerConfig:
 
     @classmethod
     def from_mapping(cls, data):
+        """From a nested mapping (a config file's); the :data:`DEPRECATED_NAMES` at its top level still work,
+        each with a deprecation warning."""
+        moved = renamed({old: data[old] for old in DEPRECATED_NAMES if old in data})
+        data = {key: value for key, value in data.items() if key not in DEPRECATED_NAMES}
+        if moved:
+            given = data.get("selection", {})
+            data["selection"] = {name: dict(section) for name, section in given.items()}
+            for name, value in moved.items():
+                _, section, key = name.split(".")
+                data["selection"].setdefault(section, {}).setdefault(key, value)   # the new name wins
         return from_mapping(cls, data)
 
     def describe(self):

@@ -37,15 +37,16 @@ def admissible(context, index):
     return bool(context.scores[index] < INADMISSIBLE)
 
 
-def target_for(context, index):
-    """Where ranked candidate ``index`` is refined: the safe box centred near its site when that is admissible,
-    else the box of the admissible cell nearest its site, extending away from it (None: no admissible cell)."""
+def target_for(context, index, box_width):
+    """Where ranked candidate ``index`` is refined: the safe box (up to ``box_width`` wide) centred near its site
+    when that is admissible, else the box of the admissible cell nearest its site, extending away from it
+    (None: no admissible cell)."""
     config, site = context.config, context.samples[index, -1, L.R_XY]
     if admissible(context, index):
-        return safe_box(context.risk_map, context.problem, config.risk_threshold, site, config.site_box_width)
+        return safe_box(context.risk_map, context.problem, config.risk_threshold, site, box_width)
     if not np.all(np.isfinite(site)):
         return None
-    nearest = targets(context.risk_map, context.problem, config.risk_threshold, site, config.site_box_width, 1, 0.0)
+    nearest = targets(context.risk_map, context.problem, config.risk_threshold, site, box_width, 1, 0.0)
     return nearest[0] if nearest else None
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import yaml
 
 from difftraj_ros.core.validation import ConfigError, check_declared, flat_settings, nested_settings, parameter
-from difftraj_ros.planning.config import PlannerConfig
+from difftraj_ros.planning.config import PlannerConfig, renamed
 
 MIN_SPLIT_SIZE_MIB = 1.0
 
@@ -105,7 +105,9 @@ def _plain(value):
 
 def from_parameters(params):
     """``(NodeSettings, PlannerConfig)`` from flat parameters; unknown names and bad values raise
-    :class:`ConfigError` naming the parameter."""
+    :class:`ConfigError` naming the parameter; a deprecated planner name (``DEPRECATED_NAMES``) is read as its
+    new name, with a warning."""
+    params = renamed(params)
     known = default_parameters()
     unknown = sorted(set(params) - set(known))
     if unknown:

@@ -75,7 +75,7 @@ def test_safe_free_site_optimum_is_the_plan_and_equals_the_baseline(planner_pipe
 @pytest.mark.parametrize("warm_start", ["divert", "diffusion", "none"])
 def test_a_blocked_divert_lands_on_a_target_no_later_than_the_baseline(planner_pipeline, blocked_divert_map,
                                                                       divert_site, warm_start):
-    config = PlannerConfig(**DIVERT, warm_start=warm_start)
+    config = PlannerConfig(**DIVERT, selection={"divert": {"warm_start": warm_start}})
     plan = Planner(planner_pipeline, config).plan(Problem().x0, blocked_divert_map)
     assert_feasible(config, Problem().x0, plan, blocked_divert_map)
     assert plan.stage == "target" and plan.refinements >= 2 and "divert: landing risk" not in plan.message
@@ -155,7 +155,7 @@ def test_bad_states_are_rejected_with_the_reason(planner, obstacle_map, state, r
 def test_a_state_outside_the_training_range_is_planned_without_the_model(planner_pipeline, blocked_divert_map):
     state = Problem().x0.copy()
     state[2] = 6.0  # r_z beyond Table 2's [1, 4] widened by 25 %
-    config = PlannerConfig(**DIVERT, warm_start="diffusion")
+    config = PlannerConfig(**DIVERT, selection={"divert": {"warm_start": "diffusion"}})
     plan = Planner(planner_pipeline, config).plan(state, blocked_divert_map)
     assert_feasible(config, state, plan, blocked_divert_map)
     assert "training range" in plan.message and len(plan.candidates) == 0 and plan.selected == -1
@@ -326,7 +326,7 @@ def test_candidates_cost_their_predicted_final_time_under_the_risk_constraint(pl
 def test_the_model_is_sampled_by_composition_and_diffusion_warm_starts_only():
     assert PlannerConfig().site_selection == "composition" and PlannerConfig().uses_model
     assert not PlannerConfig(site_selection="divert").uses_model
-    assert PlannerConfig(site_selection="divert", warm_start="diffusion").uses_model
+    assert PlannerConfig(site_selection="divert", selection={"divert": {"warm_start": "diffusion"}}).uses_model
     assert not PlannerConfig(site_selection="retrieval").uses_model
 
 

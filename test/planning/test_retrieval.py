@@ -35,7 +35,8 @@ def test_a_file_that_is_not_a_library_is_refused(tmp_path):
 
 
 def test_the_retrieval_selection_plans_a_feasible_landing(planner_pipeline, obstacle_map):
-    config = PlannerConfig(site_selection="retrieval", candidates=4, deadline_s=120.0, risk_threshold=0.2)
+    config = PlannerConfig(site_selection="retrieval", selection={"retrieval": {"neighbours": 4}}, deadline_s=120.0,
+                           risk_threshold=0.2)
     plan = Planner(planner_pipeline, config).plan(Problem().x0, obstacle_map)
     assert plan.status.accepted, plan.message
     assert plan.candidates.shape == (4, 20, L.CHANNELS)   # the bundled library's nearest

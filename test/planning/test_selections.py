@@ -10,11 +10,12 @@ import pytest
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.risk_map import RiskMap
 from difftraj_ros.core.validation import ConfigError
-from difftraj_ros.planning.config import PlannerConfig
+from difftraj_ros.planning.config import DivertSelection, PlannerConfig
 from difftraj_ros.planning.plan import PlanStatus
 from difftraj_ros.planning.planner import Planner
 from difftraj_ros.planning.selections import SITE_SELECTIONS, WARM_STARTS, SiteSelection, load
 from difftraj_ros.planning.sites import targets
+from difftraj_ros.ros.parameters import from_parameters
 from difftraj_ros.vehicle.feasibility import final_error
 from difftraj_ros.vehicle.problem import Problem
 
@@ -99,3 +100,37 @@ def test_the_plan_runs_the_configured_chain_in_order(planner_pipeline, fallback,
                 "divert's targets": "no admissible landing site", "cold start": "cold start: no mapped cell"}
     reasons = plan.message.split("; ")
     assert len(reasons) == len(steps) and all(r.startswith(verdicts[s]) for r, s in zip(reasons, steps)), plan.message
+
+
+# --- settings per selection, and the old flat names ------------------------------------------------
+
+def test_each_selection_reads_its_own_section():
+    config = PlannerConfig(selection={"divert": {"target_width": 0.5}, "retrieval": {"neighbours": 3}})
+    assert config.selection.divert.target_width == 0.5 and config.selection.divert.warm_start == "divert"
+    assert config.selection.retrieval.neighbours == 3 and config.candidates == 16   # two meanings, two names
+    assert config.selection.composition.site_box_width == config.selection.retrieval.site_box_width == 1.0
+    assert "the 3 nearest" in PlannerConfig(site_selection="retrieval", selection=config.selection).describe()
+    with pytest.raises(ConfigError, match="selection.divert.warm_start"):
+        PlannerConfig(selection={"divert": {"warm_start": "noise"}})
+    with pytest.raises(ConfigError, match="selection.bogus"):
+        PlannerConfig(selection={"bogus": {}})
+
+
+@pytest.mark.parametrize("old, value, new", [
+    ("target_width", 0.5, {"divert": {"target_width": 0.5}}),
+    ("warm_start", "diffusion", {"divert": {"warm_start": "diffusion"}}),
+    ("site_box_width", 2.0, {"composition": {"site_box_width": 2.0}, "retrieval": {"site_box_width": 2.0}}),
+])
+def test_the_old_flat_names_still_work_with_a_deprecation_line(old, value, new):
+    with pytest.warns(FutureWarning, match=f"'{old}' is deprecated: use 'selection"):
+        aliased = PlannerConfig.from_mapping({old: value})
+    assert aliased == PlannerConfig(selection=new) != PlannerConfig()
+
+
+def test_a_new_name_given_beside_its_old_name_wins_and_ros_parameters_take_the_old_names():
+    with pytest.warns(FutureWarning):
+        both = PlannerConfig.from_mapping({"target_width": 0.5, "selection": {"divert": {"target_width": 0.1}}})
+    assert both.selection.divert.target_width == 0.1
+    with pytest.warns(FutureWarning, match="'warm_start' is deprecated"):
+        _, config = from_parameters({"warm_start": "none", "selection.divert.target_width": 0.2})
+    assert config.selection.divert == DivertSelection(target_width=0.2, warm_start="none")

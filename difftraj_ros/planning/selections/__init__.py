@@ -2,7 +2,7 @@
 
 A **site selection** decides where a fresh plan lands and how it gets there (``PlannerConfig.site_selection``
 names one of :data:`SITE_SELECTIONS`); a **warm start** gives the ``divert`` selection's target refinements
-their initial guess (``PlannerConfig.warm_start``, one of :data:`WARM_STARTS`). The configuration validates
+their initial guess (``selection.divert.warm_start``, one of :data:`WARM_STARTS`). The configuration validates
 names against these tables without importing any algorithm; :func:`load` imports a class when a planner
 needs it. A new selection is one module with a :class:`SiteSelection` subclass and one line in the table.
 """

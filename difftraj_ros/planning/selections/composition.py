@@ -12,8 +12,8 @@
    is one candidate among the samples (MISO: the learned set plus a default never does worse than the
    default).
 3. **Group** the admissible candidates into landing **regions** (:func:`landing_regions`): sites within
-   ``site_box_width`` of a better candidate's site share its region. The samples split into several where
-   a hazard lies between their sites.
+   ``selection.composition.site_box_width`` of a better candidate's site share its region. The samples split
+   into several where a hazard lies between their sites.
 4. **Refine** the best candidate of the best region warm, its site free in the safe box around it; then the
    best of each other region whose predicted cost could still beat the plan so far (within
    :data:`REGION_MARGIN` of it). The refined plan of least cost wins. A region whose refinement failed is
@@ -75,7 +75,7 @@ def landing_regions(sites, order, radius):
 
 class Composition(SiteSelection):
     """Site-hidden samples scored, grouped by landing region and refined (module docstring); reads
-    ``candidates``, ``sampler``, ``steps``, ``projection``, ``risk_threshold``, ``site_box_width``,
+    ``candidates``, ``sampler``, ``steps``, ``projection``, ``risk_threshold``, its own ``selection.composition.*``,
     ``reachability`` and ``max_refinements``."""
 
     def __init__(self, pipeline, config, library=None):
@@ -115,7 +115,8 @@ class Composition(SiteSelection):
             penalty = sample_penalty(candidates, self.config.glideslope_deg, context.problem.g)
             context.scores = np.where(fine, context.scores * (1.0 + penalty), context.scores)
             order = [int(i) for i in np.argsort(context.scores, kind="stable") if fine[i]]
-            regions = landing_regions(candidates[:, -1, L.R_XY], order, self.config.site_box_width)
+            box_width = self.config.selection.composition.site_box_width
+            regions = landing_regions(candidates[:, -1, L.R_XY], order, box_width)
         best = order[0] if order else len(samples)   # none admissible: the mean, whose nearest cells come next
         context.report.best = (best, float(context.scores[best]))
         return candidates, regions
@@ -132,7 +133,7 @@ class Composition(SiteSelection):
                 continue
             if not context.fits():
                 return best or context.out_of_time()
-            target = target_for(context, leader)
+            target = target_for(context, leader, self.config.selection.composition.site_box_width)
             context.report("refining", context.refinements + 1, self.config.max_refinements)
             problem = context.at(target.anchor) if target.fixed else context.within(target.box)
             attempt = context.solve(problem, candidates[leader], estimate_t_f(candidates[leader]))
@@ -155,7 +156,7 @@ class Composition(SiteSelection):
         """Step 5 of the module docstring: no sample landed on admissible ground."""
         config = self.config
         cells = targets(context.risk_map, context.problem, config.risk_threshold, mean[-1, L.R_XY],
-                        config.site_box_width, config.max_refinements, FAILED_SITE_RADIUS)
+                        config.selection.composition.site_box_width, config.max_refinements, FAILED_SITE_RADIUS)
         if not cells:
             context.rejections.append(f"no admissible landing site (risk <= {config.risk_threshold:g})")
         reach = Reachability(context.problem)

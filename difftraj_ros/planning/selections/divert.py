@@ -2,17 +2,18 @@
 
 1. **Replan** (with a previous plan near the state): the previous plan's problem again (its landing-site
    region: the landing box for a divert, a target's box, a cold start's site) from its rest, or, with a
-   warm start that samples (``warm_start: diffusion``), from the best of ``candidates`` samples whose
+   warm start that samples (``selection.divert.warm_start: diffusion``), from the best of ``candidates`` samples whose
    reverse process starts from the previous plan noised; accepted, it is the plan (stage ``replan``).
 2. **Divert**: an SCvx solve with the landing site free inside the landing box, the cheapest landing for this
    state (:func:`~difftraj_ros.planning.attempt.solve_and_check`); accepted when its site is admissible
    (risk at most ``risk_threshold``).
 3. **Targets**: otherwise the admissible cells nearest to the divert's site, each with a safe box that
-   extends from it away from the divert site, up to ``target_width`` wide (:mod:`~difftraj_ros.planning.sites`),
-   screened by the 3-DoF reachability test (``reachability``), refined with the site free inside the box,
-   warm-started by ``warm_start`` (:data:`~difftraj_ros.planning.selections.WARM_STARTS`): from the divert
-   solution, from the best by defect of ``candidates`` diffusion samples conditioned on the state, vehicle
-   and the cell (node 0 and touchdown inpainted), or cold.
+   extends from it away from the divert site, up to ``selection.divert.target_width`` wide
+   (:mod:`~difftraj_ros.planning.sites`), screened by the 3-DoF reachability test (``reachability``), refined
+   with the site free inside the box, warm-started by ``selection.divert.warm_start``
+   (:data:`~difftraj_ros.planning.selections.WARM_STARTS`): from the divert solution, from the best by defect
+   of ``candidates`` diffusion samples conditioned on the state, vehicle and the cell (node 0 and touchdown
+   inpainted), or cold.
 
 Nothing accepted: None, and the fallback chain goes on (the cold start).
 """
@@ -31,21 +32,21 @@ from difftraj_ros.scvx.solver import estimate_t_f
 
 
 class Divert(SiteSelection):
-    """A free-site SCvx solve, then the targets nearest its site (module docstring); reads ``target_width``,
-    ``warm_start``, ``reachability``, ``risk_threshold`` and ``max_refinements``."""
+    """A free-site SCvx solve, then the targets nearest its site (module docstring); reads its own
+    ``selection.divert.*``, ``reachability``, ``risk_threshold`` and ``max_refinements``."""
 
     def __init__(self, pipeline, config, library=None):
         super().__init__(pipeline, config, library)
         self.sampling = Sampling(pipeline, config)
-        self.warm_start = load(WARM_STARTS, config.warm_start)()
+        self.warm_start = load(WARM_STARTS, config.selection.divert.warm_start)()
 
     @staticmethod
     def uses_model(config):
-        return load(WARM_STARTS, config.warm_start).samples
+        return load(WARM_STARTS, config.selection.divert.warm_start).samples
 
     @staticmethod
     def describe(config):
-        start = load(WARM_STARTS, config.warm_start).describe(config)
+        start = load(WARM_STARTS, config.selection.divert.warm_start).describe(config)
         return f"divert (free-site SCvx), then up to {config.max_refinements} targets warm-started from {start}"
 
     def plan(self, context, use_model):
@@ -88,7 +89,7 @@ class Divert(SiteSelection):
         config = self.config
         preferred = divert.site if np.all(np.isfinite(divert.site)) else context.state[L.R_XY]
         chosen = targets(context.risk_map, context.problem, config.risk_threshold, preferred,
-                         config.target_width, config.max_refinements, FAILED_SITE_RADIUS)
+                         config.selection.divert.target_width, config.max_refinements, FAILED_SITE_RADIUS)
         if not chosen:
             context.rejections.append(f"no admissible landing site (risk <= {config.risk_threshold:g})")
         reach = Reachability(context.problem, t_f_grid=grid_near(divert.solution.t_f if divert.converged else None))
