@@ -1,44 +1,53 @@
-"""The planner an engineer writes without a learned model: the yardstick of ``bench planner --baseline``.
+"""The planner an engineer writes without a learned model, the yardstick of ``bench planner --baseline``: the
+``divert`` selection (:mod:`~difftraj_ros.planning.selections.divert`) configured so.
 
 1. An SCvx cold solve with the landing site free inside the landing box (the natural divert).
 2. If that fails or its site's risk is above ``risk_threshold``: cold solves with the site fixed at
    the admissible cells (risk at most the threshold, in the landing box, inside the glideslope cone
    from the lander: :func:`~difftraj_ros.planning.sites.targets` of width 0) nearest to the divert's
-   site (to the ground point below the lander if the divert has none), nearest first, ``tries`` of them.
+   site (to the ground point below the lander if the divert has none), nearest first, ``tries`` of them,
+   adjacent cells included (no spacing, no reachability screen); an accepted one is an ``OK_COLD_START``
+   plan of stage ``cold start``.
 
 Every solve passes the planner's acceptance checks (:func:`~difftraj_ros.planning.attempt.solve_and_check`).
 """
 
+import dataclasses
 import time
 
 import numpy as np
 
-from difftraj_ros.core import layout as L
+from difftraj_ros.planning.config import DivertSelection
 from difftraj_ros.planning.context import PlanContext, Reporter, Stop
 from difftraj_ros.planning.plan import PlanStatus
-from difftraj_ros.planning.sites import targets
+from difftraj_ros.planning.selections.divert import Divert
 
 BASELINE_TRIES = 3
 
 
+class Baseline(Divert):
+    """The divert with its fixed-site cold solves at the adjacent cells, each accepted one a cold start."""
+
+    spacing = 0.0
+    target_stage, target_status = "cold start", PlanStatus.OK_COLD_START
+
+
+def baseline_config(config, tries=BASELINE_TRIES):
+    """``config`` (a ``PlannerConfig``) as the baseline's: cold fixed-site targets (width 0, ``warm_start:
+    none``), ``tries`` of them, no reachability screen, no fallback and no cold start after them."""
+    targets = DivertSelection(target_width=0.0, warm_start="none")
+    return dataclasses.replace(config, site_selection="divert", fallback="none", reachability=False,
+                               max_refinements=tries, cold_start=False,
+                               selection=dataclasses.replace(config.selection, divert=targets))
+
+
 def baseline_plan(state, risk_map, config, tries=BASELINE_TRIES, deadline_s=None):
-    """A :class:`~difftraj_ros.planning.planner.Plan` from ``state (14,)`` (already checked) over ``risk_map``
+    """A :class:`~difftraj_ros.planning.plan.Plan` from ``state (14,)`` (already checked) over ``risk_map``
     with the vehicle, tolerances and threshold of ``config`` (a ``PlannerConfig``); no model."""
     start = time.perf_counter()
+    config = baseline_config(config, tries)
     deadline_s = config.deadline_s if deadline_s is None else float(deadline_s)
     state = np.asarray(state, dtype=float)
     context = PlanContext(state, risk_map, config.problem_for(state, (0.0, 0.0)), config, config.seed,
                           Stop(start + deadline_s, None), Reporter(start, None), deadline_s)
-    divert = context.solve(context.within(tuple(config.landing_box)))
-    if divert.accepted:
-        return context.result(PlanStatus.OK, "", divert, stage="divert")
-    context.rejections.append(f"divert: {divert.rejection}")
-    preferred = divert.site if np.all(np.isfinite(divert.site)) else state[L.R_XY]
-    for cell in targets(risk_map, context.problem, config.risk_threshold, preferred, 0.0, tries, 0.0):
-        if context.stop():
-            break
-        attempt = context.solve(context.at(cell.anchor))
-        if attempt.accepted:
-            return context.result(PlanStatus.OK_COLD_START, "", attempt, stage="cold start")
-        context.rejections.append(f"cell {np.round(cell.anchor, 2).tolist()}: {attempt.rejection}")
-    return context.failed()
+    return Baseline(None, config).plan(context, use_model=False) or context.failed()

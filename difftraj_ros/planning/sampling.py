@@ -54,7 +54,7 @@ class Sampling:
     steps and seed; every method returns None when the plan was stopped."""
 
     def __init__(self, pipeline, config):
-        self.pipeline, self.config, self.horizon = pipeline, config, pipeline.horizon
+        self.pipeline, self.config = pipeline, config
 
     def site_hidden(self, context, init=None):
         """Samples ``(candidates, K, 17)`` conditioned on the state and vehicle with the site hidden, node 0 and

@@ -33,7 +33,15 @@ from difftraj_ros.scvx.solver import estimate_t_f
 
 class Divert(SiteSelection):
     """A free-site SCvx solve, then the targets nearest its site (module docstring); reads its own
-    ``selection.divert.*``, ``reachability``, ``risk_threshold`` and ``max_refinements``."""
+    ``selection.divert.*``, ``reachability``, ``risk_threshold`` and ``max_refinements``.
+
+    ``spacing``: targets lie at least this far apart (m), and a target this near a site that failed earlier in
+    the plan is skipped (it poses nearly the same problem); ``target_stage``/``target_status``: what an
+    accepted target's plan says it is (the no-model baseline, :mod:`~difftraj_ros.planning.baseline`, sets
+    these)."""
+
+    spacing = FAILED_SITE_RADIUS
+    target_stage, target_status = "target", PlanStatus.OK
 
     def __init__(self, pipeline, config, library=None):
         super().__init__(pipeline, config, library)
@@ -89,12 +97,12 @@ class Divert(SiteSelection):
         config = self.config
         preferred = divert.site if np.all(np.isfinite(divert.site)) else context.state[L.R_XY]
         chosen = targets(context.risk_map, context.problem, config.risk_threshold, preferred,
-                         config.selection.divert.target_width, config.max_refinements, FAILED_SITE_RADIUS)
+                         config.selection.divert.target_width, config.max_refinements, self.spacing)
         if not chosen:
             context.rejections.append(f"no admissible landing site (risk <= {config.risk_threshold:g})")
         reach = Reachability(context.problem, t_f_grid=grid_near(divert.solution.t_f if divert.converged else None))
         for number, target in enumerate(chosen, start=1):
-            if context.failed_near(target.anchor):   # the selection before this fallback already failed there
+            if self.spacing and context.failed_near(target.anchor):   # a step before this one failed there
                 continue
             if config.reachability and not context.reachable(reach, target.anchor):
                 context.rejections.append(f"target {np.round(target.anchor, 2).tolist()}: unreachable (3-DoF)")
@@ -110,7 +118,7 @@ class Divert(SiteSelection):
             if attempt.stopped:
                 return context.stopped("refining")
             if attempt.accepted:
-                return context.result(PlanStatus.OK, "", attempt, stage="target", selected=selected)
+                return context.result(self.target_status, "", attempt, stage=self.target_stage, selected=selected)
             context.rejections.append(f"target {np.round(target.anchor, 2).tolist()}: {attempt.rejection}")
             context.failed_sites.append(target.anchor)
         return None
