@@ -44,7 +44,10 @@ from difftraj_ros.vehicle.problem import Problem
 
 
 def bench_planner(n=50, seed=0, out_dir="out/bench_planner", parameters=None, reference=False, baseline=False):
-    """Plan ``n`` times; returns ``{"rows": [...], "log_bytes": ..., "parameters": ...}``.
+    """Plan ``n`` times; returns ``{"rows": [...], "log_bytes": ..., "parameters": ...}``. Each row holds its
+    request, ``state`` (14,) and ``obstacles`` (the map's field as the JSON obstacle list the risk-map
+    publisher's ``obstacles_file`` and :func:`~difftraj_ros.core.risk_map.load_risk_map` read), so a row's
+    request can be replayed.
 
     With ``reference``, accepted rows add ``reference_t_f`` and ``t_f_gap_pct`` (100 (t_f / t_f,ref − 1),
     NaN when the reference finds no feasible solution). With ``baseline``, every row adds ``baseline``:
@@ -64,7 +67,8 @@ def bench_planner(n=50, seed=0, out_dir="out/bench_planner", parameters=None, re
             problem = distribution.sample(problem_rng(seed, index))
             state = problem.x0
             state[L.M] = mass
-            risk_map = RiskMap.from_obstacles(random_obstacle_field(np.random.default_rng([seed, index])))
+            obstacles = random_obstacle_field(np.random.default_rng([seed, index]))
+            risk_map = RiskMap.from_obstacles(obstacles)
             stamp = feeder.get_clock().now().to_msg()
             map_msg = messages.risk_map_to_msg(risk_map, stamp, "map")
             state_msg = messages.state_to_msg(state, stamp, "map")
@@ -78,7 +82,8 @@ def bench_planner(n=50, seed=0, out_dir="out/bench_planner", parameters=None, re
                 executor.spin_once(timeout_sec=0.02)
             plan = planner.plan_now()
             latency = (planner.get_clock().now().nanoseconds - planner.state_received_ns) * 1e-9
-            rows.append({"index": index, "latency_s": latency, **_row(plan)})
+            rows.append({"index": index, "latency_s": latency, **_row(plan), "state": state.tolist(),
+                         "obstacles": [obstacle.to_mapping() for obstacle in obstacles]})
             if reference and plan.status.accepted:
                 rows[-1].update(_reference_gap(planner.planner, state, plan))
             if baseline:

@@ -1,49 +1,20 @@
 """``difftraj bench scvx``: convergence, iterations, wall time and optimality of cold SCvx solves
 on Table 2 problems.
 
-Solves in this process, one after another. The first solve of a fresh process (which, with the
-cvxpy backend, also compiles the sub-problem) is timed and reported separately and excluded from
+The solves are the one SCvx timing loop (:func:`~difftraj_ros.studies.scvx_timing.cold_solves`, which the
+paper's timing row uses too): in this process, one after another, the first solve of a fresh process (which,
+with the cvxpy backend, also compiles the sub-problem) timed and reported separately and excluded from
 the per-solve times. With ``reference``, every draw with thrust-to-weight ≥ 1.5 is also solved by
 :func:`~difftraj_ros.scvx.reference.reference_solve`, and the default solve's gap to it,
 ``100 (φ − φ_ref) / φ_ref`` %, is reported (φ = t_f or fuel).
 """
 
-import time
-
 import numpy as np
-from tqdm import tqdm
 
-from difftraj_ros.scvx.reference import feasible, objective, reference_solve
-from difftraj_ros.scvx.solver import solve
-from difftraj_ros.vehicle.distribution import problem_rng
+from difftraj_ros.studies.scvx_timing import CAPABLE_THRUST_TO_WEIGHT
 
-CAPABLE_THRUST_TO_WEIGHT = 1.5
 GAP_GOAL_PERCENT = 0.5     # "within 0.5 % of the reference"
 GAP_FALSE_PERCENT = 1.0    # a converged solve this far above the reference is a false convergence
-
-
-def bench_scvx(n, seed, distribution, settings, reference=True):
-    """Solve ``n`` sampled problems cold; returns a dict of per-problem rows, the backend and the
-    first-solve time."""
-    start = time.perf_counter()
-    solve(distribution.sample(problem_rng(seed, n)), settings=settings)  # first solve: imports, compiles
-    first_s = time.perf_counter() - start
-    rows = []
-    for index in tqdm(range(n), desc="bench scvx", unit="solve"):
-        problem = distribution.sample(problem_rng(seed, index))
-        solution = solve(problem, settings=settings)
-        row = {"index": index, "thrust_to_weight": problem.thrust_to_weight,
-               "converged": solution.converged, "reason": solution.reason,
-               "iterations": solution.iterations, "t_f": solution.t_f, "objective": objective(problem, solution),
-               "feasible": feasible(problem, solution),
-               "solve_time_s": solution.solve_time_s, "time_discretize_s": solution.time_discretize_s,
-               "time_solve_s": solution.time_solve_s}
-        if reference and problem.thrust_to_weight >= CAPABLE_THRUST_TO_WEIGHT:
-            best = reference_solve(problem, settings=settings)
-            row.update(reference=objective(problem, best) if best.converged else None,
-                       reference_iterations=best.iterations)
-        rows.append(row)
-    return {"n": n, "seed": seed, "backend": settings.backend, "first_solve_s": first_s, "rows": rows}
 
 
 def _stats(rows):

@@ -37,11 +37,12 @@ def bench_scvx(args):
     from dataclasses import replace
 
     from difftraj_ros.bench import scvx
+    from difftraj_ros.studies.scvx_timing import cold_solves
     settings = scvx_settings(args.settings)
     if args.backend:
         settings = replace(settings, backend=args.backend)
-    report = scvx.bench_scvx(n=args.n, seed=args.seed, distribution=distribution(args.distribution),
-                             settings=settings, reference=args.reference)
+    report = cold_solves(n=args.n, seed=args.seed, distribution=distribution(args.distribution),
+                         settings=settings, reference=args.reference)
     return scvx.format_report(report), report
 
 

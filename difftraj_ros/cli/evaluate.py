@@ -131,7 +131,7 @@ def cmd_evaluate_samples(args):
 
 
 def _register_warmstart(evaluate_sub):
-    e = evaluate_sub.add_parser("warmstart", help="SCvx from cold, diffusion, best-of-N and regression guesses",
+    e = evaluate_sub.add_parser("warm-start", help="SCvx from cold, diffusion, best-of-N and regression guesses",
                                 description="Solve N held-out Table 2 problems with SCvx from the straight line, "
                                             "an inpainted diffusion sample, the best of SAMPLES samples and a "
                                             "regression network trained on DATA; prints the table, writes "

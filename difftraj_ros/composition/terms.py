@@ -5,13 +5,13 @@ Every term has two faces on the scaled batch ``x (B, K, C)`` at integer step ``t
 - ``term(x, t) -> (B,)``, the log-density energy ``E_t`` (``p_t ∝ exp(−E_t)``), and
 - ``term.eps(x, t) -> (B, K, C)``, its score in ε units, ``ε = σ_t ∇ₓ E_t`` (``∇ log p_t = −ε / σ_t``).
 
-Terms combine as in the paper (generalized composition ``p ∝ Π p_i Π c_j Π g_k``)::
+Terms combine as in the paper (generalized composition ``p ∝ Π p_i Π c_j Π g_k``) by the two operators the
+sampler uses::
 
-    product    E = Σ_i w_i E_i                   ε = Σ_i w_i ε_i
     negation   E = (1 + α) E_base − α E_neg      ε = (1 + α) ε_base − α ε_neg
     mixture    E = −log Σ_i w_i exp(−E_i)        ε = Σ_i π_i ε_i,  π = softmax_i(log w_i − E_i)
 
-Product and negation (and classifier-free guidance, a negation of the unconditional model) are
+Negation (and classifier-free guidance, a negation of the unconditional model) is
 linear in the energies, so their scores are the same linear combinations of the terms' scores:
 an ε-predicting network composes by negation with forward passes only, and the analytic terms
 bring closed-form gradients (``energies.py``). Only the mixture's weights, Metropolis-corrected
@@ -104,18 +104,6 @@ class TrajectoryEnergy:
                 z = z.clone().requires_grad_(True)
                 (grad,) = torch.autograd.grad(self.fn(z).sum(), z)
         return (self.weight * self.time_scale(t) / float(self.schedule.sigmas[int(t)])) * grad * scale
-
-
-class Product:
-    def __init__(self, *terms, weights=None):
-        self.terms = terms
-        self.weights = _check_weights("product", weights if weights is not None else [1.0] * len(terms))
-
-    def __call__(self, x, t):
-        return sum(w * term(x, t) for w, term in zip(self.weights, self.terms) if w != 0.0)
-
-    def eps(self, x, t):
-        return sum(w * term.eps(x, t) for w, term in zip(self.weights, self.terms) if w != 0.0)
 
 
 class Negation:

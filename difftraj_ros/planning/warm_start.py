@@ -32,7 +32,7 @@ from difftraj_ros.planning.defect import translational_defect
 from difftraj_ros.planning.inpainting import problem_inpainting
 
 GUESS_CRITERIA = ("defect", "energy")
-# DDIM steps per guess. Measured (evaluate warmstart --n 100, bundled model): best of 8 by defect
+# DDIM steps per guess. Measured (evaluate warm-start --n 100, bundled model): best of 8 by defect
 # with 10 steps took 7 SCvx iterations (cold 15) and a 0.26 s guess; with 20 steps 8 and 0.54 s.
 GUESS_STEPS = 10
 NUMPY_STEPS = 5   # the numpy student's DDIM steps in `solve --warm-start diffusion` (docs/sampling.md: 2-10 measured)

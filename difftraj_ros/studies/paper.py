@@ -140,27 +140,25 @@ def warmstart(pipeline, s, seed, out, data=TRAIN):
     ours = "; ".join(f"{name}: {_pct(m['converged'])} converged, median {m['iterations_median']:.0f} iterations"
                      for name, m in methods.items())
     return r, [("warm-start table", PAPER["warmstart"], ours,
-                f"difftraj evaluate warmstart --n {s.warmstart_n} --seed {seed + 2}")]
+                f"difftraj evaluate warm-start --n {s.warmstart_n} --seed {seed + 2}")]
 
 
 def timing(pipeline, s, seed, out):
     from difftraj_ros.composition.composed import ComposedSampler
-    from difftraj_ros.scvx.solver import solve
-    from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
+    from difftraj_ros.scvx.solver import ScvxSettings
+    from difftraj_ros.studies.scvx_timing import cold_solves
+    from difftraj_ros.vehicle.distribution import ProblemDistribution
     sampler = ComposedSampler(pipeline)
     sampler.sample(1, steps=s.steps, seed=seed)     # start-up not charged to the timed run
     start = time.perf_counter()
     sampler.sample(s.sampling_n, steps=s.steps, seed=seed)
     sampling_s = time.perf_counter() - start
-    distribution_ = ProblemDistribution()
-    solve(distribution_.sample(problem_rng(seed, s.solves)))    # first solve: imports and compiles
-    solves, converged = [], 0
-    for index in range(s.solves):
-        solution = solve(distribution_.sample(problem_rng(seed, index)))
-        solves.append(solution.solve_time_s)
-        converged += bool(solution.converged)
+    rows = cold_solves(s.solves, seed, ProblemDistribution(), ScvxSettings(), reference=False,
+                       progress=s.progress)["rows"]
+    converged = sum(bool(row["converged"]) for row in rows)
     r = {"device": str(pipeline.device), "sampling_n": s.sampling_n, "sampling_s": sampling_s,
-         "solves": s.solves, "solve_s_total": float(np.sum(solves)), "converged": converged}
+         "solves": s.solves, "solve_s_total": float(np.sum([row["solve_time_s"] for row in rows])),
+         "converged": converged}
     steps = s.steps or 20
     return r, [("sampling time", PAPER["sampling"], f"{s.sampling_n} samples in {sampling_s:.1f} s "
                 f"(DDIM {steps}, {r['device']})", f"difftraj sample --n {s.sampling_n} --seed {seed}"),

@@ -12,7 +12,7 @@ glideslope 20°, the free initial attitude and the peer's t_f guess 10.
 Frames: the peer has x up (inertial and body: thrust along body +x); this package has z up. The
 cyclic permutation ``(x, y, z)_peer → (z, x, y)_ours``, i.e. ``ours = (peer_y, peer_z, peer_x)``, is a
 proper rotation, so it maps r, v, ω, the body thrust and the quaternion's vector part alike
-(:func:`from_x_up`, :func:`peer_trajectory`); both use Hamilton quaternions with
+(:func:`from_x_up`); both use Hamilton quaternions with
 ``q̇ = ½ Ω(ω) q`` and ``v̇ = C_I<-B(q) T / m + g``.
 
 The peer itself is not part of this package: ``PEER_PUBLISHED`` quotes its numbers (the issue's,
@@ -25,8 +25,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-from difftraj_ros.core import layout as L
 
 CASE = Path(__file__).resolve().parents[2] / "config" / "pythonrobotics_case.json"
 
@@ -41,18 +39,6 @@ X_UP_TO_Z_UP = (1, 2, 0)  # ours[i] = peer[X_UP_TO_Z_UP[i]]
 def from_x_up(vector):
     """A 3-vector (or ``(..., 3)`` array) in the peer's x-up frame, in this package's z-up frame."""
     return np.asarray(vector, float)[..., list(X_UP_TO_Z_UP)]
-
-
-def peer_trajectory(X, U):
-    """The peer's ``X (14, K)`` (``[m, r, v, q, ω]``) and ``U (3, K)`` as a ``(K, 17)`` trajectory (:mod:`layout`)."""
-    X, U = np.asarray(X, float).T, np.asarray(U, float).T
-    z = np.empty((X.shape[0], L.CHANNELS))
-    z[:, L.R], z[:, L.V], z[:, L.W] = from_x_up(X[:, 1:4]), from_x_up(X[:, 4:7]), from_x_up(X[:, 11:14])
-    z[:, L.Q.start] = X[:, 7]
-    z[:, L.Q.start + 1:L.Q.stop] = from_x_up(X[:, 8:11])
-    z[:, L.M] = X[:, 0]
-    z[:, L.T] = from_x_up(U)
-    return z
 
 
 def _row(name, problem, solution, wall_s):

@@ -1,4 +1,4 @@
-"""``difftraj evaluate warmstart``: does a diffusion warm start speed up SCvx?
+"""``difftraj evaluate warm-start``: does a diffusion warm start speed up SCvx?
 
 On held-out Table 2 problems (landing site given), SCvx is solved from four initializations:
 

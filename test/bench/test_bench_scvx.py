@@ -8,6 +8,7 @@ import pytest
 from difftraj_ros import cli
 from difftraj_ros.bench import scvx as bench
 from difftraj_ros.scvx.solver import ScvxSettings
+from difftraj_ros.studies.scvx_timing import cold_solves
 from difftraj_ros.vehicle.distribution import ProblemDistribution
 from difftraj_ros.vehicle.problem import Problem
 
@@ -26,7 +27,7 @@ def test_gap_stats_of_known_rows():
 
 
 def test_bench_reports_the_gap_to_the_reference():
-    report = bench.bench_scvx(n=1, seed=12345, distribution=ProblemDistribution(), settings=ScvxSettings())
+    report = cold_solves(n=1, seed=12345, distribution=ProblemDistribution(), settings=ScvxSettings())
     (row,) = report["rows"]
     assert row["thrust_to_weight"] >= bench.CAPABLE_THRUST_TO_WEIGHT and row["converged"] and row["feasible"]
     assert abs(row["objective"] / row["reference"] - 1) <= bench.GAP_GOAL_PERCENT / 100

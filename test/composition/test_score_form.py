@@ -8,7 +8,7 @@ import torch
 from difftraj_ros.composition import energies
 from difftraj_ros.composition.composed import ComposedSampler, CompositionConfig
 from difftraj_ros.composition.inpainting import Inpainting
-from difftraj_ros.composition.terms import Mixture, ModelEnergy, Product, TrajectoryEnergy
+from difftraj_ros.composition.terms import Mixture, ModelEnergy, TrajectoryEnergy
 from difftraj_ros.core.risk_map import RiskMap
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.diffusion.model import build_model
@@ -94,13 +94,11 @@ def test_composed_score_equals_the_gradient_of_the_composed_energy(pipeline, ris
     torch.testing.assert_close(term.eps(x, t), linear)
 
 
-def test_product_and_mixture_scores(pipeline):
+def test_mixture_scores(pipeline):
     x, t = torch.randn(3, K, 17), 10
     a = ModelEnergy(pipeline)
     b = TrajectoryEnergy(lambda z: energies.glideslope_energy(z, 20.0, 3.0), pipeline)
     sigma = float(pipeline.schedule.sigmas[t])
-    product = Product(a, b, weights=[1.0, 0.5])
-    torch.testing.assert_close(product.eps(x, t), a.eps(x, t) + 0.5 * b.eps(x, t))
     mixture = Mixture(a, b, weights=[0.3, 0.7])
     torch.testing.assert_close(mixture.eps(x, t), sigma * autograd(lambda x: mixture(x, t), x), rtol=1e-4, atol=1e-4)
 

@@ -7,7 +7,7 @@ import torch
 from difftraj_ros.composition import energies
 from difftraj_ros.composition.composed import ComposedSampler, CompositionConfig
 from difftraj_ros.composition.inpainting import Inpainting
-from difftraj_ros.composition.terms import Mixture, ModelEnergy, Negation, Product, TrajectoryEnergy
+from difftraj_ros.composition.terms import Mixture, ModelEnergy, Negation, TrajectoryEnergy
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
@@ -73,10 +73,9 @@ def test_composed_glideslope_and_risk_each_keep_their_own_settings(pipeline):
                                                                 risk_term.threshold, 2.0))
 
 
-def test_product_mixture_and_negation_combine_energies():
+def test_mixture_and_negation_combine_energies():
     x = torch.randn(4, 3, 2)
     a, b = quadratic(torch.zeros(3, 2)), quadratic(torch.ones(3, 2))
-    torch.testing.assert_close(Product(a, b, weights=[2.0, 0.5])(x, 0), 2.0 * a(x, 0) + 0.5 * b(x, 0))
     torch.testing.assert_close(Negation(a, b, 0.3)(x, 0), 1.3 * a(x, 0) - 0.3 * b(x, 0))
     mixture = Mixture(a, b, weights=[0.25, 0.75])(x, 0)
     expected = -torch.log(0.25 * torch.exp(-a(x, 0)) + 0.75 * torch.exp(-b(x, 0)))
@@ -87,8 +86,8 @@ def test_product_mixture_and_negation_combine_energies():
 
 def test_negative_weights_are_rejected():
     a = quadratic(torch.zeros(1))
-    with pytest.raises(ValueError, match="product"):
-        Product(a, a, weights=[1.0, -1.0])
+    with pytest.raises(ValueError, match="mixture"):
+        Mixture(a, a, weights=[1.0, -1.0])
     with pytest.raises(ValueError, match="negation"):
         Negation(a, a, alpha=-0.3)
     with pytest.raises(ConfigError, match="glideslope.alpha"):

@@ -2,7 +2,6 @@
 
 import numpy as np
 
-from difftraj_ros.core import layout as L
 from difftraj_ros.scvx.reference import feasible
 from difftraj_ros.scvx.solver import solve
 from difftraj_ros.studies import peer_case as pc
@@ -17,14 +16,9 @@ def test_the_case_file_is_the_peers_statement():
 
 def test_x_up_maps_to_z_up_as_a_rotation():
     assert np.allclose(pc.from_x_up([1.0, 2.0, 3.0]), [2.0, 3.0, 1.0])
-    K = 3
-    X = np.zeros((14, K))
-    X[0], X[1], X[7] = 2.5, [3.0, 1.5, 0.0], 1.0     # mass, altitude (peer x), identity attitude
-    U = np.zeros((3, K))
-    U[0] = 4.0                                       # thrust along the peer's body x
-    z = pc.peer_trajectory(X, U)
-    assert np.allclose(z[:, L.R_Z], [3.0, 1.5, 0.0]) and np.allclose(z[:, L.T], [[0.0, 0.0, 4.0]] * K)
-    assert np.allclose(z[:, L.Q], [[1.0, 0.0, 0.0, 0.0]] * K) and np.allclose(z[:, L.M], 2.5)
+    frame = pc.from_x_up(np.eye(3))                  # the peer's axes, as rows, in this package's frame
+    assert np.isclose(np.linalg.det(frame), 1.0)     # a proper rotation: it maps the quaternion's vector part too
+    assert np.allclose(pc.from_x_up([4.0, 0.0, 0.0]), [0.0, 0.0, 4.0])   # the peer's up thrust is ours
 
 
 def test_the_default_solve_lands_no_later_than_the_peer():
