@@ -15,8 +15,7 @@ def register(sub):
     p = sub.add_parser("bench", help="benchmarks", description="Benchmarks; `bench scvx` times cold SCvx solves.")
     bench_sub = p.add_subparsers(dest="target", required=True)
     for register_bench in (_register_scvx, _register_planner, _register_replan, _register_warm_start,
-                           _register_reachability, _register_flood, _register_interruptions,
-                           _register_action_cancel):
+                           _register_reachability, _register_flood, _register_stop_latency):
         register_bench(bench_sub)
 
 
@@ -159,26 +158,24 @@ def bench_flood(args):
     return json.dumps({k: v for k, v in report.items() if k != "plans_rows"}, indent=2), report
 
 
-def _register_interruptions(bench_sub):
-    b = bench_sub.add_parser("interruptions", help="how promptly a plan stops on a cancel or a deadline (no ROS)")
-    add(b, "n", "number of states (default 10)", default=10)
-    add(b, "seed", "state and map stream seed", default=0)
-    add(b, "param", PARAM_HELP)
-    b.set_defaults(func=reporting(bench_interruptions))
+def _register_stop_latency(bench_sub):
+    """``bench interruptions`` (the Planner alone) and ``bench action-cancel`` (the node's action), alike."""
+    for name, help_text, counted, seed_help, handler in (
+            ("interruptions", "how promptly a plan stops on a cancel or a deadline (no ROS)", "states",
+             "state and map stream seed", bench_interruptions),
+            ("action-cancel", "cancel latency of the planner/plan_landing action", "goals",
+             "map and cancel-time seed", bench_action_cancel)):
+        b = bench_sub.add_parser(name, help=help_text)
+        add(b, "n", f"number of {counted} (default 10)", default=10)
+        add(b, "seed", seed_help, default=0)
+        add(b, "param", PARAM_HELP)
+        b.set_defaults(func=reporting(handler))
 
 
 def bench_interruptions(args):
     from difftraj_ros.bench import planner
     report = planner.bench_interruptions(n=args.n, seed=args.seed, parameters=parameter_overrides(args.param))
     return planner.format_interruptions(report), report
-
-
-def _register_action_cancel(bench_sub):
-    b = bench_sub.add_parser("action-cancel", help="cancel latency of the planner/plan_landing action")
-    add(b, "n", "number of goals (default 10)", default=10)
-    add(b, "seed", "map and cancel-time seed", default=0)
-    add(b, "param", PARAM_HELP)
-    b.set_defaults(func=reporting(bench_action_cancel))
 
 
 def bench_action_cancel(args):
