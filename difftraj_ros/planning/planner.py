@@ -36,7 +36,6 @@ import time
 
 import numpy as np
 
-from difftraj_ros.composition.composed import ComposedSampler
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.timeline import remaining
 from difftraj_ros.planning.cold_start import cold_start
@@ -51,6 +50,7 @@ from difftraj_ros.planning.ranking import (
     training_ranges,
 )
 from difftraj_ros.planning.replan import locate
+from difftraj_ros.planning.sampling import planner_sampler
 from difftraj_ros.planning.selections import SITE_SELECTIONS, load
 from difftraj_ros.scvx.solver import solve
 from difftraj_ros.vehicle.distribution import ProblemDistribution
@@ -74,12 +74,13 @@ class Planner:
                            for name in self.config.fallback_chain}
 
     def warm_up(self):
-        """Build the SCvx sub-problems (once per thread) and run the sampler once."""
+        """Build the SCvx sub-problems (once per thread) and run the planner's sampler once."""
         problem = self.config.problem_for(Problem().x0, (0.0, 0.0), self.horizon)
         once = dataclasses.replace(self.config.scvx, max_iterations=1)
         for structure in (problem, problem.replace(landing_site=None)):
             solve(structure, settings=once)
-        ComposedSampler(self.pipeline).sample(1, sampler=self.config.sampler, steps=2, seed=0)
+        sampler, options = planner_sampler(self.pipeline, self.config, problem, site_given=False)
+        sampler.sample(1, sampler=self.config.sampler, steps=2, seed=0, **options)
 
     # --- input checks -------------------------------------------------------------------------
 
