@@ -30,10 +30,10 @@ planner:
                                 # logged, and its status says which (0 = no cap) [0…1e+06]
     goal_queue: 10              # plan_landing goals accepted and unfinished at a time, the one planning included; one
                                 # more is rejected [1…1000]
-    site_selection: composition # composition (the paper's: site-hidden samples, their mean and the admissible ones
-                                # refined in safe boxes), divert (free-site SCvx first, then safe boxes nearest its
-                                # site) or retrieval (the nearest dataset trajectories refined as composition's samples)
-                                # (one of: composition, divert, retrieval)
+    site_selection: composition # where a plan lands and how: composition (the paper's: site-hidden samples scored one
+                                # by one, the best of each landing region refined in a safe box), divert (free-site SCvx
+                                # first, then safe boxes nearest its site), retrieval (the nearest dataset trajectories
+                                # refined in safe boxes) (one of: composition, divert, retrieval)
     fallback: divert            # site selection tried without the model when the selection accepts nothing (none:
                                 # straight to the cold start) (one of: composition, divert, retrieval, none)
     reachability: true          # screen each landing site with the 3-DoF reachability test before refining it
@@ -66,8 +66,8 @@ planner:
 
       divert:
         target_width: 0.3       # largest width of a target's safe box (0: fixed sites) [0…8]
-        warm_start: divert      # warm start of a target's refinement: divert (the free-site solution), diffusion
-                                # (samples given the target) or none (one of: diffusion, divert, none)
+        warm_start: divert      # warm start of a target's refinement: diffusion (samples given the target), divert (the
+                                # free-site solution), none (a straight line) (one of: diffusion, divert, none)
 
       retrieval:
         neighbours: 16          # library trajectories nearest in condition, refined nearest first [1…1024]

@@ -20,7 +20,7 @@ from difftraj_ros.core.validation import (
     parameter,
 )
 from difftraj_ros.diffusion.samplers import SAMPLERS
-from difftraj_ros.planning.selections import SITE_SELECTIONS, WARM_STARTS, load
+from difftraj_ros.planning.selections import SITE_SELECTIONS, WARM_STARTS, choices_text, load
 from difftraj_ros.scvx.solver import ScvxSettings
 from difftraj_ros.vehicle.problem import OBJECTIVES, Problem
 
@@ -81,8 +81,8 @@ class DivertSelection:
     """The ``divert`` selection's settings (``selection.divert.*``)."""
 
     target_width: float = parameter(0.3, "largest width of a target's safe box (0: fixed sites)", 0.0, 8.0)
-    warm_start: str = parameter("divert", "warm start of a target's refinement: divert (the free-site solution), "
-                                          "diffusion (samples given the target) or none", choices=tuple(WARM_STARTS))
+    warm_start: str = parameter("divert", f"warm start of a target's refinement: {choices_text(WARM_STARTS)}",
+                                choices=tuple(WARM_STARTS))
 
     def __post_init__(self):
         check_declared(self, "selection.divert.")
@@ -171,10 +171,7 @@ class PlannerConfig:
     schedule) that the diffusion samples of a replan run from the previous plan, noised to that step's level.
     """
 
-    site_selection: str = parameter("composition", "composition (the paper's: site-hidden samples, their mean "
-                                                   "and the admissible ones refined in safe boxes), divert (free-site "
-                                                   "SCvx first, then safe boxes nearest its site) or retrieval (the "
-                                                   "nearest dataset trajectories refined as composition's samples)",
+    site_selection: str = parameter("composition", f"where a plan lands and how: {choices_text(SITE_SELECTIONS)}",
                                     choices=tuple(SITE_SELECTIONS))
     fallback: str = parameter("divert", "site selection tried without the model when the selection accepts "
                                         "nothing (none: straight to the cold start)",

@@ -9,11 +9,11 @@ import pytest
 
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.risk_map import RiskMap
-from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.core.validation import ConfigError, flat_settings
 from difftraj_ros.planning.config import DivertSelection, PlannerConfig
 from difftraj_ros.planning.plan import PlanStatus
 from difftraj_ros.planning.planner import Planner
-from difftraj_ros.planning.selections import SITE_SELECTIONS, WARM_STARTS, SiteSelection, load
+from difftraj_ros.planning.selections import SITE_SELECTIONS, WARM_STARTS, Entry, SiteSelection, load
 from difftraj_ros.planning.sites import targets
 from difftraj_ros.ros.parameters import from_parameters
 from difftraj_ros.vehicle.feasibility import final_error
@@ -54,6 +54,13 @@ def test_every_table_entry_loads_a_class_of_its_kind():
     assert set(WARM_STARTS) == {"diffusion", "divert", "none"}
 
 
+def test_the_parameter_help_is_the_tables_summaries():
+    declared = flat_settings(PlannerConfig())
+    for name, table in (("site_selection", SITE_SELECTIONS), ("selection.divert.warm_start", WARM_STARTS)):
+        text = declared[name][0].text
+        assert all(f"{choice} ({entry.summary})" in text for choice, entry in table.items()), text
+
+
 def test_the_configuration_validates_names_without_importing_a_selection():
     code = ("import sys; from difftraj_ros.planning.config import PlannerConfig; "
             "PlannerConfig(site_selection='divert'); "
@@ -67,7 +74,7 @@ def test_the_configuration_validates_names_without_importing_a_selection():
 
 
 def test_a_new_selection_is_one_class_and_one_table_line(planner_pipeline, monkeypatch):
-    monkeypatch.setitem(SITE_SELECTIONS, "retrieval", f"{__name__}:NearestCell")   # the table line
+    monkeypatch.setitem(SITE_SELECTIONS, "retrieval", Entry(f"{__name__}:NearestCell", "nearest cell"))   # the line
     config = PlannerConfig(**FAST, site_selection="retrieval", cold_start=False)
     plan = Planner(planner_pipeline, config).plan(Problem().x0, SAFE)
     assert plan.status == PlanStatus.OK and plan.stage == "nearest cell", plan.message
