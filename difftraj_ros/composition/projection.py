@@ -108,7 +108,8 @@ class DenoisedProjection:
 class SafeSiteSteering:
     """Steers each denoised estimate's landing site towards safe ground: a site on a cell that ``safe (H, W)``
     marks unsafe (risky, outside the landing box, under no reachable cone: the planner decides) moves towards
-    the nearest safe cell centre by at most ``step`` (m) per reverse step; sites on safe cells stay.
+    the nearest centre of a safe cell whose neighbours are safe too (any safe cell where none is) by at most
+    ``step`` (m) per reverse step; sites on safe cells stay.
 
     It is the risk map's constraint imposed like the glideslope's, on x̂₀ with a bounded move, where a
     gradient of the risk energy has no direction on a plateau and overshoots with few steps (measured with the
@@ -118,13 +119,15 @@ class SafeSiteSteering:
     call costs one lookup per sample. ``safe`` must mark at least one cell."""
 
     def __init__(self, pipeline, safe, origin, resolution, step):
-        from scipy.ndimage import distance_transform_edt
+        from scipy.ndimage import binary_erosion, distance_transform_edt
         safe = np.asarray(safe, dtype=bool)
         if not safe.any():
             raise ValueError("no safe cell to steer towards")
         self.origin, self.resolution = np.asarray(origin, float), float(resolution)
         self.step, self.shape, self.safe = float(step), safe.shape, safe
-        rows, cols = distance_transform_edt(~safe, return_distances=False, return_indices=True)
+        inner = binary_erosion(safe)   # cell centres a cell inside the safe ground: the bilinear risk there is safe too
+        rows, cols = distance_transform_edt(~(inner if inner.any() else safe), return_distances=False,
+                                            return_indices=True)
         self.nearest = np.stack([self.origin[0] + (cols + 0.5) * self.resolution,
                                  self.origin[1] + (rows + 0.5) * self.resolution], axis=-1)   # (H, W, 2) m
         self.center = torch.as_tensor(pipeline.scaler.center[L.R_XY], dtype=torch.float32, device=pipeline.device)

@@ -51,8 +51,10 @@ REPLAN_STEPS = 2   # reverse steps (of ``steps``) run from the previous plan noi
 
 OUT_OF_RANGE_ACTIONS = ("cold_start", "reject")
 NO_FALLBACK = "none"
-# Site-hidden samples steered towards admissible ground by at most this much per reverse step (m).
-SITE_STEERING_STEP = 0.5
+# Site-hidden samples steered towards admissible ground by at most this much per reverse step (m). 10 requests
+# of random obstacle fields, 16 samples x 4 steps of the spline model: samples on risky ground 45 % unsteered,
+# 10 % at 1 m, 1 % at 2 m, position roughness unchanged (5.6x the optima's median; docs/measurements.md).
+SITE_STEERING_STEP = 2.0
 # The composition's safe boxes: 0.5, 1 and 2 m measured alike (30 requests: 5 SCvx iterations, t_f 1.000 each).
 SITE_BOX_WIDTH = 1.0
 

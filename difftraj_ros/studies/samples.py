@@ -74,7 +74,9 @@ def _sample_figures(plan, samples, risk_map, threshold, unit):
 
 def _plan_row(plan, elapsed):
     return {"accepted": bool(plan.status.accepted), "status": plan.status.name, "plan_s": elapsed,
-            "t_f": plan.t_f if plan.status.accepted else None, "stage": plan.stage}
+            "t_f": plan.t_f if plan.status.accepted else None, "stage": plan.stage, "refinements": plan.refinements,
+            "iterations": plan.scvx_iterations if plan.status.accepted else None,
+            "iterations_total": plan.iterations_total, "message": plan.message[:300]}
 
 
 def evaluate_samples(planner, n=16, seed=0, hazard=False):
@@ -121,6 +123,8 @@ def summarize(rows, candidates):
         "defect_median": float(np.median(pooled["defect"])) if judged else None,
         "rms_to_plan_median": float(np.median(pooled["rms_to_plan"])) if judged else None,
         "mean_rms_to_plan_median": float(np.median([row["mean_rms_to_plan"] for row in judged])) if judged else None,
+        "iterations_median": float(np.median([row["iterations"] for row in judged])) if judged else None,
+        "refinements_median": float(np.median([row["refinements"] for row in rows])),
         "refined_from_mean": sum(row["selected"] == candidates for row in judged),
         "refined_from_sample": sum(0 <= row["selected"] < candidates for row in judged),
         "judged": len(judged),
@@ -150,7 +154,8 @@ def format_report(report):
         f"defect median {num(s['defect_median'], '.3g')}",
         f"RMS to the plan (IQR units), median: a sample {num(s['rms_to_plan_median'], '.3f')}, their mean "
         f"{num(s['mean_rms_to_plan_median'], '.3f')}",
-        f"refined from: a sample {s['refined_from_sample']}, the mean {s['refined_from_mean']}",
+        f"refined from: a sample {s['refined_from_sample']}, the mean {s['refined_from_mean']}; SCvx iterations of "
+        f"the plan median {num(s['iterations_median'], '.1f')}, solves per plan median {s['refinements_median']:.1f}",
     ])
 
 

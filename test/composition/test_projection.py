@@ -82,3 +82,25 @@ def test_site_projection_lands_in_the_box_and_in_the_start_cone():
         torch.linalg.vector_norm(z[:, -1, :2] - z[:, 0, :2], dim=-1) <= radius)
     torch.testing.assert_close(site[unchanged], z[:, -1, :2][unchanged])
     torch.testing.assert_close(p[:, :-1], z[:, :-1])
+
+
+def test_safe_site_steering_moves_unsafe_sites_towards_safe_ground_by_at_most_a_step():
+    """A 3 x 4 grid (1 m cells from (0, 0)) safe only in its right column: a site on unsafe ground moves
+    straight towards the nearest safe cell centre by at most ``step``, a site there stays, and nothing else moves."""
+    from difftraj_ros.composition.projection import SafeSiteSteering
+
+    class Unit:   # a pipeline whose scaler is the identity
+        class scaler:
+            center, scale = np.zeros(17), np.ones(17)
+        device = "cpu"
+
+    safe = np.zeros((3, 4), dtype=bool)
+    safe[:, 3] = True
+    steering = SafeSiteSteering(Unit, safe, origin=(0.0, 0.0), resolution=1.0, step=1.0)
+    x0 = torch.randn(3, 20, 17, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    x0[:, -1, L.R_XY] = torch.tensor([[0.5, 1.5], [3.5, 0.5], [2.5, 1.5]], dtype=torch.float64)
+    out = steering(x0)
+    np.testing.assert_allclose(out[:, -1, L.R_XY].numpy(), [[1.5, 1.5], [3.5, 0.5], [3.5, 1.5]])
+    torch.testing.assert_close(out[:, :-1], x0[:, :-1])
+    with pytest.raises(ValueError, match="no safe cell"):
+        SafeSiteSteering(Unit, np.zeros((2, 2), dtype=bool), (0.0, 0.0), 1.0, 1.0)

@@ -157,3 +157,23 @@ def test_a_mixture_of_two_landing_sites_lands_at_each_and_one_component_is_the_c
 def test_a_mixture_needs_a_conditioned_energy_model(pipeline):
     with pytest.raises(ConfigError, match="conditioned energy model"):
         ComposedSampler(pipeline).sample(2, steps=3, mixture=np.zeros((2, 20)))
+
+
+def test_the_signal_scaling_grows_a_negation_with_the_signal_and_an_unsharpened_one_keeps_the_base(pipeline):
+    """``signal``: α_j(t) = α_j √ᾱ_t, so at the sampling start the negation all but vanishes; ``sharpen=False``:
+    ε = ε_base − α ε_term (the paper's p_traj / p_risk^α), the base's weight 1 whatever α."""
+    base = ModelEnergy(pipeline)
+    def bowl(z):
+        return 0.5 * ((z - 0.5) ** 2).sum(dim=(1, 2))
+
+    term = TrajectoryEnergy(bowl, pipeline, time_scaling="signal")
+    x = torch.randn(2, 20, 17)
+    for t in (0, pipeline.schedule.sampling_start):
+        alpha = 0.3 * float(pipeline.schedule.alpha_bar[t]) ** 0.5
+        sharpened = Negation(base, term, 0.3).eps(x, t)
+        torch.testing.assert_close(sharpened, (1 + alpha) * base.eps(x, t) - alpha * term.eps(x, t))
+        plain = Negation(base, term, 0.3, sharpen=False).eps(x, t)
+        torch.testing.assert_close(plain, base.eps(x, t) - alpha * term.eps(x, t))
+    assert TrajectoryEnergy(bowl, pipeline).alpha_scale(5) == 1.0
+    with pytest.raises(ValueError, match="sharpen"):
+        Negation(base, [term, term], [0.3, 0.3], sharpen=[True])
