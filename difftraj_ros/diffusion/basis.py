@@ -68,22 +68,26 @@ class SplineBasis:
             raise ValueError(f"need control points for each of r, v, q, w, m, got {self.points}")
         for p in set(self.points):
             bspline_matrix(self.horizon, p, self.degree)   # refuses a degree, count or horizon that do not fit
+        self._cache = {}
 
     def to_dict(self):
         return {"points": list(self.points), "degree": self.degree}
 
     def project(self, x):
         """``Π x`` for ``x (N, K, C)`` (torch): the nearest smooth trajectories."""
-        return self.project_known(x, None)
+        return self._apply(x, self._operators(np.zeros((self.horizon, x.shape[-1]), dtype=bool)))
 
     def project_known(self, x, mask):
         """The nearest smooth trajectories through the entries ``mask`` of ``x`` (module docstring).
         ``x (N, K, C)``; ``mask (K, C)`` or ``(N, K, C)`` bool (None: none known, :meth:`project`). Known
         entries of the result equal those of ``x`` (to rounding)."""
-        mask = torch.zeros(x.shape[1:], dtype=torch.bool) if mask is None else mask
+        if mask is None:
+            return self.project(x)
+        if mask.dim() == 2:   # one mask for the batch (sampling): one operator per channel group
+            return self._apply(x, self._operators(mask.cpu().numpy()))
         mask = torch.broadcast_to(mask.to(x.device), x.shape)
         out = x.clone()
-        for group, points in zip(STATE_GROUPS, self.points):
+        for group, points in zip(STATE_GROUPS, self.points):   # a mask per sample (training): per distinct column
             n, k, c = x[..., group].shape
             columns = mask[..., group].permute(0, 2, 1).reshape(n * c, k)
             flat = x[..., group].permute(0, 2, 1).reshape(n * c, k)
@@ -94,6 +98,28 @@ class SplineBasis:
                 operator = _known_map(self.horizon, points, self.degree, tuple(bool(b) for b in nodes))
                 smooth[rows] = flat[rows] @ torch.as_tensor(operator, dtype=x.dtype, device=x.device).T
             out[..., group] = smooth.reshape(n, c, k).permute(0, 2, 1)
+        return out
+
+    def _operators(self, mask):
+        """``[(channels, L (K, K))]`` for a ``(K, C)`` bool mask: the state channels grouped by control points
+        and known nodes, each group with its map (cached per mask)."""
+        key = mask.tobytes()
+        if key not in self._cache:
+            groups = {}
+            for group, points in zip(STATE_GROUPS, self.points):
+                for channel in range(group.start, group.stop):
+                    nodes = tuple(bool(b) for b in mask[:, channel])
+                    groups.setdefault((points, nodes), []).append(channel)
+            self._cache[key] = [(torch.as_tensor(channels), torch.as_tensor(
+                _known_map(self.horizon, points, self.degree, nodes))) for (points, nodes), channels in groups.items()]
+        return self._cache[key]
+
+    @staticmethod
+    def _apply(x, operators):
+        out = x.clone()
+        for channels, operator in operators:
+            channels = channels.to(x.device)
+            out[..., channels] = torch.einsum("kj,njc->nkc", operator.to(x.device, x.dtype), x[..., channels])
         return out
 
 
