@@ -63,7 +63,7 @@ planner:
     selection:
       composition:
         site_box_width: 1.0     # largest width of the safe box a candidate's site moves in (0: fixed sites) [0…8]
-        site_steering_step: 0.5 # largest move per reverse step of a sample's landing site towards the nearest
+        site_steering_step: 2.0 # largest move per reverse step of a sample's landing site towards the nearest
                                 # admissible cell (0: off, the risk negation alone) [m] [0…8]
 
       divert:
@@ -98,7 +98,7 @@ planner:
         threshold: 1.0          # tau: risk (0..1) below which a node's energy is counted [0…1]
         nodes: [-5, -4, -3, -2, -1] # horizon nodes the risk is read at (negative: from the end) [-1024…1023]
         weights: [1.0, 2.0, 2.0, 2.0, 1.0] # w_k, one per node [0…100]
-        time_scaling: constant  # the term's weight over the reverse steps (one of: constant, sine, signal)
+        time_scaling: signal    # the term's weight over the reverse steps (one of: constant, sine, signal)
 
       mcmc:
         kind: none              # corrector (one of: none, ula, mala, hmc)

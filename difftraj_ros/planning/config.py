@@ -41,9 +41,12 @@ FAILED_SITE_RADIUS = 1.0
 # candidates: p50 0.12 s, no better (docs/measurements.md#planner-node).
 PLANNER_CANDIDATES = 16
 PLANNER_DDIM_STEPS = 4
-# The risk negation's weight where the planner composes it (the paper's 0.3 moves the samples far from the
-# optimum: median t_f 1.08x the baseline's and 9 SCvx iterations; 0.05: 1.000x, 4 iterations, risk 0.024).
+# The risk negation where the planner composes it, beside the site steering: weight 0.05 growing with the signal
+# (time scaling "signal"). Spline model, 4 steps, 10 requests: position roughness 3.2x the optima's without the
+# negation, 3.6x with this, 8.7x at 0.05 constant and 47x at 0.3 signal; samples on risky ground 0-1 % each
+# (the steering); docs/measurements.md#the-planners-samples-one-by-one-issue-31.
 PLANNER_RISK_ALPHA = 0.05
+PLANNER_RISK_SCALING = "signal"
 # Replanning from the previous plan (planning/replan.py): the state must lie within this distance
 # (max of the position and velocity offsets, non-dimensional) of the plan; 0 turns it off.
 REPLAN_TOLERANCE = 0.1
@@ -226,7 +229,7 @@ class PlannerConfig:
     selection: SelectionSettings = field(default_factory=SelectionSettings)
     vehicle: dict = entries(VEHICLE_FIELDS, Problem)
     composition: CompositionConfig = field(default_factory=lambda: CompositionConfig(
-        risk=RiskTerm(alpha=PLANNER_RISK_ALPHA)))
+        risk=RiskTerm(alpha=PLANNER_RISK_ALPHA, time_scaling=PLANNER_RISK_SCALING)))
     scvx: ScvxSettings = field(default_factory=lambda: ScvxSettings(**REFINEMENT_SCVX))
 
     def __post_init__(self):
