@@ -3,6 +3,8 @@
 A solve is accepted only if SCvx converged, every node constraint holds within
 ``constraint_tolerance``, the independent nonlinear propagation
 (:func:`~difftraj_ros.vehicle.feasibility.final_error`) lands within ``propagation_tolerance``,
+the propagated flight stays outside every keep-out volume between the nodes too
+(:func:`~difftraj_ros.vehicle.feasibility.keep_out_intrusion`, depth at most ``constraint_tolerance``),
 and the landing site it reached is on the risk map with risk at most ``risk_threshold``. The
 site is read from the solution, so the same checks serve a fixed site and a free site (a
 ``Problem`` with ``landing_site=None`` moves the site inside its ``landing_box``).
@@ -18,7 +20,7 @@ import numpy as np
 from difftraj_ros.core import layout as L
 from difftraj_ros.planning.config import WARM_STALL_WINDOW
 from difftraj_ros.scvx.solver import solve
-from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
+from difftraj_ros.vehicle.feasibility import constraint_violations, final_error, keep_out_intrusion
 
 
 @dataclass
@@ -57,6 +59,17 @@ def _rejected(problem, solution, site, risk, reason, error=math.nan, stopped=Fal
     return Attempt(solution, np.asarray(site, dtype=float), float(risk), error, reason, stopped, site_region(problem))
 
 
+def keep_out_cut(problem, solution, tolerance):
+    """Why the propagated flight of ``solution`` is refused by a keep-out volume (it enters one deeper than
+    ``tolerance``, so between two nodes: the nodes were checked before), or None."""
+    depth, time, index = keep_out_intrusion(problem, solution.trajectory, solution.t_f)
+    if depth <= tolerance:
+        return None
+    interval = min(int(time / solution.t_f * (problem.K - 1)), problem.K - 2)
+    return (f"the propagated flight enters keep-out {index} between nodes {interval} and {interval + 1} "
+            f"(t = {time:.3g}, depth {depth:.3g})")
+
+
 def solve_and_check(problem, risk_map, config, stop, guess=None, t_f_guess=None):
     """SCvx on ``problem`` from ``guess (K, 17)`` (None: cold), then the acceptance checks.
 
@@ -92,8 +105,11 @@ def solve_and_check(problem, risk_map, config, stop, guess=None, t_f_guess=None)
         return _rejected(problem, solution, site, risk, f"constraint {worst} violated by {violations[worst]:.3g}")
     try:
         error = final_error(problem, solution.trajectory, solution.t_f)
+        cut = keep_out_cut(problem, solution, config.constraint_tolerance)
     except RuntimeError as exc:
         return _rejected(problem, solution, site, risk, str(exc))
     if not error <= config.propagation_tolerance:
         return _rejected(problem, solution, site, risk, f"nonlinear propagation misses by {error:.3g}", error)
+    if cut is not None:
+        return _rejected(problem, solution, site, risk, cut, error)
     return Attempt(solution, site, risk, error, None, region=site_region(problem))

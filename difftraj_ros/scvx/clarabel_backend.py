@@ -7,17 +7,18 @@ standard form
 
 over the scaled variables (:mod:`scaling`) ``ẑ = [x̂ (K·14), û (K·3), σ̂, ν̂⁺ ((K−1)·14), ν̂⁻ ((K−1)·14)]``
 with the virtual control ``ν̂ = ν̂⁺ − ν̂⁻`` split so its L1 norm is linear, and for minimum fuel the
-thrust-norm epigraph ``τ̂ (K)``, ``‖ûₖ‖ ≤ τ̂ₖ``. Rows, in cone order:
+thrust-norm epigraph ``τ̂ (K)``, ``‖ûₖ‖ ≤ τ̂ₖ``, and with keep-outs their buffers ``b (n·(2K−1))``
+(:mod:`keep_outs`). Rows, in cone order:
 
 - zero cone: the fixed initial state, the touchdown state, no lateral thrust at touchdown, and the
   FOH dynamics of each interval divided row-wise by ``s_x`` (``x̂_{k+1} − Âₖ x̂ₖ − … − ν̂ₖ = zₖ / s_x``);
 - non-negative cone: ``m ≥ m_dry``, the linearized ``dₖ · uₖ ≥ T_min``, this iteration's bounds on
-  σ, the landing box (free site) and ``ν̂± ≥ 0``;
+  σ, the landing box (free site), ``ν̂± ≥ 0`` and the linearized keep-outs with ``b ≥ 0``;
 - second-order cones per node: ``‖u‖ ≤ T_max``, ``cos γ_max ‖u‖ ≤ u_z``, ``‖q_xy‖ ≤ sin(θ_max/2)``,
   ``‖ω‖ ≤ ω_max``, the fuel epigraph, and with a glideslope ``tan γ ‖r_xy − r_K,xy‖ ≤ r_z``
   (nodes 0 … K−2).
 
-Everything but the dynamics block, the thrust directions and the σ bounds is assembled once per
+Everything but the dynamics block, the thrust directions, the keep-out rows and the σ bounds is assembled once per
 problem; an iteration only writes those values and ``q`` (objective and the proximal term's linear
 part), and one Clarabel solver per problem takes them in place (``DefaultSolver.update``, same
 sparsity). No compilation: a fresh process solves its first sub-problem in milliseconds.
@@ -28,6 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from difftraj_ros.core import layout as L
+from difftraj_ros.scvx import keep_outs as KO
 from difftraj_ros.scvx.subproblem import SubproblemResult, clarabel_tolerances, fuel_model
 
 N, P_ = L.STATE_DIM, L.CONTROL_DIM
@@ -46,7 +48,10 @@ class ClarabelSubproblem:
         self.inu_p = self.isig + 1 + np.arange((K - 1) * N).reshape(K - 1, N)
         self.inu_m = self.inu_p + (K - 1) * N
         self.itau = self.inu_m[-1, -1] + 1 + np.arange(K if structure.objective == "fuel" else 0)
-        self.n_var = int(self.inu_m[-1, -1]) + 1 + len(self.itau)
+        self.n_points = 2 * K - 1   # keep-out points (keep_outs.point_weights)
+        first_buffer = int(self.inu_m[-1, -1]) + 1 + len(self.itau)
+        self.ibuf = first_buffer + np.arange(structure.keep_outs * self.n_points).reshape(-1, self.n_points)
+        self.n_var = first_buffer + self.ibuf.size
         self.settings = clarabel.DefaultSettings()
         self.settings.verbose = False
         # Measured on K = 20 sub-problems: iterative refinement costs ~30 % of the solve and changes the
@@ -55,9 +60,13 @@ class ClarabelSubproblem:
         self.settings.presolve_enable = False
         self.tolerance = "unset"
 
-    def set_problem(self, problem, scaling):
-        """Assemble everything that stays fixed over the iterations of one solve."""
+    def set_problem(self, problem, scaling, keep_outs=(), keep_out_weight=0.0):
+        """Assemble everything that stays fixed over the iterations of one solve. ``keep_outs``: the
+        volumes as imposed (``structure.keep_outs`` of them), their buffers weighted ``keep_out_weight``."""
         self.scaling, self.problem = scaling, problem
+        self.keep_outs, self.w_buffer = tuple(keep_outs), float(keep_out_weight)
+        if len(self.keep_outs) != self.structure.keep_outs:
+            raise ValueError(f"expected {self.structure.keep_outs} keep-out volumes, got {len(self.keep_outs)}")
         self._static(problem, scaling)
         self.solver, self.solver_w_delta = None, None
         self.A_indptr = self.A_indices = None
@@ -106,6 +115,9 @@ class ClarabelSubproblem:
                   [box.x_max, -box.x_min, box.y_max, -box.y_min])
         m = (K - 1) * N
         block(np.arange(2 * m), np.concatenate([nu_p, nu_m]), -1.0, np.zeros(2 * m))
+        self.keep_out_first = count[0]   # −G·p − b ≤ −h: the G entries and h per iteration
+        block(np.arange(self.ibuf.size), self.ibuf.ravel(), -1.0, np.zeros(self.ibuf.size))
+        block(np.arange(self.ibuf.size), self.ibuf.ravel(), -1.0, np.zeros(self.ibuf.size))  # b ≥ 0
         n_nonneg = count[0] - n_zero
         cones += [clarabel.ZeroConeT(n_zero), clarabel.NonnegativeConeT(n_nonneg)]
         cones += self._second_order_cones(problem, scaling, block)
@@ -151,11 +163,37 @@ class ClarabelSubproblem:
         dyn_rows = np.broadcast_to(self.dyn_first + kk[:, None, None] * N + np.arange(N)[None, :, None],
                                    dyn_cols.shape)
         tmin_rows = np.broadcast_to(self.tmin_first + np.arange(K)[:, None], (K, P_))
-        self.dynamic_rows = np.concatenate([dyn_rows.ravel(), tmin_rows.ravel()])
-        self.dynamic_cols = np.concatenate([dyn_cols.ravel(), iu.ravel()])
+        ko_rows, ko_cols = self._keep_out_pattern()
+        self.dynamic_rows = np.concatenate([dyn_rows.ravel(), tmin_rows.ravel(), ko_rows])
+        self.dynamic_cols = np.concatenate([dyn_cols.ravel(), iu.ravel(), ko_cols])
         self.q_penalty = np.zeros(self.n_var)
         self.q_penalty[self.inu_p.ravel()] = self.q_penalty[self.inu_m.ravel()] = self.w_nu
+        self.q_penalty[self.ibuf.ravel()] = self.w_buffer
         self.n_prox = self.isig + 1
+
+    def _keep_out_pattern(self):
+        """Rows and columns of the keep-out entries: row ``(i, j)`` (volume, point) × the position columns
+        of the nodes in ``W_r``'s row j and the velocity columns of those in ``W_v``'s (:mod:`keep_outs`)."""
+        W_r, W_v = KO.point_weights(self.structure.K)
+        self.ko_r, self.ko_v = np.nonzero(W_r), np.nonzero(W_v)
+        self.ko_wr, self.ko_wv = W_r[self.ko_r], W_v[self.ko_v]
+        volume = np.arange(self.structure.keep_outs)[:, None, None]
+        rows, cols = [], []
+        for (j, k), channel in ((self.ko_r, L.R), (self.ko_v, L.V)):
+            shape = (self.structure.keep_outs, len(j), 3)
+            rows.append(np.broadcast_to(self.keep_out_first + volume * self.n_points + j[None, :, None], shape))
+            cols.append(np.broadcast_to(self.ix[k][:, channel][None], shape))
+        return np.concatenate([r.ravel() for r in rows]), np.concatenate([c.ravel() for c in cols])
+
+    def _keep_out_values(self, X_ref, sigma_ref):
+        """The keep-out entries (in :meth:`_keep_out_pattern`'s order) and ``b`` rows ``−h`` about the reference."""
+        if not self.keep_outs:
+            return np.zeros(0), np.zeros(0)
+        lin, sx = KO.linearize(self.keep_outs, X_ref, sigma_ref), self.scaling.x
+        (jr, _), (jv, _) = self.ko_r, self.ko_v
+        values_r = -lin.G_r[:, jr, :] * self.ko_wr[None, :, None] * sx[L.R]
+        values_v = -lin.G_v[:, jv, :] * self.ko_wv[None, :, None] * sx[L.V]
+        return np.concatenate([values_r.ravel(), values_v.ravel()]), -lin.h.ravel()
 
     def set_reference(self, X_ref, U_ref, sigma_ref, disc, w_delta, sigma_bounds):
         """Load the linearization about the reference, the proximal weight ``w_Δ`` and this
@@ -168,12 +206,14 @@ class ClarabelSubproblem:
         norms = np.linalg.norm(U_ref, axis=1, keepdims=True)
         direction = np.where(norms > 1e-9, U_ref / np.maximum(norms, 1e-9), np.array([0.0, 0.0, 1.0]))
         rows, cols, vals = self.static
-        A = sp.csc_matrix((np.concatenate([vals, dyn.ravel(), (-direction * su).ravel()]),
+        ko_values, ko_b = self._keep_out_values(X_ref, sigma_ref)
+        A = sp.csc_matrix((np.concatenate([vals, dyn.ravel(), (-direction * su).ravel(), ko_values]),
                            (np.concatenate([rows, self.dynamic_rows]), np.concatenate([cols, self.dynamic_cols]))),
                           shape=(self.n_rows, self.n_var))
         b = self.b.copy()
         b[self.dyn_first:self.dyn_first + (K - 1) * N] = (disc.z / sx).ravel()
         b[self.sigma_rows], b[self.sigma_rows + 1] = sigma_bounds[1], -sigma_bounds[0]
+        b[self.keep_out_first:self.keep_out_first + ko_b.size] = ko_b
         # the objective φ as q_objective · ẑ + offset: σ, or the fuel model of subproblem.fuel_model
         self.q_objective, self.objective_offset = np.zeros(self.n_var), 0.0
         if self.structure.objective == "time":
@@ -225,5 +265,6 @@ class ClarabelSubproblem:
         sigma = float(z[self.isig] * sc.sigma)
         phi = float(self.q_objective @ z) + self.objective_offset
         return SubproblemResult(status=status, X=X, U=U, sigma=sigma, nu=nu_hat * sc.x,
-                                linear_cost=phi + self.w_nu * float(np.abs(nu_hat).sum()),
+                                linear_cost=phi + self.w_nu * float(np.abs(nu_hat).sum())
+                                + self.w_buffer * float(z[self.ibuf].sum()),
                                 ipm_iterations=solution.iterations)

@@ -4,7 +4,9 @@ Built once per problem *structure* with cvxpy Parameters for every number that c
 problems or iterations, so the problem is DPP: cvxpy compiles it once (~0.4 s) and re-solves it
 with new parameter values. The unit thrust directions of the linearized ``T_min`` bound are their
 own Parameter (computing them inside the expression would break DPP); the scales enter as
-Parameters multiplying variables (``s ⊙ x̂`` is DPP, ``s ⊙ (x − x̄)`` is not).
+Parameters multiplying variables (``s ⊙ x̂`` is DPP, ``s ⊙ (x − x̄)`` is not). The keep-out rows
+(:mod:`keep_outs`) take their gradients as Parameters, the one for the velocities already multiplied by
+``Δt`` (a product of two Parameters would break DPP).
 """
 
 import warnings
@@ -13,6 +15,7 @@ import cvxpy as cp
 import numpy as np
 
 from difftraj_ros.core import layout as L
+from difftraj_ros.scvx import keep_outs as KO
 from difftraj_ros.scvx.subproblem import SubproblemResult, clarabel_tolerances, fuel_model
 
 
@@ -84,13 +87,14 @@ class CvxpySubproblem:
             landing = X[K - 1, L.R_XY]
             constraints.append(P["tan_glideslope"] * cp.norm(X[:K - 1, L.R_XY] - cp.vstack([landing] * (K - 1)), 2,
                                                              axis=1) <= X[:K - 1, L.R_Z])
+        buffer_cost = self._keep_out_constraints(X, constraints)
         if s.objective == "time":
             objective = sigma
         else:  # the convex fuel model Σ cₖ ‖uₖ‖ + g σ (+ offset) of subproblem.fuel_model
             P["fuel_node_weight"], P["fuel_sigma_weight"] = cp.Parameter(K, nonneg=True), cp.Parameter(nonneg=True)
             objective = P["fuel_node_weight"] @ thrust_norm + P["fuel_sigma_weight"] * sigma
         self.objective_offset = 0.0
-        self.model_cost = objective + self.w_nu * cp.sum(cp.abs(nu_h))
+        self.model_cost = objective + self.w_nu * cp.sum(cp.abs(nu_h)) + buffer_cost
         # The scaled step as auxiliary variables keeps the penalty DPP (a Parameter times a parameter-free term).
         step_x, step_u, step_sigma = cp.Variable((K, n)), cp.Variable((K, p)), cp.Variable()
         constraints += [step_x == cp.multiply(rows(P["inverse_scale_x"], K), X) - P["X_ref"],
@@ -101,10 +105,33 @@ class CvxpySubproblem:
         assert self.problem.is_dcp(dpp=True), "subproblem must be DPP"
         self.X, self.U, self.sigma, self.nu = X, U, sigma, nu
 
-    def set_problem(self, problem, scaling):
-        """Load a problem's boundary conditions, bounds and scaling into the Parameters."""
+    def _keep_out_constraints(self, X, constraints):
+        """Append the linearized keep-outs of ``structure.keep_outs`` volumes to ``constraints``; returns
+        the buffers' cost ``w_b Σ b`` (0 without volumes)."""
+        n, K = self.structure.keep_outs, self.structure.K
+        if n == 0:
+            return 0.0
+        P, points = self.params, 2 * K - 1
+        W_r, W_v = KO.point_weights(K)
+        P["keep_out_weight"] = cp.Parameter(nonneg=True)
+        buffers = cp.Variable((n, points), nonneg=True)
+        p_r, p_v = W_r @ X[:, L.R], W_v @ X[:, L.V]
+        for i in range(n):
+            P[f"keep_out_G_r{i}"], P[f"keep_out_G_v{i}"] = cp.Parameter((points, 3)), cp.Parameter((points, 3))
+            P[f"keep_out_h{i}"] = cp.Parameter(points)
+            constraints.append(cp.sum(cp.multiply(P[f"keep_out_G_r{i}"], p_r) + cp.multiply(P[f"keep_out_G_v{i}"], p_v),
+                                      axis=1) + buffers[i] >= P[f"keep_out_h{i}"])
+        return P["keep_out_weight"] * cp.sum(buffers)
+
+    def set_problem(self, problem, scaling, keep_outs=(), keep_out_weight=0.0):
+        """Load a problem's boundary conditions, bounds and scaling into the Parameters; ``keep_outs``:
+        the volumes as imposed (``structure.keep_outs`` of them), their buffers weighted ``keep_out_weight``."""
         P = self.params
-        self.scaling = scaling
+        self.scaling, self.keep_outs = scaling, tuple(keep_outs)
+        if len(self.keep_outs) != self.structure.keep_outs:
+            raise ValueError(f"expected {self.structure.keep_outs} keep-out volumes, got {len(self.keep_outs)}")
+        if self.keep_outs:
+            P["keep_out_weight"].value = float(keep_out_weight)
         P["scale_x"].value, P["inverse_scale_x"].value = scaling.x, 1.0 / scaling.x
         P["inverse_scale_u"].value, P["inverse_scale_sigma"].value = 1.0 / scaling.u, 1.0 / scaling.sigma
         P["x0"].value = problem.x0
@@ -132,6 +159,11 @@ class CvxpySubproblem:
         P["thrust_dir"].value = np.where(norms > 1e-9, U_ref / np.maximum(norms, 1e-9), np.array([0.0, 0.0, 1.0]))
         P["w_delta"].value = w_delta
         P["sigma_low"].value, P["sigma_high"].value = sigma_bounds
+        if self.keep_outs:
+            lin = KO.linearize(self.keep_outs, X_ref, sigma_ref)
+            for i in range(len(self.keep_outs)):
+                P[f"keep_out_G_r{i}"].value, P[f"keep_out_G_v{i}"].value = lin.G_r[i], lin.G_v[i]
+                P[f"keep_out_h{i}"].value = lin.h[i]
         if self.structure.objective == "fuel":
             node_weight, sigma_weight, self.objective_offset = fuel_model(U_ref, sigma_ref)
             P["fuel_node_weight"].value, P["fuel_sigma_weight"].value = node_weight, sigma_weight

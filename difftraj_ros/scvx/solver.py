@@ -47,6 +47,7 @@ from difftraj_ros.core import layout as L
 from difftraj_ros.core.validation import ConfigError, check_declared, parameter
 from difftraj_ros.scvx.clarabel_backend import ClarabelSubproblem  # the default: loaded with the solver
 from difftraj_ros.scvx.discretization import discretize
+from difftraj_ros.scvx.keep_outs import intrusion
 from difftraj_ros.scvx.scaling import Scaling
 from difftraj_ros.scvx.subproblem import Structure, fuel_cost
 from difftraj_ros.scvx.time_estimate import initial_t_f
@@ -106,6 +107,8 @@ class ScvxSettings:
                                      1.0, 1000.0)
     stall_window: int = parameter(10, "iterations over which the smallest defect must fall by 10 % (the stall test "
                                       "runs from twice this many on)", 1, 250)
+    keep_out_weight: float = parameter(1e3, "w_b, L1 penalty on the keep-out buffers (scvx/keep_outs.py)", 1.0, 1e7)
+    keep_out_margin: float = parameter(0.03, "keep-outs imposed with semi-axes this much longer (relative)", 0.0, 1.0)
 
     def __post_init__(self):
         check_declared(self)
@@ -261,7 +264,8 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None, should_sto
     X, U = guess[:, :L.STATE_DIM], guess[:, L.STATE_DIM:]
     scaling = Scaling.of(problem)
     sub = _subproblem(problem, settings)
-    sub.set_problem(problem, scaling)
+    keep_outs = tuple(volume.inflated(settings.keep_out_margin) for volume in problem.keep_outs)
+    sub.set_problem(problem, scaling, keep_outs, settings.keep_out_weight)
 
     w_nu = settings.virtual_control_weight
     w_nominal = settings.trust_penalty if problem.objective == "time" else settings.trust_penalty_fuel
@@ -270,15 +274,16 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None, should_sto
     t_disc = t_solve = 0.0
 
     def linearize(X, U, sigma):
-        """Discretization about an iterate, its defects ``(K−1, 14)`` and penalized cost J."""
+        """Discretization about an iterate, its defects ``(K−1, 14)``, keep-out intrusions and penalized cost J."""
         nonlocal t_disc
         t0 = time.perf_counter()
         disc = discretize(dynamics, X, U, sigma, settings.rk4_substeps)
         t_disc += time.perf_counter() - t0
-        defects = X[1:] - disc.x_next
-        return disc, defects, phi(U, sigma) + w_nu * float(np.abs(defects / scaling.x).sum())
+        defects, inside = X[1:] - disc.x_next, intrusion(keep_outs, X, sigma)
+        J = phi(U, sigma) + w_nu * float(np.abs(defects / scaling.x).sum()) + settings.keep_out_weight * inside.sum()
+        return disc, defects, float(inside.max(initial=0.0)), J
 
-    disc, defects, J_ref = linearize(X, U, sigma)
+    disc, defects, _, J_ref = linearize(X, U, sigma)
     history, converged, reason = [], False, "iteration limit reached"
     iteration, step = 0, math.inf
     for iteration in range(1, settings.max_iterations + 1):
@@ -302,12 +307,12 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None, should_sto
         step = scaling.step(result.X, result.U, result.sigma, X, U, sigma)
         predicted = (J_ref - result.linear_cost) / max(abs(J_ref), 1.0)
         X, U, sigma = result.X, result.U, result.sigma
-        disc, defects, J_ref = linearize(X, U, sigma)
-        defect = float(np.abs(defects).max())
+        disc, defects, keep_out, J_ref = linearize(X, U, sigma)
+        defect = max(float(np.abs(defects).max()), keep_out)   # a keep-out intrusion counts as a defect
         history.append({"iteration": iteration, "cost": J_ref, "model_cost": result.linear_cost, "t_f": sigma,
                         "virtual_control": float(np.abs(result.nu).sum()), "defect": defect, "step": step,
                         "predicted_decrease": predicted, "trust_penalty": w_delta, "status": result.status,
-                        "ipm_iterations": result.ipm_iterations, "inexact": inexact})
+                        "ipm_iterations": result.ipm_iterations, "inexact": inexact, "keep_out": keep_out})
         # The stationarity residual is the proximal gradient 2 w_Δ δ: with a grown w_Δ the step must be
         # smaller in proportion, so a penalty that holds the iterates back can never pass for a fixed point.
         # Only a tight sub-problem can stop the iterations (after a small inexact step the next one is tight).

@@ -22,6 +22,10 @@ no hard radius. The only non-convex constraint, ``T_min ≤ ‖u_k‖``, is line
 ``d_k · u_k ≥ T_min`` with the unit direction ``d_k = ū_k / ‖ū_k‖``; by Cauchy–Schwarz any
 ``u_k`` meeting it meets the original bound.
 
+Keep-out volumes (:mod:`keep_outs`) add, per volume and constrained point, the linearized
+``g(p̄) + ∇g(p̄)ᵀ (p − p̄) + b ≥ 1`` with a buffer ``b ≥ 0`` and ``w_b Σ b`` in the cost
+(``keep_out_weight``); ``linear_cost`` then includes that term.
+
 Backends: :mod:`clarabel_backend` (the matrices assembled directly, Clarabel's own API: the
 default) and :mod:`cvxpy_backend` (the same problem stated in cvxpy, DPP-compiled once). Both import
 this module; they are chosen by :func:`~difftraj_ros.scvx.solver.make_subproblem`, which this module
@@ -52,17 +56,18 @@ class Structure:
     free_site: bool
     free_attitude: bool
     glideslope: bool
+    keep_outs: int = 0
 
     @classmethod
     def of(cls, problem):
         return cls(problem.K, problem.objective, problem.landing_site is None, problem.q0 is None,
-                   problem.glideslope_deg is not None)
+                   problem.glideslope_deg is not None, len(problem.keep_outs))
 
 
 @dataclass
 class SubproblemResult:
     """A sub-problem's solution in physical units: ``X (K, 14)``, ``U (K, 3)``, ``σ``, ``ν (K−1, 14)``;
-    ``linear_cost`` is the convex model ``φ + w_ν ‖ν̂‖₁`` (no proximal term). Only ``status`` on failure."""
+    ``linear_cost`` is the convex model ``φ + w_ν ‖ν̂‖₁ + w_b Σ b`` (no proximal term). Only ``status`` on failure."""
 
     status: str
     X: np.ndarray = None

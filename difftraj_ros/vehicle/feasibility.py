@@ -6,6 +6,11 @@ step, :data:`STEPS_PER_INTERVAL` steps per node interval. It shares nothing with
 discretization (classical RK4 substeps on the FOH dynamics and their Jacobians, ``scvx/discretization.py``):
 another formula of another order, and its own right-hand side written out in scalar products
 (:func:`single_state_dynamics`).
+
+Keep-out volumes are checked twice: at the nodes (:func:`constraint_violations`, ``keep_out``) and on
+the densely propagated flight between them (:func:`keep_out_intrusion`), :data:`DENSE_STEPS_PER_INTERVAL`
+positions per interval, so a plan whose nodes lie outside but whose flight cuts a volume between two nodes
+is caught.
 """
 
 import math
@@ -32,6 +37,9 @@ DOPRI5_B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84
 # against SciPy's DOP853 at 1e-12 is at most ~5e-7 at 5 steps (1.2e-6 at 4, 8e-6 at 3) on the Table 2 test
 # problems, a two-thousandth of the 1e-3 verdict threshold, at ~4 ms per K = 20 plan.
 STEPS_PER_INTERVAL = 5
+# Positions per node interval for the keep-out check: at a node spacing of ~0.3 (t_f ≈ 5, K = 20, speed ~1)
+# one every ~0.03, a tenth of the smallest Table-2-scale dome radius in this package's benchmarks (0.5).
+DENSE_STEPS_PER_INTERVAL = 10
 
 
 def propagate(problem, trajectory, t_f, steps=STEPS_PER_INTERVAL):
@@ -72,10 +80,38 @@ def state_at(problem, trajectory, t_f, time, steps=STEPS_PER_INTERVAL):
     return state
 
 
-def _fly(f, x, u_start, u_end, duration, steps, interval):
+def propagate_dense(problem, trajectory, t_f, steps=DENSE_STEPS_PER_INTERVAL):
+    """``(times (M,), states (M, 14))``, ``M = (K − 1) steps + 1``: the nonlinear flight of :func:`propagate`
+    recorded after every one of its ``steps`` Dormand–Prince steps per interval (the nodes included)."""
+    f = single_state_dynamics(problem)
+    thrust = np.asarray(trajectory[:, L.T], dtype=float)
+    K = trajectory.shape[0]
+    states = [np.asarray(trajectory[0, :L.STATE_DIM], dtype=float)]
+    for k in range(K - 1):
+        _fly(f, states[-1], thrust[k], thrust[k + 1], t_f / (K - 1), steps, k, record=states)
+    return np.linspace(0.0, t_f, len(states)), np.array(states)
+
+
+def keep_out_intrusion(problem, trajectory, t_f, steps=DENSE_STEPS_PER_INTERVAL):
+    """``(depth, time, index)`` of the deepest intrusion of the propagated flight (:func:`propagate_dense`)
+    into the problem's keep-out volumes: ``depth = max(0, 1 − ‖H (r − c)‖)`` (0 when outside all of them),
+    at ``time`` into volume ``index`` (None without an intrusion). Raises ``RuntimeError`` as
+    :func:`propagate`."""
+    if not problem.keep_outs:
+        return 0.0, None, None
+    times, states = propagate_dense(problem, trajectory, t_f, steps)
+    depth = np.array([1.0 - volume.level(states[:, L.R]) for volume in problem.keep_outs])
+    index, sample = np.unravel_index(int(np.argmax(depth)), depth.shape)
+    if depth[index, sample] <= 0.0:
+        return 0.0, None, None
+    return float(depth[index, sample]), float(times[sample]), int(index)
+
+
+def _fly(f, x, u_start, u_end, duration, steps, interval, record=None):
     """The state ``(14,)`` after ``duration`` from ``x (14,)`` under the thrust linear from ``u_start (3,)``
     to ``u_end (3,)``: ``steps`` Dormand–Prince steps, stage i of step n at thrust ``u(τ)``,
-    ``τ = (n + c_i) / steps``. ``interval`` names the node interval in an error."""
+    ``τ = (n + c_i) / steps``. ``interval`` names the node interval in an error; ``record`` (a list), when
+    given, receives the state after every step."""
     h = duration / steps
     h_a, h_b = h * DOPRI5_A, h * DOPRI5_B
     u0, du = u_start.tolist(), (u_end - u_start).tolist()
@@ -87,6 +123,8 @@ def _fly(f, x, u_start, u_end, duration, steps, interval):
                 y = x if i == 0 else x + h_a[i, :i] @ stages[:i]
                 stages[i] = f(y.tolist(), [u0[0] + du[0] * tau, u0[1] + du[1] * tau, u0[2] + du[2] * tau])
             x = x + h_b @ stages
+            if record is not None:
+                record.append(x)
     except ZeroDivisionError:
         raise RuntimeError(f"propagation failed on interval {interval}: the mass reached zero") from None
     if not np.all(np.isfinite(x)):
@@ -163,4 +201,6 @@ def constraint_violations(problem, trajectory):
         checks["landing_box"] = float(problem.box.excess(trajectory[-1, L.R_XY]))
     if problem.tan_glideslope is not None:
         checks["glideslope"] = pos(glideslope_excess(r, r[-1], problem.tan_glideslope))
+    if problem.keep_outs:
+        checks["keep_out"] = max(pos(1.0 - volume.level(r)) for volume in problem.keep_outs)
     return checks

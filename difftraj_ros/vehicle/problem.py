@@ -33,6 +33,51 @@ JSON_REQUIRED = ("r0", "v0", "q0", "w0", "m_wet", "m_dry", "T_min", "T_max", "gi
 QUATERNION_NORM_TOL = 1e-6
 
 OBJECTIVES = ("time", "fuel")
+KEEP_OUT_KEYS = ("center", "semi_axes")
+
+
+@dataclass(frozen=True)
+class KeepOut:
+    """An axis-aligned ellipsoid the vehicle's position must stay outside: ``‖H (r − c)‖ ≥ 1`` with
+    ``H = diag(1/a, 1/b, 1/c)``, ``center c (3,)`` and ``semi_axes (a, b, c)`` (non-dimensional, the
+    inertial frame of :mod:`~difftraj_ros.core.layout`). A dome on the ground (center at z = 0, equal
+    axes) is a rock; a tall thin one (c ≫ a = b) a tower."""
+
+    center: Vec3
+    semi_axes: Vec3
+
+    def __post_init__(self):
+        object.__setattr__(self, "center", as_vector("center", self.center, 3))
+        object.__setattr__(self, "semi_axes", as_vector("semi_axes", self.semi_axes, 3))
+        if min(self.semi_axes) <= 0:
+            raise ConfigError("semi_axes", f"semi-axes must be positive, got {list(self.semi_axes)}")
+
+    @classmethod
+    def of(cls, value):
+        """A KeepOut from itself or a mapping ``{"center": [x, y, z], "semi_axes": [a, b, c]}``."""
+        if isinstance(value, cls):
+            return value
+        if not isinstance(value, dict):
+            raise ConfigError("keep_out", f"expected a mapping with keys {list(KEEP_OUT_KEYS)}, got {value!r}")
+        return from_mapping(cls, value, required=KEEP_OUT_KEYS)
+
+    def level(self, points):
+        """``‖H (r − c)‖`` for ``points (..., 3)``: below 1 inside, 1 on the surface."""
+        return np.linalg.norm((np.asarray(points, dtype=float) - self.center) / self.semi_axes, axis=-1)
+
+    def gradient(self, points):
+        """``∇‖H (r − c)‖ = H² (r − c) / ‖H (r − c)‖ (..., 3)``; at the center (no direction) straight up."""
+        scaled = (np.asarray(points, dtype=float) - self.center) / self.semi_axes
+        norm = np.linalg.norm(scaled, axis=-1, keepdims=True)
+        up = np.broadcast_to([0.0, 0.0, 1.0 / self.semi_axes[2]], scaled.shape)
+        return np.where(norm > 1e-9, scaled / self.semi_axes / np.maximum(norm, 1e-9), up)
+
+    def inflated(self, margin):
+        """The same ellipsoid with every semi-axis ``1 + margin`` times longer."""
+        return KeepOut(self.center, tuple(a * (1.0 + margin) for a in self.semi_axes))
+
+    def to_dict(self):
+        return {"center": list(self.center), "semi_axes": list(self.semi_axes)}
 
 
 @dataclass(frozen=True)
@@ -42,6 +87,8 @@ class Problem:
     ``q0=None`` leaves the initial attitude free; ``landing_site=None`` leaves the landing site
     free within ``landing_box`` (``x_min, x_max, y_min, y_max``); ``glideslope_deg=None`` turns
     the glideslope constraint ``tan γ ‖r_xy − site‖ ≤ r_z`` off (Szmuk's value is 20°).
+    ``keep_outs``: :class:`KeepOut` volumes (or their JSON mappings) the position must stay outside;
+    neither the start nor a given landing site may lie inside one.
     """
 
     r0: Vec3 = (2.0, 2.0, 4.0)
@@ -67,6 +114,7 @@ class Problem:
     r_T: Vec3 = (0.0, 0.0, -0.01)
     alpha_m: float = 0.01
     g: Vec3 = (0.0, 0.0, -1.0)
+    keep_outs: Tuple[KeepOut, ...] = ()
 
     def __post_init__(self):
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen)
@@ -105,6 +153,25 @@ class Problem:
             raise ConfigError("alpha_m", "minimum fuel needs a positive fuel consumption rate")
         if min(self.J) <= 0:
             raise ConfigError("J", f"inertia must be positive, got {self.J}")
+        set_("keep_outs", self._checked_keep_outs())
+
+    def _checked_keep_outs(self):
+        """``keep_outs`` as a tuple of :class:`KeepOut`; the start and a given site must lie outside each."""
+        if isinstance(self.keep_outs, (str, dict)) or not hasattr(self.keep_outs, "__iter__"):
+            raise ConfigError("keep_outs", f"expected a list of keep-out volumes, got {self.keep_outs!r}")
+        volumes = []
+        for i, value in enumerate(self.keep_outs):
+            try:
+                volume = KeepOut.of(value)
+            except ConfigError as exc:
+                raise ConfigError(f"keep_outs[{i}]", str(exc)) from None
+            if volume.level(self.r0) <= 1.0:
+                raise ConfigError(f"keep_outs[{i}]", f"the start position {list(self.r0)} lies inside the volume")
+            if self.landing_site is not None and volume.level((*self.landing_site, 0.0)) <= 1.0:
+                raise ConfigError(f"keep_outs[{i}]", f"the landing site {list(self.landing_site)} lies inside the "
+                                                     "volume")
+            volumes.append(volume)
+        return tuple(volumes)
 
     # --- derived quantities (radians, cosines) ---------------------------------------------
 
@@ -172,4 +239,6 @@ class Problem:
 
 
 def _plain(value):
-    return list(value) if isinstance(value, tuple) else value
+    if isinstance(value, tuple):
+        return [item.to_dict() if isinstance(item, KeepOut) else item for item in value]
+    return value
