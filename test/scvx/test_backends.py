@@ -12,7 +12,7 @@ from difftraj_ros.scvx.scaling import Scaling
 from difftraj_ros.scvx.solver import make_subproblem
 from difftraj_ros.scvx.subproblem import Structure
 from difftraj_ros.vehicle.dynamics import LanderDynamics
-from difftraj_ros.vehicle.problem import Problem
+from difftraj_ros.vehicle.problem import KeepOut, Problem
 
 # A firmer proximal term than the default makes the minimizer well determined: with w_Δ = 0.02 an
 # objective within the solvers' tolerance (1e-7) leaves flat directions free by ~sqrt(1e-7 / w_Δ).
@@ -24,12 +24,14 @@ VARIANTS = {
     "free_site": {"landing_site": None, "landing_box": (-1.0, 0.5, -1.0, 0.5)},
     "glideslope": {"glideslope_deg": 20.0},
     "free_attitude": {"q0": None},
+    # a tower the straight line from (2, 2, 4) to the origin crosses
+    "keep_out": {"keep_outs": (KeepOut((1.1, 0.9, 0.0), (0.4, 0.4, 3.0)),)},
 }
 
 
 def _one_subproblem(backend, problem, settings, X, U, sigma, disc):
     sub = make_subproblem(backend, Structure.of(problem), settings.virtual_control_weight)
-    sub.set_problem(problem, Scaling.of(problem))
+    sub.set_problem(problem, Scaling.of(problem), problem.keep_outs, settings.keep_out_weight)
     sub.set_reference(X, U, sigma, disc, PARITY_TRUST_PENALTY, ((1 - settings.t_f_step) * sigma, 2 * sigma))
     return sub.solve()
 
@@ -81,7 +83,7 @@ def test_an_inexact_subproblem_takes_fewer_ipm_iterations_and_the_next_is_tight_
     X, U = guess[:, L.STATE], guess[:, L.CONTROL]
     disc = discretize(LanderDynamics(problem), X, U, sigma, settings.rk4_substeps)
     sub = make_subproblem(backend, Structure.of(problem), settings.virtual_control_weight)
-    sub.set_problem(problem, Scaling.of(problem))
+    sub.set_problem(problem, Scaling.of(problem), problem.keep_outs, settings.keep_out_weight)
     sub.set_reference(X, U, sigma, disc, PARITY_TRUST_PENALTY, ((1 - settings.t_f_step) * sigma, 2 * sigma))
     tight, loose, again = sub.solve(), sub.solve(1e-3), sub.solve()
     assert tight.status == loose.status == again.status == "optimal"

@@ -12,7 +12,7 @@ from scipy.integrate import solve_ivp
 
 from difftraj_ros.core import layout as L
 from difftraj_ros.vehicle import feasibility as F
-from difftraj_ros.vehicle.problem import Problem
+from difftraj_ros.vehicle.problem import KeepOut, Problem
 
 FINAL_ERROR_TOL = 1e-3
 CONSTRAINT_TOL = 1e-6
@@ -179,3 +179,42 @@ def test_glideslope_and_landing_box_entries_appear_when_relevant(default_solutio
     boxed = problem.replace(landing_site=None, landing_box=(1.0, 2.0, 1.0, 2.0))
     checks = F.constraint_violations(boxed, sol.trajectory)
     assert "landing_site" not in checks and checks["landing_box"] == pytest.approx(1.0)
+
+
+def between_nodes_rock(problem, solution, interval=8):
+    """A sphere around the flight's position halfway through ``interval``, small enough that every node lies
+    outside it: ``(problem with it, its center)``."""
+    t_mid = (interval + 0.5) * solution.t_f / (problem.K - 1)
+    middle = F.state_at(problem, solution.trajectory, solution.t_f, t_mid)[L.R]
+    nodes = solution.trajectory[:, L.R]
+    radius = 0.6 * float(np.linalg.norm(nodes - middle, axis=1).min())
+    return problem.replace(keep_outs=(KeepOut(tuple(middle), (radius,) * 3),)), t_mid
+
+
+def test_the_dense_check_catches_a_cut_between_nodes(default_solution):
+    """A plan whose nodes all lie outside a volume but whose propagated flight passes through it between two
+    nodes: the node check passes it, the dense check finds the intrusion in that interval."""
+    problem, sol = default_solution
+    rocky, t_mid = between_nodes_rock(problem, sol)
+    assert F.constraint_violations(rocky, sol.trajectory)["keep_out"] == 0.0
+    depth, time, index = F.keep_out_intrusion(rocky, sol.trajectory, sol.t_f)
+    assert depth > 0.9 and index == 0   # through the middle of the sphere
+    assert abs(time - t_mid) <= sol.t_f / (problem.K - 1) / F.DENSE_STEPS_PER_INTERVAL
+
+
+def test_the_dense_check_passes_a_flight_outside_and_the_node_check_sees_a_node_inside(default_solution):
+    problem, sol = default_solution
+    assert F.keep_out_intrusion(problem, sol.trajectory, sol.t_f) == (0.0, None, None)   # no volumes
+    node = tuple(sol.trajectory[10, L.R])
+    around_node = problem.replace(keep_outs=(KeepOut(node, (0.05, 0.05, 0.05)),))
+    assert F.constraint_violations(around_node, sol.trajectory)["keep_out"] == pytest.approx(1.0)
+    far = problem.replace(keep_outs=(KeepOut((-3.0, 3.0, 0.0), (0.5, 0.5, 0.5)),))
+    assert F.keep_out_intrusion(far, sol.trajectory, sol.t_f)[0] == 0.0
+
+
+def test_the_dense_flight_passes_through_the_propagated_nodes(default_solution):
+    problem, sol = default_solution
+    times, states = F.propagate_dense(problem, sol.trajectory, sol.t_f, steps=F.STEPS_PER_INTERVAL)
+    assert times.shape == ((problem.K - 1) * F.STEPS_PER_INTERVAL + 1,) and times[-1] == pytest.approx(sol.t_f)
+    np.testing.assert_allclose(states[::F.STEPS_PER_INTERVAL], F.propagate(problem, sol.trajectory, sol.t_f),
+                               atol=1e-12)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from difftraj_ros.core.validation import ConfigError
-from difftraj_ros.vehicle.problem import JSON_REQUIRED, Problem
+from difftraj_ros.vehicle.problem import JSON_REQUIRED, KeepOut, Problem
 
 
 def core_dict(**changes):
@@ -117,7 +117,9 @@ def test_non_strict_from_dict_fills_defaults():
 
 def test_to_dict_from_dict_round_trip():
     for p in (Problem(), Problem(q0=None, landing_site=None, glideslope_deg=20.0, objective="fuel", K=15),
-              Problem(r0=(1.5, -0.25, 3.0), q0=(0.0, 1.0, 0.0, 0.0), T_min=0.7, T_max=0.7)):
+              Problem(r0=(1.5, -0.25, 3.0), q0=(0.0, 1.0, 0.0, 0.0), T_min=0.7, T_max=0.7),
+              Problem(keep_outs=(KeepOut((1.1, 0.9, 0.0), (0.4, 0.4, 3.0)),
+                                 KeepOut((-2.0, 1.0, 0.0), (1.0, 1.0, 1.0))))):
         d = p.to_dict()
         assert json.loads(json.dumps(d)) == d                 # plain JSON types
         assert Problem.from_dict(d) == p
@@ -163,3 +165,40 @@ def test_missing_json_file_names_the_path(tmp_path):
     with pytest.raises(ConfigError) as info:
         Problem.from_json(path)
     assert info.value.field == str(path)
+
+
+TOWER = {"center": [1.1, 0.9, 0.0], "semi_axes": [0.4, 0.4, 3.0]}
+
+
+def test_keep_outs_in_json_become_volumes(tmp_path):
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps(core_dict(keep_outs=[TOWER])))
+    problem = Problem.from_json(path)
+    assert problem.keep_outs == (KeepOut((1.1, 0.9, 0.0), (0.4, 0.4, 3.0)),)
+    assert Problem().keep_outs == ()
+
+
+@pytest.mark.parametrize("keep_outs, message", [
+    ([{"center": [1.0, 1.0, 0.0], "semi_axes": [0.4, 0.0, 3.0]}], "semi-axes must be positive"),
+    ([{"center": [1.0, 1.0, 0.0], "semi_axes": [0.4, -1.0, 3.0]}], "semi-axes must be positive"),
+    ([{"center": [1.0, 1.0, float("nan")], "semi_axes": [0.4, 0.4, 3.0]}], "must be finite"),
+    ([{"center": [1.0, 1.0], "semi_axes": [0.4, 0.4, 3.0]}], "expected 3 numbers"),
+    ([{"center": [1.0, 1.0, 0.0]}], "semi_axes: missing required key"),
+    ([{**TOWER, "radius": 1.0}], "radius: unknown key"),
+    ([[1.0, 1.0, 0.0]], "expected a mapping"),
+    ([TOWER, {"center": [2.0, 2.0, 4.5], "semi_axes": [1.0, 1.0, 1.0]}], "start position"),
+    ([{"center": [0.2, 0.0, 0.0], "semi_axes": [0.5, 0.5, 0.5]}], "landing site"),
+])
+def test_bad_keep_outs_are_rejected_naming_the_volume(keep_outs, message):
+    error = rejects("keep_outs[1]" if len(keep_outs) == 2 else "keep_outs[0]", keep_outs=keep_outs)
+    assert message in str(error), str(error)
+
+
+def test_keep_outs_must_be_a_list():
+    rejects("keep_outs", keep_outs=TOWER)
+    rejects("keep_outs", keep_outs=3)
+
+
+def test_a_free_site_may_lie_in_a_box_that_overlaps_a_volume():
+    problem = Problem(landing_site=None, keep_outs=({"center": [0.0, 0.0, 0.0], "semi_axes": [0.5, 0.5, 0.5]},))
+    assert len(problem.keep_outs) == 1
