@@ -139,4 +139,18 @@ def summary(problem, solution):
         f"time          {solution.solve_time_s:.3f} s (discretize {solution.time_discretize_s:.3f} s, "
         f"convex solves {solution.time_solve_s:.3f} s)",
     ]
+    if problem.keep_outs:
+        lines.append(keep_out_summary(problem, solution))
     return "\n".join(lines)
+
+
+def keep_out_summary(problem, solution):
+    """One line: the least level ``‖H (r − c)‖`` of the nodes over the volumes, and the dense flight's verdict."""
+    from difftraj_ros.core import layout as L
+    from difftraj_ros.vehicle.feasibility import keep_out_intrusion
+    level = min(float(volume.level(solution.trajectory[:, L.R]).min()) for volume in problem.keep_outs)
+    depth, time, index = keep_out_intrusion(problem, solution.trajectory, solution.t_f)
+    flight = ("outside every volume" if index is None
+              else f"enters keep-out {index} at t = {time:.3f} (depth {depth:.3g})")
+    return (f"keep-outs     {len(problem.keep_outs)}: least node level {level:.3f} (1 on the surface); "
+            f"propagated flight {flight}")

@@ -1,0 +1,66 @@
+"""Initial guesses that pass a keep-out volume on a chosen side, and the side a trajectory took.
+
+SCvx started from the straight line (:func:`~difftraj_ros.scvx.solver.straight_line_guess`) falls into
+whichever way around a volume the line suggests. A multi-start tries the others: the straight line bent
+sideways, left or right of the volume, by a smooth bump that peaks where the line passes closest to the
+volume's center, far enough that the bent line clears the volume by :data:`CLEARANCE` of its semi-axis
+there. Left and right are seen looking along the line's horizontal direction from the start.
+"""
+
+import numpy as np
+
+from difftraj_ros.core import layout as L
+from difftraj_ros.scvx.solver import straight_line_guess
+
+SIDES = {"left": 1.0, "right": -1.0}
+CLEARANCE = 1.3   # the bent line passes at this multiple of the semi-axis beside the volume
+CLASSES = ("left", "right", "over")
+
+
+def lateral_direction(problem, trajectory):
+    """The unit horizontal vector ``(3,)`` to the left of the horizontal path from the start to the touchdown
+    of ``trajectory (K, ≥3)`` (x if the path is vertical)."""
+    path = trajectory[-1, 0:2] - np.asarray(problem.r0[:2])
+    length = float(np.linalg.norm(path))
+    if length < 1e-9:
+        return np.array([1.0, 0.0, 0.0])
+    return np.array([-path[1] / length, path[0] / length, 0.0])
+
+
+def _bump(s, peak):
+    """``(K,)`` from 0 at both ends to 1 at ``peak`` in (0, 1), smooth: ``sin²`` on each side."""
+    rising = np.sin(0.5 * np.pi * np.clip(s / peak, 0.0, 1.0)) ** 2
+    falling = np.sin(0.5 * np.pi * np.clip((1.0 - s) / (1.0 - peak), 0.0, 1.0)) ** 2
+    return np.where(s <= peak, rising, falling)
+
+
+def detour_guess(problem, volume, side, t_f=None):
+    """``(trajectory (K, 17), t_f)``: the straight-line guess bent to ``side`` ("left" or "right", :data:`SIDES`)
+    of ``volume`` (a :class:`~difftraj_ros.vehicle.problem.KeepOut`); velocities follow the bend."""
+    guess, t_f = straight_line_guess(problem, t_f)
+    K = problem.K
+    s = np.linspace(0.0, 1.0, K)
+    closest = int(np.argmin(volume.level(guess[:, L.R])))
+    peak = float(np.clip(s[closest], 1.0 / (K - 1), 1.0 - 1.0 / (K - 1)))
+    left = lateral_direction(problem, guess)
+    direction = SIDES[side] * left
+    reach = 1.0 / float(np.linalg.norm(direction / volume.semi_axes))   # the semi-axis along the bend
+    offset = float((guess[closest, L.R] - np.asarray(volume.center)) @ direction)
+    depth = max(0.0, CLEARANCE * reach - offset)
+    bump = _bump(s, peak)
+    guess[:, L.R] += depth * bump[:, None] * direction
+    guess[:, L.V] += depth * (np.gradient(bump, s) / t_f)[:, None] * direction
+    return guess, t_f
+
+
+def passage_class(problem, volume, trajectory):
+    """Which way ``trajectory (K, ≥3)`` passes ``volume``: "over" if at its closest node (in the volume's
+    level) it is above the volume's horizontal section there, else "left" or "right" of the volume (looking
+    along the path from the start to the touchdown)."""
+    positions = trajectory[:, L.R]
+    closest = int(np.argmin(volume.level(positions)))
+    relative = (positions[closest] - np.asarray(volume.center)) / np.asarray(volume.semi_axes)
+    if np.linalg.norm(relative[0:2]) < 1.0 and relative[2] > 0.0:
+        return "over"
+    side = float((positions[closest] - np.asarray(volume.center)) @ lateral_direction(problem, trajectory))
+    return "left" if side >= 0.0 else "right"
