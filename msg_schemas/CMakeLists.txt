@@ -13,6 +13,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Trajectory.msg"
   "msg/PlanStatus.msg"
   "msg/PlanCandidates.msg"
+  "msg/KeepOut.msg"
+  "msg/KeepOutArray.msg"
   "action/PlanLanding.action"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs action_msgs
 )

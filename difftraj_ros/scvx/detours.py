@@ -14,7 +14,7 @@ from difftraj_ros.scvx.solver import straight_line_guess
 
 SIDES = {"left": 1.0, "right": -1.0}
 CLEARANCE = 1.3   # the bent line passes at this multiple of the semi-axis beside the volume
-CLASSES = ("left", "right", "over")
+CLASSES = ("left", "right", "over", "through")
 
 
 def lateral_direction(problem, trajectory):
@@ -28,10 +28,13 @@ def lateral_direction(problem, trajectory):
 
 
 def _bump(s, peak):
-    """``(K,)`` from 0 at both ends to 1 at ``peak`` in (0, 1), smooth: ``sin²`` on each side."""
-    rising = np.sin(0.5 * np.pi * np.clip(s / peak, 0.0, 1.0)) ** 2
-    falling = np.sin(0.5 * np.pi * np.clip((1.0 - s) / (1.0 - peak), 0.0, 1.0)) ** 2
-    return np.where(s <= peak, rising, falling)
+    """``(value (K,), d value / ds (K,))``: from 0 at both ends (flat there) to 1 at ``peak`` in (0, 1),
+    ``sin²`` on each side."""
+    rise, fall = s / peak, (1.0 - s) / (1.0 - peak)
+    value = np.where(s <= peak, np.sin(0.5 * np.pi * rise) ** 2, np.sin(0.5 * np.pi * fall) ** 2)
+    slope = np.where(s <= peak, np.sin(np.pi * rise) * np.pi / (2 * peak),
+                     -np.sin(np.pi * fall) * np.pi / (2 * (1.0 - peak)))
+    return value, slope
 
 
 def detour_guess(problem, volume, side, t_f=None):
@@ -47,20 +50,32 @@ def detour_guess(problem, volume, side, t_f=None):
     reach = 1.0 / float(np.linalg.norm(direction / volume.semi_axes))   # the semi-axis along the bend
     offset = float((guess[closest, L.R] - np.asarray(volume.center)) @ direction)
     depth = max(0.0, CLEARANCE * reach - offset)
-    bump = _bump(s, peak)
+    bump, slope = _bump(s, peak)
     guess[:, L.R] += depth * bump[:, None] * direction
-    guess[:, L.V] += depth * (np.gradient(bump, s) / t_f)[:, None] * direction
+    guess[:, L.V] += depth * (slope / t_f)[:, None] * direction
     return guess, t_f
 
 
 def passage_class(problem, volume, trajectory):
-    """Which way ``trajectory (K, ≥3)`` passes ``volume``: "over" if at its closest node (in the volume's
-    level) it is above the volume's horizontal section there, else "left" or "right" of the volume (looking
-    along the path from the start to the touchdown)."""
+    """Which way ``trajectory (K, ≥3)`` passes ``volume`` (:data:`CLASSES`): where its node polyline crosses
+    the vertical plane through the volume's center across the path from the start to the touchdown, "left" or
+    "right" of the volume's width there (looking along the path), else "over" above the volume or "through"
+    it; the node nearest that plane decides when the polyline does not cross it."""
     positions = trajectory[:, L.R]
-    closest = int(np.argmin(volume.level(positions)))
-    relative = (positions[closest] - np.asarray(volume.center)) / np.asarray(volume.semi_axes)
-    if np.linalg.norm(relative[0:2]) < 1.0 and relative[2] > 0.0:
-        return "over"
-    side = float((positions[closest] - np.asarray(volume.center)) @ lateral_direction(problem, trajectory))
-    return "left" if side >= 0.0 else "right"
+    left = lateral_direction(problem, trajectory)
+    along = np.cross(left, [0.0, 0.0, 1.0])   # the horizontal path direction
+    relative = positions - np.asarray(volume.center)
+    distance = relative @ along
+    crossings = np.nonzero(np.diff(np.sign(distance)) != 0)[0]
+    if len(crossings):
+        k = int(crossings[0])
+        share = distance[k] / (distance[k] - distance[k + 1])
+        point = relative[k] + share * (relative[k + 1] - relative[k])
+    else:
+        point = relative[int(np.argmin(np.abs(distance)))]
+    lateral = float(point @ left)
+    reach = 1.0 / float(np.linalg.norm(left / np.asarray(volume.semi_axes)))
+    if abs(lateral) >= reach:
+        return "left" if lateral > 0.0 else "right"
+    height = point[2] / volume.semi_axes[2]
+    return "over" if height ** 2 + (lateral / reach) ** 2 >= 1.0 and height > 0.0 else "through"

@@ -1,23 +1,26 @@
-"""``difftraj evaluate keep-outs``: SCvx around a dome, from a straight line and from three starts.
+"""``difftraj evaluate keep-outs``: SCvx around one volume from a straight line, from three starts, and
+from composed diffusion samples (zero-shot).
 
 The requests (issue 33): Table 2 states (thrust-to-weight at least :data:`CAPABLE_THRUST_TO_WEIGHT`),
-each first solved with its landing site free (the default box); one dome on the ground (``z = 0``, equal
-semi-axes, radius in :data:`RADIUS`) is centered on the horizontal path from the start to that
+each first solved with its landing site free (the default box); one volume of radius ``R`` in
+:data:`RADIUS` on the ground (center ``z = 0``) is centered on the horizontal path from the start to that
 free-site optimum's touchdown at a share :data:`FRACTION` of the way, moved sideways by up to
-:data:`SIDEWAYS` of its radius; the request lands at that touchdown with the dome as its keep-out
-(a dome that would hold the touchdown, or lies within :data:`START_CLEARANCE` radii of the start
-horizontally, is drawn again, up to :data:`REDRAWS` times). Descents from Table 2's
-altitudes (1–4) pass high above such a dome; the ``tower`` shape stretches the same volume upwards to a
-vertical semi-axis of twice the start's altitude, so that a descent has to pass it left or right (its
-section at the start's altitude is still 0.87 of its radius wide); ``hill``, to R above the straight line at its
-center (the line crosses it, a descent may pass over it).
+:data:`SIDEWAYS` ``R``; the request lands at that touchdown with the volume as its keep-out. A volume
+within :data:`START_CLEARANCE` ``R`` of the start or :data:`SITE_CLEARANCE` ``R`` of the touchdown
+(horizontally) is drawn again, up to :data:`REDRAWS` times. Shapes (:data:`SHAPES`): ``dome`` (a
+half-sphere, the issue's; descents from Table 2's altitudes of 1–4 mostly pass above it), ``hill`` (the
+dome stretched up to ``R`` above the straight line at its center: the line crosses it, a descent may pass
+over it) and ``tower`` (stretched to twice the start's altitude: a descent passes it left or right).
 
-Each request is solved by SCvx from the straight line and from the straight line bent left and right
-of the dome (:func:`~difftraj_ros.scvx.detours.detour_guess`); "best of three" keeps the accepted solve
-with the least ``t_f`` and costs the three solves' time. A request is *active* when its optimum without
-the dome (SCvx from the straight line) flies through the dome. A solve is accepted when it converged, passes
-the node checks and the touchdown propagation (:func:`~difftraj_ros.scvx.reference.feasible`) and its
-densely propagated flight enters no volume (:func:`~difftraj_ros.vehicle.feasibility.keep_out_intrusion`).
+Methods: SCvx from the straight line; the best of three starts, the straight line and the line bent left
+and right (:func:`~difftraj_ros.scvx.detours.detour_guess`), the accepted solve of least ``t_f`` at the
+three solves' time; with a model, ``composed``: :data:`SAMPLES` boundary-inpainted samples of the model
+with x̂₀ projected out of the volume at every step (:mod:`~difftraj_ros.composition.keep_outs`, the model
+not retrained), the best by dynamics defect refined by SCvx, at the sampling and solve time; ``plain``:
+the same without the projection (the control). A solve is accepted when it converged, passes the node
+checks and the touchdown propagation (:func:`~difftraj_ros.scvx.reference.feasible`) and its densely
+propagated flight enters no volume (:func:`~difftraj_ros.vehicle.feasibility.keep_out_intrusion`). A
+request is *active* when its optimum without the volume (SCvx from the straight line) flies through it.
 """
 
 import time
@@ -40,6 +43,11 @@ REDRAWS = 20
 STARTS = ("straight", *SIDES)
 SHAPES = ("dome", "hill", "tower")
 START_CLEARANCE = 2.0   # radii: a start next to a volume with its initial velocity towards it cannot avoid it
+SITE_CLEARANCE = 1.25   # radii: a site at a tower's foot, reached at 0.1 downwards, leaves no way in
+SAMPLES = 16            # diffusion samples per request (the planner's candidates)
+SAMPLE_STEPS = 10       # DDIM steps (planning.warm_start.GUESS_STEPS)
+PROJECTION_MARGIN = 0.05
+METHODS = ("straight", "best_of_three", "composed", "plain")
 
 
 def accepted(problem, solution):
@@ -63,8 +71,9 @@ def draw_dome(problem, touchdown, rng, shape="dome"):
         center = np.append(start, 0.0) + share * path + rng.uniform(-SIDEWAYS, SIDEWAYS) * radius * left
         height = {"dome": radius, "hill": radius + (1.0 - share) * problem.r0[2], "tower": 2.0 * problem.r0[2]}[shape]
         dome = KeepOut(tuple(center), (radius, radius, height))
-        clear = np.linalg.norm(start - center[:2]) >= START_CLEARANCE * radius
-        if dome.level([*touchdown, 0.0]) > 1.0 and clear:
+        clear = (np.linalg.norm(start - center[:2]) >= START_CLEARANCE * radius
+                 and np.linalg.norm(touchdown - center[:2]) >= SITE_CLEARANCE * radius)
+        if clear:
             return dome
     return None
 
@@ -88,34 +97,64 @@ def keep_out_requests(n, seed, distribution, settings, shape="dome"):
     return requests
 
 
-def solve_from(problem, start, settings):
-    """One row: SCvx on ``problem`` from ``start`` (one of :data:`STARTS`), its verdict, t_f, time and class."""
-    volume = problem.keep_outs[0]
-    guess = None if start == "straight" else detour_guess(problem, volume, start)
-    solution = solve(problem, initial_guess=None if guess is None else guess[0],
-                     t_f_guess=None if guess is None else guess[1], settings=settings)
+def _run(problem, solution, start, time_s):
+    """One row of a method's solve: its verdict, t_f, iterations, time and the class it passed."""
     ok, reason = accepted(problem, solution)
     return {"start": start, "accepted": ok, "reason": reason, "t_f": solution.t_f if ok else None,
-            "iterations": solution.iterations, "time_s": solution.solve_time_s,
-            "class": passage_class(problem, volume, solution.trajectory) if ok else None}
+            "iterations": solution.iterations, "time_s": time_s,
+            "class": passage_class(problem, problem.keep_outs[0], solution.trajectory) if ok else None}
 
 
-def evaluate_keep_outs(n, seed, distribution, settings, shape="dome"):
-    """Rows per request: the dome, each start's solve, and the best of three; see :func:`format_report`."""
+def solve_from(problem, start, settings):
+    """SCvx on ``problem`` from ``start`` (one of :data:`STARTS`): a row of :func:`_run`."""
+    guess, t_f = (None, None) if start == "straight" else detour_guess(problem, problem.keep_outs[0], start)
+    solution = solve(problem, initial_guess=guess, t_f_guess=t_f, settings=settings)
+    return _run(problem, solution, start, solution.solve_time_s)
+
+
+def sampled(pipeline, problem, settings, project, seed):
+    """The composed (``project``) or plain diffusion method on ``problem``: a row of :func:`_run` plus the
+    classes of the samples (``sample_classes``)."""
+    from difftraj_ros.composition.composed import ComposedSampler
+    from difftraj_ros.composition.keep_outs import KeepOutProjection
+    from difftraj_ros.planning.warm_start import boundary_inpainting, problem_condition, rank_samples
+    begin = time.perf_counter()
+    projection = KeepOutProjection(pipeline, problem.keep_outs, PROJECTION_MARGIN) if project else None
+    sampler = ComposedSampler(pipeline, inpainting=boundary_inpainting(problem, pipeline.horizon),
+                              projection=projection)
+    batch = sampler.sample(SAMPLES, steps=SAMPLE_STEPS, seed=seed, condition=problem_condition(pipeline, problem))
+    best = batch[rank_samples(pipeline, batch, "defect", gravity=problem.g)[0]]
+    sampling_s = time.perf_counter() - begin
+    solution = solve(problem, initial_guess=best, settings=settings)
+    row = _run(problem, solution, "composed" if project else "plain", sampling_s + solution.solve_time_s)
+    volume = problem.keep_outs[0]
+    row.update(sampling_s=sampling_s,
+               sample_classes={c: sum(passage_class(problem, volume, z) == c for z in batch) for c in CLASSES},
+               samples_inside=int(sum(volume.level(z[:, L.R]).min() < 1.0 for z in batch)))
+    return row
+
+
+def evaluate_request(problem, settings, pipeline=None, seed=0):
+    """One request's row: each method's run (:data:`METHODS`; the diffusion ones with ``pipeline``)."""
+    runs = {start: solve_from(problem, start, settings) for start in STARTS}
+    good = [run for run in runs.values() if run["accepted"]]
+    best = dict(min(good, key=lambda run: run["t_f"])) if good else dict(runs["straight"], accepted=False, t_f=None)
+    best["time_s"] = sum(run["time_s"] for run in runs.values())
+    methods = {"straight": runs["straight"], "best_of_three": best}
+    if pipeline is not None:
+        methods["composed"] = sampled(pipeline, problem, settings, True, seed)
+        methods["plain"] = sampled(pipeline, problem, settings, False, seed)
+    unconstrained = solve(problem.replace(keep_outs=()), settings=settings)
+    return {"volume": problem.keep_outs[0].to_dict(), "landing_site": list(problem.landing_site), "starts": runs,
+            "methods": methods, "classes": sorted({run["class"] for run in good}),
+            "active": keep_out_intrusion(problem, unconstrained.trajectory, unconstrained.t_f)[0] > 0}
+
+
+def evaluate_keep_outs(n, seed, distribution, settings, shape="dome", pipeline=None):
+    """The study of the module docstring on ``n`` requests of stream ``seed``; see :func:`format_report`."""
     started = time.perf_counter()
-    rows = []
-    for problem in keep_out_requests(n, seed, distribution, settings, shape):
-        volume = problem.keep_outs[0]
-        runs = {start: solve_from(problem, start, settings) for start in STARTS}
-        unconstrained = solve(problem.replace(keep_outs=()), settings=settings)
-        good = [run for run in runs.values() if run["accepted"]]
-        best = min(good, key=lambda run: run["t_f"]) if good else None
-        rows.append({"dome": volume.to_dict(), "landing_site": list(problem.landing_site), "runs": runs,
-                     "best": {"accepted": best is not None, "t_f": best["t_f"] if best else None,
-                              "start": best["start"] if best else None,
-                              "time_s": sum(run["time_s"] for run in runs.values())},
-                     "classes": sorted({run["class"] for run in good}),
-                     "active": keep_out_intrusion(problem, unconstrained.trajectory, unconstrained.t_f)[0] > 0})
+    rows = [evaluate_request(problem, settings, pipeline, seed + i)
+            for i, problem in enumerate(keep_out_requests(n, seed, distribution, settings, shape))]
     return {"n": n, "seed": seed, "shape": shape, "rows": rows, "wall_s": time.perf_counter() - started}
 
 
@@ -124,29 +163,42 @@ def _median(values):
     return float(np.median(values)) if values else float("nan")
 
 
+def method_summary(rows, method):
+    """``{accepted, median_t_f_ratio, p50_s, p90_s}`` of ``method`` over ``rows``: its t_f over the straight
+    line's on the requests both accept."""
+    runs = [row["methods"][method] for row in rows]
+    straight = [row["methods"]["straight"] for row in rows]
+    ratios = [run["t_f"] / base["t_f"] for run, base in zip(runs, straight) if run["accepted"] and base["accepted"]]
+    times = [run["time_s"] for run in runs]
+    return {"accepted": sum(run["accepted"] for run in runs), "median_t_f_ratio": _median(ratios),
+            "p50_s": float(np.percentile(times, 50)), "p90_s": float(np.percentile(times, 90))}
+
+
 def format_report(report):
-    """The table: acceptance, median t_f (over requests both accept), p50/p90 time for each method."""
+    """The table: per method acceptance, median t_f against the straight line's, p50/p90 time; classes."""
     rows = report["rows"]
-    straight = [row["runs"]["straight"] for row in rows]
-    best = [row["best"] for row in rows]
-    both = [i for i, row in enumerate(rows) if straight[i]["accepted"] and best[i]["accepted"]]
-    lines = [f"{len(rows)} requests (seed {report['seed']}), one {report['shape']} each; {report['wall_s']:.1f} s in all",
-             f"{'method':<22}{'accepted':>10}{'median t_f':>12}{'p50 s':>8}{'p90 s':>8}"]
-    for name, runs in (("straight line", straight), ("best of three starts", best)):
-        times = [run["time_s"] for run in runs]
-        lines.append(f"{name:<22}{sum(r['accepted'] for r in runs):>6}/{len(runs):<3}"
-                     f"{_median([runs[i]['t_f'] for i in both]):>12.4f}"
-                     f"{np.percentile(times, 50):>8.3f}{np.percentile(times, 90):>8.3f}")
-    ratios = [straight[i]["t_f"] / best[i]["t_f"] for i in both]
-    lines.append(f"t_f straight / best: median {_median(ratios):.4f}, max {max(ratios, default=float('nan')):.4f} "
-                 f"over {len(both)} requests both accept")
+    methods = [m for m in METHODS if rows and m in rows[0]["methods"]]
+    lines = [f"{len(rows)} requests (seed {report['seed']}), one {report['shape']} each, "
+             f"{sum(row['active'] for row in rows)} active; {report['wall_s']:.1f} s in all",
+             f"{'method':<16}{'accepted':>10}{'t_f / straight':>16}{'p50 s':>8}{'p90 s':>8}"]
+    for method in methods:
+        summary = method_summary(rows, method)
+        lines.append(f"{method:<16}{summary['accepted']:>6}/{len(rows):<3} {summary['median_t_f_ratio']:>15.4f}"
+                     f"{summary['p50_s']:>8.3f}{summary['p90_s']:>8.3f}")
     counts = {c: sum(c in row["classes"] for row in rows) for c in CLASSES}
-    lines.append(f"requests whose optimum without the dome enters it: {sum(row['active'] for row in rows)}")
-    lines.append("requests with an accepted plan passing " + ", ".join(f"{c}: {k}" for c, k in counts.items())
+    lines.append("requests with an accepted start passing " + ", ".join(f"{c}: {k}" for c, k in counts.items())
                  + f"; with two classes or more: {sum(len(row['classes']) > 1 for row in rows)}")
-    reasons = {}
-    for run in straight + [r for row in rows for s, r in row["runs"].items() if s != "straight"]:
-        if not run["accepted"]:
-            reasons[run["reason"][:60]] = reasons.get(run["reason"][:60], 0) + 1
-    lines += [f"  refused ({k}x): {reason}" for reason, k in sorted(reasons.items(), key=lambda kv: -kv[1])]
+    if "composed" in methods:
+        for method in ("composed", "plain"):
+            shares = {c: sum(row["methods"][method]["sample_classes"][c] for row in rows) for c in CLASSES}
+            inside = sum(row["methods"][method]["samples_inside"] for row in rows)
+            lines.append(f"{method} samples: " + ", ".join(f"{c} {k}" for c, k in shares.items())
+                         + f"; with a node inside the volume: {inside} of {SAMPLES * len(rows)}")
+    refused = {}
+    for row in rows:
+        for method in methods:
+            run = row["methods"][method]
+            if not run["accepted"]:
+                refused[run["reason"][:50]] = refused.get(run["reason"][:50], 0) + 1
+    lines += [f"  refused ({k}x): {reason}" for reason, k in sorted(refused.items(), key=lambda kv: -kv[1])[:6]]
     return "\n".join(lines)

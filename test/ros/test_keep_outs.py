@@ -1,0 +1,87 @@
+"""The keep-out input (difftraj_ros.ros.keep_outs): message checks, markers, and the subscription in a real node."""
+
+import math
+
+import pytest
+from difftraj_msgs.msg import KeepOutArray
+from rclpy.node import Node
+from ros_support import spin_until
+from visualization_msgs.msg import Marker, MarkerArray
+
+from difftraj_ros.ros import interfaces as names
+from difftraj_ros.ros.conversions import InvalidMessage
+from difftraj_ros.ros.keep_outs import (
+    KEEP_OUT_MARKERS,
+    KEEP_OUTS,
+    KeepOutInput,
+    keep_out_markers,
+    keep_outs_from_msg,
+    keep_outs_to_msg,
+)
+from difftraj_ros.vehicle.problem import KeepOut
+
+TOWER = KeepOut((1.1, 0.9, 0.0), (0.4, 0.4, 3.0))
+ROCK = KeepOut((-2.0, 1.0, 0.0), (0.8, 0.8, 0.8))
+
+
+def message(volumes=(TOWER, ROCK), frame_id="map"):
+    return keep_outs_to_msg(volumes, stamp=KeepOutArray().header.stamp, frame_id=frame_id)
+
+
+def test_a_message_round_trips_to_volumes():
+    assert keep_outs_from_msg(message(), "map") == (TOWER, ROCK)
+    assert keep_outs_from_msg(message(()), "map") == ()
+
+
+def _with(field, value, index=1):
+    msg = message()
+    part, axis = field.split(".")
+    setattr(getattr(msg.volumes[index], part), axis, value)
+    return msg
+
+
+@pytest.mark.parametrize("msg, field, reason", [
+    (message(frame_id="odom"), "header.frame_id", "expected 'map'"),
+    (_with("center.y", math.nan), "KeepOutArray.volumes[1].center", "must be finite"),
+    (_with("semi_axes.z", math.inf), "KeepOutArray.volumes[1].semi_axes", "must be finite"),
+    (_with("semi_axes.x", 0.0), "KeepOutArray.volumes[1].semi_axes", "must be positive"),
+    (_with("semi_axes.y", -0.5, index=0), "KeepOutArray.volumes[0].semi_axes", "must be positive"),
+    (message((TOWER,) * 5), "KeepOutArray.volumes", "5 volumes is more than max_keep_outs 4"),
+])
+def test_a_bad_message_is_refused_naming_the_field(msg, field, reason):
+    with pytest.raises(InvalidMessage) as info:
+        keep_outs_from_msg(msg, "map", max_volumes=4)
+    assert info.value.field == field and reason in str(info.value), str(info.value)
+
+
+def test_markers_draw_each_volume_at_its_size_after_clearing_the_last_set():
+    markers = keep_out_markers((TOWER, ROCK), KeepOutArray().header.stamp, "map").markers
+    assert markers[0].action == Marker.DELETEALL
+    assert [m.id for m in markers[1:]] == [0, 1] and all(m.type == Marker.SPHERE for m in markers[1:])
+    tower = markers[1]
+    assert (tower.pose.position.x, tower.pose.position.y, tower.pose.position.z) == TOWER.center
+    assert (tower.scale.x, tower.scale.y, tower.scale.z) == (0.8, 0.8, 6.0)
+    assert tower.header.frame_id == "map" and 0 < tower.color.a < 1
+
+
+def test_the_input_keeps_the_newest_valid_set_and_publishes_its_markers(ros_context, executor):
+    node = Node("planner_stand_in", context=ros_context)
+    reports = []
+    keep_outs = KeepOutInput(node, lambda: ("map", 4), reports.append)
+    listener = Node("listener", context=ros_context)
+    drawn = []
+    listener.create_subscription(MarkerArray, KEEP_OUT_MARKERS, drawn.append, names.MAP_QOS)
+    publisher = listener.create_publisher(KeepOutArray, KEEP_OUTS, names.MAP_QOS)
+    for n in (node, listener):
+        executor.add_node(n)
+    assert keep_outs.current() == ((), None)
+    publisher.publish(message())
+    assert spin_until(executor, lambda: keep_outs.current()[0] == (TOWER, ROCK) and drawn)
+    assert len(drawn[-1].markers) == 3
+    publisher.publish(message(frame_id="odom"))   # refused: the last valid set stays
+    assert spin_until(executor, lambda: reports)
+    assert "frame 'odom'" in reports[0] and keep_outs.current()[0] == (TOWER, ROCK)
+    assert "frame 'odom'" in keep_outs.rejected
+    publisher.publish(message(()))                 # an empty list clears the set
+    assert spin_until(executor, lambda: keep_outs.current()[0] == ())
+    assert keep_outs.rejected is None
