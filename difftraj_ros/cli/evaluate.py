@@ -142,7 +142,7 @@ def _register_keep_outs(evaluate_sub):
     e = evaluate_sub.add_parser("keep-outs", help="SCvx around one volume: straight line, three starts, composed "
                                                   "diffusion",
                                 description="Table 2 requests with one volume on the path to the free-site "
-                                            "touchdown (studies/keep_outs.py): acceptance (dense propagated "
+                                            "touchdown (studies/keep_out_study.py): acceptance (dense propagated "
                                             "check), t_f against the straight line's, p50/p90 time and the "
                                             "classes found, per method.")
     add(e, "n", "requests (default 20)", default=20)
@@ -160,7 +160,7 @@ def _register_keep_outs(evaluate_sub):
 
 def cmd_evaluate_keep_outs(args):
     """``(table, record)`` of the keep-out study."""
-    from difftraj_ros.studies.keep_outs import evaluate_keep_outs, format_report
+    from difftraj_ros.studies.keep_out_study import evaluate_keep_outs, format_report
     pipeline = None
     if not args.no_model:
         from difftraj_ros.diffusion.pipeline import TrajectoryPipeline

@@ -38,7 +38,8 @@ def cycles(graph):
 
 def test_scvx_imports_form_a_dag():
     graph = {path.stem: scvx_imports(path) for path in PACKAGE.glob("*.py") if path.stem != "__init__"}
-    assert graph["clarabel_backend"] == {"subproblem"}
+    assert graph["clarabel_backend"] == graph["cvxpy_backend"] == {"subproblem", "keep_outs"}
+    assert graph["keep_outs"] == set()   # the keep-out rows both backends state
     assert cycles(graph) == []
 
 

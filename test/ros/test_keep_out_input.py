@@ -1,4 +1,4 @@
-"""The keep-out input (difftraj_ros.ros.keep_outs): message checks, markers, and the subscription in a real node."""
+"""The keep-out input (difftraj_ros.ros.keep_out_input): message checks, markers, the subscription in a node."""
 
 import math
 
@@ -10,7 +10,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from difftraj_ros.ros import interfaces as names
 from difftraj_ros.ros.conversions import InvalidMessage
-from difftraj_ros.ros.keep_outs import (
+from difftraj_ros.ros.keep_out_input import (
     KEEP_OUT_MARKERS,
     KEEP_OUTS,
     KeepOutInput,

@@ -15,7 +15,7 @@ over it) and ``tower`` (stretched to twice the start's altitude: a descent passe
 Methods: SCvx from the straight line; the best of three starts, the straight line and the line bent left
 and right (:func:`~difftraj_ros.scvx.detours.detour_guess`), the accepted solve of least ``t_f`` at the
 three solves' time; with a model, ``composed``: :data:`SAMPLES` boundary-inpainted samples of the model
-with x̂₀ projected out of the volume at every step (:mod:`~difftraj_ros.composition.keep_outs`, the model
+with x̂₀ projected out of the volume at every step (:mod:`~difftraj_ros.composition.keep_out_projection`, the model
 not retrained), the best by dynamics defect refined by SCvx, at the sampling and solve time; ``plain``:
 the same without the projection (the control). A solve is accepted when it converged, passes the node
 checks and the touchdown propagation (:func:`~difftraj_ros.scvx.reference.feasible`) and its densely
@@ -116,7 +116,7 @@ def sampled(pipeline, problem, settings, project, seed):
     """The composed (``project``) or plain diffusion method on ``problem``: a row of :func:`_run` plus the
     classes of the samples (``sample_classes``)."""
     from difftraj_ros.composition.composed import ComposedSampler
-    from difftraj_ros.composition.keep_outs import KeepOutProjection
+    from difftraj_ros.composition.keep_out_projection import KeepOutProjection
     from difftraj_ros.planning.warm_start import boundary_inpainting, problem_condition, rank_samples
     begin = time.perf_counter()
     projection = KeepOutProjection(pipeline, problem.keep_outs, PROJECTION_MARGIN) if project else None

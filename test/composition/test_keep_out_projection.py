@@ -1,9 +1,9 @@
-"""The keep-out projection of the denoised estimate (difftraj_ros.composition.keep_outs)."""
+"""The keep-out projection of the denoised estimate (difftraj_ros.composition.keep_out_projection)."""
 
 import numpy as np
 import torch
 
-from difftraj_ros.composition.keep_outs import KeepOutProjection, project_out_of_volumes
+from difftraj_ros.composition.keep_out_projection import KeepOutProjection, project_out_of_volumes
 from difftraj_ros.core import layout as L
 from difftraj_ros.vehicle.problem import KeepOut
 
