@@ -155,6 +155,7 @@ def _register_keep_outs(evaluate_sub):
     e.add_argument("--distribution", help="problem distribution YAML (default Table 2)")
     model_options(e)
     add(e, "out", "write the per-request rows as JSON here")
+    e.add_argument("--figure", help="write a top view of the request with the most classes here (PNG)")
     e.set_defaults(func=reporting(cmd_evaluate_keep_outs))
 
 
@@ -168,7 +169,11 @@ def cmd_evaluate_keep_outs(args):
         pipeline = TrajectoryPipeline.from_file(args.model, device=args.device)
     report = evaluate_keep_outs(args.n, args.seed, distribution(args.distribution), scvx_settings(args.settings),
                                 args.shape, pipeline)
-    return format_report(report), report
+    text = format_report(report)
+    if args.figure:
+        from difftraj_ros.studies.keep_out_study import write_figure
+        text += f"\nwrote {write_figure(report, args.figure)}"
+    return text, report
 
 
 def _register_warmstart(evaluate_sub):

@@ -101,7 +101,7 @@ def _run(problem, solution, start, time_s):
     """One row of a method's solve: its verdict, t_f, iterations, time and the class it passed."""
     ok, reason = accepted(problem, solution)
     return {"start": start, "accepted": ok, "reason": reason, "t_f": solution.t_f if ok else None,
-            "iterations": solution.iterations, "time_s": time_s,
+            "iterations": solution.iterations, "time_s": time_s, "positions": solution.trajectory[:, L.R].tolist(),
             "class": passage_class(problem, problem.keep_outs[0], solution.trajectory) if ok else None}
 
 
@@ -130,7 +130,8 @@ def sampled(pipeline, problem, settings, project, seed):
     volume = problem.keep_outs[0]
     row.update(sampling_s=sampling_s,
                sample_classes={c: sum(passage_class(problem, volume, z) == c for z in batch) for c in CLASSES},
-               samples_inside=int(sum(volume.level(z[:, L.R]).min() < 1.0 for z in batch)))
+               samples_inside=int(sum(volume.level(z[:, L.R]).min() < 1.0 for z in batch)),
+               sample_positions=batch[:, :, L.R].tolist())
     return row
 
 
@@ -202,3 +203,36 @@ def format_report(report):
                 refused[run["reason"][:50]] = refused.get(run["reason"][:50], 0) + 1
     lines += [f"  refused ({k}x): {reason}" for reason, k in sorted(refused.items(), key=lambda kv: -kv[1])[:6]]
     return "\n".join(lines)
+
+
+FIGURE_COLORS = {"straight": "tab:blue", "left": "tab:green", "right": "tab:orange"}
+
+
+def write_figure(report, path):
+    """A top view of the request with the most classes found: the volume, the composed samples (grey), the
+    three starts' solves (accepted solid, refused dashed) and the composed plan (black); returns ``path``."""
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Ellipse
+
+    from difftraj_ros.figures.plan import save_figure
+    rows = report["rows"]
+    row = max(rows, key=lambda r: (len(r["classes"]), r["active"]))
+    figure = Figure(figsize=(6, 6))
+    axes = figure.add_subplot(1, 1, 1)
+    volume = row["volume"]
+    axes.add_patch(Ellipse(volume["center"][:2], 2 * volume["semi_axes"][0], 2 * volume["semi_axes"][1],
+                           color="tab:brown", alpha=0.5, label=f"{report['shape']} (top view)"))
+    composed = row["methods"].get("composed")
+    for i, sample in enumerate(composed["sample_positions"] if composed else []):
+        axes.plot(*np.array(sample)[:, :2].T, color="0.6", lw=0.7, label="composed samples" if i == 0 else None)
+    for start, run in row["starts"].items():
+        axes.plot(*np.array(run["positions"])[:, :2].T, color=FIGURE_COLORS[start], ls="-" if run["accepted"] else "--",
+                  label=f"SCvx from {start}: " + (f"t_f {run['t_f']:.3f}" if run["accepted"] else "refused"))
+    if composed:
+        axes.plot(*np.array(composed["positions"])[:, :2].T, color="black",
+                  label="composed, refined: " + (f"t_f {composed['t_f']:.3f}" if composed["accepted"] else "refused"))
+    axes.set_aspect("equal")
+    axes.set_xlabel("x")
+    axes.set_ylabel("y")
+    axes.legend(fontsize=7)
+    return save_figure(figure, path)
