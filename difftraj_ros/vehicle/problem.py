@@ -22,6 +22,7 @@ from difftraj_ros.core.validation import (
     as_scalar,
     as_vector,
     from_mapping,
+    read_file_data,
     read_mapping,
 )
 
@@ -78,6 +79,23 @@ class KeepOut:
 
     def to_dict(self):
         return {"center": list(self.center), "semi_axes": list(self.semi_axes)}
+
+
+def load_keep_outs(path):
+    """The volumes of a JSON/YAML file: a list of ``{"center", "semi_axes"}`` mappings, or a mapping whose
+    ``keep_outs`` key holds one (a problem file); errors name the file and the volume."""
+    data = read_file_data(path)
+    if isinstance(data, dict):
+        data = data.get("keep_outs", [])
+    if not isinstance(data, list):
+        raise ConfigError(str(path), f"expected a list of keep-out volumes, got {type(data).__name__}")
+    volumes = []
+    for i, value in enumerate(data):
+        try:
+            volumes.append(KeepOut.of(value))
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: keep_outs[{i}]", str(exc)) from None
+    return tuple(volumes)
 
 
 @dataclass(frozen=True)

@@ -1,13 +1,16 @@
 """The keep-out input (difftraj_ros.ros.keep_out_input): message checks, markers, the subscription in a node."""
 
 import math
+from pathlib import Path
 
 import pytest
 from difftraj_msgs.msg import KeepOutArray
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from ros_support import spin_until
 from visualization_msgs.msg import Marker, MarkerArray
 
+from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.ros import interfaces as names
 from difftraj_ros.ros.conversions import InvalidMessage
 from difftraj_ros.ros.keep_out_input import (
@@ -18,10 +21,12 @@ from difftraj_ros.ros.keep_out_input import (
     keep_outs_from_msg,
     keep_outs_to_msg,
 )
-from difftraj_ros.vehicle.problem import KeepOut
+from difftraj_ros.vehicle.problem import KeepOut, load_keep_outs
 
 TOWER = KeepOut((1.1, 0.9, 0.0), (0.4, 0.4, 3.0))
 ROCK = KeepOut((-2.0, 1.0, 0.0), (0.8, 0.8, 0.8))
+KEEP_OUTS_FILE = Path(__file__).resolve().parents[2] / "config" / "keep_outs.json"
+TOWER_FILE = KeepOut((1.1, 0.9, 0.0), (0.4, 0.4, 3.0))   # what config/keep_outs.json holds
 
 
 def message(volumes=(TOWER, ROCK), frame_id="map"):
@@ -85,3 +90,24 @@ def test_the_input_keeps_the_newest_valid_set_and_publishes_its_markers(ros_cont
     publisher.publish(message(()))                 # an empty list clears the set
     assert spin_until(executor, lambda: keep_outs.current()[0] == ())
     assert keep_outs.rejected is None
+
+
+def test_the_stand_in_publishes_the_file_to_a_late_subscriber(ros_context, executor):
+    from difftraj_ros.ros.keep_out_publisher import KeepOutPublisher
+    publisher = KeepOutPublisher(context=ros_context, parameter_overrides=[
+        Parameter("keep_outs_file", value=str(KEEP_OUTS_FILE))])
+    executor.add_node(publisher)
+    listener = Node("late_listener", context=ros_context)
+    received = []
+    listener.create_subscription(KeepOutArray, KEEP_OUTS, received.append, names.MAP_QOS)
+    executor.add_node(listener)
+    assert spin_until(executor, lambda: received)
+    assert keep_outs_from_msg(received[0], "map") == load_keep_outs(KEEP_OUTS_FILE) == (TOWER_FILE,)
+
+
+def test_the_stand_in_refuses_a_bad_file(ros_context, tmp_path):
+    from difftraj_ros.ros.keep_out_publisher import KeepOutPublisher
+    bad = tmp_path / "bad.json"
+    bad.write_text('[{"center": [0, 0, 0], "semi_axes": [1, 0, 1]}]')
+    with pytest.raises(ConfigError, match=r"keep_outs\[0\]: semi_axes: semi-axes must be positive"):
+        KeepOutPublisher(context=ros_context, parameter_overrides=[Parameter("keep_outs_file", value=str(bad))])

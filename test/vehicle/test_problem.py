@@ -202,3 +202,17 @@ def test_keep_outs_must_be_a_list():
 def test_a_free_site_may_lie_in_a_box_that_overlaps_a_volume():
     problem = Problem(landing_site=None, keep_outs=({"center": [0.0, 0.0, 0.0], "semi_axes": [0.5, 0.5, 0.5]},))
     assert len(problem.keep_outs) == 1
+
+
+def test_keep_outs_load_from_a_list_or_a_problem_file(tmp_path):
+    from difftraj_ros.vehicle.problem import load_keep_outs
+    listed, problem_file = tmp_path / "list.json", tmp_path / "problem.json"
+    listed.write_text(json.dumps([TOWER]))
+    problem_file.write_text(json.dumps(core_dict(keep_outs=[TOWER])))
+    assert load_keep_outs(listed) == load_keep_outs(problem_file) == (KeepOut(**TOWER),)
+    listed.write_text(json.dumps([TOWER, {"center": [0, 0, 0]}]))
+    with pytest.raises(ConfigError, match=r"list.json: keep_outs\[1\]: semi_axes: missing required key"):
+        load_keep_outs(listed)
+    listed.write_text(json.dumps("a tower"))
+    with pytest.raises(ConfigError, match="expected a list"):
+        load_keep_outs(listed)
