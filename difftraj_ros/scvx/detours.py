@@ -10,6 +10,7 @@ there. Left and right are seen looking along the line's horizontal direction fro
 import numpy as np
 
 from difftraj_ros.core import layout as L
+from difftraj_ros.scvx.keep_outs import constrained_points
 from difftraj_ros.scvx.solver import straight_line_guess
 
 SIDES = {"left": 1.0, "right": -1.0}
@@ -56,12 +57,17 @@ def detour_guess(problem, volume, side, t_f=None):
     return guess, t_f
 
 
-def passage_class(problem, volume, trajectory):
+def passage_class(problem, volume, trajectory, t_f=None):
     """Which way ``trajectory (K, ≥3)`` passes ``volume`` (:data:`CLASSES`): where its node polyline crosses
     the vertical plane through the volume's center across the path from the start to the touchdown, "left" or
     "right" of the volume's width there (looking along the path), else "over" above the volume or "through"
-    it; the node nearest that plane decides when the polyline does not cross it."""
+    it; the node nearest that plane decides when the polyline does not cross it. With ``t_f`` the polyline
+    also runs through the interval midpoints of :func:`~difftraj_ros.scvx.keep_outs.constrained_points`
+    (closer to the flight than the chords between nodes)."""
     positions = trajectory[:, L.R]
+    if t_f is not None:
+        K, points = len(trajectory), constrained_points(trajectory[:, :L.STATE_DIM], t_f)
+        positions = np.insert(points[:K], np.arange(1, K), points[K:], axis=0)
     left = lateral_direction(problem, trajectory)
     along = np.cross(left, [0.0, 0.0, 1.0])   # the horizontal path direction
     relative = positions - np.asarray(volume.center)

@@ -102,7 +102,7 @@ def _run(problem, solution, start, time_s):
     ok, reason = accepted(problem, solution)
     return {"start": start, "accepted": ok, "reason": reason, "t_f": solution.t_f if ok else None,
             "iterations": solution.iterations, "time_s": time_s, "positions": solution.trajectory[:, L.R].tolist(),
-            "class": passage_class(problem, problem.keep_outs[0], solution.trajectory) if ok else None}
+            "class": passage_class(problem, problem.keep_outs[0], solution.trajectory, solution.t_f) if ok else None}
 
 
 def solve_from(problem, start, settings):

@@ -33,3 +33,15 @@ def test_left_is_left_looking_along_the_path():
     """From (2, 2) towards the origin, left is the direction (1, −1) / √2."""
     straight, _ = straight_line_guess(PROBLEM)
     np.testing.assert_allclose(detours.lateral_direction(PROBLEM, straight), [0.5 ** 0.5, -(0.5 ** 0.5), 0.0])
+
+
+def test_with_t_f_the_class_follows_the_midpoints_too():
+    """Nodes on both sides of a thin tower, the flight between them bent round it: the chord cuts the
+    tower, the Hermite midpoint (velocities along the bend) lies beside it."""
+    tower = KeepOut((0.0, 0.0, 0.0), (0.2, 0.2, 5.0))
+    problem = Problem(r0=(-1.0, 0.0, 2.0), landing_site=(1.0, 0.0), keep_outs=(tower,))
+    trajectory = np.zeros((3, L.CHANNELS))
+    trajectory[:, L.R] = [[-1.0, 0.0, 2.0], [0.3, 0.0, 1.0], [1.0, 0.0, 0.0]]
+    trajectory[:, L.V] = [[0.0, 2.0, 0.0], [0.0, -2.0, 0.0], [0.0, 0.0, 0.0]]
+    assert detours.passage_class(problem, tower, trajectory) == "through"
+    assert detours.passage_class(problem, tower, trajectory, t_f=2.0) == "left"
