@@ -151,6 +151,7 @@ def _register_keep_outs(evaluate_sub):
                    help="dome: the issue's half-sphere; hill: up to R above the straight line; tower: twice the "
                         "start's altitude (default dome)")
     e.add_argument("--no-model", action="store_true", help="SCvx methods only (no torch)")
+    e.add_argument("--steps", type=int, default=10, help="DDIM steps per sample (default 10)")
     e.add_argument("--settings", help="SCvx settings YAML")
     e.add_argument("--distribution", help="problem distribution YAML (default Table 2)")
     model_options(e)
@@ -168,7 +169,7 @@ def cmd_evaluate_keep_outs(args):
         torch_threads(args.threads)
         pipeline = TrajectoryPipeline.from_file(args.model, device=args.device)
     report = evaluate_keep_outs(args.n, args.seed, distribution(args.distribution), scvx_settings(args.settings),
-                                args.shape, pipeline)
+                                args.shape, pipeline, args.steps)
     text = format_report(report)
     if args.figure:
         from difftraj_ros.studies.keep_out_study import write_figure

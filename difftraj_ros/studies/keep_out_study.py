@@ -45,7 +45,7 @@ SHAPES = ("dome", "hill", "tower")
 START_CLEARANCE = 2.0   # radii: a start next to a volume with its initial velocity towards it cannot avoid it
 SITE_CLEARANCE = 1.25   # radii: a site at a tower's foot, reached at 0.1 downwards, leaves no way in
 SAMPLES = 16            # diffusion samples per request (the planner's candidates)
-SAMPLE_STEPS = 10       # DDIM steps (planning.warm_start.GUESS_STEPS)
+SAMPLE_STEPS = 10       # DDIM steps by default (planning.warm_start.GUESS_STEPS)
 PROJECTION_MARGIN = 0.05
 METHODS = ("straight", "best_of_three", "composed", "plain")
 
@@ -112,7 +112,7 @@ def solve_from(problem, start, settings):
     return _run(problem, solution, start, solution.solve_time_s)
 
 
-def sampled(pipeline, problem, settings, project, seed):
+def sampled(pipeline, problem, settings, project, seed, steps=SAMPLE_STEPS):
     """The composed (``project``) or plain diffusion method on ``problem``: a row of :func:`_run` plus the
     classes of the samples (``sample_classes``)."""
     from difftraj_ros.composition.composed import ComposedSampler
@@ -122,7 +122,7 @@ def sampled(pipeline, problem, settings, project, seed):
     projection = KeepOutProjection(pipeline, problem.keep_outs, PROJECTION_MARGIN) if project else None
     sampler = ComposedSampler(pipeline, inpainting=boundary_inpainting(problem, pipeline.horizon),
                               projection=projection)
-    batch = sampler.sample(SAMPLES, steps=SAMPLE_STEPS, seed=seed, condition=problem_condition(pipeline, problem))
+    batch = sampler.sample(SAMPLES, steps=steps, seed=seed, condition=problem_condition(pipeline, problem))
     best = batch[rank_samples(pipeline, batch, "defect", gravity=problem.g)[0]]
     sampling_s = time.perf_counter() - begin
     solution = solve(problem, initial_guess=best, settings=settings)
@@ -135,7 +135,7 @@ def sampled(pipeline, problem, settings, project, seed):
     return row
 
 
-def evaluate_request(problem, settings, pipeline=None, seed=0):
+def evaluate_request(problem, settings, pipeline=None, seed=0, steps=SAMPLE_STEPS):
     """One request's row: each method's run (:data:`METHODS`; the diffusion ones with ``pipeline``)."""
     runs = {start: solve_from(problem, start, settings) for start in STARTS}
     good = [run for run in runs.values() if run["accepted"]]
@@ -143,20 +143,20 @@ def evaluate_request(problem, settings, pipeline=None, seed=0):
     best["time_s"] = sum(run["time_s"] for run in runs.values())
     methods = {"straight": runs["straight"], "best_of_three": best}
     if pipeline is not None:
-        methods["composed"] = sampled(pipeline, problem, settings, True, seed)
-        methods["plain"] = sampled(pipeline, problem, settings, False, seed)
+        methods["composed"] = sampled(pipeline, problem, settings, True, seed, steps)
+        methods["plain"] = sampled(pipeline, problem, settings, False, seed, steps)
     unconstrained = solve(problem.replace(keep_outs=()), settings=settings)
     return {"volume": problem.keep_outs[0].to_dict(), "landing_site": list(problem.landing_site), "starts": runs,
             "methods": methods, "classes": sorted({run["class"] for run in good}),
             "active": keep_out_intrusion(problem, unconstrained.trajectory, unconstrained.t_f)[0] > 0}
 
 
-def evaluate_keep_outs(n, seed, distribution, settings, shape="dome", pipeline=None):
+def evaluate_keep_outs(n, seed, distribution, settings, shape="dome", pipeline=None, steps=SAMPLE_STEPS):
     """The study of the module docstring on ``n`` requests of stream ``seed``; see :func:`format_report`."""
     started = time.perf_counter()
-    rows = [evaluate_request(problem, settings, pipeline, seed + i)
+    rows = [evaluate_request(problem, settings, pipeline, seed + i, steps)
             for i, problem in enumerate(keep_out_requests(n, seed, distribution, settings, shape))]
-    return {"n": n, "seed": seed, "shape": shape, "rows": rows, "wall_s": time.perf_counter() - started}
+    return {"n": n, "seed": seed, "shape": shape, "steps": steps, "rows": rows, "wall_s": time.perf_counter() - started}
 
 
 def _median(values):
