@@ -77,7 +77,7 @@ class KeepOutInput:
     def __init__(self, node, settings, report):
         self._node, self._settings, self._report = node, settings, report
         self._lock = threading.Lock()
-        self._volumes, self._msg, self.rejected = (), None, None
+        self._volumes, self._msg, self._arrival_ns, self.rejected = (), None, None, None
         self.subscription = node.create_subscription(KeepOutArray, KEEP_OUTS, self._receive, names.MAP_QOS)
         self.markers = node.create_publisher(MarkerArray, KEEP_OUT_MARKERS, names.MAP_QOS)
 
@@ -90,14 +90,21 @@ class KeepOutInput:
                 self.rejected = str(exc)
             self._report(f"keep-outs rejected: {exc}")
             return
+        arrival_ns = self._node.get_clock().now().nanoseconds
         with self._lock:
-            self._volumes, self._msg, self.rejected = volumes, msg, None
+            self._volumes, self._msg, self._arrival_ns, self.rejected = volumes, msg, arrival_ns, None
         self.markers.publish(keep_out_markers(volumes, msg.header.stamp, frame_id))
 
     def current(self):
         """``(volumes, msg)``: the newest valid set (a tuple of KeepOut) and its message (None before one)."""
         with self._lock:
             return self._volumes, self._msg
+
+    def log_record(self):
+        """The newest valid set as a plan log record ``(topic, msg, transient local, arrival ns)``, or None
+        before one (:class:`~difftraj_ros.ros.plan_log.PlanLog`)."""
+        with self._lock:
+            return None if self._msg is None else (self.subscription.topic_name, self._msg, True, self._arrival_ns)
 
     def destroy(self):
         self._node.destroy_subscription(self.subscription)

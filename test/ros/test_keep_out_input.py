@@ -79,10 +79,12 @@ def test_the_input_keeps_the_newest_valid_set_and_publishes_its_markers(ros_cont
     publisher = listener.create_publisher(KeepOutArray, KEEP_OUTS, names.MAP_QOS)
     for n in (node, listener):
         executor.add_node(n)
-    assert keep_outs.current() == ((), None)
+    assert keep_outs.current() == ((), None) and keep_outs.log_record() is None
     publisher.publish(message())
     assert spin_until(executor, lambda: keep_outs.current()[0] == (TOWER, ROCK) and drawn)
     assert len(drawn[-1].markers) == 3
+    topic, msg, latched, arrival_ns = keep_outs.log_record()
+    assert topic == "/" + KEEP_OUTS and msg is keep_outs.current()[1] and latched and arrival_ns > 0
     publisher.publish(message(frame_id="odom"))   # refused: the last valid set stays
     assert spin_until(executor, lambda: reports)
     assert "frame 'odom'" in reports[0] and keep_outs.current()[0] == (TOWER, ROCK)
