@@ -113,3 +113,28 @@ def test_the_stand_in_refuses_a_bad_file(ros_context, tmp_path):
     bad.write_text('[{"center": [0, 0, 0], "semi_axes": [1, 0, 1]}]')
     with pytest.raises(ConfigError, match=r"keep_outs\[0\]: semi_axes: semi-axes must be positive"):
         KeepOutPublisher(context=ros_context, parameter_overrides=[Parameter("keep_outs_file", value=str(bad))])
+
+
+def test_the_set_is_logged_to_mcap_and_reads_back_everywhere(ros_context, executor, tmp_path):
+    """The record the planner writes with every plan (:meth:`KeepOutInput.log_record`) in a PlanLog file:
+    read back by this package (rclpy), rosbags and mcap alike, marked transient local."""
+    from log_readers import read_everywhere
+
+    from difftraj_ros.ros.mcap_reader import decode, read_messages
+    from difftraj_ros.ros.plan_log import PlanLog
+    node = Node("planner_stand_in", context=ros_context)
+    keep_outs = KeepOutInput(node, lambda: ("map", 4), lambda reason: None)
+    listener = Node("perception", context=ros_context)
+    publisher = listener.create_publisher(KeepOutArray, KEEP_OUTS, names.MAP_QOS)
+    for n in (node, listener):
+        executor.add_node(n)
+    publisher.publish(message())
+    assert spin_until(executor, lambda: keep_outs.log_record() is not None)
+    log = PlanLog(tmp_path, lambda level, text: None)
+    log.write([keep_outs.log_record()], node.get_clock().now().nanoseconds)
+    path = log.path
+    log.close()
+    (logged,) = read_messages(path)
+    assert logged.topic == "/" + KEEP_OUTS and logged.transient_local
+    assert keep_outs_from_msg(decode(logged), "map") == (TOWER, ROCK)
+    assert read_everywhere(path) == ["/" + KEEP_OUTS]
