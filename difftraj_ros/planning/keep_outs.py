@@ -5,7 +5,8 @@ A state inside one cannot be planned from (unknown is unsafe: refuse, say which)
 the ground no site is admissible, so :func:`mask_footprints` raises the risk of every map cell whose
 footprint may touch it to 1: every site selection then skips those cells as it skips risky ground, and
 the SCvx problems the planner builds (``Problem(keep_outs=...)``) never have a landing site inside a
-volume.
+volume. :func:`with_keep_outs` gives the plan's template problem its volumes (moving its placeholder site,
+which no selection lands at, off a volume's footprint when it lies on one).
 """
 
 import numpy as np
@@ -40,3 +41,17 @@ def mask_footprints(risk_map, keep_outs):
     if np.array_equal(risk, risk_map.risk):
         return risk_map
     return RiskMap(risk, risk_map.origin, risk_map.resolution, risk_map.unknown_risk)
+
+
+def with_keep_outs(problem, keep_outs):
+    """``problem`` (a fixed-site template) with ``keep_outs``; its site, if inside a volume's ground section,
+    moved to the first of the landing box's corners and center that lies outside every volume."""
+    if not keep_outs:
+        return problem
+    box = problem.box
+    options = [tuple(problem.landing_site), ((box.x_min + box.x_max) / 2, (box.y_min + box.y_max) / 2),
+               (box.x_min, box.y_min), (box.x_max, box.y_max), (box.x_min, box.y_max), (box.x_max, box.y_min)]
+    outside = [site for site in options if all(volume.level((*site, 0.0)) > 1.0 for volume in keep_outs)]
+    if not outside:   # the whole box's corners covered: refused by Problem, naming the volume
+        return problem.replace(keep_outs=tuple(keep_outs))
+    return problem.replace(landing_site=outside[0], keep_outs=tuple(keep_outs))

@@ -26,3 +26,13 @@ def test_the_footprint_of_a_ground_volume_becomes_unsafe_and_nothing_else():
     x, y = np.meshgrid(xs, ys)
     assert np.all(masked.risk[ROCK.level(np.stack([x, y, 0 * x], axis=-1)) <= 1.0] == 1.0)
     assert mask_footprints(MAP, (FLOATING,)) is MAP and mask_footprints(MAP, ()) is MAP
+
+
+def test_the_template_problem_takes_the_volumes_and_leaves_a_covered_placeholder_site():
+    from difftraj_ros.planning.keep_outs import with_keep_outs
+    template = Problem()
+    assert with_keep_outs(template, ()) is template
+    assert with_keep_outs(template, (ROCK,)) == template.replace(keep_outs=(ROCK,))
+    over_origin = KeepOut((0.0, 0.0, 0.0), (0.7, 0.7, 0.7))
+    moved = with_keep_outs(template, (over_origin,))
+    assert moved.keep_outs == (over_origin,) and over_origin.level((*moved.landing_site, 0.0)) > 1.0
