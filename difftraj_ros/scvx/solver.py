@@ -25,6 +25,10 @@ map, a KKT point of the discretized problem. With defects left the iterations go
 penalty keeps pulling them down) until the step falls below ``FIXED_POINT`` times that
 tolerance: then the problem is locally infeasible.
 
+Keep-out volumes (:mod:`keep_outs`) are imposed inflated by ``keep_out_margin``; their buffers enter J as
+``w_b Σ max(0, 1 − g(p))`` at the constrained points, and that intrusion counts as a defect in every test
+below (history ``keep_out``), so a converged solve has none.
+
 Early infeasibility (a stall): from iteration ``2 · stall_window`` on, a solve whose smallest defect
 of the last ``stall_window`` iterations is still above ``STALL_DECREASE`` times the smallest
 before them (less than a 10 % decrease), and above ``STALL_DEFECT × tol_defect``, ends
