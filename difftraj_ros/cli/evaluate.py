@@ -151,10 +151,10 @@ def _register_keep_outs(evaluate_sub):
                    help="dome: the issue's half-sphere; hill: up to R above the straight line; tower: twice the "
                         "start's altitude (default dome)")
     e.add_argument("--no-model", action="store_true", help="SCvx methods only (no torch)")
-    e.add_argument("--steps", type=int, default=4, help="DDIM steps per sample (default 4, the planner's)")
+    e.add_argument("--steps", type=int, default=10, help="DDIM steps per sample (default 10)")
     e.add_argument("--settings", help="SCvx settings YAML")
     e.add_argument("--distribution", help="problem distribution YAML (default Table 2)")
-    model_options(e, "model file (default: the bundled planner model)")
+    model_options(e, "model file (default: the bundled model default.pt, trained on Table 2 problems)")
     add(e, "out", "write the per-request rows as JSON here")
     e.add_argument("--figure", help="write a top view of the request with the most classes here (PNG)")
     e.set_defaults(func=reporting(cmd_evaluate_keep_outs))
@@ -165,10 +165,9 @@ def cmd_evaluate_keep_outs(args):
     from difftraj_ros.studies.keep_out_study import evaluate_keep_outs, format_report
     pipeline = None
     if not args.no_model:
-        from difftraj_ros.diffusion.checkpoint import planner_model
         from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
         torch_threads(args.threads)
-        pipeline = TrajectoryPipeline.from_file(args.model or planner_model(False), device=args.device)
+        pipeline = TrajectoryPipeline.from_file(args.model, device=args.device)
     report = evaluate_keep_outs(args.n, args.seed, distribution(args.distribution), scvx_settings(args.settings),
                                 args.shape, pipeline, args.steps)
     text = format_report(report)

@@ -45,7 +45,7 @@ SHAPES = ("dome", "hill", "tower")
 START_CLEARANCE = 2.0   # radii: a start next to a volume with its initial velocity towards it cannot avoid it
 SITE_CLEARANCE = 1.25   # radii: a site at a tower's foot, reached at 0.1 downwards, leaves no way in
 SAMPLES = 16            # diffusion samples per request (the planner's candidates)
-SAMPLE_STEPS = 4        # DDIM steps by default (planning.config.PLANNER_DDIM_STEPS)
+SAMPLE_STEPS = 10       # DDIM steps by default (planning.warm_start.GUESS_STEPS)
 PROJECTION_MARGIN = 0.05
 METHODS = ("straight", "best_of_three", "composed", "plain")
 
