@@ -1,9 +1,9 @@
-"""Keep-outs in a plan request (difftraj_ros.planning.keep_outs)."""
+"""Keep-outs in a plan request (difftraj_ros.planning.keep_out_request)."""
 
 import numpy as np
 
 from difftraj_ros.core.risk_map import RiskMap
-from difftraj_ros.planning.keep_outs import keep_out_problems, mask_footprints
+from difftraj_ros.planning.keep_out_request import keep_out_problems, mask_footprints
 from difftraj_ros.vehicle.problem import KeepOut, Problem
 
 MAP = RiskMap(np.zeros((80, 80)), (-4.0, -4.0), 0.1)
@@ -29,7 +29,7 @@ def test_the_footprint_of_a_ground_volume_becomes_unsafe_and_nothing_else():
 
 
 def test_the_template_problem_takes_the_volumes_and_leaves_a_covered_placeholder_site():
-    from difftraj_ros.planning.keep_outs import with_keep_outs
+    from difftraj_ros.planning.keep_out_request import with_keep_outs
     template = Problem()
     assert with_keep_outs(template, ()) is template
     assert with_keep_outs(template, (ROCK,)) == template.replace(keep_outs=(ROCK,))
