@@ -38,9 +38,11 @@ import numpy as np
 
 from difftraj_ros.core import layout as L
 from difftraj_ros.core.timeline import remaining
+from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.planning.cold_start import cold_start
 from difftraj_ros.planning.config import PlannerConfig
 from difftraj_ros.planning.context import PlanContext, Previous, Reporter, Stop
+from difftraj_ros.planning.keep_out_request import keep_out_problems, mask_footprints, with_keep_outs
 from difftraj_ros.planning.plan import Plan, PlanStatus, Progress
 from difftraj_ros.planning.ranking import (
     condition_quantities,
@@ -128,22 +130,30 @@ class Planner:
 
     # --- the plan -----------------------------------------------------------------------------
 
-    def plan(self, state, risk_map, seed=None, deadline_s=None, should_stop=None, progress=None, previous=None):
+    def plan(self, state, risk_map, seed=None, deadline_s=None, should_stop=None, progress=None, previous=None,
+             keep_outs=None):
         """A :class:`Plan` from ``state (14,)`` over ``risk_map``; never raises on bad input.
 
         ``deadline_s``: wall-clock budget (s; None: ``config.deadline_s``); ``should_stop()``: asked
         at every sampling step and SCvx iteration, true ends the plan ``CANCELED``;
         ``progress(Progress)``: called at each stage; ``previous``: the last accepted :class:`Plan`
-        (None: plan fresh), used only when ``state`` lies near it (module docstring).
+        (None: plan fresh), used only when ``state`` lies near it (module docstring); ``keep_outs``:
+        :class:`~difftraj_ros.vehicle.problem.KeepOut` volumes the plan stays outside (None or empty: none;
+        :mod:`~difftraj_ros.planning.keep_out_request`).
         """
         start = time.perf_counter()
         config = self.config
         deadline_s = config.deadline_s if deadline_s is None else float(deadline_s)
-        problems = self.check_state(state)
+        keep_outs = tuple(keep_outs or ())
+        problems = self.check_state(state) or keep_out_problems(state, keep_outs)
         if problems:
             return Plan(PlanStatus.INVALID_INPUT, "; ".join(problems))
         state = np.asarray(state, dtype=float)
-        problem = config.problem_for(state, (0.0, 0.0), self.horizon)
+        risk_map = mask_footprints(risk_map, keep_outs)   # no site inside a volume
+        try:
+            problem = with_keep_outs(config.problem_for(state, (0.0, 0.0), self.horizon), keep_outs)
+        except ConfigError as exc:   # the whole landing box under the volumes
+            return Plan(PlanStatus.INVALID_INPUT, f"keep-outs: {exc}")
         uncovered = self.uncovered(problem, risk_map)
         if uncovered:
             return Plan(PlanStatus.FAILED, uncovered)

@@ -10,6 +10,7 @@ negation, the risk map composed by negation where given, the inpainted entries e
 import numpy as np
 
 from difftraj_ros.composition.composed import ComposedSampler
+from difftraj_ros.composition.keep_out_projection import KeepOutProjection
 from difftraj_ros.composition.projection import DenoisedProjection, SafeSiteSteering
 from difftraj_ros.core import layout as L
 from difftraj_ros.planning.inpainting import problem_inpainting
@@ -25,7 +26,9 @@ def planner_sampler(pipeline, config, problem, site_given, risk_map=None):
     inpainted exactly (:func:`~difftraj_ros.planning.inpainting.problem_inpainting`), its thrust bounds bound
     the projection, and it is the model's condition; ``site_given``: whether its landing site is given (in
     the condition and the inpainting) or hidden (then the projection also keeps the site in the landing
-    box); ``risk_map``: composed by negation (None: not composed)."""
+    box); ``risk_map``: composed by negation (None: not composed). The problem's keep-out volumes, if any, are
+    composed zero-shot: every denoised estimate's nodes projected out of them after the other projections
+    (:class:`~difftraj_ros.composition.keep_out_projection.KeepOutProjection`)."""
     projection = None
     if config.projection:   # the denoised estimate projected onto the glideslope, thrust bounds and box
         projection = DenoisedProjection(pipeline, config.glideslope_deg, (problem.T_min, problem.T_max),
@@ -34,6 +37,8 @@ def planner_sampler(pipeline, config, problem, site_given, risk_map=None):
     steering = site_steering(pipeline, config, problem, risk_map) if not site_given else None
     if steering is not None:
         projection = steering if projection is None else _chained(projection, steering)
+    if problem.keep_outs:
+        projection = KeepOutProjection(pipeline, problem.keep_outs, inner=projection)
     sampler = ComposedSampler(pipeline, config.composition,
                               glideslope_deg=None if config.projection else config.glideslope_deg, risk_map=risk_map,
                               inpainting=problem_inpainting(problem, pipeline.horizon, site_given),
