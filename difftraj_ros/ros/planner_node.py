@@ -47,6 +47,7 @@ from difftraj_ros.planning.planner import Plan, Planner, PlanStatus
 from difftraj_ros.ros import conversions
 from difftraj_ros.ros import interfaces as names
 from difftraj_ros.ros.inputs import RISK_MAP, STATE, InputCache, check_state
+from difftraj_ros.ros.keep_out_input import MAX_KEEP_OUTS, KeepOutInput
 from difftraj_ros.ros.parameter_handler import ParameterHandler, check_arguments, parameter_help
 from difftraj_ros.ros.parameters import default_parameters
 from difftraj_ros.ros.plan_log import PlanLog
@@ -105,6 +106,7 @@ class PlannerNode(LifecycleNode):
         self.last_plan = None
         self.last_accepted = None   # the last accepted Plan, the next plan's `previous` (Planner.plan)
         self.inputs = self.outputs = None   # InputCache and PlanOutputs while active
+        self.keep_outs = None                # KeepOutInput (landing/keep_outs) while active
         self._service = self._action = self._poll_timer = self.timer = None
         self._closing = None          # why requests in flight are being stopped (deactivate, shutdown), or None
         self._clock_warned_at = 0.0
@@ -213,6 +215,7 @@ class PlannerNode(LifecycleNode):
     def on_activate(self, state):
         self.inputs = InputCache(self, lambda: self.settings, self._report_rejections)
         self.outputs = PlanOutputs(self, self.settings.frame_id, NODE_NAME)
+        self.keep_outs = KeepOutInput(self, lambda: (self.settings.frame_id, MAX_KEEP_OUTS), self.get_logger().warning)
         self._closing = None
         self._service = self.create_service(Trigger, names.PLAN_SERVICE, self._on_plan_request,
                                             callback_group=self._plan_group)
@@ -274,11 +277,11 @@ class PlannerNode(LifecycleNode):
                 self._action.destroy()
             if self._service is not None:
                 self.destroy_service(self._service)
-            for part in (self.outputs, self.inputs):
+            for part in (self.outputs, self.inputs, self.keep_outs):
                 if part is not None:
                     part.destroy()
             self._service = self._action = self._poll_timer = self.timer = None
-            self.outputs = self.inputs = None
+            self.outputs = self.inputs = self.keep_outs = None
 
     def _cleanup(self):
         self.close_log()
@@ -486,12 +489,14 @@ class PlannerNode(LifecycleNode):
             plan = Plan(*blocked)
         else:
             risk_map = self.inputs.latest(RISK_MAP)
+            volumes, keep_out_record = self.keep_outs.current()[0], self.keep_outs.log_record()
             self._log([(self.inputs.subscriptions[RISK_MAP].topic_name, risk_map.msg, True, risk_map.arrival_ns),
-                       (self.inputs.subscriptions[STATE].topic_name, state_msg, False, arrival)], capped=True)
+                       (self.inputs.subscriptions[STATE].topic_name, state_msg, False, arrival)]
+                      + ([keep_out_record] if keep_out_record else []), capped=True)
             try:
                 plan = self._worker.submit(self.planner.plan, state, risk_map.value, deadline_s=request.deadline_s,
                                            should_stop=lambda: self._stopped(request), progress=request.progress,
-                                           previous=self.last_accepted).result()
+                                           previous=self.last_accepted, keep_outs=volumes).result()
             except Exception as exc:  # noqa: BLE001 -- the node keeps serving; the reason goes out
                 plan = self._internal_error(plan_id, exc)
             if plan.status == PlanStatus.CANCELED:
