@@ -15,6 +15,9 @@ def register(sub):
     source.add_argument("--bundled-bag", action="store_true", help="replay the bundled example bag")
     add(p, "out", "folder for plan.png and the MCAP log (default out/demo)", default="out/demo")
     add(p, "param", "planner parameter override, e.g. --param candidates=32 (repeatable)")
+    p.add_argument("--keep-outs", metavar="FILE",
+                   help="also publish the keep-out volumes of FILE (JSON list or problem file, e.g. "
+                        "config/keep_outs.json: a tower) on landing/keep_outs; plan.png draws them")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("replay", help="publish a recorded MCAP bag on its topics (as the `replay` executable)",
@@ -35,7 +38,8 @@ def register(sub):
 def cmd_demo(args):
     from difftraj_ros.ros.demo import BUNDLED_BAG, exit_code, format_summary, run_demo
     bag = BUNDLED_BAG if args.bundled_bag else args.bag
-    result = run_demo(out_dir=args.out, bag=bag, planner_parameters=parameter_overrides(args.param))
+    result = run_demo(out_dir=args.out, bag=bag, planner_parameters=parameter_overrides(args.param),
+                      keep_outs_file=args.keep_outs)
     print(format_summary(result))
     return exit_code(result)
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.patches import Ellipse
 
 from difftraj_ros.core import layout as L
 
@@ -40,17 +41,22 @@ def draw_risk_map(axes, risk_map, threshold):
 PLAN_COLOR = "tab:blue"
 
 
-def plot_plan(risk_map, plan, threshold, glideslope_deg, path):
+def plot_plan(risk_map, plan, threshold, glideslope_deg, path, keep_outs=()):
     """One plan (:class:`~difftraj_ros.planning.planner.Plan`): top view over the risk map and side
     view; returns ``path``.
 
     Top: the candidates coloured by their landing-site risk (green 0 → red 1), the refined plan
-    in blue from its start (circle) to its landing site (star). Side: altitude against the
-    horizontal distance to the landing site, with the glideslope cone (if any).
+    in blue from its start (circle) to its landing site (star), and the widest section of every keep-out
+    volume (objects with ``center`` and ``semi_axes``) hatched. Side: altitude against the horizontal
+    distance to the landing site, with the glideslope cone (if any).
     """
     figure = Figure(figsize=(12.0, 5.2), layout="constrained")
     top, side = figure.add_subplot(1, 2, 1), figure.add_subplot(1, 2, 2)
     image, extent = draw_risk_map(top, risk_map, threshold)
+    for i, volume in enumerate(keep_outs):
+        top.add_patch(Ellipse(tuple(volume.center[:2]), 2 * volume.semi_axes[0], 2 * volume.semi_axes[1],
+                              facecolor="none", edgecolor="black", hatch="//", linewidth=1.5,
+                              label="keep-out" if i == 0 else None))
     colors = [(min(1.0, r), max(0.0, 1.0 - r), 0.0, 0.5) for r in np.nan_to_num(plan.candidate_risks, nan=1.0)]
     for trajectory, color in zip(plan.candidates, colors):
         top.plot(trajectory[:, 0], trajectory[:, 1], color=color, linewidth=0.7)

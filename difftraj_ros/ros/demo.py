@@ -3,7 +3,8 @@
 ``difftraj demo`` starts the perception stand-in (:mod:`risk_map_publisher`, obstacles from
 ``config/obstacles.json`` when present), the vehicle stand-in (:mod:`lander_state_publisher`,
 the default problem's initial state) and the :mod:`planner_node` on one executor — or, with
-``--bag``, replays a recorded bag's inputs instead of the two stand-ins. It asks the planner
+``--bag``, replays a recorded bag's inputs instead of the two stand-ins; with ``--keep-outs FILE``
+also the keep-out stand-in (:mod:`keep_out_publisher`). It asks the planner
 for one plan through the ``planner/plan`` service, waits for the published trajectory, prints a
 summary and writes ``plan.png`` (risk map, candidates, plan) beside the planner's MCAP log.
 """
@@ -19,6 +20,7 @@ from std_srvs.srv import Trigger
 
 from difftraj_ros.figures.plan import plot_plan
 from difftraj_ros.ros.interfaces import LANDER_STATE, PLAN_SERVICE, RISK_MAP, TRAJECTORY
+from difftraj_ros.ros.keep_out_publisher import KeepOutPublisher
 from difftraj_ros.ros.lander_state_publisher import LanderStatePublisher
 from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.ros.replay import BagReplayer
@@ -39,8 +41,9 @@ class DemoResult:
     seconds: float
 
 
-def run_demo(out_dir="out/demo", bag=None, planner_parameters=None, timeout_s=300.0):
-    """Run the graph until one plan is published (or ``timeout_s``); returns a :class:`DemoResult`."""
+def run_demo(out_dir="out/demo", bag=None, planner_parameters=None, timeout_s=300.0, keep_outs_file=None):
+    """Run the graph until one plan is published (or ``timeout_s``); returns a :class:`DemoResult`.
+    ``keep_outs_file``: the keep-out volumes the :mod:`keep_out_publisher` stand-in publishes (None: none)."""
     out_dir = Path(out_dir)
     start = time.perf_counter()
     with in_process_graph() as (context, executor):
@@ -63,9 +66,13 @@ def run_demo(out_dir="out/demo", bag=None, planner_parameters=None, timeout_s=30
             executor.add_node(LanderStatePublisher(context=context))
         else:
             BagReplayer(client_node, bag, topics=list(INPUT_TOPICS)).wait_for_subscribers(5.0)
+        if keep_outs_file:
+            executor.add_node(KeepOutPublisher(context=context, parameter_overrides=[
+                Parameter("keep_outs_file", value=str(keep_outs_file))]))
         deadline = time.monotonic() + timeout_s
-        while planner.state is None or planner.risk_map is None:
-            _spin_until(executor, deadline, "the lander state and the risk map")
+        waiting_keep_outs = lambda: keep_outs_file and planner.keep_outs.current()[1] is None  # noqa: E731
+        while planner.state is None or planner.risk_map is None or waiting_keep_outs():
+            _spin_until(executor, deadline, "the lander state and the risk map (and the keep-outs)")
         client = client_node.create_client(Trigger, PLAN_SERVICE)
         future = client.call_async(Trigger.Request())
         while not future.done():
@@ -75,7 +82,7 @@ def run_demo(out_dir="out/demo", bag=None, planner_parameters=None, timeout_s=30
         plan = planner.last_plan
         log_path = planner.log.path if planner.log else None
         figure = plot_plan(planner.risk_map, plan, planner.planner.config.risk_threshold,
-                           planner.planner.config.glideslope_deg, out_dir / "plan.png")
+                           planner.planner.config.glideslope_deg, out_dir / "plan.png", planner.keep_outs.current()[0])
         planner.close_log()
         return DemoResult(plan, received[0] if received else None, log_path, figure, time.perf_counter() - start)
 

@@ -52,3 +52,19 @@ def test_a_state_inside_a_received_volume_is_refused_with_the_reason(harness, ob
     assert not response.success
     status, message = harness.statuses()[-1]
     assert status == PlanStatus.INVALID_INPUT and "inside keep-out 0" in message, message
+
+
+def test_the_demo_with_a_tower_plans_round_it_logs_it_and_draws_it(tmp_path):
+    from pathlib import Path
+
+    from difftraj_ros.ros.demo import run_demo
+    from difftraj_ros.vehicle.problem import load_keep_outs
+    tower_file = Path(__file__).resolve().parents[2] / "config" / "keep_outs.json"
+    result = run_demo(tmp_path, planner_parameters={"candidates": 8}, keep_outs_file=tower_file)
+    plan, (tower,) = result.plan, load_keep_outs(tower_file)
+    assert plan.status.accepted, plan.message
+    problem = Problem(r0=tuple(plan.trajectory[0, L.R]), landing_site=None, keep_outs=(tower,))
+    assert keep_out_intrusion(problem, plan.trajectory, plan.t_f)[0] == 0.0
+    with open(result.log_path, "rb") as stream:
+        assert any(m.channel.topic == "/" + KEEP_OUTS for m in read_ros2_messages(stream))
+    assert result.figure_path.stat().st_size > 0
