@@ -1,9 +1,10 @@
-"""``difftraj evaluate``: distribution, warmstart, homotopy, paper, and the composition studies.
+"""``difftraj evaluate``: distribution, warmstart, homotopy, paper, keep-outs, and the composition studies.
 
 Each study writes its own report and figures under ``--out``; the command prints its table.
 """
 
 from difftraj_ros.cli.arguments import add, model_options, sampler_options, torch_threads
+from difftraj_ros.cli.keep_outs import register_keep_outs
 from difftraj_ros.composition.choices import CORRECTORS
 from difftraj_ros.diffusion.choices import SAMPLERS
 
@@ -22,7 +23,7 @@ def register(sub):
                                    "held-out optimizer trajectories.")
     evaluate_sub = p.add_subparsers(dest="target", required=True)
     for register_study in (_register_distribution, _register_samples, _register_warmstart, _register_homotopy,
-                           _register_paper):
+                           _register_paper, register_keep_outs):
         register_study(evaluate_sub)
     for target, text in COMPOSITION_STUDIES.items():
         _register_composition(evaluate_sub, target, text)
