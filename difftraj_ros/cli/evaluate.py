@@ -5,6 +5,7 @@ Each study writes its own report and figures under ``--out``; the command prints
 
 from difftraj_ros.cli.arguments import add, model_options, sampler_options, torch_threads
 from difftraj_ros.cli.keep_outs import register_keep_outs
+from difftraj_ros.cli.samples import register_samples
 from difftraj_ros.composition.choices import CORRECTORS
 from difftraj_ros.diffusion.choices import SAMPLERS
 
@@ -22,7 +23,7 @@ def register(sub):
                        description="Evaluations; `evaluate distribution` compares model samples with "
                                    "held-out optimizer trajectories.")
     evaluate_sub = p.add_subparsers(dest="target", required=True)
-    for register_study in (_register_distribution, _register_samples, _register_warmstart, _register_homotopy,
+    for register_study in (_register_distribution, register_samples, _register_warmstart, _register_homotopy,
                            _register_paper, register_keep_outs):
         register_study(evaluate_sub)
     for target, text in COMPOSITION_STUDIES.items():
@@ -76,58 +77,6 @@ def cmd_evaluate_distribution(args):
                                    use_site=not free_site, planner_view=args.planner_view)
     print(format_distribution_report(report))
     print(f"wrote {args.out}/report.json and {len(report['figures'])} figures")
-    return 0
-
-
-def _register_samples(evaluate_sub):
-    e = evaluate_sub.add_parser("samples", help="the planner's composed samples one by one, beside the baseline",
-                                description="Plan N fresh requests with the planner and with the no-model baseline; "
-                                            "judge every composed sample against the plan it was refined into "
-                                            "(position roughness, landing on risky ground, dynamics defect, RMS to "
-                                            "the plan); writes OUT/samples/report.json and samples.png.")
-    model_options(e, "planner model file (default: the bundled planner model)")
-    add(e, "n", "requests (default 16)", default=16)
-    add(e, "seed", "request stream seed (default 7)", default=7)
-    e.add_argument("--hazard", action="store_true",
-                   help="maps with one hazard on the divert's touchdown (safe ground on both sides) instead of random "
-                        "obstacle fields")
-    add(e, "param", "planner setting NAME=VALUE, dotted for sections (composition.risk.alpha=0.3); repeatable")
-    add(e, "out", "parent folder; results go to OUT/samples", default=OUT_DEFAULT)
-    e.set_defaults(func=cmd_evaluate_samples)
-
-
-def cmd_evaluate_samples(args):
-    import json
-    from pathlib import Path
-
-    from difftraj_ros.cli.arguments import parameter_overrides
-    from difftraj_ros.diffusion.checkpoint import planner_model
-    from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
-    from difftraj_ros.planning.config import PlannerConfig
-    from difftraj_ros.planning.planner import Planner
-    from difftraj_ros.studies.reporting import json_safe
-    from difftraj_ros.studies.samples import evaluate_samples, format_report, write_figure
-    torch_threads(1)
-    settings = {}
-    for name, value in parameter_overrides(args.param).items():
-        *sections, leaf = name.split(".")
-        node = settings
-        for section in sections:
-            node = node.setdefault(section, {})
-        node[leaf] = value
-    config = PlannerConfig.from_mapping(settings)
-    planner = Planner(TrajectoryPipeline.from_file(args.model or planner_model(False), device=args.device), config)
-    planner.warm_up()
-    report = evaluate_samples(planner, n=args.n, seed=args.seed, hazard=args.hazard)
-    out = Path(args.out) / "samples"
-    figure = write_figure(report, out / "samples.png", config.risk_threshold)
-    for row in report["rows"]:
-        row["risk_map"] = None   # the maps are regenerated from the seed; not worth the report's size
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "report.json", "w") as f:
-        json.dump(json_safe(report), f, indent=1)
-    print(format_report(report))
-    print(f"wrote {out}/report.json and {figure}")
     return 0
 
 

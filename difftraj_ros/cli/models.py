@@ -28,9 +28,8 @@ def _register_dataset(sub):
                    help="free-site records: each draw's divert (site free, the planner's glideslope), its in-flight "
                         "tails and a nearby fixed site (data/free_site.py; with config/dataset_free_site.yaml "
                         "for the planner's vehicle)")
-    p.add_argument("--near-sites", type=int,
-                   help="with --free-site: fixed sites near each divert's site, solved warm (default: "
-                        "FreeSiteSettings.near_sites, 3); they give the site-hidden samples their spread")
+    p.add_argument("--near-sites", type=int, help="with --free-site: fixed sites near each divert's, solved warm "
+                                                  "(default 3): the site-hidden samples' spread")
     p.set_defaults(func=cmd_dataset)
 
 

@@ -52,7 +52,7 @@ def test_colcon_builds_the_package_and_the_installed_planner_runs(tmp_path):
                                        cwd=tmp_path, env=run_env, stdout=out, stderr=subprocess.STDOUT)
         try:
             deadline = time.monotonic() + 120
-            while "up to 3 refined" not in log.read_text():
+            while "up to 3 solves" not in log.read_text():
                 assert process.poll() is None and time.monotonic() < deadline, log.read_text()[-3000:]
                 time.sleep(0.1)
             process.send_signal(signal.SIGTERM)

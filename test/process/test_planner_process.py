@@ -200,7 +200,7 @@ def test_the_planner_executable_stops_cleanly_on_a_signal(domain, tmp_path, sig)
         if process.poll() is None:
             process.kill()
             process.wait()
-    assert "up to 3 refined" in "".join(output(process))   # the -p overrides took effect
+    assert "up to 3 solves" in "".join(output(process))   # the -p overrides took effect
     log = only_log(log_dir)
     assert has_footer(log)
     assert list(read_messages(log)) == []   # no inputs, no plans: a complete, empty log
