@@ -47,9 +47,8 @@ def cmd_dataset(args):
 def free_site_settings(args):
     """The free-site settings of ``difftraj dataset`` (None: a fixed-site dataset)."""
     from difftraj_ros.data.free_site import FreeSiteSettings
-    if not args.free_site:
-        return None
-    return FreeSiteSettings() if args.near_sites is None else FreeSiteSettings(near_sites=args.near_sites)
+    near = {} if args.near_sites is None else {"near_sites": args.near_sites}
+    return FreeSiteSettings(**near) if args.free_site else None
 
 
 def _register_train(sub):
@@ -101,7 +100,8 @@ def cmd_retrieval_library(args):
     from difftraj_ros.data.dataset import load_free_site
     from difftraj_ros.planning.retrieval import TrajectoryLibrary
     from difftraj_ros.vehicle.problem import Problem
-    hidden = [(params, trajectory) for params, trajectory, given in load_free_site(args.data) if not given]
+    hidden = [(params, trajectory) for params, trajectory, given in load_free_site(args.data, near_sites_hidden=False)
+              if not given]   # the optima: diverts and tails
     library = TrajectoryLibrary.from_solves([Problem.from_dict(p) for p, _ in hidden], [t for _, t in hidden])
     print(f"wrote {library.save(args.out)} ({len(hidden)} site-hidden solves of {args.data})")
     return 0

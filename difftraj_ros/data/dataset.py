@@ -181,13 +181,13 @@ def load(path):
     }
 
 
-def load_free_site(path):
+def load_free_site(path, near_sites_hidden=True):
     """The training solves of a free-site dataset folder: ``[(problem dict, trajectory (K, 17), site_given)]``
     (:func:`~difftraj_ros.data.free_site.training_solves`, records in index order)."""
     path = Path(path)
     if not is_free_site(path):
         raise ConfigError(str(path), "not a free-site dataset (difftraj dataset --free-site)")
-    return training_solves(_records_by_index(path / RECORDS))
+    return training_solves(_records_by_index(path / RECORDS), near_sites_hidden)
 
 
 def is_free_site(path):

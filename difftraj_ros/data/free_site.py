@@ -115,12 +115,14 @@ def solve_free_site_index(seed, index, distribution, settings, free_site):
     return record
 
 
-def training_solves(records):
+def training_solves(records, near_sites_hidden=True):
     """``[(problem dict, trajectory (K, 17), site_given)]`` of the converged solves of free-site records:
     each divert and tail twice, site hidden (its own optimum) and site given (the site it reached, where
     the same trajectory is optimal); each near site twice too, site given and site hidden: with the site
     hidden a state's samples then scatter around its divert by the near-site offsets, which is what lets
-    the planner's risk composition move them to safe ground on either side of a hazard."""
+    the planner's risk composition move them to safe ground on either side of a hazard. Without
+    ``near_sites_hidden`` the near sites are shown site given only (the site-hidden solves are then the
+    optima alone: the retrieval library)."""
     out = []
     for record in records:
         if not record.get("converged"):
@@ -135,5 +137,6 @@ def training_solves(records):
             if near["converged"]:
                 trajectory = np.array(near["trajectory"], dtype=float)
                 out.append((near["problem"], trajectory, True))
-                out.append(({**near["problem"], "landing_site": None}, trajectory, False))
+                if near_sites_hidden:
+                    out.append(({**near["problem"], "landing_site": None}, trajectory, False))
     return out
