@@ -15,5 +15,6 @@ backend: clarabel                 # clarabel (matrices assembled directly) or cv
 inexact_tolerance: 1.0e-4         # Clarabel gap/feasibility tolerance of a sub-problem while the last step > inexact_above x tol_step ...
 inexact_above: 4.0                # ... (the first one included); the others at 1e-7 (inexact_tolerance 0: always 1e-7)
 stall_window: 10                  # infeasible when the smallest defect of the last 10 iterations fell < 10 % (from 20 on)
+stall_defect: 0.0                 # ... and is above this (0: 10 x tol_defect)
 keep_out_weight: 1000.0           # w_b, L1 penalty on the keep-out buffers (difftraj_ros/scvx/keep_outs.py)
 keep_out_margin: 0.03             # keep-out volumes imposed with semi-axes 3 % longer (room for the arcs between points)

@@ -18,7 +18,7 @@ from typing import Optional
 import numpy as np
 
 from difftraj_ros.core import layout as L
-from difftraj_ros.planning.config import WARM_STALL_WINDOW
+from difftraj_ros.planning.config import WARM_STALL_DEFECT, WARM_STALL_WINDOW
 from difftraj_ros.scvx.solver import solve
 from difftraj_ros.vehicle.feasibility import constraint_violations, final_error, keep_out_intrusion
 
@@ -75,14 +75,16 @@ def solve_and_check(problem, risk_map, config, stop, guess=None, t_f_guess=None)
 
     ``config``: a :class:`~difftraj_ros.planning.config.PlannerConfig` (SCvx settings, tolerances,
     risk threshold); ``stop()``: true ends the solve (checked before every iteration). A warm solve's stall
-    window is at most :data:`~difftraj_ros.planning.config.WARM_STALL_WINDOW`.
+    window is at most :data:`~difftraj_ros.planning.config.WARM_STALL_WINDOW` iterations, above a defect of
+    :data:`~difftraj_ros.planning.config.WARM_STALL_DEFECT`.
     """
     nowhere = np.full(2, np.nan)
     if problem.landing_site is not None and not risk_map.contains(problem.landing_site):
         return _rejected(problem, None, problem.landing_site, math.nan, "landing site off the risk map")
     settings = config.scvx
     if guess is not None:   # a warm refinement: a short stall test answers a failing one in a few iterations
-        settings = dataclasses.replace(settings, stall_window=min(settings.stall_window, WARM_STALL_WINDOW))
+        settings = dataclasses.replace(settings, stall_window=min(settings.stall_window, WARM_STALL_WINDOW),
+                                       stall_defect=max(settings.stall_defect, WARM_STALL_DEFECT))
     try:
         solution = solve(problem, initial_guess=guess, t_f_guess=t_f_guess, settings=settings, should_stop=stop)
     except (ValueError, ArithmeticError) as exc:

@@ -29,8 +29,11 @@ from difftraj_ros.vehicle.problem import OBJECTIVES, Problem
 # SCvx cycles to its cap. Cap 50: 56/60 accepted, p90 2.52 s; 25: 56/60, p90 1.93 s; 15: 54/60.
 REFINEMENT_SCVX = {"max_iterations": 25}
 # A warm refinement starts near its optimum: one whose defect has not fallen 10 % in 4 iterations (tested from
-# iteration 8 on) is not converging (cold solves keep the solver's window: a cold solve may plateau for 8).
+# iteration 8 on) while still above 5e-3 is not converging (cold solves keep the solver's window: a cold solve
+# may plateau for 8). bench planner --n 50 --seed 11: the refinements that stalled so ended at defects 0.013-0.043;
+# one that was creeping down at 7.8e-4 would have converged (hence the floor).
 WARM_STALL_WINDOW = 4
+WARM_STALL_DEFECT = 5e-3
 COLD_START_RESERVE_S = 0.5   # time kept for the cold start (a cold solve: median 0.34 s, README)
 CONE_MARGIN = 0.9   # a landing site is reachable when the start is this far inside its glideslope cone
 # Candidates landing this close to a site where SCvx did not converge are skipped (`bench planner --n 60`:

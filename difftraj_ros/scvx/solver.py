@@ -111,6 +111,8 @@ class ScvxSettings:
                                      1.0, 1000.0)
     stall_window: int = parameter(10, "iterations over which the smallest defect must fall by 10 % (the stall test "
                                       "runs from twice this many on)", 1, 250)
+    stall_defect: float = parameter(0.0, "a stall counts only with defects above this (0: STALL_DEFECT x tol_defect)",
+                                    0.0, 1.0)
     keep_out_weight: float = parameter(1e3, "w_b, L1 penalty on the keep-out buffers (scvx/keep_outs.py)", 1.0, 1e7)
     keep_out_margin: float = parameter(0.03, "keep-outs imposed with semi-axes this much longer (relative)", 0.0, 1.0)
 
@@ -328,7 +330,8 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None, should_sto
             # The iterates no longer move at all yet defects remain: locally infeasible.
             reason = f"infeasible: stationary with defect {defect:.3g} (virtual control did not vanish)"
             break
-        stalled = _stalled([h["defect"] for h in history if "defect" in h], STALL_DEFECT * settings.tol_defect,
+        stalled = _stalled([h["defect"] for h in history if "defect" in h],
+                           max(settings.stall_defect, STALL_DEFECT * settings.tol_defect),
                            settings.stall_window)
         if stalled is not None:
             reason = (f"infeasible: defect stalled at {stalled:.3g} (no {100 * (1 - STALL_DECREASE):.0f} % decrease "
