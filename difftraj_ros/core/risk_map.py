@@ -52,6 +52,13 @@ OCCUPANCY_MAX = 100     # OccupancyGrid value of risk 1.0
 OCCUPANCY_UNKNOWN = -1  # OccupancyGrid value of an unmapped cell
 UNKNOWN_RISK = 1.0      # an unmapped cell is as risky as an obstacle
 
+# The physical range of a map (m, non-dimensional as the problem): cells from 1 µm (far below any landing
+# precision; finer cells only multiply the float error of the centres) to 1e9 m (a map of a few cells that
+# covers every landing box), and every coordinate of the map, origin and far edges, within ±1e12 m.
+RESOLUTION_RANGE = (1e-6, 1e9)
+COORDINATE_LIMIT = 1e12
+RANGE_SLACK = 1e-6   # relative: an OccupancyGrid's float32 resolution of 1e-6 is 9.9999997e-07
+
 
 @dataclass(frozen=True)
 class Ellipse:
@@ -158,6 +165,17 @@ def _check_points_shape(shape):
         raise ValueError(f"expected points of shape (..., 2), got {tuple(shape)}")
 
 
+def _check_physical(origin, resolution, shape):
+    """Refuse a ``resolution`` outside :data:`RESOLUTION_RANGE` or a map reaching past :data:`COORDINATE_LIMIT`."""
+    low, high = RESOLUTION_RANGE
+    if not low * (1.0 - RANGE_SLACK) <= resolution <= high * (1.0 + RANGE_SLACK):
+        raise ConfigError("resolution", f"{resolution:.3g} m is outside the physical range [{low:g}, {high:g}] m")
+    far = np.abs(origin) + np.array(shape[::-1]) * resolution
+    if np.any(np.abs(origin) > COORDINATE_LIMIT) or np.any(far > COORDINATE_LIMIT):
+        raise ConfigError("origin", f"the map {[float(c) for c in origin]} + {shape[1]} x {shape[0]} cells of "
+                                    f"{resolution:g} m reaches past ±{COORDINATE_LIMIT:g} m")
+
+
 def _grid_size(field, value):
     """A whole number of cells ≥ 1."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
@@ -189,7 +207,8 @@ class RiskMap:
     ``risk (H, W)``: float64 in [0, 1], read-only; ``origin (2,)``: [x, y] (m) of the lower-left
     corner of cell (0, 0); ``resolution``: cell size (m); ``unknown_risk`` in [0, 1]: the risk of
     terrain outside the map (and of unknown OccupancyGrid cells, see :meth:`from_occupancy_grid`).
-    Invalid values raise ConfigError.
+    Invalid values raise ConfigError, as do a resolution outside :data:`RESOLUTION_RANGE` and a map
+    reaching past :data:`COORDINATE_LIMIT` (the physical range).
     """
 
     def __init__(self, risk, origin, resolution, unknown_risk=UNKNOWN_RISK):
@@ -197,6 +216,7 @@ class RiskMap:
         self.origin = np.array(as_vector("origin", origin, 2))
         self.origin.flags.writeable = False
         self.resolution = as_scalar("resolution", resolution, low=0.0, low_open=True)
+        _check_physical(self.origin, self.resolution, self.risk.shape)
         self.unknown_risk = as_scalar("unknown_risk", unknown_risk, 0.0, 1.0)
 
     def __repr__(self):

@@ -54,6 +54,7 @@ from difftraj_ros.planning.ranking import (
 from difftraj_ros.planning.replan import locate
 from difftraj_ros.planning.sampling import planner_sampler
 from difftraj_ros.planning.selections import SITE_SELECTIONS, load
+from difftraj_ros.planning.sites import landing_view
 from difftraj_ros.scvx.solver import solve
 from difftraj_ros.vehicle.distribution import ProblemDistribution
 from difftraj_ros.vehicle.problem import Problem
@@ -149,6 +150,7 @@ class Planner:
         if problems:
             return Plan(PlanStatus.INVALID_INPUT, "; ".join(problems))
         state = np.asarray(state, dtype=float)
+        risk_map = landing_view(risk_map, config.landing_box)   # a map coarser than the box: resampled on it
         risk_map = mask_footprints(risk_map, keep_outs)   # no site inside a volume
         try:
             problem = with_keep_outs(config.problem_for(state, (0.0, 0.0), self.horizon), keep_outs)

@@ -13,11 +13,15 @@ converges where a fixed one may cycle. Targets are ordered by the anchor's dista
 preferred point. Positions in m (non-dimensional), ``(x, y)``.
 """
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from difftraj_ros.core.risk_map import RESOLUTION_RANGE, RiskMap, cell_centers
 from difftraj_ros.planning.ranking import reachable_cells
+
+LANDING_CELLS = 80   # cells across the landing box when a map has no cell centre in it (Table 3's 80)
 
 
 @dataclass(frozen=True)
@@ -35,6 +39,27 @@ class Target:
         return self.box[0] == self.box[1] and self.box[2] == self.box[3]
 
 
+def landing_view(risk_map, box):
+    """The map sites are selected on, for the landing ``box`` (a :class:`~difftraj_ros.core.geometry.LandingBox`):
+    ``risk_map`` itself when a cell centre lies in the box. Otherwise, where it overlaps the box, its bilinear
+    risk sampled on :data:`LANDING_CELLS` cells across the overlap (a map whose cells are larger than the box,
+    one cell of 1e9 m, offers no cell centre to land on; inside one cell the resampling is exact, bilinear
+    interpolation reproduces a bilinear function). A map off the box is returned as it is."""
+    xs, ys = risk_map.cell_centers()
+    if np.any((xs >= box.x_min) & (xs <= box.x_max)) and np.any((ys >= box.y_min) & (ys <= box.y_max)):
+        return risk_map
+    x_min, x_max, y_min, y_max = risk_map.extent
+    low = np.array([max(x_min, box.x_min), max(y_min, box.y_min)])
+    size = np.array([min(x_max, box.x_max), min(y_max, box.y_max)]) - low
+    if np.any(size <= 0.0):
+        return risk_map
+    resolution = max(float(size.max()) / LANDING_CELLS, RESOLUTION_RANGE[0])
+    shape = tuple(max(1, math.ceil(extent / resolution - 1e-9)) for extent in size[::-1])
+    xs, ys = cell_centers(low, resolution, shape)
+    risk = risk_map.lookup(np.stack(np.meshgrid(xs, ys), axis=-1))
+    return RiskMap(risk, low, resolution, risk_map.unknown_risk)
+
+
 def admissible_cells(risk_map, problem, threshold):
     """``(cells (H, W, 2), ok (H, W) bool)``: cell centers and which are admissible (module docstring)."""
     cells, ok = reachable_cells(risk_map, problem)
@@ -43,17 +68,26 @@ def admissible_cells(risk_map, problem, threshold):
 
 def _corner_box(ok, cells, i, j, di, dj, n):
     """The largest ``m ≤ n`` such that the (m+1)² cells from ``(i, j)`` in directions ``(di, dj)`` are all
-    ok (and on the map), and that box ``(x_min, x_max, y_min, y_max)``."""
+    ok (and on the map), and that box ``(x_min, x_max, y_min, y_max)``. Grown one row and column at a
+    time (a block is ok only if every smaller one is), so the work is bounded by the map's cells."""
     H, W = ok.shape
-    for m in range(n, 0, -1):
-        rows = np.arange(i, i + di * m + di, di)
-        cols = np.arange(j, j + dj * m + dj, dj)
-        if rows.min() >= 0 and rows.max() < H and cols.min() >= 0 and cols.max() < W and ok[np.ix_(rows, cols)].all():
-            corner = cells[i + di * m, j + dj * m]
-            x, y = sorted((cells[i, j, 0], corner[0])), sorted((cells[i, j, 1], corner[1]))
-            return (float(x[0]), float(x[1]), float(y[0]), float(y[1]))
-    x, y = cells[i, j]
-    return (float(x), float(x), float(y), float(y))
+    m = 0
+    while m < n:
+        row, col = i + di * (m + 1), j + dj * (m + 1)
+        if not (0 <= row < H and 0 <= col < W):
+            break
+        rows, cols = slice(min(i, row), max(i, row) + 1), slice(min(j, col), max(j, col) + 1)
+        if not (ok[row, cols].all() and ok[rows, col].all()):
+            break
+        m += 1
+    corner = cells[i + di * m, j + dj * m]
+    x, y = sorted((cells[i, j, 0], corner[0])), sorted((cells[i, j, 1], corner[1]))
+    return (float(x[0]), float(x[1]), float(y[0]), float(y[1]))
+
+
+def _cells_within(width, risk_map):
+    """``width`` (m) in whole cells, at most the map's longer side (the loops over it stay bounded by the map)."""
+    return int(min(round(width / risk_map.resolution), max(risk_map.risk.shape)))
 
 
 def targets(risk_map, problem, threshold, preferred, width, count, spacing):
@@ -62,18 +96,18 @@ def targets(risk_map, problem, threshold, preferred, width, count, spacing):
     cells, ok = admissible_cells(risk_map, problem, threshold)
     preferred = np.asarray(preferred, dtype=float)
     distance = np.where(ok, np.hypot(cells[..., 0] - preferred[0], cells[..., 1] - preferred[1]), np.inf)
-    n = int(round(width / risk_map.resolution))
+    n = _cells_within(width, risk_map)
     chosen = []
-    for flat in np.argsort(distance, axis=None, kind="stable"):
-        if not np.isfinite(distance.flat[flat]) or len(chosen) == count:
+    while len(chosen) < count:   # the nearest cell left, then every cell within `spacing` of it is out
+        i, j = np.unravel_index(int(np.argmin(distance)), ok.shape)
+        if not np.isfinite(distance[i, j]):
             break
-        i, j = np.unravel_index(flat, ok.shape)
-        anchor = cells[i, j]
-        if any(np.linalg.norm(anchor - other.anchor) < spacing for other in chosen):
-            continue
+        anchor = cells[i, j].copy()
         away = np.where(anchor >= preferred, 1, -1)   # (x, y) directions away from the preferred point
-        box = _corner_box(ok, cells, i, j, int(away[1]), int(away[0]), n)
-        chosen.append(Target(anchor.copy(), box, float(distance.flat[flat])))
+        chosen.append(Target(anchor, _corner_box(ok, cells, i, j, int(away[1]), int(away[0]), n),
+                             float(distance[i, j])))
+        distance[np.hypot(cells[..., 0] - anchor[0], cells[..., 1] - anchor[1]) < spacing] = np.inf
+        distance[i, j] = np.inf
     return chosen
 
 
@@ -92,7 +126,7 @@ def safe_box(risk_map, problem, threshold, site, width):
     i, j = np.unravel_index(flat, ok.shape)
     H, W = ok.shape
     half = 0
-    for m in range(1, int(round(width / (2 * risk_map.resolution))) + 1):
+    for m in range(1, _cells_within(width / 2, risk_map) + 1):
         if i - m < 0 or j - m < 0 or i + m >= H or j + m >= W or not ok[i - m:i + m + 1, j - m:j + m + 1].all():
             break
         half = m

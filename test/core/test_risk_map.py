@@ -9,6 +9,7 @@ import torch
 
 from difftraj_ros.composition.energies import risk_lookup
 from difftraj_ros.core.risk_map import (
+    RESOLUTION_RANGE,
     Ellipse,
     RiskMap,
     load_obstacles,
@@ -229,10 +230,20 @@ def test_random_obstacle_field_is_seeded_and_within_ranges():
     ([[0.1]], (0, 0, 0), 0.1, "origin"),
     ([[0.1]], (0, 0), 0.0, "resolution"),
     ([[0.1]], (0, 0), -1.0, "resolution"),
+    (np.zeros((256, 256)), (0, 0), 1e-9, r"resolution: 1e-09 m is outside the physical range"),
+    (np.zeros((80, 80)), (0, 0), 1.4e-45, "outside the physical range"),
+    (np.zeros((2, 2)), (0, 0), 1e10, "outside the physical range"),
+    ([[0.1]], (-2e12, 0), 1.0, r"origin: .* reaches past ±1e\+12 m"),
+    (np.zeros((3, 2000)), (0, 0), 1e9, "reaches past"),
 ])
 def test_bad_risk_maps_are_rejected(risk, origin, resolution, message):
     with pytest.raises(ConfigError, match=message):
         RiskMap(risk, origin, resolution)
+
+
+@pytest.mark.parametrize("resolution", RESOLUTION_RANGE)
+def test_the_ends_of_the_physical_range_are_maps(resolution):
+    assert RiskMap(np.zeros((81, 81)), (-40.5 * resolution, -40.5 * resolution), resolution).contains([0.0, 0.0])
 
 
 def test_bad_grids_and_obstacles_are_rejected():

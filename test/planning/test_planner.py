@@ -8,7 +8,7 @@ import pytest
 
 import difftraj_ros.planning.context as context_module
 from difftraj_ros.core import layout as L
-from difftraj_ros.core.risk_map import Ellipse, RiskMap
+from difftraj_ros.core.risk_map import RESOLUTION_RANGE, Ellipse, RiskMap
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.planning.baseline import baseline_plan
 from difftraj_ros.planning.config import PlannerConfig
@@ -339,3 +339,26 @@ def test_the_training_range_is_the_models_own_where_its_file_records_it(planner,
     assert any(reason.startswith("v_z0") for reason in table2.out_of_range(state))
     state[L.R_Z] = 9.0
     assert any(reason.startswith("r_z0") for reason in planner.out_of_range(state))
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_any_map_in_the_physical_range_gets_a_typed_plan_never_an_exception(planner, seed):
+    """Shapes up to 65,536 cells, resolutions log-uniform over the physical range, origins on and off the
+    landing box: every plan returns a status (an exception would be the node's "internal error"), and an
+    accepted one lands on admissible, mapped terrain."""
+    rng = np.random.default_rng(100 + seed)
+    height = int(rng.integers(1, 257))
+    width = int(rng.integers(1, 65536 // height + 1))
+    resolution = float(10 ** rng.uniform(*np.log10(RESOLUTION_RANGE)))
+    origin = rng.uniform(-6.0, 6.0, 2) - rng.uniform(0.0, 1.0, 2) * np.array([width, height]) * resolution
+    risk_map = RiskMap((rng.random((height, width)) < 0.3).astype(float), origin, resolution)
+    plan = planner.plan(Problem().x0, risk_map, deadline_s=3.0)
+    assert isinstance(plan.status, PlanStatus) and plan.message is not None
+    if plan.status.accepted:
+        assert risk_map.contains(plan.landing_site)
+        assert risk_map.lookup(plan.landing_site) <= planner.config.risk_threshold + 1e-9
+
+
+def test_a_map_whose_one_cell_covers_the_landing_box_is_planned_on(planner):
+    plan = planner.plan(Problem().x0, RiskMap(np.zeros((81, 81)), (-4.0, -4.0), 1e9))
+    assert plan.status.accepted, plan.message

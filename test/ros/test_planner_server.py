@@ -209,6 +209,31 @@ def test_a_state_too_low_for_any_cell_under_the_glideslope_says_so(harness, obst
         in response.message, response.message
 
 
+@pytest.mark.parametrize("shape, resolution, origin, expected", [
+    ((256, 256), 1e-5, (0.5, 0.5), PlanStatus.OK),   # inside the landing box: planned on
+    ((256, 256), 1e-6, (0.5, 0.5), PlanStatus.OK),
+    ((256, 256), 1e-7, (0.5, 0.5), PlanStatus.NO_INPUT),   # finer than the physical range: refused
+    ((256, 256), 1e-9, (0.5, 0.5), PlanStatus.NO_INPUT),
+    ((80, 80), 1.4e-45, (0.0, 0.0), PlanStatus.NO_INPUT),
+    ((81, 81), 1e9, (-4.0, -4.0), PlanStatus.OK),   # one cell covers the landing box
+])
+def test_fine_and_coarse_maps_get_a_typed_status(executor, ros_context, planner_pipeline, tmp_path, shape,
+                                                 resolution, origin, expected):
+    harness = Harness(executor, ros_context, planner_pipeline, tmp_path, deadline_s=3.0)
+    grid = messages.risk_map_to_msg(RiskMap(np.zeros((2, 2)), (0.0, 0.0), 0.1), harness.now(), "map")
+    grid.info.height, grid.info.width, grid.info.resolution = *shape, resolution
+    grid.info.origin.position.x, grid.info.origin.position.y = origin
+    grid.data = [0] * (shape[0] * shape[1])
+    harness.send_map(grid)
+    harness.send_state()
+    harness.settle()
+    response = harness.request_plan()
+    assert response.message.startswith(f"plan 1: {expected.name}"), response.message
+    assert "internal error" not in response.message
+    if expected == PlanStatus.NO_INPUT:
+        assert "outside the physical range [1e-06, 1e+09] m" in response.message
+
+
 # --- the action ---------------------------------------------------------------------------------
 
 @pytest.fixture
