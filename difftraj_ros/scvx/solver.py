@@ -39,6 +39,7 @@ iteration 20–22 and no converged solve meets the test before it converged (the
 iterations, plateaus for 8 iterations near defect 0.09 before converging).
 """
 
+import collections
 import math
 import threading
 import time
@@ -157,6 +158,9 @@ def solver_version():
 
 
 _SUBPROBLEMS = threading.local()  # per thread: a sub-problem's data is mutated in place
+# Sub-problems kept per thread, least recently used out: a planner uses two structures (fixed and free
+# site); each takes ~3.5 MiB, so the cache stays under ~60 MiB whatever the sets do.
+SUBPROBLEM_CACHE = 16
 ESCALATE_EVERY = 10  # the window of the cycling test, and the least gap between two escalations
 MAX_ESCALATION = 64.0  # w_Δ grows to at most this multiple of its nominal value
 FIXED_POINT = 0.01  # a step below this fraction of tol_step with defects left: stationary, infeasible
@@ -174,12 +178,18 @@ def _stalled(defects, floor, window):
 
 
 def _subproblem(problem, settings):
-    """The sub-problem for this structure and backend, built once per thread and reused."""
-    key = (Structure.of(problem), settings.backend, settings.virtual_control_weight)
-    cache = _SUBPROBLEMS.__dict__
-    if key not in cache:
-        cache[key] = make_subproblem(settings.backend, key[0], settings.virtual_control_weight)
-    return cache[key]
+    """The sub-problem for this structure and backend, built once per thread and reused. The
+    virtual-control weight is a number of the cached problem, not part of its key: a changed weight
+    rebuilds it in place of the old one. At most :data:`SUBPROBLEM_CACHE` stay (LRU)."""
+    cache = _SUBPROBLEMS.__dict__.setdefault("lru", collections.OrderedDict())
+    key = (Structure.of(problem), settings.backend)
+    sub = cache.pop(key, None)
+    if sub is None or sub.w_nu != settings.virtual_control_weight:
+        sub = make_subproblem(settings.backend, key[0], settings.virtual_control_weight)
+    cache[key] = sub
+    while len(cache) > SUBPROBLEM_CACHE:
+        cache.popitem(last=False)
+    return sub
 
 
 def straight_line_guess(problem, t_f=None):

@@ -11,6 +11,7 @@ from difftraj_ros.core.validation import ConfigError, load_yaml
 from difftraj_ros.scvx import reference
 from difftraj_ros.scvx import solver as scvx
 from difftraj_ros.scvx.scaling import Scaling
+from difftraj_ros.scvx.subproblem import Structure
 from difftraj_ros.scvx.time_estimate import initial_t_f
 from difftraj_ros.vehicle import feasibility as F
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
@@ -309,3 +310,19 @@ def test_projected_guess_thrust_lies_in_the_gimbal_cone_and_the_bounds():
     norms = np.linalg.norm(thrust, axis=1)
     assert np.all(thrust[:, 2] >= problem.cos_gimbal_max * norms - 1e-12)
     assert np.all((norms >= problem.T_min - 1e-12) & (norms <= problem.T_max + 1e-12))
+
+
+def test_the_subproblem_cache_keeps_one_problem_per_structure_whatever_the_weights():
+    """The virtual-control weight is a number of the cached sub-problem, not its key (issue 34: 1,000
+    distinct weights once took 3.5 GiB): the sub-problem in use always has the weight in force."""
+    problem, free = Problem(), Problem().replace(landing_site=None)
+    for weight in np.geomspace(10.0, 1e6, 40):
+        settings = scvx.ScvxSettings(virtual_control_weight=float(weight), max_iterations=1)
+        for structure in (problem, free):
+            assert scvx._subproblem(structure, settings).w_nu == float(weight)
+    cache = scvx._SUBPROBLEMS.lru
+    assert len(cache) <= scvx.SUBPROBLEM_CACHE
+    assert sum(1 for key in cache if key[0] in (Structure.of(problem), Structure.of(free))) == 2
+    for K in range(5, 5 + 2 * scvx.SUBPROBLEM_CACHE):   # more structures than the cache holds: the oldest go
+        scvx._subproblem(problem.replace(K=K), scvx.ScvxSettings())
+    assert len(cache) == scvx.SUBPROBLEM_CACHE
