@@ -10,6 +10,20 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+QUOTE_LIMIT = 120    # characters of an input value an error quotes (issue 34: a 1 MB frame_id came back whole)
+TEXT_LIMIT = 2000    # characters of any status, result or log text built from inputs
+
+
+def bounded(text, limit=TEXT_LIMIT):
+    """``text`` cut to ``limit`` characters, the full length said after the cut."""
+    text = str(text)
+    return text if len(text) <= limit else f"{text[:limit]}… ({len(text)} characters)"
+
+
+def quoted(value, limit=QUOTE_LIMIT):
+    """``repr(value)`` for an error message, cut to ``limit`` characters (:func:`bounded`)."""
+    return bounded(repr(value), limit)
+
 
 class ConfigError(ValueError):
     """A configuration or input value is invalid; ``field`` names the offending key."""
@@ -70,7 +84,7 @@ def as_vector(field, value, size, allow_none=False):
     try:
         array = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError) as exc:
-        raise ConfigError(field, f"expected {size} numbers, got {value!r}") from exc
+        raise ConfigError(field, f"expected {size} numbers, got {quoted(value)}") from exc
     if array.size != size:
         raise ConfigError(field, f"expected {size} numbers, got {array.size}")
     if not np.all(np.isfinite(array)):
@@ -81,7 +95,7 @@ def as_vector(field, value, size, allow_none=False):
 def as_scalar(field, value, low=-math.inf, high=math.inf, low_open=False, high_open=False):
     """A finite float within ``[low, high]`` (ends optionally open)."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ConfigError(field, f"expected a number, got {value!r}")
+        raise ConfigError(field, f"expected a number, got {quoted(value)}")
     value = float(value)
     if not math.isfinite(value):
         raise ConfigError(field, f"must be finite, got {value}")
@@ -104,7 +118,7 @@ def as_range(field, value, low=-math.inf, high=math.inf):
 def as_int(field, value, low=None, high=None):
     """An integer (numpy integers accepted; bool and float refused) within ``[low, high]``."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ConfigError(field, f"expected an integer, got {value!r}")
+        raise ConfigError(field, f"expected an integer, got {quoted(value)}")
     value = int(value)
     if (low is not None and value < low) or (high is not None and value > high):
         bounds = f"[{'-inf' if low is None else low}, {'inf' if high is None else high}]"
@@ -115,7 +129,7 @@ def as_int(field, value, low=None, high=None):
 def as_choice(field, value, choices):
     """``value`` if it is one of ``choices``."""
     if value not in choices:
-        raise ConfigError(field, f"expected one of {tuple(choices)}, got {value!r}")
+        raise ConfigError(field, f"expected one of {tuple(choices)}, got {quoted(value)}")
     return value
 
 
@@ -162,11 +176,11 @@ class Spec:
             return None
         if isinstance(default, bool):
             if not isinstance(value, (bool, np.bool_)):
-                raise ConfigError(name, f"expected true or false, got {value!r}")
+                raise ConfigError(name, f"expected true or false, got {quoted(value)}")
             return bool(value)
         if isinstance(default, tuple):
             if isinstance(value, (str, bytes, dict)) or not hasattr(value, "__iter__"):
-                raise ConfigError(name, f"expected a list, got {value!r}")
+                raise ConfigError(name, f"expected a list, got {quoted(value)}")
             return tuple(self.check(name, entry, default[0] if default else 0) for entry in value)
         if isinstance(default, int):
             return as_int(name, value, self.low, self.high)
@@ -175,7 +189,7 @@ class Spec:
             return as_scalar(name, value, low, math.inf if self.high is None else self.high)
         if isinstance(default, str):
             if not isinstance(value, str):
-                raise ConfigError(name, f"expected a string, got {value!r}")
+                raise ConfigError(name, f"expected a string, got {quoted(value)}")
             return as_choice(name, value, self.choices) if self.choices else value
         return value
 
@@ -207,7 +221,7 @@ def check_declared(instance, prefix=""):
         elif ENTRIES in f.metadata:
             specs, defaults = f.metadata[ENTRIES]
             if not isinstance(value, dict):
-                raise ConfigError(prefix + f.name, f"expected a mapping, got {value!r}")
+                raise ConfigError(prefix + f.name, f"expected a mapping, got {quoted(value)}")
             unknown = sorted(set(value) - set(specs))
             if unknown:
                 raise ConfigError(prefix + f.name, f"unknown fields {unknown}; expected some of {tuple(specs)}")

@@ -22,6 +22,7 @@ from nav_msgs.msg import OccupancyGrid
 from rclpy.callback_groups import CallbackGroup
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from difftraj_ros.core.validation import bounded, quoted
 from difftraj_ros.planning.planner import PlanStatus
 from difftraj_ros.ros import conversions
 from difftraj_ros.ros import interfaces as names
@@ -72,7 +73,7 @@ def check_risk_map(msg, frame_id, unknown_risk, max_cells=None):
 
 def _check_frame(what, msg, frame_id):
     if msg.header.frame_id != frame_id:
-        raise conversions.InvalidMessage("header.frame_id", f"{what} is in frame {msg.header.frame_id!r}, "
+        raise conversions.InvalidMessage("header.frame_id", f"{what} is in frame {quoted(msg.header.frame_id)}, "
                                                             f"expected {frame_id!r}")
 
 
@@ -167,8 +168,8 @@ class InputCache:
             else:
                 value = check_risk_map(msg, settings.frame_id, settings.unknown_risk, settings.max_risk_map_cells)
         except conversions.InvalidMessage as exc:
-            self._rejected[what] = str(exc)
-            return False, self.rejections.reject(what, str(exc))
+            self._rejected[what] = bounded(exc)
+            return False, self.rejections.reject(what, bounded(exc))
         self._taken[what] = Taken(msg, value, arrival_ns)
         self._rejected.pop(what, None)
         return True, None

@@ -21,13 +21,13 @@ a traceback from rcl).
 """
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
 
-from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.core.validation import ConfigError, bounded
 from difftraj_ros.diffusion.checkpoint import ModelFileError, planner_model
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 from difftraj_ros.ros.parameters import (
@@ -93,6 +93,7 @@ class Configuration:
     config: object      # planning.config.PlannerConfig
     pipeline: TrajectoryPipeline
     model_file: str = ""   # the file the pipeline came from ('' model_path: checkpoint.planner_model)
+    values: dict = field(default_factory=dict, compare=False)   # the flat parameter values it was built from
 
 
 def check_model(pipeline, config, where="model_path"):
@@ -157,7 +158,7 @@ class ParameterHandler:
         else:
             pipeline = self._load(model_file)
         check_model(pipeline, config)
-        return Configuration(settings, config, pipeline, model_file)
+        return Configuration(settings, config, pipeline, model_file, dict(values))
 
     def _load(self, model_file):
         """The model of ``model_file``, loaded once while the file is unchanged: the last
@@ -187,7 +188,7 @@ class ParameterHandler:
         try:
             self._pending = self.configuration(self.values(mine))
         except (ConfigError, ModelFileError, ValueError, TypeError, OSError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
+            return SetParametersResult(successful=False, reason=bounded(exc))
         return SetParametersResult(successful=True)
 
     def _apply(self, changes):

@@ -13,6 +13,7 @@ from difftraj_msgs.msg import PlanCandidates, PlanStatus, Trajectory
 from nav_msgs.msg import Path as PathMsg
 from visualization_msgs.msg import MarkerArray
 
+from difftraj_ros.core.validation import bounded
 from difftraj_ros.planning.planner import Plan
 from difftraj_ros.planning.planner import PlanStatus as Status
 from difftraj_ros.ros import conversions
@@ -79,7 +80,7 @@ class PlanOutputs:
         """Publish the PlanStatus of an attempt (``plan_id`` 0: an input rejection); returns its record."""
         msg = PlanStatus()
         msg.header.stamp, msg.header.frame_id = self._stamp(), self.frame_id
-        msg.plan_id, msg.status, msg.status_message = plan_id, int(plan.status), status_text(plan) + note
+        msg.plan_id, msg.status, msg.status_message = plan_id, int(plan.status), status_text(plan) + bounded(note)
         msg.accepted = plan.status.accepted
         msg.candidates_sampled, msg.candidates_refined = len(plan.candidates), plan.refinements
         msg.time_sampling, msg.time_ranking = plan.time_sampling, plan.time_ranking
@@ -107,7 +108,7 @@ class PlanOutputs:
     def publish_diagnostics(self, level, message, values, name="planning"):
         if "diagnostics" in self._pubs:
             self._pubs["diagnostics"].publish(conversions.plan_diagnostics(
-                f"{self._diagnostic_name}: {name}", level, message, values, self._stamp()))
+                f"{self._diagnostic_name}: {name}", level, bounded(message), values, self._stamp()))
 
     def _record(self, key, msg):
         return (self.topic(key), msg, False, None)
@@ -156,8 +157,9 @@ class PlanOutputs:
 
 
 def status_text(plan):
-    """A plan's status message: its message, then whether it started from the previous plan (``replan``)."""
-    return "; ".join(part for part in (plan.message, plan.replan and f"replan: {plan.replan}") if part)
+    """A plan's status message: its message, then whether it started from the previous plan (``replan``);
+    at most :data:`~difftraj_ros.core.validation.TEXT_LIMIT` characters of it."""
+    return bounded("; ".join(part for part in (plan.message, plan.replan and f"replan: {plan.replan}") if part))
 
 
 def finite(value):

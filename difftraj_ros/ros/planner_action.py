@@ -38,6 +38,7 @@ from difftraj_msgs.msg import Trajectory
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 
+from difftraj_ros.core.validation import bounded
 from difftraj_ros.planning.planner import PlanStatus
 from difftraj_ros.ros.interfaces import ACTION_SERVICE_QOS, PLAN_ACTION
 from difftraj_ros.ros.plan_request import ExecuteRequest
@@ -102,7 +103,7 @@ class PlanLandingServer:
             return GoalResponse.ACCEPT
 
     def _reject(self, reason):
-        self._node.get_logger().warning(f"plan_landing goal refused: {reason}",
+        self._node.get_logger().warning(bounded(f"plan_landing goal refused: {reason}"),
                                         throttle_duration_sec=REJECTION_LOG_PERIOD_S)
         return GoalResponse.REJECT
 
@@ -150,7 +151,7 @@ class PlanLandingServer:
                                   planning_time=duration_msg(time.perf_counter() - start))
 
     def _unplanned(self, goal_handle, status, message, start):
-        trajectory = Trajectory(status=int(status), status_message=message)
+        trajectory = Trajectory(status=int(status), status_message=bounded(message))
         trajectory.header.stamp = self._node.get_clock().now().to_msg()
         self._finish(goal_handle, status)
         return PlanLanding.Result(trajectory=trajectory, planning_time=duration_msg(time.perf_counter() - start))

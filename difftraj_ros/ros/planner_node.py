@@ -39,9 +39,10 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
-from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.core.validation import ConfigError, bounded
 from difftraj_ros.diffusion.checkpoint import ModelFileError
 from difftraj_ros.planning.planner import Plan, Planner, PlanStatus
 from difftraj_ros.ros import conversions
@@ -98,6 +99,7 @@ class PlannerNode(LifecycleNode):
         # Parameter sets staged for the planner thread to build (see _apply_configuration).
         self._staging = threading.Lock()
         self._staged = self._ready = self._build = None
+        self._sets = self._sets_built = 0   # parameter sets staged, and how many of them a build has taken
         self._closing = False
         # The plan triggers' own group: parameter and lifecycle services (the default group) are
         # answered while a plan runs.
@@ -201,7 +203,7 @@ class PlannerNode(LifecycleNode):
         except CONFIGURE_ERRORS as exc:
             self.configure_error = exc
             if not self._autostarting:   # with autostart the constructor raises it (one line at startup)
-                self.get_logger().error(f"configure failed: {exc}")
+                self.get_logger().error(bounded(f"configure failed: {exc}"))
             return TransitionCallbackReturn.FAILURE
         self.configure_error = None
         self.log = self._open_log(configuration.settings)
@@ -310,7 +312,8 @@ class PlannerNode(LifecycleNode):
                     self._put_in_force(configuration, planner)
             return
         with self._staging:
-            self._staged = configuration
+            self._sets += 1
+            self._staged = configuration, self._sets
             if self._build is None:
                 self._build = self._worker.submit(self._build_staged)
 
@@ -326,32 +329,53 @@ class PlannerNode(LifecycleNode):
 
     def _build_staged(self):
         """On the planner thread: build the newest staged configuration and leave it ready; sets that
-        arrived during the build get one more; then it goes in force as soon as no plan runs."""
+        arrived during the build get one more; then it goes in force as soon as no plan runs. A build
+        that fails (out of memory, say) puts the parameters back to the values in force."""
         with self._staging:
-            configuration, self._staged = self._staged, None
+            (configuration, number), self._staged = self._staged, None
             base = self._ready or ((self.configuration, self.planner) if self.configuration is not None else None)
         try:
             ready = configuration, self._built(configuration, base)
         except Exception as exc:  # noqa: BLE001 -- validated, so unexpected: the old configuration stays
-            self.get_logger().error(f"parameters not applied: building the planner failed: {exc!r}")
             ready = None
+            self.get_logger().error(bounded(f"parameters not applied: building the planner failed: {exc!r}"))
         with self._staging:
+            self._sets_built = number
             if self._closing:
                 self._build = None
                 return
             self._ready = ready or self._ready
             self._build = self._worker.submit(self._build_staged) if self._staged is not None else None
+            revert = ready is None and self._staged is None and base is not None
+        if revert:
+            self._revert_parameters((self._ready or base)[0])
         threading.Thread(target=self._take_ready, kwargs={"lock": True}, daemon=True).start()
 
-    def _take_ready(self, lock=False, wait=False):
-        """Put the built configuration in force (under the plan lock: ``lock`` takes it); ``wait``: first
-        wait for the build in progress."""
+    def _revert_parameters(self, in_force):
+        """Set every parameter that differs from the ``in_force`` configuration's value back to it, so that
+        what is read back is what plans use (the set that failed to build was already answered). On the
+        executor (a one-shot steady timer in the default group, as the parameter services), so that the
+        put-back never interleaves with a set; not when another set arrived meanwhile (its build decides)."""
+        with self._staging:
+            sets = self._sets
+        holder = []
+
+        def put_back():
+            self.destroy_timer(holder[0])
+            back = [Parameter(name, value=value) for name, value in in_force.values.items()
+                    if self.get_parameter(name).value != value]
+            if back and sets == self._sets and not self._closing:
+                names = ", ".join(parameter.name for parameter in back)
+                self.get_logger().error(f"parameters put back to the values in force: {names}")
+                self.set_parameters_atomically(back)
+
+        holder.append(self.create_timer(0.0, put_back, clock=Clock(clock_type=ClockType.STEADY_TIME)))
+
+    def _take_ready(self, lock=False):
+        """Put the built configuration in force (under the plan lock: ``lock`` takes it)."""
         if lock:
             with self.plan_lock:
-                return self._take_ready(wait=wait)
-        build = self._build
-        if wait and build is not None:
-            build.result()
+                return self._take_ready()
         with self._staging:
             ready, self._ready = self._ready, None
         if ready is not None and self.configuration is not None and not self._closing:   # not after a cleanup
@@ -359,14 +383,23 @@ class PlannerNode(LifecycleNode):
 
     def settle_configuration(self):
         """Wait until every parameter set so far is in force; returns the :class:`Configuration`."""
+        with self.plan_lock:
+            self._await_sets()
+        return self.configuration
+
+    def _await_sets(self):
+        """Under the plan lock: wait for the builds of every parameter set answered so far (a burst may
+        need two: the one in progress, then the newest staged), and put the newest in force. Sets that
+        arrive meanwhile do not hold the plan up further."""
+        with self._staging:
+            wanted = self._sets
         while True:
             with self._staging:
-                build = self._build
-            if build is None:
+                build, done = self._build, self._sets_built >= wanted
+            if done or build is None:
                 break
             build.result()
-        self._take_ready(lock=True)
-        return self.configuration
+        self._take_ready()
 
     def _put_in_force(self, configuration, planner):
         """Under the plan lock: ``configuration`` and its planner in force, with their effects on the node."""
@@ -406,7 +439,7 @@ class PlannerNode(LifecycleNode):
                                              "arrived: the replan timer and staleness wait for it (replay --clock)", {})
 
     def _report_rejections(self, report):
-        self.get_logger().warning(report.message)
+        self.get_logger().warning(report.message)   # bounded: Rejections.message
         if self.outputs is not None:
             self._log([self.outputs.publish_rejections(report, self._log_fault_note())])
 
@@ -431,7 +464,8 @@ class PlannerNode(LifecycleNode):
             return response
         plan = attempt.plan
         response.success = plan.status.accepted
-        response.message = f"plan {attempt.plan_id}: {plan.status.name}" + (f": {plan.message}" if plan.message else "")
+        message = f"plan {attempt.plan_id}: {plan.status.name}" + (f": {plan.message}" if plan.message else "")
+        response.message = bounded(message)
         return response
 
     def plan_now(self, **request):
@@ -467,7 +501,7 @@ class PlannerNode(LifecycleNode):
         return f"aborted: {self._closing} ({message})" if self._closing is not None else message
 
     def _attempt(self, request):
-        self._take_ready(wait=True)   # parameters set before this plan: their build, in force
+        self._await_sets()   # every parameter set answered before this plan: built, in force
         self.plan_id += 1
         plan_id, start = self.plan_id, time.perf_counter()
         if self.log is not None:
@@ -512,8 +546,8 @@ class PlannerNode(LifecycleNode):
         return ExecuteResult(plan, trajectory, plan_id)
 
     def _internal_error(self, plan_id, exc):
-        self.get_logger().error(f"plan {plan_id} failed: {exc!r}")
-        return Plan(PlanStatus.FAILED, f"internal error: {exc!r}")
+        self.get_logger().error(bounded(f"plan {plan_id} failed: {exc!r}"))
+        return Plan(PlanStatus.FAILED, bounded(f"internal error: {exc!r}"))
 
     def _publish(self, plan, plan_id, state_msg, start):
         """Publish and log an attempt's outputs; the status last, so it carries this attempt's log fault."""
@@ -547,9 +581,9 @@ class PlannerNode(LifecycleNode):
 
     def _on_log_event(self, kind, message):
         if kind == "error":
-            self.get_logger().error(f"MCAP log: {message}", throttle_duration_sec=5.0)
+            self.get_logger().error(bounded(f"MCAP log: {message}"), throttle_duration_sec=5.0)
         else:
-            self.get_logger().info(f"MCAP log: {message}")
+            self.get_logger().info(bounded(f"MCAP log: {message}"))
         if self.outputs is not None:
             level = DiagnosticStatus.ERROR if kind == "error" else DiagnosticStatus.OK
             self.outputs.publish_diagnostics(level, message, {}, name="log")

@@ -11,6 +11,8 @@ import threading
 import time
 from dataclasses import dataclass
 
+from difftraj_ros.core.validation import bounded
+
 
 @dataclass(frozen=True)
 class Rejections:
@@ -25,7 +27,7 @@ class Rejections:
     @property
     def message(self):
         suffix = "" if self.count == 1 else f" ({self.count} rejected since the last report)"
-        return f"{self.what} rejected: {self.reason}{suffix}; {self.total} in all"
+        return f"{self.what} rejected: {bounded(self.reason)}{suffix}; {self.total} in all"
 
 
 class RejectionCounter:

@@ -18,6 +18,7 @@ from difftraj_msgs.action import PlanLanding
 from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from planner_harness import Harness
+from rcl_interfaces.srv import SetParameters, SetParametersAtomically
 from rclpy.action import ActionClient
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
@@ -26,7 +27,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from difftraj_ros.core.risk_map import RiskMap
 from difftraj_ros.core.validation import ConfigError
-from difftraj_ros.planning.planner import PlanStatus
+from difftraj_ros.planning.planner import Planner, PlanStatus
 from difftraj_ros.ros import conversions as messages
 from difftraj_ros.ros.interfaces import PLAN_ACTION, TRAJECTORY
 from difftraj_ros.ros.planner_node import PlannerNode
@@ -137,6 +138,69 @@ def test_names_the_node_does_not_own_pass_through_and_changes_apply_after_valida
     [result] = planner.set_parameters([Parameter("candidates", value=8)])
     planner.settle_configuration()   # built off the executor
     assert result.successful and planner.planner is not before and planner.planner.config.candidates == 8
+
+
+SEVERAL = {"scvx.backend": "cvxpy", "scvx.virtual_control_weight": 2345.0, "candidates": 9}   # cvxpy compiles: slow
+
+
+@pytest.mark.parametrize("service, name", [(SetParameters, "set_parameters"),
+                                           (SetParametersAtomically, "set_parameters_atomically")])
+def test_several_parameters_answered_success_are_in_force_for_the_very_next_plan(executor, ros_context,
+                                                                                   planner_pipeline, tmp_path,
+                                                                                   obstacle_map, service, name):
+    """issue 34: a set_parameters of three names (one build each, the first slow) was answered success and
+    the next plan waited for the first build only, with the old ``candidates``."""
+    harness = Harness(executor, ros_context, planner_pipeline, tmp_path, state_timeout_s=0.0)   # the builds take s
+    harness.send_map(obstacle_map)
+    harness.send_state()
+    harness.settle()
+    parameters = [Parameter(key, value=value).to_parameter_msg() for key, value in SEVERAL.items()]
+    response = call(executor, harness.node.create_client(service, f"/planner/{name}"),
+                    service.Request(parameters=parameters))
+    results = response.results if service is SetParameters else [response.result]
+    assert all(result.successful for result in results), results
+    assert harness.request_plan().message.startswith("plan 1: ")
+    plan, scvx = harness.planner.last_plan, harness.planner.planner.config.scvx
+    assert len(plan.candidates) == SEVERAL["candidates"] + 1, plan.message   # the samples and their mean
+    assert harness.received["status"][-1].candidates_sampled == SEVERAL["candidates"] + 1
+    assert (scvx.backend, scvx.virtual_control_weight) == (SEVERAL["scvx.backend"],
+                                                           SEVERAL["scvx.virtual_control_weight"])
+
+
+def test_a_set_whose_build_fails_is_put_back_so_the_value_read_back_is_in_force(harness, monkeypatch):
+    """A set is answered before its planner is built; a build that fails (out of memory: issue 34 reached
+    MemoryError after ~1,240 sets) puts the parameters back to the values plans use."""
+    warm_up = Planner.warm_up
+
+    def out_of_memory_at_777(planner):
+        if planner.config.scvx.virtual_control_weight == 777.0:
+            raise MemoryError("the build of the planner ran out of memory")
+        warm_up(planner)
+
+    monkeypatch.setattr(Planner, "warm_up", out_of_memory_at_777)
+    node, client = harness.planner, harness.node.create_client(SetParameters, "/planner/set_parameters")
+    in_force = node.planner.config.scvx.virtual_control_weight
+    request = SetParameters.Request(parameters=[Parameter(key, value=value).to_parameter_msg() for key, value in
+                                                (("scvx.virtual_control_weight", 777.0), ("candidates", 7))])
+    assert all(result.successful for result in call(harness.executor, client, request).results)
+    assert spin_until(harness.executor, lambda: node.get_parameter("scvx.virtual_control_weight").value == in_force)
+    configuration = node.settle_configuration()
+    assert configuration.config.scvx.virtual_control_weight == in_force
+    assert node.get_parameter("candidates").value == configuration.config.candidates == 16
+    [result] = node.set_parameters([Parameter("scvx.virtual_control_weight", value=778.0)])
+    assert result.successful and node.settle_configuration().config.scvx.virtual_control_weight == 778.0
+
+
+def test_a_megabyte_frame_id_is_quoted_in_a_few_hundred_characters(harness, obstacle_map):
+    harness.send_map(obstacle_map)
+    harness.send_state(frame_id="x" * 1_000_000)
+    harness.settle()
+    response = harness.request_plan()
+    assert "NO_INPUT" in response.message and "1000002 characters" in response.message
+    assert len(response.message) < 1000
+    rejection = next(msg for msg in harness.received["status"] if msg.plan_id == 0)
+    assert "frame 'xxx" in rejection.status_message and len(rejection.status_message) < 1000
+    assert all(len(status.message) < 2100 for array in harness.received["diagnostics"] for status in array.status)
 
 
 def test_a_model_with_non_finite_weights_is_refused(executor, ros_context, bundled_pipeline, tmp_path):
