@@ -23,10 +23,10 @@ import pytest
 import rclpy
 from difftraj_msgs.msg import LanderState
 from nav_msgs.msg import OccupancyGrid
-from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
+from rclpy.parameter import Parameter, parameter_value_to_python
 from ros_support import spin_until
 from std_srvs.srv import Trigger
 
@@ -87,6 +87,7 @@ class Client:
         self.executor.add_node(self.node)
         self.set_client = self.node.create_client(SetParameters, "/planner/set_parameters")
         self.atomic_client = self.node.create_client(SetParametersAtomically, "/planner/set_parameters_atomically")
+        self.get_client = self.node.create_client(GetParameters, "/planner/get_parameters")
         self.plan_client = self.node.create_client(Trigger, "/" + PLAN_SERVICE)
         self.state_pub = self.node.create_publisher(LanderState, "/" + LANDER_STATE, 10)
         self.map_pub = self.node.create_publisher(OccupancyGrid, "/" + RISK_MAP, MAP_QOS)
@@ -113,6 +114,11 @@ class Client:
         request = SetParameters.Request(parameters=[_message(name, value)])
         seconds, response = self.call(self.set_client, request, 30.0)
         return seconds, response.results[0] if response is not None else None
+
+    def get(self, name):
+        """The value of parameter ``name`` as the planner answers it."""
+        _, response = self.call(self.get_client, GetParameters.Request(names=[name]), 30.0)
+        return parameter_value_to_python(response.values[0])
 
     def send_inputs(self):
         now = self.node.get_clock().now().to_msg()
@@ -246,3 +252,43 @@ def test_a_storm_of_random_sets_during_plans_leaves_the_plan_service_answering(p
           f"planner {peak}")
     assert max(t for t, name, *_ in times if name != MODEL_SWITCH) <= ANSWER_S
     assert all(seconds <= 2 * FAST["deadline_s"] for seconds, _ in after)   # within a plan's own budget
+
+
+def resident_mib(pid):
+    """The process's resident set (VmRSS), MiB."""
+    line = next(line for line in Path(f"/proc/{pid}/status").read_text().splitlines() if line.startswith("VmRSS"))
+    return int(line.split()[1]) / 1024
+
+
+WEIGHTS = 300          # distinct scvx.virtual_control_weight sets (issue 34: 1,000 took RSS from 309 to 3,783 MiB)
+GROWTH_MIB = 250       # the most the planner may grow over them
+
+
+@pytest.mark.slow
+def test_distinct_virtual_control_weights_during_10_hz_plans_keep_memory_bounded(planner):
+    """The SCvx sub-problem cache once kept one problem per distinct weight; now every set is built and in
+    force (the value read back), plans go on at 10 Hz, and the planner grows by at most GROWTH_MIB."""
+    client, process = planner
+    assert client.set("replan_rate_hz", 10.0)[1].successful
+    assert client.set("state_timeout_s", 0.0)[1].successful   # a plan on the loaded machine can outlast 1 s
+    weights = np.geomspace(2.0, 5e6, WEIGHTS + 10)
+    for weight in weights[:10]:   # the first builds allocate what any build needs (torch, Clarabel)
+        assert client.set("scvx.virtual_control_weight", float(weight))[1].successful
+    plan_times(client, 1)
+    before = resident_mib(process.pid)
+    start = time.monotonic()
+    for index, weight in enumerate(weights[10:]):
+        if index % 10 == 0:
+            client.send_inputs()
+        seconds, result = client.set("scvx.virtual_control_weight", float(weight))
+        assert result is not None and result.successful, (weight, result)
+        spin_until(client.executor, lambda: False, 0.05)   # a timer plan in between: each set built
+    # The first plan waits for every set answered before it (its inputs may age meanwhile); the next plans.
+    (_, first), (seconds, message) = plan_times(client, 2)
+    after = resident_mib(process.pid)
+    read_back = client.get("scvx.virtual_control_weight")
+    print(f"\n{WEIGHTS} distinct weights in {time.monotonic() - start:.0f} s: RSS {before:.0f} -> {after:.0f} MiB; "
+          f"last plan {message[:40]!r} in {seconds:.2f} s")
+    assert process.poll() is None and first.startswith("plan ") and ": OK" in message, (first, message)
+    assert read_back == float(weights[-1])
+    assert after - before <= GROWTH_MIB
