@@ -49,8 +49,9 @@ class McapLog:
     """An MCAP file being written; see the module docstring for the format and crash safety.
 
     ``McapLog(path, chunked=False)`` creates ``path`` (and its parent folders), replacing any
-    file there. Use it as a context manager or call :meth:`close`, which writes the summary
-    and footer (idempotent). A topic keeps the type and durability of its first message.
+    file there; when even its header cannot be written (a full disk) the file is removed again.
+    Use it as a context manager or call :meth:`close`, which writes the summary and footer
+    (idempotent). A topic keeps the type and durability of its first message.
     """
 
     def __init__(self, path, *, chunked=False):
@@ -60,8 +61,12 @@ class McapLog:
         self._file = open(self.path, "wb")
         compression = CompressionType.ZSTD if chunked else CompressionType.NONE
         self._writer = Writer(self._file, use_chunking=chunked, compression=compression, chunk_size=CHUNK_SIZE)
-        self._writer.start(profile=PROFILE, library=LIBRARY)
-        self._file.flush()
+        try:
+            self._writer.start(profile=PROFILE, library=LIBRARY)
+            self._file.flush()
+        except OSError:
+            self.discard()
+            raise
         self._schema_ids = {}     # type name -> schema id
         self._channels = {}       # (topic, type name) -> (channel id, transient_local)
         self._closed_size = None  # file size once closed
@@ -132,6 +137,15 @@ class McapLog:
             self._file.close()
             if self._closed_size is None:
                 self._closed_size = self.path.stat().st_size
+
+    def discard(self):
+        """Close and remove the file without a summary (a log nothing of value reached)."""
+        try:
+            self._file.close()
+        except OSError:
+            pass   # the buffer could not be written either: it is removed anyway
+        self._closed_size = 0
+        self.path.unlink(missing_ok=True)
 
     def chunk_index_bytes(self, more_bytes=0):
         """An upper bound of the bytes the chunk indexes will take in the summary, with ``more_bytes``

@@ -28,6 +28,9 @@ Faults
       (closed if possible; a file left without a footer is recoverable with ``difftraj mcap
       recover``), the fault is recorded, and the next write at least :data:`RETRY_S` later tries a
       new file in the same directory.
+    - No litter: a file none of whose batches reached the disk (a retry on a disk still full) is
+      removed when it is given up, as is one whose header could not be written; the fault says
+      since when logging is down.
 
 ``report(level, message)`` is told every change (``"error"`` on a fault, ``"ok"`` when logging
 resumes); the node turns it into ``/diagnostics`` and its PlanStatus messages. Thread-safe.
@@ -65,6 +68,8 @@ class PlanLog:
         self.fault = None          # why the log is not being written now (None: fine, or off)
         self.files = []            # every file this run opened and still keeps, in order
         self._retry_at = 0.0
+        self._down_since = None    # UTC time of the first fault since logging last worked
+        self._flushed = False      # whether a batch of the current file reached the disk
         self._latched = {}         # topic -> (msg, type name, data, publish time) of the newest transient-local
         self._latched_in_file = set()   # topics whose latched record the current file holds
         self._plan_budget = None   # bytes a plan's capped records may still take (None: no cap)
@@ -110,15 +115,20 @@ class PlanLog:
             try:
                 if self._should_split(batch, now_ns):
                     self._split()
+                    if self._log is None:
+                        return   # the next file could not be opened: a fault, reported
                 for topic, msg, type_name, data, transient_local, publish_time_ns in batch:
                     self._log.write_serialized(topic, type_name, data, now_ns, transient_local, publish_time_ns)
                     if transient_local:
                         self._latched[topic] = (msg, type_name, data, publish_time_ns)
                         self._latched_in_file.add(topic)
                 self._log.flush()
+                self._flushed = True
+                if self.fault is not None:   # resumed only once a batch reached the disk
+                    self.fault = self._down_since = None
+                    self._report("ok", f"logging resumed in {self._log.path}")
             except OSError as exc:
-                self._fail(f"cannot write {self._log.path}: {exc}; the file is given up (difftraj mcap recover "
-                           f"reads it), logging resumes in a new file when possible")
+                self._fail(exc)
 
     def close(self):
         """Close the file (complete, with its summary); later writes are dropped."""
@@ -164,23 +174,34 @@ class PlanLog:
             self._log = McapLog(self.directory / name, chunked=True)
         except OSError as exc:
             self._log = None
-            self.fault = f"cannot open a log in {self.directory}: {exc}; planning goes on without a log"
-            self._retry_at = time.monotonic() + RETRY_S
-            self._report("error", self.fault)
+            self._down(f"cannot open a log in {self.directory}: {exc}; planning goes on without a log")
             return False
         self.files.append(self._log.path)
-        self._latched_in_file = set()
-        if self.fault is not None:
-            self.fault = None
-            self._report("ok", f"logging resumed in {self._log.path}")
+        self._latched_in_file, self._flushed = set(), False
         return True
 
-    def _fail(self, reason):
+    def _fail(self, exc):
+        """A write failed with ``exc``: give the file up, or remove it when none of its batches reached the disk."""
         log, self._log = self._log, None
-        try:
-            log.close()
-        except (OSError, ValueError):
-            pass   # the disk refused the footer too: the file stays recoverable
-        self.fault = reason
+        if log is None:   # closing the full file failed before the next one was opened
+            self._down(f"cannot finish the log file: {exc}; logging resumes in a new file when possible")
+            return
+        if self._flushed:
+            try:
+                log.close()
+            except (OSError, ValueError):
+                pass   # the disk refused the footer too: the file stays recoverable
+            outcome = "the file is given up (difftraj mcap recover reads it)"
+        else:
+            log.discard()
+            self.files.remove(log.path)
+            outcome = "none of it reached the disk: the file is removed"
+        self._down(f"cannot write {log.path}: {exc}; {outcome}, logging resumes in a new file when possible")
+
+    def _down(self, reason):
+        """Record the fault ``reason`` (with since when logging is down), report it, retry after RETRY_S."""
+        if self._down_since is None:
+            self._down_since = datetime.now(timezone.utc)
+        self.fault = f"{reason} (logging down since {self._down_since:%Y-%m-%d %H:%M:%S} UTC)"
         self._retry_at = time.monotonic() + RETRY_S
-        self._report("error", reason)
+        self._report("error", self.fault)

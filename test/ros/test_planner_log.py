@@ -1,7 +1,11 @@
 """The planner's MCAP logs open in every reader (rosbags, mcap) whatever the order inputs arrive in,
 and split into complete files by size and duration."""
 
+import json
+import subprocess
+import sys
 import threading
+from pathlib import Path
 
 import numpy as np
 from difftraj_msgs.msg import LanderState
@@ -140,3 +144,48 @@ def test_a_duration_split_and_the_file_cap(tmp_path):
     for path in files:
         topics = read_everywhere(path)
         assert topics.count("/planner/trajectory") == 12   # 60 s of plans every 5 s
+
+
+# A PlanLog in its own process (RLIMIT_FSIZE is per process): a first file, then every file this process
+# writes limited to just over the first one's size (a disk that fills up: its next batch fails, and each
+# retry's header fits but its batch does not), then to 10 bytes (not even a header), then no limit.
+FULL_DISK = """
+import json, random, resource, signal, string, sys
+from pathlib import Path
+from std_msgs.msg import String
+import difftraj_ros.ros.plan_log as plan_log
+plan_log.RETRY_S = 0.0
+directory, events, seen = Path(sys.argv[1]), [], []
+log = plan_log.PlanLog(directory, lambda kind, message: events.append(kind))
+log.write([("/planner/status", String(data="first"), False, None)], 1)
+first = log.path
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+rng = random.Random(0)
+noise = "".join(rng.choice(string.ascii_letters) for _ in range(20000))   # zstd cannot shrink it much
+for limit in (first.stat().st_size + 100, 10):
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, hard))
+    for time in range(3):
+        log.write([("/planner/status", String(data=noise), False, None)], 2 + time)
+        seen.append(sorted(p.name for p in directory.iterdir()))
+fault = log.fault
+resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+log.write([("/planner/status", String(data="resumed"), False, None)], 10)
+log.close()
+print(json.dumps({"first": first.name, "seen": seen, "fault": fault, "events": events,
+                  "files": sorted(p.name for p in directory.iterdir())}))
+"""
+
+
+def test_a_full_disk_leaves_no_empty_files_and_the_fault_says_since_when(tmp_path):
+    """issue 34: each 5-s retry on a full disk left a 0-byte planner_*.mcap that readers reject."""
+    repo = Path(__file__).resolve().parents[2]
+    done = subprocess.run([sys.executable, "-c", FULL_DISK, str(tmp_path)], cwd=repo, capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr[-3000:]
+    out = json.loads(done.stdout)
+    assert all(files == [out["first"]] for files in out["seen"]), out["seen"]   # the given-up first file only
+    assert "logging down since" in out["fault"] and "UTC" in out["fault"]
+    assert out["events"][0] == "error" and out["events"][-1] == "ok" and out["events"].count("ok") == 1
+    [resumed] = [name for name in out["files"] if name != out["first"]]
+    assert read_everywhere(tmp_path / resumed) == ["/planner/status"]
