@@ -1,8 +1,13 @@
 """The ROS interface of the planning graph, named once: topics, services, actions and their QoS.
 
-Names are relative (resolved against the node's namespace and remappings, as nav2 does), except
-``/diagnostics``, which is global by convention. Code that needs the name a topic really has in
-the graph (the MCAP log, for instance) asks the publisher or subscription (``.topic_name``).
+The constants are the names a client in the planner's namespace uses for a planner of the default
+name (``planner/trajectory``). The planner itself creates its outputs, services and action
+node-relative (:func:`own`: ``~/trajectory``), so ``-r __node:=NAME`` and ``-r __ns:=/NS`` move
+them all together with the node, as its parameter and lifecycle services move; its inputs are
+namespace-relative (``lander/state``, ``landing/risk_map``: remap them with ``-r lander/state:=...``
+to read another publisher's). ``/diagnostics`` is global by convention. Code that needs the name a
+topic really has in the graph (the MCAP log, for instance) asks the publisher or subscription
+(``.topic_name``).
 """
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -38,6 +43,12 @@ ACTION_SERVICE_QOS = QoSProfile(depth=ACTION_REQUEST_DEPTH, history=HistoryPolic
 MAP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+def own(name):
+    """The node-relative form of planner interface ``name``: ``planner/trajectory`` → ``~/trajectory``."""
+    return "~/" + name.split("/", 1)[1]
+
+
 def is_planner_output(topic):
-    """Whether resolved topic ``topic`` (e.g. ``/ns/planner/status``) is one the planner publishes."""
-    return topic == DIAGNOSTICS or any(topic.endswith("/" + name) for name in PLANNER_OUTPUTS[:-1])
+    """Whether resolved topic ``topic`` (``/ns/NAME/status`` for any planner name) is one a planner publishes."""
+    leaves = {name.split("/", 1)[1] for name in PLANNER_OUTPUTS[:-1]}
+    return topic == DIAGNOSTICS or (topic.count("/") >= 2 and topic.rsplit("/", 1)[1] in leaves)

@@ -23,16 +23,20 @@ from difftraj_ros.scvx.solver import estimate_t_f
 # PlanStatus values that are a warning (the inputs, or the caller), not a planning error.
 WARNING_STATUSES = (Status.NO_INPUT, Status.STALE_INPUT, Status.CANCELED)
 
-PUBLISHED = (("trajectory", Trajectory, names.TRAJECTORY), ("status", PlanStatus, names.PLAN_STATUS),
-             ("path", PathMsg, names.PATH), ("markers", MarkerArray, names.CANDIDATE_MARKERS),
-             ("candidates", PlanCandidates, names.PLAN_CANDIDATES), ("diagnostics", DiagnosticArray, names.DIAGNOSTICS))
+# Node-relative (interfaces.own): a renamed or namespaced planner publishes under its own name.
+PUBLISHED = (("trajectory", Trajectory, names.own(names.TRAJECTORY)),
+             ("status", PlanStatus, names.own(names.PLAN_STATUS)),
+             ("path", PathMsg, names.own(names.PATH)), ("markers", MarkerArray, names.own(names.CANDIDATE_MARKERS)),
+             ("candidates", PlanCandidates, names.own(names.PLAN_CANDIDATES)),
+             ("diagnostics", DiagnosticArray, names.DIAGNOSTICS))
 
 
 class PlanOutputs:
     """The planner's publishers on ``node`` (created here, removed by :meth:`destroy`).
 
     ``frame_id``: the inertial frame on every output; ``diagnostic_name``: the prefix of the
-    DiagnosticStatus names (``planner: planning``, ``planner: log``).
+    DiagnosticStatus names, the node's full name (``/ns/planner: planning``, ``/ns/planner: log``), so that
+    two planners are told apart on ``/diagnostics``.
     """
 
     def __init__(self, node, frame_id, diagnostic_name):

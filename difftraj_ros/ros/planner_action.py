@@ -40,7 +40,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 
 from difftraj_ros.core.validation import bounded
 from difftraj_ros.planning.planner import PlanStatus
-from difftraj_ros.ros.interfaces import ACTION_SERVICE_QOS, PLAN_ACTION
+from difftraj_ros.ros.interfaces import ACTION_SERVICE_QOS, PLAN_ACTION, own
 from difftraj_ros.ros.plan_request import ExecuteRequest
 
 REJECTION_LOG_PERIOD_S = 1.0   # rejected goals are logged at most once per period (a burst: one line)
@@ -67,7 +67,7 @@ class PlanLandingServer:
         self._closing = None                  # why goals are refused and stopped (close()), None while open
         self.last_result_at = -math.inf       # time.monotonic() when an execute callback last returned
         self.server = ActionServer(
-            node, PlanLanding, PLAN_ACTION, execute_callback=self._execute, goal_callback=self._on_goal,
+            node, PlanLanding, own(PLAN_ACTION), execute_callback=self._execute, goal_callback=self._on_goal,
             handle_accepted_callback=self._on_accepted, cancel_callback=lambda _: CancelResponse.ACCEPT,
             callback_group=MutuallyExclusiveCallbackGroup(), goal_service_qos_profile=ACTION_SERVICE_QOS,
             result_service_qos_profile=ACTION_SERVICE_QOS, cancel_service_qos_profile=ACTION_SERVICE_QOS)

@@ -141,7 +141,7 @@ class PlannerNode(LifecycleNode):
                 self.destroy_node()
                 raise ConfigError("node", f"another node named {fqn} is already running in ROS domain {domain}: "
                                           "stop it, or start this one under another name (--ros-args -r __node:=NAME "
-                                          "or -r __ns:=/NAMESPACE)")
+                                          "or -r __ns:=/NAMESPACE: its topics, services and action move with it)")
             if time.monotonic() >= until:
                 return
             time.sleep(0.05)
@@ -216,10 +216,10 @@ class PlannerNode(LifecycleNode):
 
     def on_activate(self, state):
         self.inputs = InputCache(self, lambda: self.settings, self._report_rejections)
-        self.outputs = PlanOutputs(self, self.settings.frame_id, NODE_NAME)
+        self.outputs = PlanOutputs(self, self.settings.frame_id, self.get_fully_qualified_name())
         self.keep_outs = KeepOutInput(self, lambda: (self.settings.frame_id, MAX_KEEP_OUTS), self.get_logger().warning)
         self._closing = None
-        self._service = self.create_service(Trigger, names.PLAN_SERVICE, self._on_plan_request,
+        self._service = self.create_service(Trigger, names.own(names.PLAN_SERVICE), self._on_plan_request,
                                             callback_group=self._plan_group)
         self._action = PlanLandingServer(self, lambda: self.settings.goal_queue)
         # its own group: on a multi-threaded executor the inputs are polled while a plan runs

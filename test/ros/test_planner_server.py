@@ -12,24 +12,29 @@ import time
 
 import numpy as np
 import pytest
+import rclpy.node
 import torch
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
 from difftraj_msgs.action import PlanLanding
+from difftraj_msgs.msg import LanderState, Trajectory
 from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
-from planner_harness import Harness
+from nav_msgs.msg import OccupancyGrid
+from planner_harness import FAST, Harness
 from rcl_interfaces.srv import SetParameters, SetParametersAtomically
 from rclpy.action import ActionClient
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
 from ros_support import spin_until
 from rosgraph_msgs.msg import Clock as ClockMsg
+from std_srvs.srv import Trigger
 
 from difftraj_ros.core.risk_map import RiskMap
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.planning.planner import Planner, PlanStatus
 from difftraj_ros.ros import conversions as messages
-from difftraj_ros.ros.interfaces import PLAN_ACTION, TRAJECTORY
+from difftraj_ros.ros.interfaces import MAP_QOS, PLAN_ACTION, TRAJECTORY
 from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.vehicle.problem import Problem
 
@@ -296,6 +301,41 @@ def test_fine_and_coarse_maps_get_a_typed_status(executor, ros_context, planner_
     assert "internal error" not in response.message
     if expected == PlanStatus.NO_INPUT:
         assert "outside the physical range [1e-06, 1e+09] m" in response.message
+
+
+def test_two_renamed_planners_in_one_domain_each_answer_only_their_own_requests(executor, ros_context,
+                                                                                  planner_pipeline, tmp_path,
+                                                                                  obstacle_map):
+    """issue 34: ``-r __node:=NAME`` (the duplicate-name refusal's advice) moved only the parameter and lifecycle
+    services; two renamed planners both served /planner/plan and both planned each request."""
+    overrides = [Parameter(k, value=v) for k, v in {**FAST, "mcap_dir": str(tmp_path), "state_timeout_s": 0.0}.items()]
+    planners = {name: PlannerNode(pipeline=planner_pipeline, context=ros_context, parameter_overrides=overrides,
+                                  cli_args=["--ros-args", "-r", f"__node:={name}"])
+                for name in ("planner_a", "planner_b")}
+    client = rclpy.node.Node("client", context=ros_context)
+    for node in (*planners.values(), client):
+        executor.add_node(node)
+    received = {name: [] for name in planners}
+    for name in planners:
+        client.create_subscription(Trajectory, f"/{name}/trajectory", received[name].append, 10)
+    diagnostics = []
+    client.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
+    state_pub = client.create_publisher(LanderState, "lander/state", 10)
+    map_pub = client.create_publisher(OccupancyGrid, "landing/risk_map", MAP_QOS)
+    assert spin_until(executor, lambda: state_pub.get_subscription_count() == 2 == map_pub.get_subscription_count())
+    map_pub.publish(messages.risk_map_to_msg(obstacle_map, client.get_clock().now().to_msg(), "map"))
+    state_pub.publish(messages.state_to_msg(Problem().x0, client.get_clock().now().to_msg(), "map"))
+    assert spin_until(executor, lambda: all(p.inputs.take() or p.state is not None for p in planners.values()))
+    assert client.get_service_names_and_types_by_node("planner_a", "/") and "/planner/plan" not in dict(
+        client.get_service_names_and_types())
+    for name in ("planner_a", "planner_a", "planner_b"):
+        response = call(executor, client.create_client(Trigger, f"/{name}/plan"), Trigger.Request(), timeout=300.0)
+        assert response.success, response.message
+    assert spin_until(executor, lambda: len(received["planner_a"]) == 2 and len(received["planner_b"]) == 1)
+    assert [msg.plan_id for msg in received["planner_a"]] == [1, 2] and received["planner_b"][0].plan_id == 1
+    assert (planners["planner_a"].plan_id, planners["planner_b"].plan_id) == (2, 1)
+    names = {status.name for array in diagnostics for status in array.status}
+    assert {"/planner_a: planning", "/planner_b: planning"} <= names, names
 
 
 # --- the action ---------------------------------------------------------------------------------
