@@ -110,6 +110,7 @@ class PlannerNode(LifecycleNode):
         self.inputs = self.outputs = None   # InputCache and PlanOutputs while active
         self.keep_outs = None                # KeepOutInput (landing/keep_outs) while active
         self._service = self._action = self._poll_timer = self.timer = None
+        self._retiring = None         # the action server of the last deactivate, until its goals' results are sent
         self._closing = None          # why requests in flight are being stopped (deactivate, shutdown), or None
         self._clock_warned_at = 0.0
         try:
@@ -215,6 +216,9 @@ class PlannerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state):
+        if self._retiring is not None:   # the last deactivate's goals: their results are sent by now or lost
+            self._retiring.destroy()
+            self._retiring = None
         self.inputs = InputCache(self, lambda: self.settings, self._report_rejections)
         self.outputs = PlanOutputs(self, self.settings.frame_id, self.get_fully_qualified_name())
         self.keep_outs = KeepOutInput(self, lambda: (self.settings.frame_id, MAX_KEEP_OUTS), self.get_logger().warning)
@@ -252,7 +256,7 @@ class PlannerNode(LifecycleNode):
         if not self.plan_lock.acquire(blocking=False):
             return False
         self.plan_lock.release()
-        return self._action is None or self._action.settled()
+        return all(action is None or action.settled() for action in (self._action, self._retiring))
 
     def _stop_requests(self, reason):
         """Refuse new goals, stop the plan in progress within one step or iteration, abort waiting goals."""
@@ -262,28 +266,54 @@ class PlannerNode(LifecycleNode):
 
     def _deactivate(self, reason):
         self._stop_requests(reason)
-        deadline = time.monotonic() + SETTLE_TIMEOUT_S
-        while not self.settled() and time.monotonic() < deadline:
-            time.sleep(LOCK_POLL_S)   # on a multi-threaded executor the goals' callbacks run meanwhile
-        if self._action is not None:
-            if self._action.settled():   # the last result response leaves before its service goes away
-                time.sleep(max(self._action.last_result_at + RESULT_SEND_S - time.monotonic(), 0.0))
-            else:
-                self.get_logger().warning(f"{reason}: plan_landing goals still running after {SETTLE_TIMEOUT_S:g} s "
-                                          "(a single-threaded executor cannot finish them); their results are lost")
+        if isinstance(self.executor, MultiThreadedExecutor):   # the goals' callbacks run meanwhile
+            deadline = time.monotonic() + SETTLE_TIMEOUT_S
+            while not self.settled() and time.monotonic() < deadline:
+                time.sleep(LOCK_POLL_S)
         with self.plan_lock:   # the plan in flight has stopped (and is logged) first
             for timer in (self.timer, self._poll_timer):
                 if timer is not None:
                     self.destroy_timer(timer)
-            if self._action is not None:
-                self._action.destroy()
             if self._service is not None:
                 self.destroy_service(self._service)
             for part in (self.outputs, self.inputs, self.keep_outs):
                 if part is not None:
                     part.destroy()
-            self._service = self._action = self._poll_timer = self.timer = None
+            action, self._action = self._action, None
+            self._service = self._poll_timer = self.timer = None
             self.outputs = self.inputs = self.keep_outs = None
+        if action is not None:
+            self._retire(action, reason)
+
+    def _retire(self, action, reason):
+        """Destroy the action server once every accepted goal's result is with it and sent. On a
+        single-threaded executor (the node composed into another process) the aborted goals' callbacks
+        run only after this transition returns: a steady timer destroys the server then (within a few
+        spins), or after :data:`SETTLE_TIMEOUT_S` with a warning that their results are lost."""
+        deadline = time.monotonic() + SETTLE_TIMEOUT_S
+        holder = []
+
+        def sent():
+            return action.settled() and time.monotonic() >= action.last_result_at + RESULT_SEND_S
+
+        def check():
+            if self._retiring is not action:   # destroyed meanwhile (activate, destroy_node)
+                self.destroy_timer(holder[0])
+                return
+            if not sent() and time.monotonic() < deadline:
+                return
+            if not action.settled():
+                self.get_logger().warning(f"{reason}: plan_landing goals still running after {SETTLE_TIMEOUT_S:g} s; "
+                                          "their results are lost")
+            if holder:
+                self.destroy_timer(holder[0])
+            action.destroy()
+            self._retiring = None
+
+        self._retiring = action
+        if sent():
+            return check()
+        holder.append(self.create_timer(LOCK_POLL_S, check, clock=Clock(clock_type=ClockType.STEADY_TIME)))
 
     def _cleanup(self):
         self.close_log()
@@ -598,6 +628,8 @@ class PlannerNode(LifecycleNode):
             self._closing = True   # a build in progress puts nothing in force
         if self.activated:
             self._deactivate("the node is shutting down")
+        if self._retiring is not None:
+            self._retiring.destroy()
         self.close_log()
         self._worker.shutdown(wait=True)
         return super().destroy_node()

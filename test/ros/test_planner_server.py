@@ -517,6 +517,36 @@ def test_deactivating_during_a_slow_goal_aborts_it_and_the_waiting_one_with_thei
     assert harness.planner.last_plan.status == PlanStatus.CANCELED and not harness.planner.activated
 
 
+def test_on_a_single_threaded_executor_deactivate_delivers_the_queued_goals_results(executor, ros_context,
+                                                                                     planner_pipeline, tmp_path,
+                                                                                     obstacle_map):
+    """issue 34: composed into a single-threaded executor, deactivate with queued goals waited 10 s (their
+    callbacks cannot run while the transition does) and lost their results. Now the transition returns
+    and the action server goes once the aborted goals' results are sent. The composing process
+    deactivates from its own thread while the executor is between spins, the goals accepted."""
+    harness = Harness(executor, ros_context, planner_pipeline, tmp_path, state_timeout_s=0.0)
+    harness.send_map(obstacle_map)
+    harness.send_state()
+    assert spin_until(executor, lambda: harness.planner.state is not None and harness.planner.risk_map is not None)
+    client = ActionClient(harness.node, PlanLanding, PLAN_ACTION)
+    assert client.wait_for_server(timeout_sec=5.0)
+    sent = [client.send_goal_async(PlanLanding.Goal(use_state=False)) for _ in range(4)]
+    # rclpy runs a goal's execute task at the next spin: stopped right after the first acceptance, it is
+    # accepted and scheduled, not run, as any goal queued behind a plan
+    assert spin_until(executor, lambda: harness.planner._action._unfinished >= 1)
+    begin = time.monotonic()
+    harness.planner.trigger_deactivate()
+    returned = time.monotonic() - begin
+    assert spin_until(executor, lambda: all(s.done() for s in sent))
+    results = [s.result().get_result_async() for s in sent if s.result().accepted]   # later ones refused: closing
+    assert spin_until(executor, lambda: all(r.done() for r in results), timeout=5.0), "a queued goal got no result"
+    delay = time.monotonic() - begin
+    assert results and [r.result().status for r in results] == [6] * len(results)   # GoalStatus.STATUS_ABORTED
+    assert all("aborted: the node is deactivating" in r.result().result.trajectory.status_message for r in results)
+    assert spin_until(executor, lambda: harness.planner.settled() and harness.planner._retiring is None, 5.0)
+    print(f"\ndeactivate returned in {returned:.2f} s, {len(results)} goals' results {delay:.2f} s after it began")
+
+
 # --- log faults ---------------------------------------------------------------------------------
 
 def test_a_log_that_cannot_be_opened_is_reported_and_the_node_plans_without_it(
