@@ -14,7 +14,9 @@ Files
 Order and times
     Each record's log time is the node clock when it is written (non-decreasing within a file,
     :class:`~difftraj_ros.ros.mcap_writer.McapLog` enforces it), and its publish time is when the
-    message arrived (inputs) or was published (outputs).
+    message arrived (inputs) or was published (outputs). When the node clock jumps back (sim time:
+    a ``/clock`` restarted or rewound) the file is closed and a new one starts at the new time, so
+    the records keep their own times and order in each file, and ``report`` says so.
 
 A cap per plan
     :meth:`PlanLog.start_plan` opens a plan's byte budget; records written with ``capped=True``
@@ -113,7 +115,12 @@ class PlanLog:
                 if time.monotonic() < self._retry_at or not self._open():
                     return
             try:
-                if self._should_split(batch, now_ns):
+                if self._log.last_log_time_ns is not None and now_ns < self._log.last_log_time_ns:
+                    jump_s = (self._log.last_log_time_ns - now_ns) * 1e-9
+                    self._split(now_ns)
+                    self._report("ok", f"the node clock jumped back {jump_s:.6g} s: the log continues in a new "
+                                       f"file, {self.path}")
+                elif self._should_split(batch, now_ns):
                     self._split()
                     if self._log is None:
                         return   # the next file could not be opened: a fault, reported
@@ -150,13 +157,15 @@ class PlanLog:
         summary = SUMMARY_RESERVE + log.chunk_index_bytes(size)
         return bool(self.split_bytes) and log.bytes_written + size + summary > self.split_bytes
 
-    def _split(self):
-        """Close the current file and continue in a new one (with the latched records first)."""
+    def _split(self, start_ns=None):
+        """Close the current file and continue in a new one, with the latched records first, logged at
+        ``start_ns`` (None: the last log time of the closed file)."""
         log, self._log = self._log, None
         log.close()
         if self._open():
+            at = log.last_log_time_ns if start_ns is None else start_ns
             for topic, (_, type_name, data, publish_time_ns) in self._latched.items():
-                self._log.write_serialized(topic, type_name, data, log.last_log_time_ns, True, publish_time_ns)
+                self._log.write_serialized(topic, type_name, data, at, True, publish_time_ns)
                 self._latched_in_file.add(topic)
             self._prune()
 

@@ -63,7 +63,8 @@ USAGE = ("The planner node: lander/state (difftraj_msgs/LanderState) and landing
          "the planner/plan service, the planner/plan_landing action and the replan timer; logs to MCAP.\n"
          "Lifecycle: planner/change_state. Documentation: docs/planner_node.md.")
 POLL_PERIOD_S = 0.1           # steady timer: take the newest inputs, report due rejections
-CLOCK_WARNING_PERIOD_S = 1.0  # how often /diagnostics says that no /clock has arrived
+CLOCK_WARNING_PERIOD_S = 1.0  # how often the status and /diagnostics say that /clock is missing or stopped
+CLOCK_STALL_S = 1.0           # sim time unchanged this long (steady s) with a replan rate: /clock has stopped
 CONFIGURE_ERRORS = (ConfigError, ModelFileError, ValueError, TypeError, OSError)
 LOCK_POLL_S = 0.02            # how often a request waiting for the plan in progress checks should_stop
 SETTLE_TIMEOUT_S = 10.0       # deactivate waits this long at most for the goals' results to be with the server
@@ -113,6 +114,7 @@ class PlannerNode(LifecycleNode):
         self._retiring = None         # the action server of the last deactivate, until its goals' results are sent
         self._closing = None          # why requests in flight are being stopped (deactivate, shutdown), or None
         self._clock_warned_at = 0.0
+        self._clock_seen = (None, 0.0)   # (node clock ns, steady time it first read so): a stopped /clock
         try:
             self.parameters = ParameterHandler(self, lambda: self.configuration, self._apply_configuration, pipeline)
         except ConfigError:
@@ -462,11 +464,32 @@ class PlannerNode(LifecycleNode):
         self.inputs.take()
         for report in self.inputs.due_reports():
             self._report_rejections(report)
-        now = time.monotonic()
-        if self._waiting_for_clock() and now - self._clock_warned_at >= CLOCK_WARNING_PERIOD_S:
-            self._clock_warned_at = now
-            self.outputs.publish_diagnostics(DiagnosticStatus.WARN, "use_sim_time is true and no /clock has "
-                                             "arrived: the replan timer and staleness wait for it (replay --clock)", {})
+        self._watch_clock(time.monotonic())
+
+    def _watch_clock(self, now):
+        """With ``use_sim_time``: say why nothing is planned (a status with plan_id 0 and a WARN diagnostic,
+        at most every :data:`CLOCK_WARNING_PERIOD_S`) while no ``/clock`` has arrived, or while it has not
+        advanced for :data:`CLOCK_STALL_S` and the replan timer waits for it."""
+        clock = self.get_clock()
+        if not clock.ros_time_is_active:
+            return
+        ns = clock.now().nanoseconds
+        if ns != self._clock_seen[0]:
+            self._clock_seen = (ns, now)
+        stalled = now - self._clock_seen[1]
+        if now - self._clock_warned_at < CLOCK_WARNING_PERIOD_S:
+            return
+        if ns == 0:
+            message = ("use_sim_time is true and no /clock has arrived: the replan timer and staleness wait for "
+                       "it (replay --clock)")
+        elif stalled >= CLOCK_STALL_S and self.settings.replan_rate_hz > 0:
+            message = (f"use_sim_time is true and /clock has not advanced for {stalled:.3g} s (stopped at "
+                       f"{ns * 1e-9:.9g} s): the replan timer waits for it")
+        else:
+            return
+        self._clock_warned_at = now
+        self.outputs.publish_diagnostics(DiagnosticStatus.WARN, message, {})
+        self._log([self.outputs.publish_status(Plan(PlanStatus.NO_INPUT, message), 0, 0.0)])
 
     def _report_rejections(self, report):
         self.get_logger().warning(report.message)   # bounded: Rejections.message

@@ -146,6 +146,27 @@ def test_a_duration_split_and_the_file_cap(tmp_path):
         assert topics.count("/planner/trajectory") == 12   # 60 s of plans every 5 s
 
 
+def test_a_clock_jump_back_starts_a_new_file_in_which_the_records_keep_their_times(tmp_path, obstacle_map):
+    """issue 34: after /clock jumped back 500 s every record of that phase was logged at one time (a file's
+    log times may not decrease)."""
+    events = []
+    log = PlanLog(tmp_path, lambda kind, message: events.append((kind, message)))
+    risk_map = ("/landing/risk_map", messages.risk_map_to_msg(obstacle_map, messages.seconds_to_stamp(0.0), "map"),
+                True, None)
+    for second in (1000, 1001, 1002):
+        log.write([risk_map, *attempt_records(second)], second * SECOND)
+    for second in (500, 501, 502):   # the clock jumped back 502 s
+        log.write([risk_map, *attempt_records(second)], second * SECOND)
+    log.close()
+    first, second = log.files
+    assert [kind for kind, message in events] == ["ok"] and "jumped back 502 s" in events[0][1], events
+    with open(second, "rb") as stream:
+        times = [message.log_time for _, _, message in make_reader(stream).iter_messages(log_time_order=False)]
+    assert times == sorted(times) and times[0] == 500 * SECOND and times[-1] == 502 * SECOND
+    assert read_everywhere(second)[0] == "/landing/risk_map"   # the new file replays alone
+    assert read_everywhere(first).count("/planner/status") == 3
+
+
 # A PlanLog in its own process (RLIMIT_FSIZE is per process): a first file, then every file this process
 # writes limited to just over the first one's size (a disk that fills up: its next batch fails, and each
 # retry's header fits but its batch does not), then to 10 bytes (not even a header), then no limit.

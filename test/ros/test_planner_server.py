@@ -255,6 +255,36 @@ def test_with_sim_time_the_node_follows_clock(executor, ros_context, bundled_pip
     assert harness.received["trajectory"][-1].header.stamp == day_old   # stamps from the node clock
 
 
+def test_when_clock_stops_the_status_and_diagnostics_say_why_nothing_is_planned(executor, ros_context,
+                                                                                  planner_pipeline, tmp_path,
+                                                                                  obstacle_map):
+    """issue 34: when /clock stopped, the timer's plans stopped silently (no status, no diagnostic)."""
+    harness = Harness(executor, ros_context, planner_pipeline, tmp_path, use_sim_time=True, replan_rate_hz=10.0,
+                      state_timeout_s=0.0)
+    clock_pub = harness.node.create_publisher(ClockMsg, "/clock", 10)
+
+    def run_clock(start_s, seconds):   # /clock at 20 Hz of sim time in step with the steady clock
+        for tick in range(int(seconds * 20)):
+            clock_pub.publish(ClockMsg(clock=messages.seconds_to_stamp(start_s + tick / 20)))
+            harness.settle(0.05)
+
+    run_clock(1000.0, 0.3)
+    harness.send_map(messages.risk_map_to_msg(obstacle_map, messages.seconds_to_stamp(1000.0), "map"))
+    harness.send_state(stamp=messages.seconds_to_stamp(1000.0))
+    run_clock(1000.3, 2.0)
+    assert spin_until(executor, lambda: harness.received["trajectory"], timeout=30.0)   # timer plans
+    harness.received["status"].clear()
+    harness.settle(2.5)   # /clock stopped
+    stopped = [m.status_message for m in harness.received["status"] if m.plan_id == 0]
+    assert stopped and "/clock has not advanced for" in stopped[0], [m.status_message for m in
+                                                                     harness.received["status"]]
+    assert any("/clock has not advanced" in status.message and status.level == b"\x01"
+               for array in harness.received["diagnostics"] for status in array.status)
+    planned = len(harness.received["trajectory"])
+    run_clock(1003.0, 2.0)
+    assert spin_until(executor, lambda: len(harness.received["trajectory"]) > planned, timeout=30.0)   # resumed
+
+
 # --- terrain ------------------------------------------------------------------------------------
 
 def test_a_map_far_from_the_reachable_area_fails_with_the_reason(harness):
