@@ -16,10 +16,12 @@ from difftraj_ros.cli.arguments import torch_threads
 from difftraj_ros.core.validation import as_int
 
 GROUPS = (node, solve, models, evaluate, bench, config)   # in the order of `difftraj --help`
+DESCRIPTION = ("The difftraj command: the planner graph's tools, solver, models, evaluation, benchmarks and "
+               "configuration files.")
 
 
 def build_parser():
-    parser = argparse.ArgumentParser(prog="difftraj", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="difftraj", description=DESCRIPTION)
     sub = parser.add_subparsers(dest="command", required=True)
     for group in GROUPS:
         group.register(sub)

@@ -1,4 +1,5 @@
-"""The node tools: ``difftraj demo`` (planner and stand-ins in one process), ``replay`` and ``mcap recover``."""
+"""The node tools: ``difftraj demo`` (planner and stand-ins in one process), ``replay``, ``mcap recover``
+and ``mcap replan``."""
 
 import argparse
 
@@ -33,6 +34,16 @@ def register(sub):
     m.add_argument("file", help="the MCAP file")
     add(m, "out", "write the recovered file here instead of replacing FILE")
     m.set_defaults(func=cmd_mcap_recover)
+    m = mcap_sub.add_parser("replan", help="re-plan every request of a planner log with the current code and "
+                                           "compare", description="Plan every attempt of the planner log LOG again "
+                            "(its state, risk map and configuration, with the --param overrides) with the current "
+                            "code, and compare each plan with the logged one: status, landing site, t_f, fuel, "
+                            "trajectory difference, time. Writes OUT/replan.json, replan.md and replan.png (the "
+                            "worst differences).")
+    m.add_argument("log", help="a planner's MCAP log (planner_*.mcap)")
+    add(m, "param", "planner parameter override, e.g. --param candidates=32 (repeatable)")
+    add(m, "out", "folder for replan.json, replan.md and replan.png (default out/replan)", default="out/replan")
+    m.set_defaults(func=cmd_mcap_replan)
 
 
 def cmd_demo(args):
@@ -47,6 +58,12 @@ def cmd_demo(args):
 def cmd_replay(args):
     from difftraj_ros.ros.replay import main as replay_main
     return replay_main(args.arguments)
+
+
+def cmd_mcap_replan(args):
+    from difftraj_ros.ros.log_replan import run
+    print(run(args.log, parameter_overrides(args.param), args.out))
+    return 0
 
 
 def cmd_mcap_recover(args):

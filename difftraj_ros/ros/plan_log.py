@@ -8,7 +8,8 @@ Files
     or when its first message is ``split_duration_ns`` old (node clock). The files are zstd-chunked
     and indexed, one chunk per batch (flushed at its end), so readers seek instead of scanning,
     and a crash loses at most the batch being written. A new file
-    starts with the latest transient-local records (the risk map), so each file replays alone.
+    starts with the latest transient-local records (the risk map, and the node's configuration in
+    force on ``<node>/configuration``: :func:`configuration_msg`), so each file replays alone.
     With ``max_files`` only that many files of this run are kept (oldest removed).
 
 Order and times
@@ -38,19 +39,28 @@ Faults
 resumes); the node turns it into ``/diagnostics`` and its PlanStatus messages. Thread-safe.
 """
 
+import json
 import threading
 import time
 from datetime import datetime, timezone
 from pathlib import Path
 
 from rclpy.serialization import serialize_message
+from std_msgs.msg import String
 
 from difftraj_ros.ros.mcap_schema import type_name_of
 from difftraj_ros.ros.mcap_writer import McapLog
 
+CONFIGURATION = "configuration"   # the leaf of the topic the node logs its parameter values on (JSON)
 RETRY_S = 5.0   # wait at least this long (monotonic s) after a fault before trying a new file
 SUMMARY_RESERVE = 64 * 1024   # bytes kept free under split_bytes for the summary written at close
 RECORD_OVERHEAD = 40          # bytes of an MCAP message record besides its data (opcode, length, times)
+
+
+def configuration_msg(values):
+    """The ``std_msgs/String`` logged for the parameter ``values`` (``{name: value}``) in force: JSON, which
+    ``difftraj mcap replan`` plans with."""
+    return String(data=json.dumps(values, sort_keys=True))
 
 
 class PlanLog:

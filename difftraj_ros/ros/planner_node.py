@@ -51,7 +51,7 @@ from difftraj_ros.ros.inputs import RISK_MAP, STATE, InputCache, check_state
 from difftraj_ros.ros.keep_out_input import MAX_KEEP_OUTS, KeepOutInput
 from difftraj_ros.ros.parameter_handler import ParameterHandler, check_arguments, parameter_help
 from difftraj_ros.ros.parameters import default_parameters
-from difftraj_ros.ros.plan_log import PlanLog
+from difftraj_ros.ros.plan_log import CONFIGURATION, PlanLog, configuration_msg
 from difftraj_ros.ros.plan_outputs import PlanOutputs
 from difftraj_ros.ros.plan_request import ExecuteRequest, ExecuteResult
 from difftraj_ros.ros.planner_action import PlanLandingServer
@@ -438,6 +438,7 @@ class PlannerNode(LifecycleNode):
         old = self.configuration
         torch.set_num_threads(configuration.settings.torch_threads)
         self.configuration, self.planner = configuration, planner
+        self._configuration_msg = configuration_msg(configuration.values)   # logged with each plan's inputs
         if self.outputs is not None:
             self.outputs.frame_id = configuration.settings.frame_id
         if old is None:
@@ -577,6 +578,8 @@ class PlannerNode(LifecycleNode):
         else:
             risk_map = self.inputs.latest(RISK_MAP)
             volumes, keep_out_record = self.keep_outs.current()[0], self.keep_outs.log_record()
+            self._log([(f"{self.get_fully_qualified_name().rstrip('/')}/{CONFIGURATION}", self._configuration_msg,
+                        True, None)])   # once per file and configuration: what `difftraj mcap replan` plans with
             self._log([(self.inputs.subscriptions[RISK_MAP].topic_name, risk_map.msg, True, risk_map.arrival_ns),
                        (self.inputs.subscriptions[STATE].topic_name, state_msg, False, arrival)]
                       + ([keep_out_record] if keep_out_record else []), capped=True)
