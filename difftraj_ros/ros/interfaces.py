@@ -24,8 +24,9 @@ PLAN_STATUS = "planner/status"           # difftraj_msgs/PlanStatus: every attem
 PATH = "planner/path"                    # nav_msgs/Path
 CANDIDATE_MARKERS = "planner/candidates"     # visualization_msgs/MarkerArray
 PLAN_CANDIDATES = "planner/plan_candidates"  # difftraj_msgs/PlanCandidates
+CONFIGURATION = "planner/configuration"      # std_msgs/String: the parameters in force, JSON (logged only)
 DIAGNOSTICS = "/diagnostics"             # diagnostic_msgs/DiagnosticArray
-PLANNER_OUTPUTS = (TRAJECTORY, PLAN_STATUS, PATH, CANDIDATE_MARKERS, PLAN_CANDIDATES, DIAGNOSTICS)
+PLANNER_OUTPUTS = (TRAJECTORY, PLAN_STATUS, PATH, CANDIDATE_MARKERS, PLAN_CANDIDATES, CONFIGURATION, DIAGNOSTICS)
 
 # Requests.
 PLAN_SERVICE = "planner/plan"            # std_srvs/Trigger: plan once from the latest inputs

@@ -27,10 +27,10 @@ from difftraj_ros.figures.plan import save_figure
 from difftraj_ros.figures.replan import worst_differences_figure
 from difftraj_ros.planning.planner import Planner, PlanStatus
 from difftraj_ros.ros import conversions
+from difftraj_ros.ros.interfaces import CONFIGURATION
 from difftraj_ros.ros.mcap_reader import decode, read_messages
 from difftraj_ros.ros.parameter_handler import check_model
 from difftraj_ros.ros.parameters import default_parameters, from_parameters
-from difftraj_ros.ros.plan_log import CONFIGURATION
 
 STATE_TYPE, MAP_TYPE = "difftraj_msgs/msg/LanderState", "nav_msgs/msg/OccupancyGrid"
 TRAJECTORY_TYPE, STATUS_TYPE = "difftraj_msgs/msg/Trajectory", "difftraj_msgs/msg/PlanStatus"
@@ -59,7 +59,7 @@ def logged_attempts(path):
     trajectories, attempts = {}, []
     for logged in read_messages(path):
         leaf = logged.topic.rsplit("/", 1)[-1]
-        if leaf == CONFIGURATION:
+        if leaf == CONFIGURATION.rsplit("/", 1)[-1]:
             values = json.loads(decode(logged).data)
         elif logged.type_name == MAP_TYPE:
             map_msg = decode(logged)

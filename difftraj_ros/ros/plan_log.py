@@ -51,7 +51,6 @@ from std_msgs.msg import String
 from difftraj_ros.ros.mcap_schema import type_name_of
 from difftraj_ros.ros.mcap_writer import McapLog
 
-CONFIGURATION = "configuration"   # the leaf of the topic the node logs its parameter values on (JSON)
 RETRY_S = 5.0   # wait at least this long (monotonic s) after a fault before trying a new file
 SUMMARY_RESERVE = 64 * 1024   # bytes kept free under split_bytes for the summary written at close
 RECORD_OVERHEAD = 40          # bytes of an MCAP message record besides its data (opcode, length, times)
@@ -59,8 +58,8 @@ RECORD_OVERHEAD = 40          # bytes of an MCAP message record besides its data
 
 def configuration_msg(values):
     """The ``std_msgs/String`` logged for the parameter ``values`` (``{name: value}``) in force: JSON, which
-    ``difftraj mcap replan`` plans with."""
-    return String(data=json.dumps(values, sort_keys=True))
+    ``difftraj mcap replan`` plans with (rclpy's ``array.array`` values as lists)."""
+    return String(data=json.dumps(values, sort_keys=True, default=list))
 
 
 class PlanLog:

@@ -51,7 +51,7 @@ from difftraj_ros.ros.inputs import RISK_MAP, STATE, InputCache, check_state
 from difftraj_ros.ros.keep_out_input import MAX_KEEP_OUTS, KeepOutInput
 from difftraj_ros.ros.parameter_handler import ParameterHandler, check_arguments, parameter_help
 from difftraj_ros.ros.parameters import default_parameters
-from difftraj_ros.ros.plan_log import CONFIGURATION, PlanLog, configuration_msg
+from difftraj_ros.ros.plan_log import PlanLog, configuration_msg
 from difftraj_ros.ros.plan_outputs import PlanOutputs
 from difftraj_ros.ros.plan_request import ExecuteRequest, ExecuteResult
 from difftraj_ros.ros.planner_action import PlanLandingServer
@@ -436,9 +436,9 @@ class PlannerNode(LifecycleNode):
     def _put_in_force(self, configuration, planner):
         """Under the plan lock: ``configuration`` and its planner in force, with their effects on the node."""
         old = self.configuration
+        self._configuration_msg = configuration_msg(configuration.values)   # logged with each plan's inputs
         torch.set_num_threads(configuration.settings.torch_threads)
         self.configuration, self.planner = configuration, planner
-        self._configuration_msg = configuration_msg(configuration.values)   # logged with each plan's inputs
         if self.outputs is not None:
             self.outputs.frame_id = configuration.settings.frame_id
         if old is None:
@@ -555,7 +555,10 @@ class PlannerNode(LifecycleNode):
         return f"aborted: {self._closing} ({message})" if self._closing is not None else message
 
     def _attempt(self, request):
-        self._await_sets()   # every parameter set answered before this plan: built, in force
+        try:
+            self._await_sets()   # every parameter set answered before this plan: built, in force
+        except Exception as exc:  # noqa: BLE001 -- the node keeps serving with the configuration in force
+            self.get_logger().error(bounded(f"parameters not put in force: {exc!r}"))
         self.plan_id += 1
         plan_id, start = self.plan_id, time.perf_counter()
         if self.log is not None:
@@ -578,8 +581,8 @@ class PlannerNode(LifecycleNode):
         else:
             risk_map = self.inputs.latest(RISK_MAP)
             volumes, keep_out_record = self.keep_outs.current()[0], self.keep_outs.log_record()
-            self._log([(f"{self.get_fully_qualified_name().rstrip('/')}/{CONFIGURATION}", self._configuration_msg,
-                        True, None)])   # once per file and configuration: what `difftraj mcap replan` plans with
+            self._log([(self.resolve_topic_name(names.own(names.CONFIGURATION)), self._configuration_msg, True,
+                        None)])   # once per file and configuration: what `difftraj mcap replan` plans with
             self._log([(self.inputs.subscriptions[RISK_MAP].topic_name, risk_map.msg, True, risk_map.arrival_ns),
                        (self.inputs.subscriptions[STATE].topic_name, state_msg, False, arrival)]
                       + ([keep_out_record] if keep_out_record else []), capped=True)
@@ -654,8 +657,10 @@ class PlannerNode(LifecycleNode):
             self._closing = True   # a build in progress puts nothing in force
         if self.activated:
             self._deactivate("the node is shutting down")
-        if self._retiring is not None:
-            self._retiring.destroy()
+        if self._retiring is not None:   # shutdown settled its goals first: their last response leaves
+            retiring, self._retiring = self._retiring, None
+            time.sleep(max(retiring.last_result_at + RESULT_SEND_S - time.monotonic(), 0.0))
+            retiring.destroy()
         self.close_log()
         self._worker.shutdown(wait=True)
         return super().destroy_node()

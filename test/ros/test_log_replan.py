@@ -1,6 +1,7 @@
 """``difftraj mcap replan`` (difftraj_ros.ros.log_replan): a planner's log re-planned with the same code
 and configuration reproduces its plans; a changed parameter shows up in the comparison."""
 
+import array
 import json
 
 import numpy as np
@@ -10,6 +11,7 @@ from planner_harness import Harness
 
 from difftraj_ros.planning.planner import PlanStatus
 from difftraj_ros.ros.log_replan import logged_attempts, replan, run
+from difftraj_ros.ros.plan_log import configuration_msg
 from difftraj_ros.vehicle.problem import Problem
 
 
@@ -54,3 +56,11 @@ def test_a_changed_parameter_shows_in_the_comparison_and_the_report_is_written(p
     assert max(row["trajectory_difference"] for row in report["attempts"]) > 1e-4
     assert (tmp_path / "out" / "replan.png").stat().st_size > 1000
     assert "| plan | logged | now |" in text and (tmp_path / "out" / "replan.md").read_text().startswith(str(path))
+
+
+def test_the_logged_configuration_holds_rclpys_array_values_as_lists():
+    """rclpy hands array parameters set through the service back as ``array.array``: logged as JSON lists."""
+    values = {"composition.risk.nodes": array.array("q", [16, 17, 18]), "landing_box": array.array("d", [-4.0, 4.0]),
+              "frame_id": "map"}
+    assert json.loads(configuration_msg(values).data) == {"composition.risk.nodes": [16, 17, 18],
+                                                          "landing_box": [-4.0, 4.0], "frame_id": "map"}

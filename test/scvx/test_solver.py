@@ -322,7 +322,7 @@ def test_the_subproblem_cache_keeps_one_problem_per_structure_whatever_the_weigh
             assert scvx._subproblem(structure, settings).w_nu == float(weight)
     cache = scvx._SUBPROBLEMS.lru
     assert len(cache) <= scvx.SUBPROBLEM_CACHE
-    assert sum(1 for key in cache if key[0] in (Structure.of(problem), Structure.of(free))) == 2
+    assert [key[0] for key in cache if key[1] == "clarabel"][-2:] == [Structure.of(problem), Structure.of(free)]
     for K in range(5, 5 + 2 * scvx.SUBPROBLEM_CACHE):   # more structures than the cache holds: the oldest go
         scvx._subproblem(problem.replace(K=K), scvx.ScvxSettings())
     assert len(cache) == scvx.SUBPROBLEM_CACHE
