@@ -88,6 +88,8 @@ class PlannerNode(LifecycleNode):
         super().__init__(NODE_NAME, **node_options)
         created = time.monotonic()
         # A transition id that is not valid in the current state is answered success=false (rclpy would raise).
+        # rclpy has no public hook for it (Jazzy): LifecycleNode creates its change_state service itself and that
+        # service's callback raises for a transition the state machine does not offer, so the node wraps it.
         self._rcl_change_state = self._service_change_state.callback
         self._service_change_state.callback = self._on_change_state
         self.configuration = None     # parameter_handler.Configuration in force (None: unconfigured)
@@ -101,7 +103,6 @@ class PlannerNode(LifecycleNode):
         self._staging = threading.Lock()
         self._staged = self._ready = self._build = None
         self._sets = self._sets_built = 0   # parameter sets staged, and how many of them a build has taken
-        self._closing = False
         # The plan triggers' own group: parameter and lifecycle services (the default group) are
         # answered while a plan runs.
         self._plan_group = MutuallyExclusiveCallbackGroup()
@@ -113,6 +114,7 @@ class PlannerNode(LifecycleNode):
         self._service = self._action = self._poll_timer = self.timer = None
         self._retiring = None         # the action server of the last deactivate, until its goals' results are sent
         self._closing = None          # why requests in flight are being stopped (deactivate, shutdown), or None
+        self._destroyed = False       # destroy_node began: a build in progress puts nothing in force
         self._clock_warned_at = 0.0
         self._clock_seen = (None, 0.0)   # (node clock ns, steady time it first read so): a stopped /clock
         try:
@@ -373,7 +375,7 @@ class PlannerNode(LifecycleNode):
             self.get_logger().error(bounded(f"parameters not applied: building the planner failed: {exc!r}"))
         with self._staging:
             self._sets_built = number
-            if self._closing:
+            if self._destroyed:
                 self._build = None
                 return
             self._ready = ready or self._ready
@@ -396,7 +398,7 @@ class PlannerNode(LifecycleNode):
             self.destroy_timer(holder[0])
             back = [Parameter(name, value=value) for name, value in in_force.values.items()
                     if self.get_parameter(name).value != value]
-            if back and sets == self._sets and not self._closing:
+            if back and sets == self._sets and not self._destroyed:
                 names = ", ".join(parameter.name for parameter in back)
                 self.get_logger().error(f"parameters put back to the values in force: {names}")
                 self.set_parameters_atomically(back)
@@ -410,7 +412,7 @@ class PlannerNode(LifecycleNode):
                 return self._take_ready()
         with self._staging:
             ready, self._ready = self._ready, None
-        if ready is not None and self.configuration is not None and not self._closing:   # not after a cleanup
+        if ready is not None and self.configuration is not None and not self._destroyed:   # not after a cleanup
             self._put_in_force(*ready)
 
     def settle_configuration(self):
@@ -654,7 +656,7 @@ class PlannerNode(LifecycleNode):
 
     def destroy_node(self):
         with self._staging:
-            self._closing = True   # a build in progress puts nothing in force
+            self._destroyed = True
         if self.activated:
             self._deactivate("the node is shutting down")
         if self._retiring is not None:   # shutdown settled its goals first: their last response leaves

@@ -172,6 +172,22 @@ def test_several_parameters_answered_success_are_in_force_for_the_very_next_plan
                                                            SEVERAL["scvx.virtual_control_weight"])
 
 
+def test_a_set_while_inactive_is_in_force_after_activate(harness, obstacle_map):
+    """A deactivated node still takes parameter sets: built and in force, so the first plan after activate
+    uses them (a deactivate once discarded every build that finished while it was inactive)."""
+    node = harness.planner
+    node.trigger_deactivate()
+    [result] = node.set_parameters([Parameter("candidates", value=5)])
+    assert result.successful and node.settle_configuration().config.candidates == 5
+    node.trigger_activate()
+    harness.wait_for_matching()
+    harness.send_map(obstacle_map)
+    harness.send_state()
+    harness.settle()
+    assert harness.request_plan().message.startswith("plan 1: ")
+    assert len(node.last_plan.candidates) == 5 + 1   # the samples and their mean
+
+
 def test_a_set_whose_build_fails_is_put_back_so_the_value_read_back_is_in_force(harness, monkeypatch):
     """A set is answered before its planner is built; a build that fails (out of memory: issue 34 reached
     MemoryError after ~1,240 sets) puts the parameters back to the values plans use."""
