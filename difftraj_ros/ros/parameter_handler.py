@@ -11,8 +11,8 @@ and nav2's ``parameter_handler.hpp``):
   The descriptors carry the declared ranges, so rclpy refuses a number outside one before.
 - **post-set** (:meth:`ParameterHandler._apply`): hands the validated :class:`Configuration`
   to the node, which stages it and returns at once; its planner thread builds and warms up the
-  newest one, once per burst of sets, and puts it in force between plans
-  (``PlannerNode._apply_configuration``).
+  newest one, once per burst of sets, and the next plan waits for it to be in force
+  (:class:`~difftraj_ros.ros.staging.Staging`).
 
 At startup, :func:`check_arguments` reads the parameter files and ``-p`` names of the command
 line before rclpy does, so a misspelt name, a file without a section for this node, or an

@@ -44,7 +44,7 @@ from std_srvs.srv import Trigger
 
 from difftraj_ros.core.validation import ConfigError, bounded
 from difftraj_ros.diffusion.checkpoint import ModelFileError
-from difftraj_ros.planning.planner import Plan, Planner, PlanStatus
+from difftraj_ros.planning.planner import Plan, PlanStatus
 from difftraj_ros.ros import conversions
 from difftraj_ros.ros import interfaces as names
 from difftraj_ros.ros.inputs import RISK_MAP, STATE, InputCache, check_state
@@ -56,6 +56,7 @@ from difftraj_ros.ros.plan_outputs import PlanOutputs
 from difftraj_ros.ros.plan_request import ExecuteRequest, ExecuteResult
 from difftraj_ros.ros.planner_action import PlanLandingServer
 from difftraj_ros.ros.runner import node_help, run_node
+from difftraj_ros.ros.staging import Staging, built
 
 NODE_NAME = names.PLANNER_NODE
 USAGE = ("The planner node: lander/state (difftraj_msgs/LanderState) and landing/risk_map (nav_msgs/OccupancyGrid)\n"
@@ -99,10 +100,9 @@ class PlannerNode(LifecycleNode):
         # Every warm-up and plan runs on this one thread: SCvx caches its compiled sub-problem per
         # thread, so a plan from a fresh executor thread would otherwise compile inside its deadline.
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
-        # Parameter sets staged for the planner thread to build (see _apply_configuration).
-        self._staging = threading.Lock()
-        self._staged = self._ready = self._build = None
-        self._sets = self._sets_built = 0   # parameter sets staged, and how many of them a build has taken
+        # Parameter sets staged for the planner thread to build and put in force between plans (staging.py).
+        self.staging = Staging(self._worker.submit, self._in_force, self._put_in_force, self.plan_lock,
+                               self._revert_parameters, lambda message: self.get_logger().error(bounded(message)))
         # The plan triggers' own group: parameter and lifecycle services (the default group) are
         # answered while a plan runs.
         self._plan_group = MutuallyExclusiveCallbackGroup()
@@ -321,8 +321,7 @@ class PlannerNode(LifecycleNode):
 
     def _cleanup(self):
         self.close_log()
-        with self._staging:
-            self._staged = self._ready = None
+        self.staging.clear()
         self.configuration = self.planner = None
 
     @property
@@ -334,106 +333,43 @@ class PlannerNode(LifecycleNode):
 
     def _apply_configuration(self, configuration, changed):
         """Put a validated configuration in force: at configure now; after a set (post-set, on the
-        executor) it is only staged and the call returns at once. The planner thread then builds
-        the newest staged one (a new planner, warmed up, when the planner configuration or the model
-        changed): once per burst of sets, as each build takes whatever was staged last. It goes in
-        force between plans: a plan in progress keeps its configuration, the next one waits for the
-        build in progress and uses it."""
+        executor) it is only staged (:class:`~difftraj_ros.ros.staging.Staging`) and the call returns at
+        once: the next plan waits for its build."""
         if self.configuration is None:
             if not changed:   # configure (a set while unconfigured: configure reads the parameters)
-                planner = self._worker.submit(self._built, configuration, None).result()
+                planner = self._worker.submit(built, configuration, None).result()
                 with self.plan_lock:
                     self._put_in_force(configuration, planner)
             return
-        with self._staging:
-            self._sets += 1
-            self._staged = configuration, self._sets
-            if self._build is None:
-                self._build = self._worker.submit(self._build_staged)
+        self.staging.stage(configuration)
 
-    def _built(self, configuration, base):
-        """On the planner thread: the planner for ``configuration``: ``base``'s ``(configuration,
-        planner)`` one if the planner configuration and the model are the same, else a new one, warmed
-        up (a changed cvxpy structure compiles now, not inside a plan's deadline)."""
-        if base is not None and (configuration.config, configuration.pipeline) == (base[0].config, base[0].pipeline):
-            return base[1]
-        planner = Planner(configuration.pipeline, configuration.config)
-        planner.warm_up()
-        return planner
-
-    def _build_staged(self):
-        """On the planner thread: build the newest staged configuration and leave it ready; sets that
-        arrived during the build get one more; then it goes in force as soon as no plan runs. A build
-        that fails (out of memory, say) puts the parameters back to the values in force."""
-        with self._staging:
-            (configuration, number), self._staged = self._staged, None
-            base = self._ready or ((self.configuration, self.planner) if self.configuration is not None else None)
-        try:
-            ready = configuration, self._built(configuration, base)
-        except Exception as exc:  # noqa: BLE001 -- validated, so unexpected: the old configuration stays
-            ready = None
-            self.get_logger().error(bounded(f"parameters not applied: building the planner failed: {exc!r}"))
-        with self._staging:
-            self._sets_built = number
-            if self._destroyed:
-                self._build = None
-                return
-            self._ready = ready or self._ready
-            self._build = self._worker.submit(self._build_staged) if self._staged is not None else None
-            revert = ready is None and self._staged is None and base is not None
-        if revert:
-            self._revert_parameters((self._ready or base)[0])
-        threading.Thread(target=self._take_ready, kwargs={"lock": True}, daemon=True).start()
+    def _in_force(self):
+        return (self.configuration, self.planner) if self.configuration is not None else None
 
     def _revert_parameters(self, in_force):
         """Set every parameter that differs from the ``in_force`` configuration's value back to it, so that
         what is read back is what plans use (the set that failed to build was already answered). On the
         executor (a one-shot steady timer in the default group, as the parameter services), so that the
         put-back never interleaves with a set; not when another set arrived meanwhile (its build decides)."""
-        with self._staging:
-            sets = self._sets
+        sets = self.staging.sets
         holder = []
 
         def put_back():
             self.destroy_timer(holder[0])
             back = [Parameter(name, value=value) for name, value in in_force.values.items()
                     if self.get_parameter(name).value != value]
-            if back and sets == self._sets and not self._destroyed:
+            if back and sets == self.staging.sets and not self._destroyed:
                 names = ", ".join(parameter.name for parameter in back)
                 self.get_logger().error(f"parameters put back to the values in force: {names}")
                 self.set_parameters_atomically(back)
 
         holder.append(self.create_timer(0.0, put_back, clock=Clock(clock_type=ClockType.STEADY_TIME)))
 
-    def _take_ready(self, lock=False):
-        """Put the built configuration in force (under the plan lock: ``lock`` takes it)."""
-        if lock:
-            with self.plan_lock:
-                return self._take_ready()
-        with self._staging:
-            ready, self._ready = self._ready, None
-        if ready is not None and self.configuration is not None and not self._destroyed:   # not after a cleanup
-            self._put_in_force(*ready)
-
     def settle_configuration(self):
         """Wait until every parameter set so far is in force; returns the :class:`Configuration`."""
         with self.plan_lock:
-            self._await_sets()
+            self.staging.await_sets()
         return self.configuration
-
-    def _await_sets(self):
-        """Under the plan lock: wait for the builds of every parameter set answered so far (a burst may
-        need two: the one in progress, then the newest staged), and put the newest in force. Sets that
-        arrive meanwhile do not hold the plan up further."""
-        with self._staging:
-            wanted = self._sets
-        while True:
-            with self._staging:
-                build, done = self._build, self._sets_built >= wanted
-            if done or build is None:
-                break
-            build.result()
-        self._take_ready()
 
     def _put_in_force(self, configuration, planner):
         """Under the plan lock: ``configuration`` and its planner in force, with their effects on the node."""
@@ -558,7 +494,7 @@ class PlannerNode(LifecycleNode):
 
     def _attempt(self, request):
         try:
-            self._await_sets()   # every parameter set answered before this plan: built, in force
+            self.staging.await_sets()   # every parameter set answered before this plan: built, in force
         except Exception as exc:  # noqa: BLE001 -- the node keeps serving with the configuration in force
             self.get_logger().error(bounded(f"parameters not put in force: {exc!r}"))
         self.plan_id += 1
@@ -655,8 +591,8 @@ class PlannerNode(LifecycleNode):
             self.log = None
 
     def destroy_node(self):
-        with self._staging:
-            self._destroyed = True
+        self._destroyed = True
+        self.staging.stop()
         if self.activated:
             self._deactivate("the node is shutting down")
         if self._retiring is not None:   # shutdown settled its goals first: their last response leaves
