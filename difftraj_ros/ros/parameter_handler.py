@@ -1,5 +1,4 @@
-"""The planner node's ROS parameters: descriptors, validation on set, application after it, and
-the startup check of ``--params-file`` / ``-p`` arguments.
+"""The planner node's ROS parameters: descriptors, validation on set, and application after it.
 
 The three rclpy stages (rclpy ≥ Jazzy, as ``demo_nodes_py/parameters/set_parameters_callback.py``
 and nav2's ``parameter_handler.hpp``):
@@ -14,10 +13,7 @@ and nav2's ``parameter_handler.hpp``):
   newest one, once per burst of sets, and the next plan waits for it to be in force
   (:class:`~difftraj_ros.ros.staging.Staging`).
 
-At startup, :func:`check_arguments` reads the parameter files and ``-p`` names of the command
-line before rclpy does, so a misspelt name, a file without a section for this node, or an
-unreadable or malformed file ends startup with one line naming it instead of being ignored (or
-a traceback from rcl).
+The startup check of the command line is :mod:`~difftraj_ros.ros.arguments` (no ROS import).
 """
 
 import os
@@ -32,17 +28,11 @@ from difftraj_ros.diffusion.checkpoint import ModelFileError, planner_model
 from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
 from difftraj_ros.ros.parameters import (
     NodeSettings,
-    applies,
     declarations,
     default_parameters,
-    flatten,
     from_parameters,
-    read_parameter_file,
 )
 
-# Names rclpy (not this node) declares or interprets; they may appear in this node's section.
-ROS_NAMES = ("use_sim_time", "start_type_description_service")
-ROS_PREFIXES = ("qos_overrides.",)
 LOADED_MODELS = 2   # model files kept loaded (parameter sets switching between them load neither again)
 
 
@@ -195,96 +185,3 @@ class ParameterHandler:
         pending, self._pending = self._pending, None
         if pending is not None:
             self._apply_to_node(pending, [p.name for p in changes if p.name in self.owned])
-
-
-# --- the command line ---------------------------------------------------------------------------
-
-def check_arguments(argv, node_name, owned):
-    """Check the ``--params-file`` and ``-p`` arguments in ``argv`` for node ``node_name``.
-
-    Raises :class:`ConfigError` (one line) for an unreadable or malformed parameter file, a file
-    with no section that applies to the node (``/ns/name``, ``name``, ``/**``, wildcards), a name
-    in a section for exactly this node that the node does not own, a name in a shared (wildcard)
-    section within two edits of one it owns (a misspelling: other names there may be other
-    nodes'), a ``-p`` rule without a value, or an unknown ``-p`` name.
-    ``__node``/``__ns`` remappings are honoured.
-    """
-    ros_args = _ros_arguments(argv)
-    name, namespace = node_name, "/"
-    for rule in ros_args["remap"]:
-        target, _, value = rule.partition(":=")
-        if target.rsplit(":", 1)[-1] == "__node":
-            name = value
-        elif target.rsplit(":", 1)[-1] == "__ns":
-            namespace = value if value.startswith("/") else "/" + value
-    fqn = namespace.rstrip("/") + "/" + name
-    known = set(owned)
-    for path in ros_args["params_file"]:
-        _check_parameter_file(path, fqn, known)
-    for rule in ros_args["param"]:
-        target, _, value = rule.partition(":=")
-        node, _, param = target.rpartition(":")
-        if node and not applies(node, fqn):
-            continue
-        if not value:
-            raise ConfigError(param, f"-p {rule} has no value (rcl cannot parse it); an empty string is "
-                                     f"-p {target}:=''")
-        if not _is_known(param, known):
-            raise ConfigError(param, f"-p {rule}: unknown parameter of node {fqn}; {_hint(param, known)}")
-
-
-def _ros_arguments(argv):
-    """``{"remap": [...], "params_file": [...], "param": [...]}`` from the ``--ros-args`` parts of argv."""
-    found = {"remap": [], "params_file": [], "param": []}
-    options = {"-r": "remap", "--remap": "remap", "--params-file": "params_file", "-p": "param", "--param": "param"}
-    inside, argv = False, list(argv)
-    for index, arg in enumerate(argv):
-        if arg == "--ros-args":
-            inside = True
-        elif arg == "--":
-            inside = False
-        elif inside and arg in options and index + 1 < len(argv):
-            found[options[arg]].append(argv[index + 1])
-    return found
-
-
-def _check_parameter_file(path, fqn, known):
-    sections = read_parameter_file(path)
-    applying = [(key, parameters) for key, parameters in sections.items() if applies(key, fqn)]
-    if not applying:
-        raise ConfigError(str(path), f"no section for node {fqn} (sections: {', '.join(sections)})")
-    for key, parameters in applying:
-        for name in flatten(parameters):
-            if _is_known(name, known):
-                continue
-            if "*" not in key:
-                raise ConfigError(str(path), f"{key}: unknown parameter {name!r} of node {fqn}; {_hint(name, known)}")
-            # A shared (wildcard) section carries other nodes' parameters too; a near-miss of ours is a misspelling.
-            close = [k for k in sorted(known) if _similar(name, k)]
-            if close:
-                raise ConfigError(str(path), f"{key}: {name!r} is not a parameter of node {fqn}; did you mean "
-                                             f"{close[0]!r}? (a shared section may hold other nodes' names, "
-                                             f"but not near-misses of this node's)")
-
-
-def _is_known(name, known):
-    return name in known or name in ROS_NAMES or name.startswith(ROS_PREFIXES)
-
-
-def _hint(name, known):
-    close = [k for k in sorted(known) if _similar(name, k)]
-    return f"did you mean {close[0]!r}?" if close else "see config/planner.yaml"
-
-
-def _similar(a, b):
-    """Edit distance ≤ 2 (a misspelling)."""
-    if abs(len(a) - len(b)) > 2:
-        return False
-    previous = list(range(len(b) + 1))
-    for i, ca in enumerate(a, 1):
-        current = [i]
-        for j, cb in enumerate(b, 1):
-            current.append(min(previous[j] + 1, current[j - 1] + 1, previous[j - 1] + (ca != cb)))
-        previous = current
-    return previous[-1] <= 2
-

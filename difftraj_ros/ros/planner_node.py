@@ -47,9 +47,10 @@ from difftraj_ros.diffusion.checkpoint import ModelFileError
 from difftraj_ros.planning.planner import Plan, PlanStatus
 from difftraj_ros.ros import conversions
 from difftraj_ros.ros import interfaces as names
+from difftraj_ros.ros.arguments import check_arguments
 from difftraj_ros.ros.inputs import RISK_MAP, STATE, InputCache, check_state
 from difftraj_ros.ros.keep_out_input import MAX_KEEP_OUTS, KeepOutInput
-from difftraj_ros.ros.parameter_handler import ParameterHandler, check_arguments, parameter_help
+from difftraj_ros.ros.parameter_handler import ParameterHandler, parameter_help
 from difftraj_ros.ros.parameters import default_parameters
 from difftraj_ros.ros.plan_log import PlanLog, configuration_msg
 from difftraj_ros.ros.plan_outputs import PlanOutputs

@@ -8,7 +8,8 @@ import pytest
 from difftraj_ros.composition.composed import CompositionConfig
 from difftraj_ros.core.validation import ENTRIES, SPEC, ConfigError
 from difftraj_ros.planning.config import REFINEMENT_SCVX, PlannerConfig
-from difftraj_ros.ros.parameter_handler import check_arguments, describe, parameter_help, parameter_table
+from difftraj_ros.ros.arguments import check_arguments
+from difftraj_ros.ros.parameter_handler import describe, parameter_help, parameter_table
 from difftraj_ros.ros.parameters import (
     NodeSettings,
     declarations,
@@ -64,7 +65,7 @@ def test_a_parameter_file_without_the_node_section_is_rejected(tmp_path):
     assert load_parameter_file(path) == {"scvx.max_iterations": 5}
 
 
-# --- the command line check (difftraj_ros.ros.parameter_handler.check_arguments) ----------------
+# --- the command line check (difftraj_ros.ros.arguments.check_arguments) -------------------------
 
 def check(tmp_path, text, *extra):
     path = tmp_path / "params.yaml"
