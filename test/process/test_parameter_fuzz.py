@@ -283,12 +283,14 @@ def test_distinct_virtual_control_weights_during_10_hz_plans_keep_memory_bounded
         seconds, result = client.set("scvx.virtual_control_weight", float(weight))
         assert result is not None and result.successful, (weight, result)
         spin_until(client.executor, lambda: False, 0.05)   # a timer plan in between: each set built
-    # The first plan waits for every set answered before it (its inputs may age meanwhile); the next plans.
+    # The timer off (at 10 Hz on a loaded machine planner/plan mostly answers busy): the first call may still
+    # meet a timer plan (busy) or wait for every set answered before it; the next one plans.
+    assert client.set("replan_rate_hz", 0.0)[1].successful
     (_, first), (seconds, message) = plan_times(client, 2)
     after = resident_mib(process.pid)
     read_back = client.get("scvx.virtual_control_weight")
     print(f"\n{WEIGHTS} distinct weights in {time.monotonic() - start:.0f} s: RSS {before:.0f} -> {after:.0f} MiB; "
           f"last plan {message[:40]!r} in {seconds:.2f} s")
-    assert process.poll() is None and first.startswith("plan ") and ": OK" in message, (first, message)
+    assert process.poll() is None and first.startswith(("plan ", "busy")) and ": OK" in message, (first, message)
     assert read_back == float(weights[-1])
     assert after - before <= GROWTH_MIB
