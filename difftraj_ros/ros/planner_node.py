@@ -31,7 +31,6 @@ arrived, plans report ``NO_INPUT`` and ``/diagnostics`` says so.
 import functools
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import torch
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -57,7 +56,7 @@ from difftraj_ros.ros.plan_outputs import PlanOutputs
 from difftraj_ros.ros.plan_request import ExecuteRequest, ExecuteResult
 from difftraj_ros.ros.planner_action import PlanLandingServer
 from difftraj_ros.ros.runner import node_help, run_node
-from difftraj_ros.ros.staging import Staging, built
+from difftraj_ros.ros.staging import PlannerThread, Staging, built
 
 NODE_NAME = names.PLANNER_NODE
 USAGE = ("The planner node: lander/state (difftraj_msgs/LanderState) and landing/risk_map (nav_msgs/OccupancyGrid)\n"
@@ -74,6 +73,7 @@ SETTLE_TIMEOUT_S = 10.0       # deactivate waits this long at most for the goals
 # one-line refusal) for a node of its own name: on the loaded 2 cores another process's node took 2-3 s to
 # appear in the graph.
 DISCOVERY_S = 3.0
+WORKER_JOIN_S = 0.3           # destroy waits this long for the planner thread (a cvxpy build may run seconds)
 RESULT_SEND_S = 0.2           # a result response this recent may still be in flight: the server stays that long
 
 
@@ -100,7 +100,7 @@ class PlannerNode(LifecycleNode):
         self.plan_lock = threading.Lock()   # one plan at a time (timer, service, action): see execute
         # Every warm-up and plan runs on this one thread: SCvx caches its compiled sub-problem per
         # thread, so a plan from a fresh executor thread would otherwise compile inside its deadline.
-        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
+        self._worker = PlannerThread()
         # Parameter sets staged for the planner thread to build and put in force between plans (staging.py).
         self.staging = Staging(self._worker.submit, self._in_force, self._put_in_force, self.plan_lock,
                                self._revert_parameters, lambda message: self.get_logger().error(bounded(message)))
@@ -601,7 +601,7 @@ class PlannerNode(LifecycleNode):
             time.sleep(max(retiring.last_result_at + RESULT_SEND_S - time.monotonic(), 0.0))
             retiring.destroy()
         self.close_log()
-        self._worker.shutdown(wait=True)
+        self._worker.shutdown(WORKER_JOIN_S)
         return super().destroy_node()
 
 

@@ -10,9 +10,42 @@ force for the very next plan. A build that fails (out of memory, say) with nothi
 reported to ``failed(configuration in force)``, which puts the parameters back.
 """
 
+import queue
 import threading
+from concurrent.futures import Future
 
 from difftraj_ros.planning.planner import Planner
+
+
+class PlannerThread:
+    """The one thread every warm-up, build and plan of a node runs on, in order (SCvx caches its
+    sub-problems per thread). A daemon thread, so that a build that cannot be interrupted (cvxpy compiles
+    for seconds) does not hold up the end of the process: :meth:`shutdown` waits at most ``timeout_s``."""
+
+    def __init__(self, name="planner"):
+        self._calls = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def submit(self, function, *args, **kwargs):
+        """Run ``function(*args, **kwargs)`` on the thread; returns its ``concurrent.futures.Future``."""
+        future = Future()
+        self._calls.put((future, function, args, kwargs))
+        return future
+
+    def shutdown(self, timeout_s):
+        """Run what was submitted, then end; wait for that at most ``timeout_s`` (s)."""
+        self._calls.put(None)
+        self._thread.join(timeout_s)
+
+    def _run(self):
+        while (call := self._calls.get()) is not None:
+            future, function, args, kwargs = call
+            if future.set_running_or_notify_cancel():
+                try:
+                    future.set_result(function(*args, **kwargs))
+                except BaseException as exc:  # noqa: BLE001 -- handed to the caller through the future
+                    future.set_exception(exc)
 
 
 def built(configuration, base):

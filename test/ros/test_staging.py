@@ -83,3 +83,18 @@ def test_after_stop_a_build_in_progress_puts_nothing_in_force(node):
     node.worker.shutdown(wait=True)
     time.sleep(0.05)
     assert node.in_force[0] == "initial"
+
+
+def test_the_planner_thread_runs_calls_in_order_and_hands_errors_back():
+    from difftraj_ros.ros.staging import PlannerThread
+
+    thread, seen = PlannerThread(), []
+    futures = [thread.submit(seen.append, number) for number in range(5)]
+    failing = thread.submit(lambda: 1 / 0)
+    assert [future.result(timeout=5) for future in futures] == [None] * 5 and seen == list(range(5))
+    with pytest.raises(ZeroDivisionError):
+        failing.result(timeout=5)
+    slow = thread.submit(time.sleep, 2.0)   # a build that cannot be interrupted
+    begin = time.monotonic()
+    thread.shutdown(0.1)   # returns: the daemon thread does not hold up the end of the process
+    assert time.monotonic() - begin < 1.0 and not slow.done()
