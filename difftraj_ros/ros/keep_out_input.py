@@ -79,7 +79,7 @@ class KeepOutInput:
         self._lock = threading.Lock()
         self._volumes, self._msg, self._arrival_ns, self.rejected = (), None, None, None
         self.subscription = node.create_subscription(KeepOutArray, KEEP_OUTS, self._receive, names.MAP_QOS)
-        self.markers = node.create_publisher(MarkerArray, KEEP_OUT_MARKERS, names.MAP_QOS)
+        self.markers = node.create_publisher(MarkerArray, names.own(KEEP_OUT_MARKERS), names.MAP_QOS)   # node-relative
 
     def _receive(self, msg):
         frame_id, max_volumes = self._settings()

@@ -1,14 +1,15 @@
 """Recorded planner logs as development data: re-plan every logged request and compare.
 
 ``difftraj mcap replan LOG [--param k=v ...] [--out DIR]``: each attempt the planner logged with its
-inputs (the state it planned from, the risk map, and the configuration in force, which the node logs
-on ``<node>/configuration`` as JSON, :func:`~difftraj_ros.ros.plan_log.configuration_msg`) is planned
-again with the current code, the logged configuration and the given parameter overrides, chaining
-the last accepted plan as the node did (its ``previous``). Each plan is compared with the logged one:
-status, landing site, t_f and fuel, the trajectory difference (the largest distance between the
-positions of the same node, m) and the planning time. An attempt the node answered without planning
-(no input, stale input) logged no inputs and is not re-planned. Autoware and Apollo check a planner
-change this way against recorded drives; here it is the way to check one against recorded flights
+inputs (the state it planned from, the risk map, the keep-out volumes when present, and the
+configuration in force, which the node logs on ``<node>/configuration`` as JSON,
+:func:`~difftraj_ros.ros.plan_log.configuration_msg`) is planned again with the current code, the
+logged configuration and the given parameter overrides, chaining the last accepted plan as the node
+did (its ``previous``). Each plan is compared with the logged one: status, landing site, t_f and fuel,
+the trajectory difference (the largest distance between the positions of the same node, m) and the
+planning time. An attempt the node answered without planning (no input, stale input) logged no
+inputs and is not re-planned. Autoware and Apollo check a planner change this way against recorded
+drives; here it is the way to check one against recorded flights
 (docs/planner_node.md).
 """
 
@@ -28,23 +29,27 @@ from difftraj_ros.figures.replan import worst_differences_figure
 from difftraj_ros.planning.planner import Planner, PlanStatus
 from difftraj_ros.ros import conversions
 from difftraj_ros.ros.interfaces import CONFIGURATION
+from difftraj_ros.ros.keep_out_input import keep_outs_from_msg
 from difftraj_ros.ros.mcap_reader import decode, read_messages
 from difftraj_ros.ros.parameter_handler import check_model
 from difftraj_ros.ros.parameters import default_parameters, from_parameters
 
 STATE_TYPE, MAP_TYPE = "difftraj_msgs/msg/LanderState", "nav_msgs/msg/OccupancyGrid"
+KEEP_OUTS_TYPE = "difftraj_msgs/msg/KeepOutArray"
 TRAJECTORY_TYPE, STATUS_TYPE = "difftraj_msgs/msg/Trajectory", "difftraj_msgs/msg/PlanStatus"
 
 
 @dataclass
 class LoggedAttempt:
-    """One logged attempt that planned: ``state (14,)``, the OccupancyGrid ``map_msg``, the parameter
-    ``values`` in force (None: the log holds none, an older log), and its logged outcome: ``status``,
-    ``trajectory (K, 17)`` and ``t_f`` (None / NaN when not accepted), ``time_total`` (s)."""
+    """One logged attempt that planned: ``state (14,)``, the OccupancyGrid ``map_msg``, the ``keep_outs``
+    in force (a tuple of KeepOut; empty: none logged), the parameter ``values`` in force (None: the log holds
+    none, an older log), and its logged outcome: ``status``, ``trajectory (K, 17)`` and ``t_f`` (None / NaN
+    when not accepted), ``time_total`` (s)."""
 
     plan_id: int
     state: np.ndarray
     map_msg: object
+    keep_outs: tuple
     values: dict
     status: PlanStatus
     message: str
@@ -56,13 +61,16 @@ class LoggedAttempt:
 def logged_attempts(path):
     """The :class:`LoggedAttempt` s of the planner log ``path``, in log order."""
     values = map_msg = state = None
-    trajectories, attempts = {}, []
+    keep_outs, trajectories, attempts = (), {}, []
     for logged in read_messages(path):
         leaf = logged.topic.rsplit("/", 1)[-1]
         if leaf == CONFIGURATION.rsplit("/", 1)[-1]:
             values = json.loads(decode(logged).data)
         elif logged.type_name == MAP_TYPE:
             map_msg = decode(logged)
+        elif logged.type_name == KEEP_OUTS_TYPE:
+            msg = decode(logged)
+            keep_outs = keep_outs_from_msg(msg, msg.header.frame_id)
         elif logged.type_name == STATE_TYPE:
             state = conversions.state_from_msg(decode(logged))
         elif logged.type_name == TRAJECTORY_TYPE and leaf == "trajectory":
@@ -74,7 +82,7 @@ def logged_attempts(path):
                 continue
             if state is not None:   # its inputs were logged: this attempt planned
                 trajectory, t_f = trajectories.pop(msg.plan_id, (None, float("nan")))
-                attempts.append(LoggedAttempt(msg.plan_id, state, map_msg, values, PlanStatus(msg.status),
+                attempts.append(LoggedAttempt(msg.plan_id, state, map_msg, keep_outs, values, PlanStatus(msg.status),
                                               msg.status_message, trajectory, t_f, msg.time_total))
             state = None
     return attempts
@@ -105,7 +113,7 @@ def replan(path, overrides=None):
         planner, settings = built[1]
         risk_map = conversions.risk_map_from_msg(attempt.map_msg, unknown_risk=settings.unknown_risk)
         begin = time.perf_counter()
-        plan = planner.plan(attempt.state, risk_map, previous=previous)
+        plan = planner.plan(attempt.state, risk_map, previous=previous, keep_outs=attempt.keep_outs or None)
         rows.append(compare(attempt, plan, time.perf_counter() - begin))
         paths.append((attempt.trajectory, plan.trajectory))
         previous = plan if plan.status.accepted else previous

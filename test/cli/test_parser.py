@@ -20,7 +20,7 @@ def subparsers(parser, prefix=("difftraj",)):
 def test_every_help_renders_and_the_commands_keep_their_order():
     parser = build_parser()
     helps = {" ".join(words): sub.format_help() for words, sub in subparsers(parser)}   # "10 %" once failed here
-    assert len(helps) == 33 and all(text.startswith("usage: ") for text in helps.values())
+    assert len(helps) == 34 and all(text.startswith("usage: ") for text in helps.values())
     assert not [words for words, text in helps.items() if "``" in text]   # plain text, not reST (issue 34)
     commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
     assert list(commands) == ["demo", "replay", "mcap", "solve", "dataset", "train", "retrieval-library", "distill",

@@ -70,7 +70,7 @@ def test_markers_draw_each_volume_at_its_size_after_clearing_the_last_set():
 
 
 def test_the_input_keeps_the_newest_valid_set_and_publishes_its_markers(ros_context, executor):
-    node = Node("planner_stand_in", context=ros_context)
+    node = Node("planner", context=ros_context)   # the markers are node-relative: planner/keep_outs
     reports = []
     keep_outs = KeepOutInput(node, lambda: ("map", 4), reports.append)
     listener = Node("listener", context=ros_context)
@@ -122,7 +122,7 @@ def test_the_set_is_logged_to_mcap_and_reads_back_everywhere(ros_context, execut
 
     from difftraj_ros.ros.mcap_reader import decode, read_messages
     from difftraj_ros.ros.plan_log import PlanLog
-    node = Node("planner_stand_in", context=ros_context)
+    node = Node("planner", context=ros_context)   # the markers are node-relative: planner/keep_outs
     keep_outs = KeepOutInput(node, lambda: ("map", 4), lambda reason: None)
     listener = Node("perception", context=ros_context)
     publisher = listener.create_publisher(KeepOutArray, KEEP_OUTS, names.MAP_QOS)
