@@ -8,13 +8,16 @@ Files
     or when its first message is ``split_duration_ns`` old (node clock). The files are zstd-chunked
     and indexed, one chunk per batch (flushed at its end), so readers seek instead of scanning,
     and a crash loses at most the batch being written. A new file
-    starts with the latest transient-local records (the risk map), so each file replays alone.
+    starts with the latest transient-local records (the risk map, and the node's configuration in
+    force on ``<node>/configuration``: :func:`configuration_msg`), so each file replays alone.
     With ``max_files`` only that many files of this run are kept (oldest removed).
 
 Order and times
     Each record's log time is the node clock when it is written (non-decreasing within a file,
     :class:`~difftraj_ros.ros.mcap_writer.McapLog` enforces it), and its publish time is when the
-    message arrived (inputs) or was published (outputs).
+    message arrived (inputs) or was published (outputs). When the node clock jumps back (sim time:
+    a ``/clock`` restarted or rewound) the file is closed and a new one starts at the new time, so
+    the records keep their own times and order in each file, and ``report`` says so.
 
 A cap per plan
     :meth:`PlanLog.start_plan` opens a plan's byte budget; records written with ``capped=True``
@@ -28,17 +31,22 @@ Faults
       (closed if possible; a file left without a footer is recoverable with ``difftraj mcap
       recover``), the fault is recorded, and the next write at least :data:`RETRY_S` later tries a
       new file in the same directory.
+    - No litter: a file none of whose batches reached the disk (a retry on a disk still full) is
+      removed when it is given up, as is one whose header could not be written; the fault says
+      since when logging is down.
 
 ``report(level, message)`` is told every change (``"error"`` on a fault, ``"ok"`` when logging
 resumes); the node turns it into ``/diagnostics`` and its PlanStatus messages. Thread-safe.
 """
 
+import json
 import threading
 import time
 from datetime import datetime, timezone
 from pathlib import Path
 
 from rclpy.serialization import serialize_message
+from std_msgs.msg import String
 
 from difftraj_ros.ros.mcap_schema import type_name_of
 from difftraj_ros.ros.mcap_writer import McapLog
@@ -46,6 +54,12 @@ from difftraj_ros.ros.mcap_writer import McapLog
 RETRY_S = 5.0   # wait at least this long (monotonic s) after a fault before trying a new file
 SUMMARY_RESERVE = 64 * 1024   # bytes kept free under split_bytes for the summary written at close
 RECORD_OVERHEAD = 40          # bytes of an MCAP message record besides its data (opcode, length, times)
+
+
+def configuration_msg(values):
+    """The ``std_msgs/String`` logged for the parameter ``values`` (``{name: value}``) in force: JSON, which
+    ``difftraj mcap replan`` plans with (rclpy's ``array.array`` values as lists)."""
+    return String(data=json.dumps(values, sort_keys=True, default=list))
 
 
 class PlanLog:
@@ -65,6 +79,8 @@ class PlanLog:
         self.fault = None          # why the log is not being written now (None: fine, or off)
         self.files = []            # every file this run opened and still keeps, in order
         self._retry_at = 0.0
+        self._down_since = None    # UTC time of the first fault since logging last worked
+        self._flushed = False      # whether a batch of the current file reached the disk
         self._latched = {}         # topic -> (msg, type name, data, publish time) of the newest transient-local
         self._latched_in_file = set()   # topics whose latched record the current file holds
         self._plan_budget = None   # bytes a plan's capped records may still take (None: no cap)
@@ -108,17 +124,27 @@ class PlanLog:
                 if time.monotonic() < self._retry_at or not self._open():
                     return
             try:
-                if self._should_split(batch, now_ns):
+                if self._log.last_log_time_ns is not None and now_ns < self._log.last_log_time_ns:
+                    jump_s = (self._log.last_log_time_ns - now_ns) * 1e-9
+                    self._split(now_ns)
+                    self._report("ok", f"the node clock jumped back {jump_s:.6g} s: the log continues in a new "
+                                       f"file, {self.path}")
+                elif self._should_split(batch, now_ns):
                     self._split()
+                    if self._log is None:
+                        return   # the next file could not be opened: a fault, reported
                 for topic, msg, type_name, data, transient_local, publish_time_ns in batch:
                     self._log.write_serialized(topic, type_name, data, now_ns, transient_local, publish_time_ns)
                     if transient_local:
                         self._latched[topic] = (msg, type_name, data, publish_time_ns)
                         self._latched_in_file.add(topic)
                 self._log.flush()
+                self._flushed = True
+                if self.fault is not None:   # resumed only once a batch reached the disk
+                    self.fault = self._down_since = None
+                    self._report("ok", f"logging resumed in {self._log.path}")
             except OSError as exc:
-                self._fail(f"cannot write {self._log.path}: {exc}; the file is given up (difftraj mcap recover "
-                           f"reads it), logging resumes in a new file when possible")
+                self._fail(exc)
 
     def close(self):
         """Close the file (complete, with its summary); later writes are dropped."""
@@ -140,13 +166,15 @@ class PlanLog:
         summary = SUMMARY_RESERVE + log.chunk_index_bytes(size)
         return bool(self.split_bytes) and log.bytes_written + size + summary > self.split_bytes
 
-    def _split(self):
-        """Close the current file and continue in a new one (with the latched records first)."""
+    def _split(self, start_ns=None):
+        """Close the current file and continue in a new one, with the latched records first, logged at
+        ``start_ns`` (None: the last log time of the closed file)."""
         log, self._log = self._log, None
         log.close()
         if self._open():
+            at = log.last_log_time_ns if start_ns is None else start_ns
             for topic, (_, type_name, data, publish_time_ns) in self._latched.items():
-                self._log.write_serialized(topic, type_name, data, log.last_log_time_ns, True, publish_time_ns)
+                self._log.write_serialized(topic, type_name, data, at, True, publish_time_ns)
                 self._latched_in_file.add(topic)
             self._prune()
 
@@ -164,23 +192,34 @@ class PlanLog:
             self._log = McapLog(self.directory / name, chunked=True)
         except OSError as exc:
             self._log = None
-            self.fault = f"cannot open a log in {self.directory}: {exc}; planning goes on without a log"
-            self._retry_at = time.monotonic() + RETRY_S
-            self._report("error", self.fault)
+            self._down(f"cannot open a log in {self.directory}: {exc}; planning goes on without a log")
             return False
         self.files.append(self._log.path)
-        self._latched_in_file = set()
-        if self.fault is not None:
-            self.fault = None
-            self._report("ok", f"logging resumed in {self._log.path}")
+        self._latched_in_file, self._flushed = set(), False
         return True
 
-    def _fail(self, reason):
+    def _fail(self, exc):
+        """A write failed with ``exc``: give the file up, or remove it when none of its batches reached the disk."""
         log, self._log = self._log, None
-        try:
-            log.close()
-        except (OSError, ValueError):
-            pass   # the disk refused the footer too: the file stays recoverable
-        self.fault = reason
+        if log is None:   # closing the full file failed before the next one was opened
+            self._down(f"cannot finish the log file: {exc}; logging resumes in a new file when possible")
+            return
+        if self._flushed:
+            try:
+                log.close()
+            except (OSError, ValueError):
+                pass   # the disk refused the footer too: the file stays recoverable
+            outcome = "the file is given up (difftraj mcap recover reads it)"
+        else:
+            log.discard()
+            self.files.remove(log.path)
+            outcome = "none of it reached the disk: the file is removed"
+        self._down(f"cannot write {log.path}: {exc}; {outcome}, logging resumes in a new file when possible")
+
+    def _down(self, reason):
+        """Record the fault ``reason`` (with since when logging is down), report it, retry after RETRY_S."""
+        if self._down_since is None:
+            self._down_since = datetime.now(timezone.utc)
+        self.fault = f"{reason} (logging down since {self._down_since:%Y-%m-%d %H:%M:%S} UTC)"
         self._retry_at = time.monotonic() + RETRY_S
-        self._report("error", reason)
+        self._report("error", self.fault)

@@ -13,6 +13,7 @@ from difftraj_msgs.msg import PlanCandidates, PlanStatus, Trajectory
 from nav_msgs.msg import Path as PathMsg
 from visualization_msgs.msg import MarkerArray
 
+from difftraj_ros.core.validation import bounded
 from difftraj_ros.planning.planner import Plan
 from difftraj_ros.planning.planner import PlanStatus as Status
 from difftraj_ros.ros import conversions
@@ -22,16 +23,20 @@ from difftraj_ros.scvx.solver import estimate_t_f
 # PlanStatus values that are a warning (the inputs, or the caller), not a planning error.
 WARNING_STATUSES = (Status.NO_INPUT, Status.STALE_INPUT, Status.CANCELED)
 
-PUBLISHED = (("trajectory", Trajectory, names.TRAJECTORY), ("status", PlanStatus, names.PLAN_STATUS),
-             ("path", PathMsg, names.PATH), ("markers", MarkerArray, names.CANDIDATE_MARKERS),
-             ("candidates", PlanCandidates, names.PLAN_CANDIDATES), ("diagnostics", DiagnosticArray, names.DIAGNOSTICS))
+# Node-relative (interfaces.own): a renamed or namespaced planner publishes under its own name.
+PUBLISHED = (("trajectory", Trajectory, names.own(names.TRAJECTORY)),
+             ("status", PlanStatus, names.own(names.PLAN_STATUS)),
+             ("path", PathMsg, names.own(names.PATH)), ("markers", MarkerArray, names.own(names.CANDIDATE_MARKERS)),
+             ("candidates", PlanCandidates, names.own(names.PLAN_CANDIDATES)),
+             ("diagnostics", DiagnosticArray, names.DIAGNOSTICS))
 
 
 class PlanOutputs:
     """The planner's publishers on ``node`` (created here, removed by :meth:`destroy`).
 
     ``frame_id``: the inertial frame on every output; ``diagnostic_name``: the prefix of the
-    DiagnosticStatus names (``planner: planning``, ``planner: log``).
+    DiagnosticStatus names, the node's full name (``/ns/planner: planning``, ``/ns/planner: log``), so that
+    two planners are told apart on ``/diagnostics``.
     """
 
     def __init__(self, node, frame_id, diagnostic_name):
@@ -79,7 +84,7 @@ class PlanOutputs:
         """Publish the PlanStatus of an attempt (``plan_id`` 0: an input rejection); returns its record."""
         msg = PlanStatus()
         msg.header.stamp, msg.header.frame_id = self._stamp(), self.frame_id
-        msg.plan_id, msg.status, msg.status_message = plan_id, int(plan.status), status_text(plan) + note
+        msg.plan_id, msg.status, msg.status_message = plan_id, int(plan.status), status_text(plan) + bounded(note)
         msg.accepted = plan.status.accepted
         msg.candidates_sampled, msg.candidates_refined = len(plan.candidates), plan.refinements
         msg.time_sampling, msg.time_ranking = plan.time_sampling, plan.time_ranking
@@ -107,7 +112,7 @@ class PlanOutputs:
     def publish_diagnostics(self, level, message, values, name="planning"):
         if "diagnostics" in self._pubs:
             self._pubs["diagnostics"].publish(conversions.plan_diagnostics(
-                f"{self._diagnostic_name}: {name}", level, message, values, self._stamp()))
+                f"{self._diagnostic_name}: {name}", level, bounded(message), values, self._stamp()))
 
     def _record(self, key, msg):
         return (self.topic(key), msg, False, None)
@@ -156,8 +161,9 @@ class PlanOutputs:
 
 
 def status_text(plan):
-    """A plan's status message: its message, then whether it started from the previous plan (``replan``)."""
-    return "; ".join(part for part in (plan.message, plan.replan and f"replan: {plan.replan}") if part)
+    """A plan's status message: its message, then whether it started from the previous plan (``replan``);
+    at most :data:`~difftraj_ros.core.validation.TEXT_LIMIT` characters of it."""
+    return bounded("; ".join(part for part in (plan.message, plan.replan and f"replan: {plan.replan}") if part))
 
 
 def finite(value):

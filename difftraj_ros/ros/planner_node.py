@@ -31,7 +31,6 @@ arrived, plans report ``NO_INPUT`` and ``/diagnostics`` says so.
 import functools
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import torch
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -39,22 +38,25 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
-from difftraj_ros.core.validation import ConfigError
+from difftraj_ros.core.validation import ConfigError, bounded
 from difftraj_ros.diffusion.checkpoint import ModelFileError
-from difftraj_ros.planning.planner import Plan, Planner, PlanStatus
+from difftraj_ros.planning.planner import Plan, PlanStatus
 from difftraj_ros.ros import conversions
 from difftraj_ros.ros import interfaces as names
+from difftraj_ros.ros.arguments import check_arguments
 from difftraj_ros.ros.inputs import RISK_MAP, STATE, InputCache, check_state
 from difftraj_ros.ros.keep_out_input import MAX_KEEP_OUTS, KeepOutInput
-from difftraj_ros.ros.parameter_handler import ParameterHandler, check_arguments, parameter_help
+from difftraj_ros.ros.parameter_handler import ParameterHandler, parameter_help
 from difftraj_ros.ros.parameters import default_parameters
-from difftraj_ros.ros.plan_log import PlanLog
+from difftraj_ros.ros.plan_log import PlanLog, configuration_msg
 from difftraj_ros.ros.plan_outputs import PlanOutputs
 from difftraj_ros.ros.plan_request import ExecuteRequest, ExecuteResult
 from difftraj_ros.ros.planner_action import PlanLandingServer
 from difftraj_ros.ros.runner import node_help, run_node
+from difftraj_ros.ros.staging import PlannerThread, Staging, built
 
 NODE_NAME = names.PLANNER_NODE
 USAGE = ("The planner node: lander/state (difftraj_msgs/LanderState) and landing/risk_map (nav_msgs/OccupancyGrid)\n"
@@ -62,7 +64,8 @@ USAGE = ("The planner node: lander/state (difftraj_msgs/LanderState) and landing
          "the planner/plan service, the planner/plan_landing action and the replan timer; logs to MCAP.\n"
          "Lifecycle: planner/change_state. Documentation: docs/planner_node.md.")
 POLL_PERIOD_S = 0.1           # steady timer: take the newest inputs, report due rejections
-CLOCK_WARNING_PERIOD_S = 1.0  # how often /diagnostics says that no /clock has arrived
+CLOCK_WARNING_PERIOD_S = 1.0  # how often the status and /diagnostics say that /clock is missing or stopped
+CLOCK_STALL_S = 1.0           # sim time unchanged this long (steady s) with a replan rate: /clock has stopped
 CONFIGURE_ERRORS = (ConfigError, ModelFileError, ValueError, TypeError, OSError)
 LOCK_POLL_S = 0.02            # how often a request waiting for the plan in progress checks should_stop
 SETTLE_TIMEOUT_S = 10.0       # deactivate waits this long at most for the goals' results to be with the server
@@ -70,6 +73,7 @@ SETTLE_TIMEOUT_S = 10.0       # deactivate waits this long at most for the goals
 # one-line refusal) for a node of its own name: on the loaded 2 cores another process's node took 2-3 s to
 # appear in the graph.
 DISCOVERY_S = 3.0
+WORKER_JOIN_S = 0.3           # destroy waits this long for the planner thread (a cvxpy build may run seconds)
 RESULT_SEND_S = 0.2           # a result response this recent may still be in flight: the server stays that long
 
 
@@ -86,6 +90,8 @@ class PlannerNode(LifecycleNode):
         super().__init__(NODE_NAME, **node_options)
         created = time.monotonic()
         # A transition id that is not valid in the current state is answered success=false (rclpy would raise).
+        # rclpy has no public hook for it (Jazzy): LifecycleNode creates its change_state service itself and that
+        # service's callback raises for a transition the state machine does not offer, so the node wraps it.
         self._rcl_change_state = self._service_change_state.callback
         self._service_change_state.callback = self._on_change_state
         self.configuration = None     # parameter_handler.Configuration in force (None: unconfigured)
@@ -94,11 +100,10 @@ class PlannerNode(LifecycleNode):
         self.plan_lock = threading.Lock()   # one plan at a time (timer, service, action): see execute
         # Every warm-up and plan runs on this one thread: SCvx caches its compiled sub-problem per
         # thread, so a plan from a fresh executor thread would otherwise compile inside its deadline.
-        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
-        # Parameter sets staged for the planner thread to build (see _apply_configuration).
-        self._staging = threading.Lock()
-        self._staged = self._ready = self._build = None
-        self._closing = False
+        self._worker = PlannerThread()
+        # Parameter sets staged for the planner thread to build and put in force between plans (staging.py).
+        self.staging = Staging(self._worker.submit, self._in_force, self._put_in_force, self.plan_lock,
+                               self._revert_parameters, lambda message: self.get_logger().error(bounded(message)))
         # The plan triggers' own group: parameter and lifecycle services (the default group) are
         # answered while a plan runs.
         self._plan_group = MutuallyExclusiveCallbackGroup()
@@ -108,8 +113,11 @@ class PlannerNode(LifecycleNode):
         self.inputs = self.outputs = None   # InputCache and PlanOutputs while active
         self.keep_outs = None                # KeepOutInput (landing/keep_outs) while active
         self._service = self._action = self._poll_timer = self.timer = None
+        self._retiring = None         # the action server of the last deactivate, until its goals' results are sent
         self._closing = None          # why requests in flight are being stopped (deactivate, shutdown), or None
+        self._destroyed = False       # destroy_node began: a build in progress puts nothing in force
         self._clock_warned_at = 0.0
+        self._clock_seen = (None, 0.0)   # (node clock ns, steady time it first read so): a stopped /clock
         try:
             self.parameters = ParameterHandler(self, lambda: self.configuration, self._apply_configuration, pipeline)
         except ConfigError:
@@ -139,7 +147,7 @@ class PlannerNode(LifecycleNode):
                 self.destroy_node()
                 raise ConfigError("node", f"another node named {fqn} is already running in ROS domain {domain}: "
                                           "stop it, or start this one under another name (--ros-args -r __node:=NAME "
-                                          "or -r __ns:=/NAMESPACE)")
+                                          "or -r __ns:=/NAMESPACE: its topics, services and action move with it)")
             if time.monotonic() >= until:
                 return
             time.sleep(0.05)
@@ -201,7 +209,7 @@ class PlannerNode(LifecycleNode):
         except CONFIGURE_ERRORS as exc:
             self.configure_error = exc
             if not self._autostarting:   # with autostart the constructor raises it (one line at startup)
-                self.get_logger().error(f"configure failed: {exc}")
+                self.get_logger().error(bounded(f"configure failed: {exc}"))
             return TransitionCallbackReturn.FAILURE
         self.configure_error = None
         self.log = self._open_log(configuration.settings)
@@ -213,11 +221,14 @@ class PlannerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state):
+        if self._retiring is not None:   # the last deactivate's goals: their results are sent by now or lost
+            self._retiring.destroy()
+            self._retiring = None
         self.inputs = InputCache(self, lambda: self.settings, self._report_rejections)
-        self.outputs = PlanOutputs(self, self.settings.frame_id, NODE_NAME)
+        self.outputs = PlanOutputs(self, self.settings.frame_id, self.get_fully_qualified_name())
         self.keep_outs = KeepOutInput(self, lambda: (self.settings.frame_id, MAX_KEEP_OUTS), self.get_logger().warning)
         self._closing = None
-        self._service = self.create_service(Trigger, names.PLAN_SERVICE, self._on_plan_request,
+        self._service = self.create_service(Trigger, names.own(names.PLAN_SERVICE), self._on_plan_request,
                                             callback_group=self._plan_group)
         self._action = PlanLandingServer(self, lambda: self.settings.goal_queue)
         # its own group: on a multi-threaded executor the inputs are polled while a plan runs
@@ -250,7 +261,7 @@ class PlannerNode(LifecycleNode):
         if not self.plan_lock.acquire(blocking=False):
             return False
         self.plan_lock.release()
-        return self._action is None or self._action.settled()
+        return all(action is None or action.settled() for action in (self._action, self._retiring))
 
     def _stop_requests(self, reason):
         """Refuse new goals, stop the plan in progress within one step or iteration, abort waiting goals."""
@@ -260,33 +271,58 @@ class PlannerNode(LifecycleNode):
 
     def _deactivate(self, reason):
         self._stop_requests(reason)
-        deadline = time.monotonic() + SETTLE_TIMEOUT_S
-        while not self.settled() and time.monotonic() < deadline:
-            time.sleep(LOCK_POLL_S)   # on a multi-threaded executor the goals' callbacks run meanwhile
-        if self._action is not None:
-            if self._action.settled():   # the last result response leaves before its service goes away
-                time.sleep(max(self._action.last_result_at + RESULT_SEND_S - time.monotonic(), 0.0))
-            else:
-                self.get_logger().warning(f"{reason}: plan_landing goals still running after {SETTLE_TIMEOUT_S:g} s "
-                                          "(a single-threaded executor cannot finish them); their results are lost")
+        if isinstance(self.executor, MultiThreadedExecutor):   # the goals' callbacks run meanwhile
+            deadline = time.monotonic() + SETTLE_TIMEOUT_S
+            while not self.settled() and time.monotonic() < deadline:
+                time.sleep(LOCK_POLL_S)
         with self.plan_lock:   # the plan in flight has stopped (and is logged) first
             for timer in (self.timer, self._poll_timer):
                 if timer is not None:
                     self.destroy_timer(timer)
-            if self._action is not None:
-                self._action.destroy()
             if self._service is not None:
                 self.destroy_service(self._service)
             for part in (self.outputs, self.inputs, self.keep_outs):
                 if part is not None:
                     part.destroy()
-            self._service = self._action = self._poll_timer = self.timer = None
+            action, self._action = self._action, None
+            self._service = self._poll_timer = self.timer = None
             self.outputs = self.inputs = self.keep_outs = None
+        if action is not None:
+            self._retire(action, reason)
+
+    def _retire(self, action, reason):
+        """Destroy the action server once every accepted goal's result is with it and sent. On a
+        single-threaded executor (the node composed into another process) the aborted goals' callbacks
+        run only after this transition returns: a steady timer destroys the server then (within a few
+        spins), or after :data:`SETTLE_TIMEOUT_S` with a warning that their results are lost."""
+        deadline = time.monotonic() + SETTLE_TIMEOUT_S
+        holder = []
+
+        def sent():
+            return action.settled() and time.monotonic() >= action.last_result_at + RESULT_SEND_S
+
+        def check():
+            if self._retiring is not action:   # destroyed meanwhile (activate, destroy_node)
+                self.destroy_timer(holder[0])
+                return
+            if not sent() and time.monotonic() < deadline:
+                return
+            if not action.settled():
+                self.get_logger().warning(f"{reason}: plan_landing goals still running after {SETTLE_TIMEOUT_S:g} s; "
+                                          "their results are lost")
+            if holder:
+                self.destroy_timer(holder[0])
+            action.destroy()
+            self._retiring = None
+
+        self._retiring = action
+        if sent():
+            return check()
+        holder.append(self.create_timer(LOCK_POLL_S, check, clock=Clock(clock_type=ClockType.STEADY_TIME)))
 
     def _cleanup(self):
         self.close_log()
-        with self._staging:
-            self._staged = self._ready = None
+        self.staging.clear()
         self.configuration = self.planner = None
 
     @property
@@ -298,79 +334,48 @@ class PlannerNode(LifecycleNode):
 
     def _apply_configuration(self, configuration, changed):
         """Put a validated configuration in force: at configure now; after a set (post-set, on the
-        executor) it is only staged and the call returns at once. The planner thread then builds
-        the newest staged one (a new planner, warmed up, when the planner configuration or the model
-        changed): once per burst of sets, as each build takes whatever was staged last. It goes in
-        force between plans: a plan in progress keeps its configuration, the next one waits for the
-        build in progress and uses it."""
+        executor) it is only staged (:class:`~difftraj_ros.ros.staging.Staging`) and the call returns at
+        once: the next plan waits for its build."""
         if self.configuration is None:
             if not changed:   # configure (a set while unconfigured: configure reads the parameters)
-                planner = self._worker.submit(self._built, configuration, None).result()
+                planner = self._worker.submit(built, configuration, None).result()
                 with self.plan_lock:
                     self._put_in_force(configuration, planner)
             return
-        with self._staging:
-            self._staged = configuration
-            if self._build is None:
-                self._build = self._worker.submit(self._build_staged)
+        self.staging.stage(configuration)
 
-    def _built(self, configuration, base):
-        """On the planner thread: the planner for ``configuration``: ``base``'s ``(configuration,
-        planner)`` one if the planner configuration and the model are the same, else a new one, warmed
-        up (a changed cvxpy structure compiles now, not inside a plan's deadline)."""
-        if base is not None and (configuration.config, configuration.pipeline) == (base[0].config, base[0].pipeline):
-            return base[1]
-        planner = Planner(configuration.pipeline, configuration.config)
-        planner.warm_up()
-        return planner
+    def _in_force(self):
+        return (self.configuration, self.planner) if self.configuration is not None else None
 
-    def _build_staged(self):
-        """On the planner thread: build the newest staged configuration and leave it ready; sets that
-        arrived during the build get one more; then it goes in force as soon as no plan runs."""
-        with self._staging:
-            configuration, self._staged = self._staged, None
-            base = self._ready or ((self.configuration, self.planner) if self.configuration is not None else None)
-        try:
-            ready = configuration, self._built(configuration, base)
-        except Exception as exc:  # noqa: BLE001 -- validated, so unexpected: the old configuration stays
-            self.get_logger().error(f"parameters not applied: building the planner failed: {exc!r}")
-            ready = None
-        with self._staging:
-            if self._closing:
-                self._build = None
-                return
-            self._ready = ready or self._ready
-            self._build = self._worker.submit(self._build_staged) if self._staged is not None else None
-        threading.Thread(target=self._take_ready, kwargs={"lock": True}, daemon=True).start()
+    def _revert_parameters(self, in_force):
+        """Set every parameter that differs from the ``in_force`` configuration's value back to it, so that
+        what is read back is what plans use (the set that failed to build was already answered). On the
+        executor (a one-shot steady timer in the default group, as the parameter services), so that the
+        put-back never interleaves with a set; not when another set arrived meanwhile (its build decides)."""
+        sets = self.staging.sets
+        holder = []
 
-    def _take_ready(self, lock=False, wait=False):
-        """Put the built configuration in force (under the plan lock: ``lock`` takes it); ``wait``: first
-        wait for the build in progress."""
-        if lock:
-            with self.plan_lock:
-                return self._take_ready(wait=wait)
-        build = self._build
-        if wait and build is not None:
-            build.result()
-        with self._staging:
-            ready, self._ready = self._ready, None
-        if ready is not None and self.configuration is not None and not self._closing:   # not after a cleanup
-            self._put_in_force(*ready)
+        def put_back():
+            self.destroy_timer(holder[0])
+            back = [Parameter(name, value=value) for name, value in in_force.values.items()
+                    if self.get_parameter(name).value != value]
+            if back and sets == self.staging.sets and not self._destroyed:
+                names = ", ".join(parameter.name for parameter in back)
+                self.get_logger().error(f"parameters put back to the values in force: {names}")
+                self.set_parameters_atomically(back)
+
+        holder.append(self.create_timer(0.0, put_back, clock=Clock(clock_type=ClockType.STEADY_TIME)))
 
     def settle_configuration(self):
         """Wait until every parameter set so far is in force; returns the :class:`Configuration`."""
-        while True:
-            with self._staging:
-                build = self._build
-            if build is None:
-                break
-            build.result()
-        self._take_ready(lock=True)
+        with self.plan_lock:
+            self.staging.await_sets()
         return self.configuration
 
     def _put_in_force(self, configuration, planner):
         """Under the plan lock: ``configuration`` and its planner in force, with their effects on the node."""
         old = self.configuration
+        self._configuration_msg = configuration_msg(configuration.values)   # logged with each plan's inputs
         torch.set_num_threads(configuration.settings.torch_threads)
         self.configuration, self.planner = configuration, planner
         if self.outputs is not None:
@@ -399,14 +404,35 @@ class PlannerNode(LifecycleNode):
         self.inputs.take()
         for report in self.inputs.due_reports():
             self._report_rejections(report)
-        now = time.monotonic()
-        if self._waiting_for_clock() and now - self._clock_warned_at >= CLOCK_WARNING_PERIOD_S:
-            self._clock_warned_at = now
-            self.outputs.publish_diagnostics(DiagnosticStatus.WARN, "use_sim_time is true and no /clock has "
-                                             "arrived: the replan timer and staleness wait for it (replay --clock)", {})
+        self._watch_clock(time.monotonic())
+
+    def _watch_clock(self, now):
+        """With ``use_sim_time``: say why nothing is planned (a status with plan_id 0 and a WARN diagnostic,
+        at most every :data:`CLOCK_WARNING_PERIOD_S`) while no ``/clock`` has arrived, or while it has not
+        advanced for :data:`CLOCK_STALL_S` and the replan timer waits for it."""
+        clock = self.get_clock()
+        if not clock.ros_time_is_active:
+            return
+        ns = clock.now().nanoseconds
+        if ns != self._clock_seen[0]:
+            self._clock_seen = (ns, now)
+        stalled = now - self._clock_seen[1]
+        if now - self._clock_warned_at < CLOCK_WARNING_PERIOD_S:
+            return
+        if ns == 0:
+            message = ("use_sim_time is true and no /clock has arrived: the replan timer and staleness wait for "
+                       "it (replay --clock)")
+        elif stalled >= CLOCK_STALL_S and self.settings.replan_rate_hz > 0:
+            message = (f"use_sim_time is true and /clock has not advanced for {stalled:.3g} s (stopped at "
+                       f"{ns * 1e-9:.9g} s): the replan timer waits for it")
+        else:
+            return
+        self._clock_warned_at = now
+        self.outputs.publish_diagnostics(DiagnosticStatus.WARN, message, {})
+        self._log([self.outputs.publish_status(Plan(PlanStatus.NO_INPUT, message), 0, 0.0)])
 
     def _report_rejections(self, report):
-        self.get_logger().warning(report.message)
+        self.get_logger().warning(report.message)   # bounded: Rejections.message
         if self.outputs is not None:
             self._log([self.outputs.publish_rejections(report, self._log_fault_note())])
 
@@ -431,7 +457,8 @@ class PlannerNode(LifecycleNode):
             return response
         plan = attempt.plan
         response.success = plan.status.accepted
-        response.message = f"plan {attempt.plan_id}: {plan.status.name}" + (f": {plan.message}" if plan.message else "")
+        message = f"plan {attempt.plan_id}: {plan.status.name}" + (f": {plan.message}" if plan.message else "")
+        response.message = bounded(message)
         return response
 
     def plan_now(self, **request):
@@ -467,7 +494,10 @@ class PlannerNode(LifecycleNode):
         return f"aborted: {self._closing} ({message})" if self._closing is not None else message
 
     def _attempt(self, request):
-        self._take_ready(wait=True)   # parameters set before this plan: their build, in force
+        try:
+            self.staging.await_sets()   # every parameter set answered before this plan: built, in force
+        except Exception as exc:  # noqa: BLE001 -- the node keeps serving with the configuration in force
+            self.get_logger().error(bounded(f"parameters not put in force: {exc!r}"))
         self.plan_id += 1
         plan_id, start = self.plan_id, time.perf_counter()
         if self.log is not None:
@@ -490,6 +520,8 @@ class PlannerNode(LifecycleNode):
         else:
             risk_map = self.inputs.latest(RISK_MAP)
             volumes, keep_out_record = self.keep_outs.current()[0], self.keep_outs.log_record()
+            self._log([(self.resolve_topic_name(names.own(names.CONFIGURATION)), self._configuration_msg, True,
+                        None)])   # once per file and configuration: what `difftraj mcap replan` plans with
             self._log([(self.inputs.subscriptions[RISK_MAP].topic_name, risk_map.msg, True, risk_map.arrival_ns),
                        (self.inputs.subscriptions[STATE].topic_name, state_msg, False, arrival)]
                       + ([keep_out_record] if keep_out_record else []), capped=True)
@@ -512,8 +544,8 @@ class PlannerNode(LifecycleNode):
         return ExecuteResult(plan, trajectory, plan_id)
 
     def _internal_error(self, plan_id, exc):
-        self.get_logger().error(f"plan {plan_id} failed: {exc!r}")
-        return Plan(PlanStatus.FAILED, f"internal error: {exc!r}")
+        self.get_logger().error(bounded(f"plan {plan_id} failed: {exc!r}"))
+        return Plan(PlanStatus.FAILED, bounded(f"internal error: {exc!r}"))
 
     def _publish(self, plan, plan_id, state_msg, start):
         """Publish and log an attempt's outputs; the status last, so it carries this attempt's log fault."""
@@ -547,9 +579,9 @@ class PlannerNode(LifecycleNode):
 
     def _on_log_event(self, kind, message):
         if kind == "error":
-            self.get_logger().error(f"MCAP log: {message}", throttle_duration_sec=5.0)
+            self.get_logger().error(bounded(f"MCAP log: {message}"), throttle_duration_sec=5.0)
         else:
-            self.get_logger().info(f"MCAP log: {message}")
+            self.get_logger().info(bounded(f"MCAP log: {message}"))
         if self.outputs is not None:
             level = DiagnosticStatus.ERROR if kind == "error" else DiagnosticStatus.OK
             self.outputs.publish_diagnostics(level, message, {}, name="log")
@@ -560,12 +592,16 @@ class PlannerNode(LifecycleNode):
             self.log = None
 
     def destroy_node(self):
-        with self._staging:
-            self._closing = True   # a build in progress puts nothing in force
+        self._destroyed = True
+        self.staging.stop()
         if self.activated:
             self._deactivate("the node is shutting down")
+        if self._retiring is not None:   # shutdown settled its goals first: their last response leaves
+            retiring, self._retiring = self._retiring, None
+            time.sleep(max(retiring.last_result_at + RESULT_SEND_S - time.monotonic(), 0.0))
+            retiring.destroy()
         self.close_log()
-        self._worker.shutdown(wait=True)
+        self._worker.shutdown(WORKER_JOIN_S)
         return super().destroy_node()
 
 

@@ -12,23 +12,29 @@ import time
 
 import numpy as np
 import pytest
+import rclpy.node
 import torch
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
 from difftraj_msgs.action import PlanLanding
+from difftraj_msgs.msg import LanderState, Trajectory
 from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
-from planner_harness import Harness
+from nav_msgs.msg import OccupancyGrid
+from planner_harness import FAST, Harness
+from rcl_interfaces.srv import SetParameters, SetParametersAtomically
 from rclpy.action import ActionClient
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
 from ros_support import spin_until
 from rosgraph_msgs.msg import Clock as ClockMsg
+from std_srvs.srv import Trigger
 
 from difftraj_ros.core.risk_map import RiskMap
 from difftraj_ros.core.validation import ConfigError
-from difftraj_ros.planning.planner import PlanStatus
+from difftraj_ros.planning.planner import Planner, PlanStatus
 from difftraj_ros.ros import conversions as messages
-from difftraj_ros.ros.interfaces import PLAN_ACTION, TRAJECTORY
+from difftraj_ros.ros.interfaces import MAP_QOS, PLAN_ACTION, TRAJECTORY
 from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.vehicle.problem import Problem
 
@@ -139,6 +145,85 @@ def test_names_the_node_does_not_own_pass_through_and_changes_apply_after_valida
     assert result.successful and planner.planner is not before and planner.planner.config.candidates == 8
 
 
+SEVERAL = {"scvx.backend": "cvxpy", "scvx.virtual_control_weight": 2345.0, "candidates": 9}   # cvxpy compiles: slow
+
+
+@pytest.mark.parametrize("service, name", [(SetParameters, "set_parameters"),
+                                           (SetParametersAtomically, "set_parameters_atomically")])
+def test_several_parameters_answered_success_are_in_force_for_the_very_next_plan(executor, ros_context,
+                                                                                   planner_pipeline, tmp_path,
+                                                                                   obstacle_map, service, name):
+    """issue 34: a set_parameters of three names (one build each, the first slow) was answered success and
+    the next plan waited for the first build only, with the old ``candidates``."""
+    harness = Harness(executor, ros_context, planner_pipeline, tmp_path, state_timeout_s=0.0)   # the builds take s
+    harness.send_map(obstacle_map)
+    harness.send_state()
+    harness.settle()
+    parameters = [Parameter(key, value=value).to_parameter_msg() for key, value in SEVERAL.items()]
+    response = call(executor, harness.node.create_client(service, f"/planner/{name}"),
+                    service.Request(parameters=parameters))
+    results = response.results if service is SetParameters else [response.result]
+    assert all(result.successful for result in results), results
+    assert harness.request_plan().message.startswith("plan 1: ")
+    plan, scvx = harness.planner.last_plan, harness.planner.planner.config.scvx
+    assert len(plan.candidates) == SEVERAL["candidates"] + 1, plan.message   # the samples and their mean
+    assert harness.received["status"][-1].candidates_sampled == SEVERAL["candidates"] + 1
+    assert (scvx.backend, scvx.virtual_control_weight) == (SEVERAL["scvx.backend"],
+                                                           SEVERAL["scvx.virtual_control_weight"])
+
+
+def test_a_set_while_inactive_is_in_force_after_activate(harness, obstacle_map):
+    """A deactivated node still takes parameter sets: built and in force, so the first plan after activate
+    uses them (a deactivate once discarded every build that finished while it was inactive)."""
+    node = harness.planner
+    node.trigger_deactivate()
+    [result] = node.set_parameters([Parameter("candidates", value=5)])
+    assert result.successful and node.settle_configuration().config.candidates == 5
+    node.trigger_activate()
+    harness.wait_for_matching()
+    harness.send_map(obstacle_map)
+    harness.send_state()
+    harness.settle()
+    assert harness.request_plan().message.startswith("plan 1: ")
+    assert len(node.last_plan.candidates) == 5 + 1   # the samples and their mean
+
+
+def test_a_set_whose_build_fails_is_put_back_so_the_value_read_back_is_in_force(harness, monkeypatch):
+    """A set is answered before its planner is built; a build that fails (out of memory: issue 34 reached
+    MemoryError after ~1,240 sets) puts the parameters back to the values plans use."""
+    warm_up = Planner.warm_up
+
+    def out_of_memory_at_777(planner):
+        if planner.config.scvx.virtual_control_weight == 777.0:
+            raise MemoryError("the build of the planner ran out of memory")
+        warm_up(planner)
+
+    monkeypatch.setattr(Planner, "warm_up", out_of_memory_at_777)
+    node, client = harness.planner, harness.node.create_client(SetParameters, "/planner/set_parameters")
+    in_force = node.planner.config.scvx.virtual_control_weight
+    request = SetParameters.Request(parameters=[Parameter(key, value=value).to_parameter_msg() for key, value in
+                                                (("scvx.virtual_control_weight", 777.0), ("candidates", 7))])
+    assert all(result.successful for result in call(harness.executor, client, request).results)
+    assert spin_until(harness.executor, lambda: node.get_parameter("scvx.virtual_control_weight").value == in_force)
+    configuration = node.settle_configuration()
+    assert configuration.config.scvx.virtual_control_weight == in_force
+    assert node.get_parameter("candidates").value == configuration.config.candidates == 16
+    [result] = node.set_parameters([Parameter("scvx.virtual_control_weight", value=778.0)])
+    assert result.successful and node.settle_configuration().config.scvx.virtual_control_weight == 778.0
+
+
+def test_a_megabyte_frame_id_is_quoted_in_a_few_hundred_characters(harness, obstacle_map):
+    harness.send_map(obstacle_map)
+    harness.send_state(frame_id="x" * 1_000_000)
+    harness.settle()
+    response = harness.request_plan()
+    assert "NO_INPUT" in response.message and "1000002 characters" in response.message
+    assert len(response.message) < 1000
+    rejection = next(msg for msg in harness.received["status"] if msg.plan_id == 0)
+    assert "frame 'xxx" in rejection.status_message and len(rejection.status_message) < 1000
+    assert all(len(status.message) < 2100 for array in harness.received["diagnostics"] for status in array.status)
+
+
 def test_a_model_with_non_finite_weights_is_refused(executor, ros_context, bundled_pipeline, tmp_path):
     broken = copy.deepcopy(bundled_pipeline)
     with torch.no_grad():
@@ -186,6 +271,36 @@ def test_with_sim_time_the_node_follows_clock(executor, ros_context, bundled_pip
     assert harness.received["trajectory"][-1].header.stamp == day_old   # stamps from the node clock
 
 
+def test_when_clock_stops_the_status_and_diagnostics_say_why_nothing_is_planned(executor, ros_context,
+                                                                                  planner_pipeline, tmp_path,
+                                                                                  obstacle_map):
+    """issue 34: when /clock stopped, the timer's plans stopped silently (no status, no diagnostic)."""
+    harness = Harness(executor, ros_context, planner_pipeline, tmp_path, use_sim_time=True, replan_rate_hz=10.0,
+                      state_timeout_s=0.0)
+    clock_pub = harness.node.create_publisher(ClockMsg, "/clock", 10)
+
+    def run_clock(start_s, seconds):   # /clock at 20 Hz of sim time in step with the steady clock
+        for tick in range(int(seconds * 20)):
+            clock_pub.publish(ClockMsg(clock=messages.seconds_to_stamp(start_s + tick / 20)))
+            harness.settle(0.05)
+
+    run_clock(1000.0, 0.3)
+    harness.send_map(messages.risk_map_to_msg(obstacle_map, messages.seconds_to_stamp(1000.0), "map"))
+    harness.send_state(stamp=messages.seconds_to_stamp(1000.0))
+    run_clock(1000.3, 2.0)
+    assert spin_until(executor, lambda: harness.received["trajectory"], timeout=30.0)   # timer plans
+    harness.received["status"].clear()
+    harness.settle(2.5)   # /clock stopped
+    stopped = [m.status_message for m in harness.received["status"] if m.plan_id == 0]
+    assert stopped and "/clock has not advanced for" in stopped[0], [m.status_message for m in
+                                                                     harness.received["status"]]
+    assert any("/clock has not advanced" in status.message and status.level == b"\x01"
+               for array in harness.received["diagnostics"] for status in array.status)
+    planned = len(harness.received["trajectory"])
+    run_clock(1003.0, 2.0)
+    assert spin_until(executor, lambda: len(harness.received["trajectory"]) > planned, timeout=30.0)   # resumed
+
+
 # --- terrain ------------------------------------------------------------------------------------
 
 def test_a_map_far_from_the_reachable_area_fails_with_the_reason(harness):
@@ -207,6 +322,66 @@ def test_a_state_too_low_for_any_cell_under_the_glideslope_says_so(harness, obst
     assert not response.success and "does not cover" not in response.message
     assert "under the 30 deg glideslope from the state: at altitude 1e-06 a site must lie within about 1.73e-06 m" \
         in response.message, response.message
+
+
+@pytest.mark.parametrize("shape, resolution, origin, expected", [
+    ((256, 256), 1e-5, (0.5, 0.5), PlanStatus.OK),   # inside the landing box: planned on
+    ((256, 256), 1e-6, (0.5, 0.5), PlanStatus.OK),
+    ((256, 256), 1e-7, (0.5, 0.5), PlanStatus.NO_INPUT),   # finer than the physical range: refused
+    ((256, 256), 1e-9, (0.5, 0.5), PlanStatus.NO_INPUT),
+    ((80, 80), 1.4e-45, (0.0, 0.0), PlanStatus.NO_INPUT),
+    ((81, 81), 1e9, (-4.0, -4.0), PlanStatus.OK),   # one cell covers the landing box
+])
+def test_fine_and_coarse_maps_get_a_typed_status(executor, ros_context, planner_pipeline, tmp_path, shape,
+                                                 resolution, origin, expected):
+    harness = Harness(executor, ros_context, planner_pipeline, tmp_path, deadline_s=3.0)
+    grid = messages.risk_map_to_msg(RiskMap(np.zeros((2, 2)), (0.0, 0.0), 0.1), harness.now(), "map")
+    grid.info.height, grid.info.width, grid.info.resolution = *shape, resolution
+    grid.info.origin.position.x, grid.info.origin.position.y = origin
+    grid.data = [0] * (shape[0] * shape[1])
+    harness.send_map(grid)
+    harness.send_state()
+    harness.settle()
+    response = harness.request_plan()
+    assert response.message.startswith(f"plan 1: {expected.name}"), response.message
+    assert "internal error" not in response.message
+    if expected == PlanStatus.NO_INPUT:
+        assert "outside the physical range [1e-06, 1e+09] m" in response.message
+
+
+def test_two_renamed_planners_in_one_domain_each_answer_only_their_own_requests(executor, ros_context,
+                                                                                  planner_pipeline, tmp_path,
+                                                                                  obstacle_map):
+    """issue 34: ``-r __node:=NAME`` (the duplicate-name refusal's advice) moved only the parameter and lifecycle
+    services; two renamed planners both served /planner/plan and both planned each request."""
+    overrides = [Parameter(k, value=v) for k, v in {**FAST, "mcap_dir": str(tmp_path), "state_timeout_s": 0.0}.items()]
+    planners = {name: PlannerNode(pipeline=planner_pipeline, context=ros_context, parameter_overrides=overrides,
+                                  cli_args=["--ros-args", "-r", f"__node:={name}"])
+                for name in ("planner_a", "planner_b")}
+    client = rclpy.node.Node("client", context=ros_context)
+    for node in (*planners.values(), client):
+        executor.add_node(node)
+    received = {name: [] for name in planners}
+    for name in planners:
+        client.create_subscription(Trajectory, f"/{name}/trajectory", received[name].append, 10)
+    diagnostics = []
+    client.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
+    state_pub = client.create_publisher(LanderState, "lander/state", 10)
+    map_pub = client.create_publisher(OccupancyGrid, "landing/risk_map", MAP_QOS)
+    assert spin_until(executor, lambda: state_pub.get_subscription_count() == 2 == map_pub.get_subscription_count())
+    map_pub.publish(messages.risk_map_to_msg(obstacle_map, client.get_clock().now().to_msg(), "map"))
+    state_pub.publish(messages.state_to_msg(Problem().x0, client.get_clock().now().to_msg(), "map"))
+    assert spin_until(executor, lambda: all(p.inputs.take() or p.state is not None for p in planners.values()))
+    assert client.get_service_names_and_types_by_node("planner_a", "/") and "/planner/plan" not in dict(
+        client.get_service_names_and_types())
+    for name in ("planner_a", "planner_a", "planner_b"):
+        response = call(executor, client.create_client(Trigger, f"/{name}/plan"), Trigger.Request(), timeout=300.0)
+        assert response.success, response.message
+    assert spin_until(executor, lambda: len(received["planner_a"]) == 2 and len(received["planner_b"]) == 1)
+    assert [msg.plan_id for msg in received["planner_a"]] == [1, 2] and received["planner_b"][0].plan_id == 1
+    assert (planners["planner_a"].plan_id, planners["planner_b"].plan_id) == (2, 1)
+    names = {status.name for array in diagnostics for status in array.status}
+    assert {"/planner_a: planning", "/planner_b: planning"} <= names, names
 
 
 # --- the action ---------------------------------------------------------------------------------
@@ -386,6 +561,36 @@ def test_deactivating_during_a_slow_goal_aborts_it_and_the_waiting_one_with_thei
             trajectory.status_message, trajectory.status_message
     assert {f.feedback.stage for f in feedback} == {"sampling"}   # stopped within the sampling
     assert harness.planner.last_plan.status == PlanStatus.CANCELED and not harness.planner.activated
+
+
+def test_on_a_single_threaded_executor_deactivate_delivers_the_queued_goals_results(executor, ros_context,
+                                                                                     planner_pipeline, tmp_path,
+                                                                                     obstacle_map):
+    """issue 34: composed into a single-threaded executor, deactivate with queued goals waited 10 s (their
+    callbacks cannot run while the transition does) and lost their results. Now the transition returns
+    and the action server goes once the aborted goals' results are sent. The composing process
+    deactivates from its own thread while the executor is between spins, the goals accepted."""
+    harness = Harness(executor, ros_context, planner_pipeline, tmp_path, state_timeout_s=0.0)
+    harness.send_map(obstacle_map)
+    harness.send_state()
+    assert spin_until(executor, lambda: harness.planner.state is not None and harness.planner.risk_map is not None)
+    client = ActionClient(harness.node, PlanLanding, PLAN_ACTION)
+    assert client.wait_for_server(timeout_sec=5.0)
+    sent = [client.send_goal_async(PlanLanding.Goal(use_state=False)) for _ in range(4)]
+    # rclpy runs a goal's execute task at the next spin: stopped right after the first acceptance, it is
+    # accepted and scheduled, not run, as any goal queued behind a plan
+    assert spin_until(executor, lambda: harness.planner._action._unfinished >= 1)
+    begin = time.monotonic()
+    harness.planner.trigger_deactivate()
+    returned = time.monotonic() - begin
+    assert spin_until(executor, lambda: all(s.done() for s in sent))
+    results = [s.result().get_result_async() for s in sent if s.result().accepted]   # later ones refused: closing
+    assert spin_until(executor, lambda: all(r.done() for r in results), timeout=5.0), "a queued goal got no result"
+    delay = time.monotonic() - begin
+    assert results and [r.result().status for r in results] == [6] * len(results)   # GoalStatus.STATUS_ABORTED
+    assert all("aborted: the node is deactivating" in r.result().result.trajectory.status_message for r in results)
+    assert spin_until(executor, lambda: harness.planner.settled() and harness.planner._retiring is None, 5.0)
+    print(f"\ndeactivate returned in {returned:.2f} s, {len(results)} goals' results {delay:.2f} s after it began")
 
 
 # --- log faults ---------------------------------------------------------------------------------
