@@ -27,7 +27,8 @@ def register_keep_outs(evaluate_sub):
 
 def cmd_evaluate_keep_outs(args):
     """``(table, record)`` of the keep-out study."""
-    from difftraj_ros.studies.keep_out_study import evaluate_keep_outs, format_report
+    from difftraj_ros.studies.keep_out_report import format_report
+    from difftraj_ros.studies.keep_out_study import evaluate_keep_outs
     pipeline = None
     if not args.no_model:
         from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
@@ -37,6 +38,6 @@ def cmd_evaluate_keep_outs(args):
                                 args.shape, pipeline, args.steps)
     text = format_report(report)
     if args.figure:
-        from difftraj_ros.studies.keep_out_study import write_figure
+        from difftraj_ros.studies.keep_out_report import write_figure
         text += f"\nwrote {write_figure(report, args.figure)}"
     return text, report

@@ -17,10 +17,13 @@ and right (:func:`~difftraj_ros.scvx.detours.detour_guess`), the accepted solve 
 three solves' time; with a model, ``composed``: :data:`SAMPLES` boundary-inpainted samples of the model
 with x̂₀ projected out of the volume at every step (:mod:`~difftraj_ros.composition.keep_out_projection`, the model
 not retrained), the best by dynamics defect refined by SCvx, at the sampling and solve time; ``plain``:
-the same without the projection (the control). A solve is accepted when it converged, passes the node
-checks and the touchdown propagation (:func:`~difftraj_ros.scvx.reference.feasible`) and its densely
-propagated flight enters no volume (:func:`~difftraj_ros.vehicle.feasibility.keep_out_intrusion`). A
-request is *active* when its optimum without the volume (SCvx from the straight line) flies through it.
+the same without the projection (the control); ``mean``: the composed samples replaced by copies of their
+mean, refined (the control of the class choice: the mean of samples on both sides of a volume lies inside
+it). A request is *two-sided* when its composed samples pass it in two classes or more. A solve is
+accepted when it converged, passes the node checks and the touchdown propagation
+(:func:`~difftraj_ros.scvx.reference.feasible`) and its densely propagated flight enters no volume
+(:func:`~difftraj_ros.vehicle.feasibility.keep_out_intrusion`). A request is *active* when its optimum
+without the volume (SCvx from the straight line) flies through it.
 """
 
 import time
@@ -47,7 +50,7 @@ SITE_CLEARANCE = 1.25   # radii: a site at a tower's foot, reached at 0.1 downwa
 SAMPLES = 16            # diffusion samples per request (the planner's candidates)
 SAMPLE_STEPS = 10       # DDIM steps by default (planning.warm_start.GUESS_STEPS)
 PROJECTION_MARGIN = 0.05
-METHODS = ("straight", "best_of_three", "composed", "plain")
+METHODS = ("straight", "best_of_three", "composed", "mean", "plain")
 
 
 def accepted(problem, solution):
@@ -114,19 +117,33 @@ def solve_from(problem, start, settings):
 
 def sampled(pipeline, problem, settings, project, seed, steps=SAMPLE_STEPS):
     """The composed (``project``) or plain diffusion method on ``problem``: a row of :func:`_run` plus the
-    classes of the samples (``sample_classes``)."""
+    classes of the samples (``sample_classes``); with ``project`` also the ``mean`` control, the same samples
+    replaced by copies of their mean: ``{method: row}``."""
     from difftraj_ros.composition.composed import ComposedSampler
     from difftraj_ros.composition.keep_out_projection import KeepOutProjection
-    from difftraj_ros.planning.warm_start import boundary_inpainting, problem_condition, rank_samples
+    from difftraj_ros.planning.inpainting import problem_inpainting
+    from difftraj_ros.planning.sampling import ensemble_mean
+    from difftraj_ros.planning.warm_start import problem_condition, rank_samples
     begin = time.perf_counter()
     projection = KeepOutProjection(pipeline, problem.keep_outs, PROJECTION_MARGIN) if project else None
-    sampler = ComposedSampler(pipeline, inpainting=boundary_inpainting(problem, pipeline.horizon),
+    sampler = ComposedSampler(pipeline, inpainting=problem_inpainting(problem, pipeline.horizon, site=True),
                               projection=projection)
     batch = sampler.sample(SAMPLES, steps=steps, seed=seed, condition=problem_condition(pipeline, problem))
     best = batch[rank_samples(pipeline, batch, "defect", gravity=problem.g)[0]]
     sampling_s = time.perf_counter() - begin
-    solution = solve(problem, initial_guess=best, settings=settings)
-    row = _run(problem, solution, "composed" if project else "plain", sampling_s + solution.solve_time_s)
+    name = "composed" if project else "plain"
+    rows = {name: _refined(problem, batch, best, settings, sampling_s, name)}
+    if project:
+        mean = ensemble_mean(batch)
+        rows["mean"] = _refined(problem, np.repeat(mean[None], len(batch), axis=0), mean, settings, sampling_s,
+                                "mean")
+    return rows
+
+
+def _refined(problem, batch, guess, settings, sampling_s, name):
+    """The row of the SCvx solve from ``guess (K, 17)`` chosen among ``batch (N, K, 17)``, with the batch's classes."""
+    solution = solve(problem, initial_guess=guess, settings=settings)
+    row = _run(problem, solution, name, sampling_s + solution.solve_time_s)
     volume = problem.keep_outs[0]
     row.update(sampling_s=sampling_s,
                sample_classes={c: sum(passage_class(problem, volume, z) == c for z in batch) for c in CLASSES},
@@ -143,8 +160,8 @@ def evaluate_request(problem, settings, pipeline=None, seed=0, steps=SAMPLE_STEP
     best["time_s"] = sum(run["time_s"] for run in runs.values())
     methods = {"straight": runs["straight"], "best_of_three": best}
     if pipeline is not None:
-        methods["composed"] = sampled(pipeline, problem, settings, True, seed, steps)
-        methods["plain"] = sampled(pipeline, problem, settings, False, seed, steps)
+        methods.update(sampled(pipeline, problem, settings, True, seed, steps))
+        methods.update(sampled(pipeline, problem, settings, False, seed, steps))
     unconstrained = solve(problem.replace(keep_outs=()), settings=settings)
     return {"volume": problem.keep_outs[0].to_dict(), "landing_site": list(problem.landing_site), "starts": runs,
             "methods": methods, "classes": sorted({run["class"] for run in good}),
@@ -157,82 +174,3 @@ def evaluate_keep_outs(n, seed, distribution, settings, shape="dome", pipeline=N
     rows = [evaluate_request(problem, settings, pipeline, seed + i, steps)
             for i, problem in enumerate(keep_out_requests(n, seed, distribution, settings, shape))]
     return {"n": n, "seed": seed, "shape": shape, "steps": steps, "rows": rows, "wall_s": time.perf_counter() - started}
-
-
-def _median(values):
-    values = [v for v in values if v is not None]
-    return float(np.median(values)) if values else float("nan")
-
-
-def method_summary(rows, method):
-    """``{accepted, median_t_f_ratio, p50_s, p90_s}`` of ``method`` over ``rows``: its t_f over the straight
-    line's on the requests both accept."""
-    runs = [row["methods"][method] for row in rows]
-    straight = [row["methods"]["straight"] for row in rows]
-    ratios = [run["t_f"] / base["t_f"] for run, base in zip(runs, straight) if run["accepted"] and base["accepted"]]
-    times = [run["time_s"] for run in runs]
-    return {"accepted": sum(run["accepted"] for run in runs), "median_t_f_ratio": _median(ratios),
-            "p50_s": float(np.percentile(times, 50)), "p90_s": float(np.percentile(times, 90))}
-
-
-def format_report(report):
-    """The table: per method acceptance, median t_f against the straight line's, p50/p90 time; classes."""
-    rows = report["rows"]
-    methods = [m for m in METHODS if rows and m in rows[0]["methods"]]
-    lines = [f"{len(rows)} requests (seed {report['seed']}), one {report['shape']} each, "
-             f"{sum(row['active'] for row in rows)} active; {report['wall_s']:.1f} s in all",
-             f"{'method':<16}{'accepted':>10}{'t_f / straight':>16}{'p50 s':>8}{'p90 s':>8}"]
-    for method in methods:
-        summary = method_summary(rows, method)
-        lines.append(f"{method:<16}{summary['accepted']:>6}/{len(rows):<3} {summary['median_t_f_ratio']:>15.4f}"
-                     f"{summary['p50_s']:>8.3f}{summary['p90_s']:>8.3f}")
-    counts = {c: sum(c in row["classes"] for row in rows) for c in CLASSES}
-    lines.append("requests with an accepted start passing " + ", ".join(f"{c}: {k}" for c, k in counts.items())
-                 + f"; with two classes or more: {sum(len(row['classes']) > 1 for row in rows)}")
-    if "composed" in methods:
-        for method in ("composed", "plain"):
-            shares = {c: sum(row["methods"][method]["sample_classes"][c] for row in rows) for c in CLASSES}
-            inside = sum(row["methods"][method]["samples_inside"] for row in rows)
-            lines.append(f"{method} samples: " + ", ".join(f"{c} {k}" for c, k in shares.items())
-                         + f"; with a node inside the volume: {inside} of {SAMPLES * len(rows)}")
-    refused = {}
-    for row in rows:
-        for method in methods:
-            run = row["methods"][method]
-            if not run["accepted"]:
-                refused[run["reason"][:50]] = refused.get(run["reason"][:50], 0) + 1
-    lines += [f"  refused ({k}x): {reason}" for reason, k in sorted(refused.items(), key=lambda kv: -kv[1])[:6]]
-    return "\n".join(lines)
-
-
-FIGURE_COLORS = {"straight": "tab:blue", "left": "tab:green", "right": "tab:orange"}
-
-
-def write_figure(report, path):
-    """A top view of the request with the most classes found: the volume, the composed samples (grey), the
-    three starts' solves (accepted solid, refused dashed) and the composed plan (black); returns ``path``."""
-    from matplotlib.figure import Figure
-    from matplotlib.patches import Ellipse
-
-    from difftraj_ros.figures.plan import save_figure
-    rows = report["rows"]
-    row = max(rows, key=lambda r: (len(r["classes"]), r["active"]))
-    figure = Figure(figsize=(6, 6))
-    axes = figure.add_subplot(1, 1, 1)
-    volume = row["volume"]
-    axes.add_patch(Ellipse(volume["center"][:2], 2 * volume["semi_axes"][0], 2 * volume["semi_axes"][1],
-                           color="tab:brown", alpha=0.5, label=f"{report['shape']} (top view)"))
-    composed = row["methods"].get("composed")
-    for i, sample in enumerate(composed["sample_positions"] if composed else []):
-        axes.plot(*np.array(sample)[:, :2].T, color="0.6", lw=0.7, label="composed samples" if i == 0 else None)
-    for start, run in row["starts"].items():
-        axes.plot(*np.array(run["positions"])[:, :2].T, color=FIGURE_COLORS[start], ls="-" if run["accepted"] else "--",
-                  label=f"SCvx from {start}: " + (f"t_f {run['t_f']:.3f}" if run["accepted"] else "refused"))
-    if composed:
-        axes.plot(*np.array(composed["positions"])[:, :2].T, color="black",
-                  label="composed, refined: " + (f"t_f {composed['t_f']:.3f}" if composed["accepted"] else "refused"))
-    axes.set_aspect("equal")
-    axes.set_xlabel("x")
-    axes.set_ylabel("y")
-    axes.legend(fontsize=7)
-    return save_figure(figure, path)

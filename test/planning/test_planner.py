@@ -293,9 +293,10 @@ def test_candidates_near_a_failed_site_are_skipped(planner_pipeline, obstacle_ma
                                                     fallback_targets):
     """With one SCvx iteration no refinement converges: every candidate (or, none admissible, every cell near
     the samples' mean) is refined while no site is excluded, and only the first when its failure excludes
-    every other site, in the composition and in the no-model fallback after it."""
+    every other site, in the composition and in the no-model fallback after it. Fixed sites (a box width of 0)
+    make every distinct sample site a region of its own, whatever the model's scatter."""
     monkeypatch.setattr(context_module, "FAILED_SITE_RADIUS", radius)
-    config = PlannerConfig(**{**SMALL, "cold_start": False})
+    config = PlannerConfig(**{**SMALL, "cold_start": False}, selection={"composition": {"site_box_width": 0.0}})
     config = dataclasses.replace(config, scvx=ScvxSettings(max_iterations=1))
     plan = Planner(planner_pipeline, config).plan(Problem().x0, obstacle_map)
     refined = [r for r in plan.message.split("; ") if r.startswith(("candidate", "cell"))]

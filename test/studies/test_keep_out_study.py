@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from difftraj_ros.scvx.solver import ScvxSettings
+from difftraj_ros.studies import keep_out_report as report_module
 from difftraj_ros.studies import keep_out_study as study
 from difftraj_ros.vehicle.distribution import ProblemDistribution
 
@@ -36,6 +37,21 @@ def test_the_best_of_three_is_never_later_than_the_straight_line_and_the_report_
         assert best["accepted"] and best["t_f"] <= straight["t_f"]
     assert all(c in study.CLASSES for c in row["classes"])
     report = {"n": 1, "seed": 5, "shape": "hill", "rows": [row], "wall_s": 1.0}
-    text = study.format_report(report)
+    text = report_module.format_report(report)
     assert "straight" in text and "best_of_three" in text
-    assert study.write_figure(report, tmp_path / "keep_outs.png").stat().st_size > 0
+    assert report_module.write_figure(report, tmp_path / "keep_outs.png").stat().st_size > 0
+
+
+def test_the_mean_control_refines_copies_of_the_composed_samples_mean(requests):
+    from difftraj_ros.diffusion.checkpoint import default_model
+    from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
+    pipeline = TrajectoryPipeline.from_file(default_model(False))
+    problem = requests[0]
+    rows = study.sampled(pipeline, problem, ScvxSettings(), True, seed=3, steps=2)
+    composed, mean = rows["composed"], rows["mean"]
+    assert sum(composed["sample_classes"].values()) == study.SAMPLES == sum(mean["sample_classes"].values())
+    assert max(mean["sample_classes"].values()) == study.SAMPLES   # copies: one class
+    copies = np.array(mean["sample_positions"])
+    assert np.allclose(copies, copies[0])
+    assert np.allclose(copies[0], np.mean(composed["sample_positions"], axis=0), atol=1e-9)
+    assert mean["accepted"] == (mean["reason"] == "accepted")
