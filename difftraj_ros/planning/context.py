@@ -77,7 +77,9 @@ class PlanContext:
     verdict), the wall times ``time_sampling``, ``time_ranking``, ``time_refining`` (s), ``exhausted``: a step
     found no refinement fits the deadline any more (the fallback chain goes straight to the cold start), and
     ``failed_sites``: the anchors ``(2,)`` whose refinement failed or that the reachability test refused, so
-    that no later step of the chain poses nearly the same problem again (:meth:`failed_near`).
+    that no later step of the chain poses nearly the same problem again (:meth:`failed_near`);
+    ``divert_site``: the touchdown ``(2,)`` of the plan's free-site divert solve, where it ran and has one
+    (None otherwise), which the cold start aims at.
     """
 
     def __init__(self, state, risk_map, problem, config, seed, stop, report, deadline_s, previous=None, replan=""):
@@ -86,7 +88,7 @@ class PlanContext:
         self.rejections, self.refinements, self.iterations, self.last_duration = [], 0, 0, 0.0
         self.samples = np.zeros((0, L.HORIZON, L.CHANNELS))
         self.sample_risks, self.scores = np.zeros(0), np.zeros(0)
-        self.replan, self.exhausted, self.failed_sites = replan, False, []
+        self.replan, self.exhausted, self.failed_sites, self.divert_site = replan, False, [], None
         self.time_sampling = self.time_ranking = self.time_refining = 0.0
 
     # --- the problems of this plan ------------------------------------------------------------

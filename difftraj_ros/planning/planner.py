@@ -10,8 +10,8 @@ built once, the stop function, and what the steps leave behind). Then the **fall
    the paper's, the default; ``divert``; ``retrieval``), each one module;
 2. if it accepts nothing, the ``fallback`` selection (``divert`` by default), planned without the model, so
    the plan is never worse than the planner without one (skipped when it is the selection, or ``none``);
-3. with ``cold_start``, a **cold start** to the admissible cell nearest to the ground point below the lander
-   (:mod:`~difftraj_ros.planning.cold_start`); then failure.
+3. with ``cold_start``, a **cold start** to the admissible cell nearest the divert's touchdown (below the
+   lander when no divert ran) (:mod:`~difftraj_ros.planning.cold_start`); then failure.
 
 A link that finds no refinement fits the deadline any more goes straight to the cold start, which keeps a
 reserve of :data:`~difftraj_ros.planning.config.COLD_START_RESERVE_S`.

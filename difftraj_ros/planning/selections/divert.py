@@ -66,6 +66,8 @@ class Divert(SiteSelection):
         divert = context.solve(context.within(tuple(self.config.landing_box)))
         if divert.stopped:
             return context.stopped("diverting")
+        if np.all(np.isfinite(divert.site)):
+            context.divert_site = divert.site
         if divert.accepted:
             return context.result(PlanStatus.OK, "", divert, stage="divert")
         context.rejections.append(f"divert: {divert.rejection}")
