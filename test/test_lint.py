@@ -19,10 +19,6 @@ def test_package_and_tests_pass_ruff():
     assert result.returncode == 0, result.stdout[-5000:] + result.stderr[-2000:]
 
 
-# Functions over the limit that another change owns (issue 27); nothing may join them.
-LONG_FUNCTIONS = {"scvx/solver.py:solve"}
-
-
 def test_functions_and_command_modules_stay_short():
     """No function over 60 lines (issue 27), and no ``cli/`` command module over 250 lines."""
     import ast
@@ -33,6 +29,6 @@ def test_functions_and_command_modules_stay_short():
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno >= 60:
                 long.add(f"{path.relative_to(package)}:{node.name}")
-    assert long <= LONG_FUNCTIONS, sorted(long - LONG_FUNCTIONS)
+    assert not long, sorted(long)
     sizes = {path.name: len(path.read_text().splitlines()) for path in (package / "cli").glob("*.py")}
     assert max(sizes.values()) <= 250, sizes

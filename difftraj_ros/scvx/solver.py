@@ -266,7 +266,15 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None, should_sto
     """
     settings = settings or ScvxSettings()
     start = time.perf_counter()
-    dynamics = LanderDynamics(problem)
+    X, U, sigma = _first_reference(problem, initial_guess, t_f_guess, settings)
+    iterations = _Iterations(problem, settings, X, U, sigma)
+    converged, reason, count = iterations.run(should_stop)
+    return iterations.solution(converged, reason, count, start)
+
+
+def _first_reference(problem, initial_guess, t_f_guess, settings):
+    """The first reference ``(X, U, sigma)``: the projected guess (or :func:`straight_line_guess`) and its
+    final time, ``problem.t_f_guess`` when that is outside ``[t_f_min, t_f_max]``."""
     if initial_guess is None:
         guess, sigma = straight_line_guess(problem, t_f_guess)
     else:
@@ -277,80 +285,125 @@ def solve(problem, initial_guess=None, t_f_guess=None, settings=None, should_sto
         sigma = estimate_t_f(guess) if t_f_guess is None else float(t_f_guess)
     if not settings.t_f_min <= sigma <= settings.t_f_max:
         sigma = problem.t_f_guess
-    X, U = guess[:, :L.STATE_DIM], guess[:, L.STATE_DIM:]
-    scaling = Scaling.of(problem)
-    sub = _subproblem(problem, settings)
-    keep_outs = tuple(volume.inflated(settings.keep_out_margin) for volume in problem.keep_outs)
-    sub.set_problem(problem, scaling, keep_outs, settings.keep_out_weight)
+    return guess[:, :L.STATE_DIM], guess[:, L.STATE_DIM:], sigma
 
-    w_nu = settings.virtual_control_weight
-    w_nominal = settings.trust_penalty if problem.objective == "time" else settings.trust_penalty_fuel
-    w_delta, last_escalation = w_nominal, 0
-    phi = (lambda U, sigma: sigma) if problem.objective == "time" else fuel_cost  # noqa: E731
-    t_disc = t_solve = 0.0
 
-    def linearize(X, U, sigma):
-        """Discretization about an iterate, its defects ``(K−1, 14)``, keep-out intrusions and penalized cost J."""
-        nonlocal t_disc
+def _final_time(U, sigma):
+    """The minimum-time objective φ = t_f (the fuel objective is :func:`~subproblem.fuel_cost`)."""
+    return sigma
+
+
+class _Iterations:
+    """One solve's PTR iterations (module docstring): the reference ``(X, U, sigma)`` and its discretization,
+    the trust penalty w_Δ and its escalations, the history and the time spent discretizing and solving.
+
+    :meth:`run` repeats :meth:`solve_subproblem`, :meth:`take_step`, :meth:`stop_reason` and :meth:`escalate`.
+    """
+
+    def __init__(self, problem, settings, X, U, sigma):
+        self.settings = settings
+        self.dynamics = LanderDynamics(problem)
+        self.scaling = Scaling.of(problem)
+        self.sub = _subproblem(problem, settings)
+        self.keep_outs = tuple(volume.inflated(settings.keep_out_margin) for volume in problem.keep_outs)
+        self.sub.set_problem(problem, self.scaling, self.keep_outs, settings.keep_out_weight)
+        self.w_nominal = settings.trust_penalty if problem.objective == "time" else settings.trust_penalty_fuel
+        self.w_delta, self.last_escalation = self.w_nominal, 0
+        self.phi = _final_time if problem.objective == "time" else fuel_cost
+        self.t_disc = self.t_solve = 0.0
+        self.X, self.U, self.sigma = X, U, sigma
+        self.disc, _, _, self.J_ref = self.linearize()
+        self.history, self.step = [], math.inf
+
+    def linearize(self):
+        """Discretization about the reference, its defects ``(K−1, 14)``, largest keep-out intrusion and
+        penalized cost J."""
+        X, U, sigma = self.X, self.U, self.sigma
         t0 = time.perf_counter()
-        disc = discretize(dynamics, X, U, sigma, settings.rk4_substeps)
-        t_disc += time.perf_counter() - t0
-        defects, inside = X[1:] - disc.x_next, intrusion(keep_outs, X, sigma)
-        J = phi(U, sigma) + w_nu * float(np.abs(defects / scaling.x).sum()) + settings.keep_out_weight * inside.sum()
+        disc = discretize(self.dynamics, X, U, sigma, self.settings.rk4_substeps)
+        self.t_disc += time.perf_counter() - t0
+        defects, inside = X[1:] - disc.x_next, intrusion(self.keep_outs, X, sigma)
+        J = (self.phi(U, sigma) + self.settings.virtual_control_weight * float(np.abs(defects / self.scaling.x).sum())
+             + self.settings.keep_out_weight * inside.sum())
         return disc, defects, float(inside.max(initial=0.0)), J
 
-    disc, defects, _, J_ref = linearize(X, U, sigma)
-    history, converged, reason = [], False, "iteration limit reached"
-    iteration, step = 0, math.inf
-    for iteration in range(1, settings.max_iterations + 1):
-        if should_stop is not None and should_stop():
-            reason = "stopped"
-            break
+    def run(self, should_stop):
+        """Iterate until a stopping rule holds: ``(converged, reason, iterations)``."""
+        iteration = 0
+        for iteration in range(1, self.settings.max_iterations + 1):
+            if should_stop is not None and should_stop():
+                return False, "stopped", iteration
+            result, inexact = self.solve_subproblem()
+            if result.X is None:
+                self.history.append({"iteration": iteration, "status": result.status})
+                return False, f"convex sub-problem {result.status}", iteration
+            reason = self.stop_reason(self.take_step(iteration, result, inexact), inexact)
+            if reason is not None:
+                return reason == "converged", reason, iteration
+            self.escalate(iteration)
+        return False, "iteration limit reached", iteration
+
+    def solve_subproblem(self):
+        """The sub-problem about the reference, solved: ``(result, inexact)``. Far from a stationary point
+        (the last step large) an inexact solve is enough; one that fails even loosely is solved tight."""
+        settings, sigma = self.settings, self.sigma
         sigma_bounds = (max(settings.t_f_min, (1.0 - settings.t_f_step) * sigma),
                         min(settings.t_f_max, (1.0 + settings.t_f_step) * sigma))
-        sub.set_reference(X, U, sigma, disc, w_delta, sigma_bounds)
-        # far from a stationary point (the last step large) an inexact sub-problem is enough
-        inexact = settings.inexact_tolerance > 0 and step > settings.inexact_above * settings.tol_step
+        self.sub.set_reference(self.X, self.U, sigma, self.disc, self.w_delta, sigma_bounds)
+        inexact = settings.inexact_tolerance > 0 and self.step > settings.inexact_above * settings.tol_step
         t0 = time.perf_counter()
-        result = sub.solve(settings.inexact_tolerance if inexact else None)
+        result = self.sub.solve(settings.inexact_tolerance if inexact else None)
         if result.X is None and inexact:  # not solved even loosely: the tight solve decides
-            inexact, result = False, sub.solve()
-        t_solve += time.perf_counter() - t0
-        if result.X is None:
-            history.append({"iteration": iteration, "status": result.status})
-            reason = f"convex sub-problem {result.status}"
-            break
-        step = scaling.step(result.X, result.U, result.sigma, X, U, sigma)
-        predicted = (J_ref - result.linear_cost) / max(abs(J_ref), 1.0)
-        X, U, sigma = result.X, result.U, result.sigma
-        disc, defects, keep_out, J_ref = linearize(X, U, sigma)
+            inexact, result = False, self.sub.solve()
+        self.t_solve += time.perf_counter() - t0
+        return result, inexact
+
+    def take_step(self, iteration, result, inexact):
+        """Make the sub-problem's solution the reference and record the iteration; returns its defect."""
+        self.step = self.scaling.step(result.X, result.U, result.sigma, self.X, self.U, self.sigma)
+        predicted = (self.J_ref - result.linear_cost) / max(abs(self.J_ref), 1.0)
+        self.X, self.U, self.sigma = result.X, result.U, result.sigma
+        self.disc, defects, keep_out, self.J_ref = self.linearize()
         defect = max(float(np.abs(defects).max()), keep_out)   # a keep-out intrusion counts as a defect
-        history.append({"iteration": iteration, "cost": J_ref, "model_cost": result.linear_cost, "t_f": sigma,
-                        "virtual_control": float(np.abs(result.nu).sum()), "defect": defect, "step": step,
-                        "predicted_decrease": predicted, "trust_penalty": w_delta, "status": result.status,
-                        "ipm_iterations": result.ipm_iterations, "inexact": inexact, "keep_out": keep_out})
+        self.history.append({"iteration": iteration, "cost": self.J_ref, "model_cost": result.linear_cost,
+                             "t_f": self.sigma, "virtual_control": float(np.abs(result.nu).sum()), "defect": defect,
+                             "step": self.step, "predicted_decrease": predicted, "trust_penalty": self.w_delta,
+                             "status": result.status, "ipm_iterations": result.ipm_iterations, "inexact": inexact,
+                             "keep_out": keep_out})
+        return defect
+
+    def stop_reason(self, defect, inexact):
+        """Why the iterations end after this step (``"converged"``, locally infeasible, stalled), or None."""
+        settings = self.settings
         # The stationarity residual is the proximal gradient 2 w_Δ δ: with a grown w_Δ the step must be
         # smaller in proportion, so a penalty that holds the iterates back can never pass for a fixed point.
         # Only a tight sub-problem can stop the iterations (after a small inexact step the next one is tight).
-        tol_step = settings.tol_step * w_nominal / w_delta
-        if not inexact and step <= tol_step and defect <= settings.tol_defect:
-            converged, reason = True, "converged"  # stationary and dynamically feasible
-            break
-        if not inexact and step <= FIXED_POINT * tol_step:
+        tol_step = settings.tol_step * self.w_nominal / self.w_delta
+        if not inexact and self.step <= tol_step and defect <= settings.tol_defect:
+            return "converged"  # stationary and dynamically feasible
+        if not inexact and self.step <= FIXED_POINT * tol_step:
             # The iterates no longer move at all yet defects remain: locally infeasible.
-            reason = f"infeasible: stationary with defect {defect:.3g} (virtual control did not vanish)"
-            break
-        stalled = _stalled([h["defect"] for h in history if "defect" in h],
-                           max(settings.stall_defect, STALL_DEFECT * settings.tol_defect),
-                           settings.stall_window)
+            return f"infeasible: stationary with defect {defect:.3g} (virtual control did not vanish)"
+        stalled = _stalled([h["defect"] for h in self.history if "defect" in h],
+                           max(settings.stall_defect, STALL_DEFECT * settings.tol_defect), settings.stall_window)
         if stalled is not None:
-            reason = (f"infeasible: defect stalled at {stalled:.3g} (no {100 * (1 - STALL_DECREASE):.0f} % decrease "
-                      f"in the last {settings.stall_window} iterations)")
-            break
-        recent = [h["cost"] for h in history[-ESCALATE_EVERY:-1]]
-        if (iteration >= max(settings.escalate_after, last_escalation + ESCALATE_EVERY)
-                and J_ref >= min(recent)):  # cycling: no better than one of the last iterates; damp it
-            w_delta, last_escalation = min(w_delta * settings.escalate_factor, MAX_ESCALATION * w_nominal), iteration
-    return Solution(converged=converged, reason=reason, iterations=iteration, t_f=float(sigma),
-                    trajectory=np.hstack([X, U]), history=history, time_discretize_s=t_disc,
-                    time_solve_s=t_solve, solve_time_s=time.perf_counter() - start)
+            return (f"infeasible: defect stalled at {stalled:.3g} (no {100 * (1 - STALL_DECREASE):.0f} % decrease "
+                    f"in the last {settings.stall_window} iterations)")
+        return None
+
+    def escalate(self, iteration):
+        """Cycling (a cost no better than one of the last iterates') after ``escalate_after``: damp it, w_Δ
+        times ``escalate_factor`` (at most every :data:`ESCALATE_EVERY` iterations, to :data:`MAX_ESCALATION`)."""
+        settings = self.settings
+        recent = [h["cost"] for h in self.history[-ESCALATE_EVERY:-1]]
+        if (iteration >= max(settings.escalate_after, self.last_escalation + ESCALATE_EVERY)
+                and self.J_ref >= min(recent)):
+            self.w_delta = min(self.w_delta * settings.escalate_factor, MAX_ESCALATION * self.w_nominal)
+            self.last_escalation = iteration
+
+    def solution(self, converged, reason, iterations, start):
+        """The :class:`Solution` of the current reference (``start``: the solve's perf_counter start)."""
+        return Solution(converged=converged, reason=reason, iterations=iterations, t_f=float(self.sigma),
+                        trajectory=np.hstack([self.X, self.U]), history=self.history,
+                        time_discretize_s=self.t_disc, time_solve_s=self.t_solve,
+                        solve_time_s=time.perf_counter() - start)
