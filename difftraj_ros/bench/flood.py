@@ -134,7 +134,7 @@ def _run(domain, rate, invalid, plans, mcap_dir, topic):
         assert stream.stdout.readline().strip() == "MATCHED"
         time.sleep(1.0)   # the stream at full rate
         streamed = _phase(planner, client_node, client, state_pub, plans)
-        rejected = planner.rejections.totals().get("lander state", 0)
+        rejected = planner.inputs.rejections.totals().get("lander state", 0)
         still_streaming = stream.poll() is None
     finally:
         if stream is not None:

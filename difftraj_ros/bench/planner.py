@@ -35,6 +35,7 @@ from difftraj_ros.core.risk_map import RiskMap, random_obstacle_field
 from difftraj_ros.planning.baseline import baseline_plan
 from difftraj_ros.planning.config import renamed
 from difftraj_ros.ros import conversions as messages
+from difftraj_ros.ros import inputs
 from difftraj_ros.ros.interfaces import LANDER_STATE, MAP_QOS, RISK_MAP
 from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.ros.runner import in_process_graph
@@ -74,14 +75,13 @@ def bench_planner(n=50, seed=0, out_dir="out/bench_planner", parameters=None, re
             state_msg = messages.state_to_msg(state, stamp, "map")
             map_pub.publish(map_msg)
             deadline = time.monotonic() + 10.0
-            while planner.state_msg != state_msg or planner.risk_map_msg is None or \
-                    planner.risk_map_msg.header != map_msg.header:   # float32 resolution: compare headers
+            while not _received(planner.inputs, state_msg, map_msg):
                 if time.monotonic() > deadline:
                     raise TimeoutError("the planner did not receive the benchmark's inputs")
                 state_pub.publish(state_msg)   # volatile: repeated until the subscription has matched
                 executor.spin_once(timeout_sec=0.02)
             plan = planner.plan_now()
-            latency = (planner.get_clock().now().nanoseconds - planner.state_received_ns) * 1e-9
+            latency = (planner.get_clock().now().nanoseconds - planner.inputs.latest(inputs.STATE).arrival_ns) * 1e-9
             rows.append({"index": index, "latency_s": latency, **_row(plan), "state": state.tolist(),
                          "obstacles": [obstacle.to_mapping() for obstacle in obstacles]})
             if reference and plan.status.accepted:
@@ -95,6 +95,13 @@ def bench_planner(n=50, seed=0, out_dir="out/bench_planner", parameters=None, re
         log_bytes = Path(log_path).stat().st_size if log_path else 0
     return {"n": n, "seed": seed, "parameters": overrides, "log": str(log_path), "log_bytes": log_bytes,
             "rows": rows}
+
+
+def _received(cache, state_msg, map_msg):
+    """Whether the planner's input cache holds these two messages (float32 resolution: the map by its header)."""
+    state, risk_map = cache.latest(inputs.STATE), cache.latest(inputs.RISK_MAP)
+    return (state is not None and state.msg == state_msg and risk_map is not None
+            and risk_map.msg.header == map_msg.header)
 
 
 def _row(plan):
@@ -287,7 +294,7 @@ def bench_action_cancel(n=10, seed=0, parameters=None):
         map_pub = client_node.create_publisher(OccupancyGrid, RISK_MAP, MAP_QOS)
         risk_map = RiskMap.from_obstacles(random_obstacle_field(np.random.default_rng(seed)))
         map_pub.publish(messages.risk_map_to_msg(risk_map, client_node.get_clock().now().to_msg(), "map"))
-        spin_until(lambda: planner.risk_map is not None)
+        spin_until(lambda: planner.inputs.holds(inputs.RISK_MAP))
         client = ActionClient(client_node, PlanLanding, PLAN_ACTION)
         if not client.wait_for_server(timeout_sec=10.0):
             raise TimeoutError("bench action cancel: no plan_landing server")

@@ -93,7 +93,7 @@ def _scalar(value):
 
 def docs_with_table(text):
     """``text`` (docs/planner_node.md) with the generated parameter table between its markers."""
-    from difftraj_ros.ros.parameter_handler import parameter_table
+    from difftraj_ros.ros.parameters import parameter_table
 
     start, end = text.index(TABLE_START) + len(TABLE_START), text.index(TABLE_END)
     return text[:start] + parameter_table() + text[end:]

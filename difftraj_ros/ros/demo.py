@@ -19,6 +19,7 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
 from difftraj_ros.figures.plan import plot_plan
+from difftraj_ros.ros import inputs
 from difftraj_ros.ros.interfaces import LANDER_STATE, PLAN_SERVICE, RISK_MAP, TRAJECTORY
 from difftraj_ros.ros.keep_out_publisher import KeepOutPublisher
 from difftraj_ros.ros.lander_state_publisher import LanderStatePublisher
@@ -71,7 +72,7 @@ def run_demo(out_dir="out/demo", bag=None, planner_parameters=None, timeout_s=30
                 Parameter("keep_outs_file", value=str(keep_outs_file))]))
         deadline = time.monotonic() + timeout_s
         waiting_keep_outs = lambda: keep_outs_file and planner.keep_outs.current()[1] is None  # noqa: E731
-        while planner.state is None or planner.risk_map is None or waiting_keep_outs():
+        while not planner.inputs.holds() or waiting_keep_outs():
             _spin_until(executor, deadline, "the lander state and the risk map (and the keep-outs)")
         client = client_node.create_client(Trigger, PLAN_SERVICE)
         future = client.call_async(Trigger.Request())
@@ -81,7 +82,7 @@ def run_demo(out_dir="out/demo", bag=None, planner_parameters=None, timeout_s=30
             _spin_until(executor, deadline, "the published trajectory")
         plan = planner.last_plan
         log_path = planner.log.path if planner.log else None
-        figure = plot_plan(planner.risk_map, plan, planner.planner.config.risk_threshold,
+        figure = plot_plan(planner.inputs.latest(inputs.RISK_MAP).value, plan, planner.planner.config.risk_threshold,
                            planner.planner.config.glideslope_deg, out_dir / "plan.png", planner.keep_outs.current()[0])
         planner.close_log()
         return DemoResult(plan, received[0] if received else None, log_path, figure, time.perf_counter() - start)

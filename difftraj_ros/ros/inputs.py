@@ -116,6 +116,36 @@ class InputCache:
         """The :class:`Taken` newest valid ``what`` (STATE or RISK_MAP), or None."""
         return self._taken.get(what)
 
+    def holds(self, *what):
+        """Whether a valid input of each of ``what`` (default: both) has been taken."""
+        return all(self._taken.get(one) is not None for one in what or (STATE, RISK_MAP))
+
+    def take_for_attempt(self, goal_state_msg=None):
+        """Take the newest inputs for one planning attempt: ``(state, None)`` with the :class:`Taken` state to
+        plan from, or ``(None, (PlanStatus, reason))`` when the attempt cannot plan. The state is an action
+        goal's own ``goal_state_msg`` when given (judged as a ``lander/state`` message, arrived now), else the
+        newest valid one; with ``use_sim_time`` nothing plans before the first ``/clock``."""
+        self.take()
+        clock = self._node.get_clock()
+        if clock.ros_time_is_active and clock.now().nanoseconds == 0:
+            return None, (PlanStatus.NO_INPUT, "use_sim_time is true and no /clock has arrived yet")
+        blocked = self.blocked(goal_state=goal_state_msg is not None)
+        if blocked is not None:
+            return None, blocked
+        if goal_state_msg is None:
+            return self._taken[STATE], None
+        try:
+            state = check_state(goal_state_msg, self._settings().frame_id)
+        except conversions.InvalidMessage as exc:
+            return None, (PlanStatus.INVALID_INPUT, f"goal state rejected: {exc}")
+        return Taken(goal_state_msg, state, clock.now().nanoseconds), None
+
+    def records(self, state, risk_map):
+        """The log records ``(topic, msg, transient_local, arrival ns)`` of an attempt's inputs: the
+        :class:`Taken` ``risk_map`` and ``state`` it plans from."""
+        return [(self.subscriptions[RISK_MAP].topic_name, risk_map.msg, True, risk_map.arrival_ns),
+                (self.subscriptions[STATE].topic_name, state.msg, False, state.arrival_ns)]
+
     def take(self):
         """Read the messages queued on each input and keep the newest valid one.
 

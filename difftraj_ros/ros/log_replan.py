@@ -28,10 +28,10 @@ from difftraj_ros.figures.plan import save_figure
 from difftraj_ros.figures.replan import worst_differences_figure
 from difftraj_ros.planning.planner import Planner, PlanStatus
 from difftraj_ros.ros import conversions
+from difftraj_ros.ros.configuration import check_model
 from difftraj_ros.ros.interfaces import CONFIGURATION
 from difftraj_ros.ros.keep_out_input import keep_outs_from_msg
 from difftraj_ros.ros.mcap_reader import decode, read_messages
-from difftraj_ros.ros.parameter_handler import check_model
 from difftraj_ros.ros.parameters import default_parameters, from_parameters
 
 STATE_TYPE, MAP_TYPE = "difftraj_msgs/msg/LanderState", "nav_msgs/msg/OccupancyGrid"

@@ -5,7 +5,8 @@ nested field becomes a dotted name (``composition.risk.alpha``, ``scvx.trust_pen
 ``vehicle.T_max``), exactly as a ROS parameter file nests them under ``ros__parameters``.
 ROS has no null: a setting declared with an ``off`` value (``glideslope_deg: 0.0``) is None there.
 The names, descriptions and ranges are the dataclasses' declarations
-(:func:`~difftraj_ros.core.validation.parameter`).
+(:func:`~difftraj_ros.core.validation.parameter`); ``planner --help`` (:func:`parameter_help`) and the
+docs table (:func:`parameter_table`) are written from them.
 """
 
 import dataclasses
@@ -119,6 +120,30 @@ def from_parameters(params):
         return node, PlannerConfig.from_mapping(planner)
     except TypeError as exc:
         raise ConfigError("parameters", str(exc)) from exc
+
+
+def _limits(spec, separator):
+    """The range of a declared number as text (``0 … 8``), or ''."""
+    if spec.range is None:
+        return ""
+    return separator.join(f"{end}" if isinstance(end, int) else f"{end:g}" for end in spec.range)
+
+
+def parameter_help():
+    """One line per planner parameter: name, default, description and range (for ``planner --help``)."""
+    lines = ["parameters (-p NAME:=VALUE; all with their defaults in config/planner.yaml):"]
+    for name, (spec, default) in declarations().items():
+        limits = _limits(spec, ", ")
+        lines.append(f"  {name} = {default!r}: {spec.text}" + (f" [{limits}]" if limits else ""))
+    return "\n".join(lines)
+
+
+def parameter_table():
+    """The Markdown table of every planner parameter (docs/planner_node.md holds it; a test compares)."""
+    rows = ["| parameter | default | description | range |", "|---|---|---|---|"]
+    for name, (spec, default) in declarations().items():
+        rows.append(f"| `{name}` | `{default!r}` | {spec.text} | {_limits(spec, ' … ')} |")
+    return "\n".join(rows)
 
 
 def read_parameter_file(path):

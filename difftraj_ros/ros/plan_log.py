@@ -94,6 +94,15 @@ class PlanLog:
         """The file being written (None: no log now)."""
         return self._log.path if self._log is not None else None
 
+    def note(self, limit_mib=None):
+        """What a status message says of the log: `` [MCAP log: <fault>]`` while it is down, and with
+        ``limit_mib`` (the plan's ``log_plan_limit_mib``) the topics this plan's cap dropped; '' when fine."""
+        note = f" [MCAP log: {self.fault}]" if self.fault else ""
+        if limit_mib is not None and self.dropped:
+            note += (f" [MCAP log: {', '.join(self.dropped)} not logged: this plan's records would pass "
+                     f"log_plan_limit_mib {limit_mib:g}]")
+        return note
+
     def start_plan(self, limit_bytes):
         """A plan's records begin: its capped records may take ``limit_bytes`` (0: no cap)."""
         with self._lock:

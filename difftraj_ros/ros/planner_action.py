@@ -24,7 +24,7 @@ node runs on a multi-threaded executor (the ``planner`` console script does).
 planning and aborts the waiting ones with a status (``CANCELED``, "aborted: <why>");
 :meth:`PlanLandingServer.settled` says when every accepted goal's execute callback has returned
 (its result is with the action server, which sends it to the client), so the node destroys the
-server only then.
+server only then: :meth:`PlanLandingServer.retire` destroys it once the results are sent.
 """
 
 import collections
@@ -37,6 +37,7 @@ from difftraj_msgs.action import PlanLanding
 from difftraj_msgs.msg import Trajectory
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.clock import Clock, ClockType
 
 from difftraj_ros.core.validation import bounded
 from difftraj_ros.planning.planner import PlanStatus
@@ -44,6 +45,8 @@ from difftraj_ros.ros.interfaces import ACTION_SERVICE_QOS, PLAN_ACTION, own
 from difftraj_ros.ros.plan_request import ExecuteRequest
 
 REJECTION_LOG_PERIOD_S = 1.0   # rejected goals are logged at most once per period (a burst: one line)
+RESULT_SEND_S = 0.2            # a result response this recent may still be in flight: the server stays that long
+RETIRE_CHECK_S = 0.02          # how often a retiring server checks whether its results are sent
 
 
 def duration_msg(seconds):
@@ -66,6 +69,7 @@ class PlanLandingServer:
         self._unfinished = 0                  # accepted goals whose execute callback has not returned
         self._closing = None                  # why goals are refused and stopped (close()), None while open
         self.last_result_at = -math.inf       # time.monotonic() when an execute callback last returned
+        self._retire_timer = None             # retire(): the steady timer that destroys the server
         self.server = ActionServer(
             node, PlanLanding, own(PLAN_ACTION), execute_callback=self._execute, goal_callback=self._on_goal,
             handle_accepted_callback=self._on_accepted, cancel_callback=lambda _: CancelResponse.ACCEPT,
@@ -85,7 +89,43 @@ class PlanLandingServer:
         with self._lock:
             return self._unfinished == 0
 
+    def sent(self):
+        """Whether every accepted goal's result is with the server and the last one has had
+        :data:`RESULT_SEND_S` to leave."""
+        return self.settled() and time.monotonic() >= self.last_result_at + RESULT_SEND_S
+
+    def retire(self, reason, timeout_s, retired):
+        """Destroy the server once every accepted goal's result is with it and :meth:`sent`, then call
+        ``retired()``. On a single-threaded executor (the node composed into another process) the aborted
+        goals' callbacks run only after the transition that closed the server returns: a steady timer
+        destroys it then (within a few spins), or after ``timeout_s`` with a warning that their results
+        are lost. :meth:`destroy` before that ends the wait."""
+        deadline = time.monotonic() + timeout_s
+
+        def check():
+            if not self.sent() and time.monotonic() < deadline:
+                return
+            if not self.settled():
+                self._node.get_logger().warning(f"{reason}: plan_landing goals still running after {timeout_s:g} s; "
+                                                "their results are lost")
+            self.destroy()
+            retired()
+
+        if self.sent():
+            return check()
+        self._retire_timer = self._node.create_timer(RETIRE_CHECK_S, check,
+                                                     clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def destroy_when_sent(self):
+        """Destroy the server once the last result has had :data:`RESULT_SEND_S` to leave (blocks that long
+        at most: destroy_node, after shutdown settled the goals)."""
+        time.sleep(max(self.last_result_at + RESULT_SEND_S - time.monotonic(), 0.0))
+        self.destroy()
+
     def destroy(self):
+        if self._retire_timer is not None:
+            self._node.destroy_timer(self._retire_timer)
+            self._retire_timer = None
         self.server.destroy()
 
     # --- the server's callbacks ----------------------------------------------------------------------

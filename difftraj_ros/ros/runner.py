@@ -5,7 +5,8 @@ A signal only sets a flag; the node finishes the callback in flight (a plan, a l
 then destroyed, which closes its MCAP log, so a stopped node leaves a complete file. A node with
 ``begin_shutdown()`` (the planner) is first asked to stop its requests in flight, and the executor
 spins on until it has (at most :data:`SHUTDOWN_GRACE_S`): so an action goal in flight gets its
-aborted result before the server goes away.
+aborted result before the server goes away. :func:`refuse_second_node` refuses a node whose name is
+taken in the graph.
 """
 
 import signal
@@ -25,6 +26,9 @@ from difftraj_ros.core.validation import ConfigError
 # ValueError covers ModelFileError (diffusion.checkpoint), so the stand-in publishers need not import torch.
 STARTUP_ERRORS = (ConfigError, ParameterException, ValueError, OSError)
 SHUTDOWN_GRACE_S = 10.0   # how long a stopping node may spin to finish its requests in flight
+# A node refusing a second one of its name looks this long (from construction, before configure: its log lines
+# would precede the one-line refusal): on the loaded 2 cores another process's node took 2-3 s to appear.
+DISCOVERY_S = 3.0
 
 
 def wants_help(argv):
@@ -100,6 +104,24 @@ def wind_down(node, executor, context):
     settled, deadline = begin(), time.monotonic() + SHUTDOWN_GRACE_S
     while not settled() and time.monotonic() < deadline and context.ok():
         executor.spin_once(timeout_sec=0.05)
+
+
+def refuse_second_node(node, created):
+    """Raise ConfigError (after destroying ``node``) when another node of its name and namespace is in the
+    graph, looking until :data:`DISCOVERY_S` after ``created`` (monotonic s), as nav2 refuses to start twice
+    under one name: both would serve every request under that name."""
+    me, until = (node.get_name(), node.get_namespace()), created + DISCOVERY_S
+    while True:
+        if node.get_node_names_and_namespaces().count(me) > 1:   # the graph lists this node too
+            fqn = node.get_fully_qualified_name()
+            domain = node.context.get_domain_id()
+            node.destroy_node()
+            raise ConfigError("node", f"another node named {fqn} is already running in ROS domain {domain}: "
+                                      "stop it, or start this one under another name (--ros-args -r __node:=NAME "
+                                      "or -r __ns:=/NAMESPACE: its topics, services and action move with it)")
+        if time.monotonic() >= until:
+            return
+        time.sleep(0.05)
 
 
 def node_help(program, doc, parameters=""):

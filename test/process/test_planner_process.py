@@ -27,6 +27,7 @@ from ros_support import spin_until
 
 from difftraj_ros.ros import conversions as messages
 from difftraj_ros.ros.demo import BUNDLED_BAG
+from difftraj_ros.ros.inputs import STATE
 from difftraj_ros.ros.interfaces import LANDER_STATE, MAP_QOS, RISK_MAP
 from difftraj_ros.ros.mcap_reader import TruncatedLogError, decode, has_footer, read_messages
 from difftraj_ros.ros.planner_node import PlannerNode
@@ -139,7 +140,7 @@ def test_a_namespaced_planner_replaying_its_own_log_on_sim_time_reproduces_its_p
     now = feeder.get_clock().now().to_msg()
     map_pub.publish(messages.risk_map_to_msg(obstacle_map, now, "map"))
     state_pub.publish(messages.state_to_msg(Problem().x0, now, "map"))
-    assert spin_until(executor, lambda: planner_a.state is not None and planner_a.risk_map is not None)
+    assert spin_until(executor, lambda: planner_a.inputs.holds())
     plan_a = planner_a.plan_now()
     assert plan_a.status.accepted, plan_a.message
     planner_a.close_log()
@@ -163,10 +164,9 @@ def test_a_namespaced_planner_replaying_its_own_log_on_sim_time_reproduces_its_p
     assert wait_for(lambda: all(p.get_subscription_count() == 1 for p in replayer.publishers), 10.0)
     executor.add_node(planner_b)
     executor.add_node(replay_node)
-    assert spin_until(executor, lambda: replayer.finished and planner_b.state is not None
-                      and planner_b.risk_map is not None, timeout=20.0)
+    assert spin_until(executor, lambda: replayer.finished and planner_b.inputs.holds(), timeout=20.0)
     assert replayer.published == 2
-    assert planner_b.state_msg.header.stamp == now   # the recorded input, not a fresh one
+    assert planner_b.inputs.latest(STATE).msg.header.stamp == now   # the recorded input, not a fresh one
     plan_b = planner_b.plan_now()
     assert plan_b.status.accepted, plan_b.message
     assert plan_b.status == plan_a.status and plan_b.selected == plan_a.selected
@@ -322,7 +322,7 @@ KILLED_PLANNER = textwrap.dedent("""
     risk_map = RiskMap.from_obstacles(random_obstacle_field(np.random.default_rng(0)))
     map_pub.publish(messages.risk_map_to_msg(risk_map, now, "map"))
     state_pub.publish(messages.state_to_msg(Problem().x0, now, "map"))
-    while planner.state is None or planner.risk_map is None:
+    while not planner.inputs.holds():
         assert time.monotonic() < deadline, "no inputs"
         executor.spin_once(timeout_sec=0.05)
     for _ in range(2):

@@ -9,7 +9,7 @@ from difftraj_ros.composition.composed import CompositionConfig
 from difftraj_ros.core.validation import ENTRIES, SPEC, ConfigError
 from difftraj_ros.planning.config import REFINEMENT_SCVX, PlannerConfig
 from difftraj_ros.ros.arguments import check_arguments
-from difftraj_ros.ros.parameter_handler import describe, parameter_help, parameter_table
+from difftraj_ros.ros.parameter_handler import describe
 from difftraj_ros.ros.parameters import (
     NodeSettings,
     declarations,
@@ -17,6 +17,8 @@ from difftraj_ros.ros.parameters import (
     flatten_planner,
     from_parameters,
     load_parameter_file,
+    parameter_help,
+    parameter_table,
 )
 from difftraj_ros.scvx.solver import ScvxSettings
 

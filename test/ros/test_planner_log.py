@@ -21,6 +21,7 @@ from std_msgs.msg import String
 from difftraj_ros.core.layout import CHANNELS, HORIZON
 from difftraj_ros.ros import conversions as messages
 from difftraj_ros.ros.demo import run_demo
+from difftraj_ros.ros.inputs import STATE
 from difftraj_ros.ros.interfaces import LANDER_STATE, MAP_QOS, RISK_MAP
 from difftraj_ros.ros.mcap_reader import has_footer
 from difftraj_ros.ros.plan_log import SUMMARY_RESERVE, PlanLog
@@ -67,7 +68,7 @@ def test_a_state_that_arrives_during_a_plan_is_logged_in_order(executor, ros_con
     assert not first.is_alive()
     plan = harness.planner.plan_now()
     assert plan.status.accepted, plan.message
-    assert harness.planner.state_msg.header.stamp == during.header.stamp
+    assert harness.planner.inputs.latest(STATE).msg.header.stamp == during.header.stamp
     topics = read_everywhere(closed_log(harness.planner, tmp_path))
     assert topics.count("/lander/state") == 2 and topics.count("/planner/status") == 2
 
@@ -84,7 +85,7 @@ def test_a_namespaced_planners_log_opens_everywhere(executor, ros_context, bundl
     now = feeder.get_clock().now().to_msg()
     map_pub.publish(messages.risk_map_to_msg(obstacle_map, now, "map"))
     state_pub.publish(messages.state_to_msg(Problem().x0, now, "map"))
-    assert spin_until(executor, lambda: planner.state is not None and planner.risk_map is not None)
+    assert spin_until(executor, lambda: planner.inputs.holds())
     assert planner.plan_now().status.accepted
     topics = read_everywhere(closed_log(planner, tmp_path))
     assert {"/lander1/lander/state", "/lander1/landing/risk_map", "/lander1/planner/trajectory"} <= set(topics)

@@ -17,6 +17,7 @@ from difftraj_ros.core.risk_map import RiskMap
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.planning.planner import Planner, PlanStatus
 from difftraj_ros.ros import conversions as messages
+from difftraj_ros.ros.inputs import RISK_MAP, STATE
 from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.vehicle.feasibility import constraint_violations, final_error
 from difftraj_ros.vehicle.problem import Problem
@@ -119,7 +120,7 @@ def test_a_bad_message_gets_a_status_with_the_reason_and_the_node_plans_on(harne
     assert spin_until(harness.executor, lambda: harness.statuses(), timeout=5.0)
     status, message = harness.statuses()[-1]
     assert status == PlanStatus.INVALID_INPUT and reason in message, message
-    assert harness.planner.state is None or harness.planner.risk_map is None
+    assert not harness.planner.inputs.holds()
 
 
 def test_stale_and_out_of_range_states_are_reported(executor, ros_context, bundled_pipeline, tmp_path,
@@ -197,7 +198,7 @@ def test_a_burst_of_malformed_messages_is_counted_rate_limited_and_the_node_plan
 
     def rejected():
         harness.planner.inputs.take()   # as a plan or the poll timer does: each message is looked at
-        return sum(harness.planner.rejections.totals().values())
+        return sum(harness.planner.inputs.rejections.totals().values())
 
     published = []   # every rejection report the planner publishes (on a loaded machine DDS may drop a status)
     publish = harness.planner.outputs.publish_rejections
@@ -207,7 +208,7 @@ def test_a_burst_of_malformed_messages_is_counted_rate_limited_and_the_node_plan
     for i in range(2 * MALFORMED_PER_INPUT):   # the input queues keep the newest message: take each one
         harness.send_state(malformed_state()) if i % 2 else harness.send_map(malformed_map())
         assert spin_until(harness.executor, lambda: rejected() == i + 1, timeout=5.0)
-    assert harness.planner.rejections.totals() == {"lander state": MALFORMED_PER_INPUT,
+    assert harness.planner.inputs.rejections.totals() == {"lander state": MALFORMED_PER_INPUT,
                                                    "risk map": MALFORMED_PER_INPUT}
     # every rejection is accounted for once the last period has passed (the poll timer)
     assert spin_until(harness.executor, lambda: sum(r.count for r in published) == 2 * MALFORMED_PER_INPUT,
@@ -222,7 +223,7 @@ def test_a_burst_of_malformed_messages_is_counted_rate_limited_and_the_node_plan
     assert {r.total for r in published[-2:]} == {MALFORMED_PER_INPUT}
     warnings = [s for d in harness.received["diagnostics"] for s in d.status if "rejected" in s.message]
     assert 2 <= len(warnings) <= reports_allowed
-    assert harness.planner.state is None and harness.planner.risk_map is None
+    assert not harness.planner.inputs.holds(STATE) and not harness.planner.inputs.holds(RISK_MAP)
 
     harness.send_map(obstacle_map)
     harness.send_state()
@@ -248,11 +249,11 @@ def test_a_map_of_more_cells_than_the_limit_is_refused_and_the_previous_one_stay
     harness = Harness(executor, ros_context, bundled_pipeline, tmp_path, max_risk_map_cells=80 * 80)
     harness.send_state()
     harness.send_map(obstacle_map)
-    assert spin_until(executor, lambda: harness.planner.risk_map is not None)
+    assert spin_until(executor, lambda: harness.planner.inputs.holds(RISK_MAP))
     fine = RiskMap(np.zeros((81, 80)), obstacle_map.origin, obstacle_map.resolution)   # one row too many
     harness.send_map(fine)
     harness.settle()
-    assert harness.planner.risk_map.risk.shape == (80, 80)   # the previous map stays in use
+    assert harness.planner.inputs.latest(RISK_MAP).value.risk.shape == (80, 80)   # the previous map stays in use
     [(status, message)] = [s for s in harness.statuses() if s[0] == PlanStatus.INVALID_INPUT]
     assert "80 x 81 = 6480 cells is more than max_risk_map_cells 6400" in message, message
 
@@ -282,11 +283,11 @@ def test_a_plan_takes_the_newest_valid_state_of_a_burst_and_counts_only_the_newe
     for i in range(30):   # an interleaved stream faster than anything takes it: valid, invalid, valid, ...
         sent.append(harness.send_state(_state_msg(harness, **({"position.x": float("nan")} if i % 2 else {}))))
     time.sleep(0.3)   # DDS delivers them to the queues; without a spin the poll timer takes nothing
-    assert harness.planner.state is None
+    assert not harness.planner.inputs.holds(STATE)
     plan = harness.planner.plan_now()
     assert plan.status.accepted, plan.message
-    assert harness.planner.state_msg.header.stamp == sent[-2].header.stamp   # the newest valid one
-    assert harness.planner.rejections.totals() == {"lander state": 1}       # only the invalid one after it
+    assert harness.planner.inputs.latest(STATE).msg.header.stamp == sent[-2].header.stamp   # the newest valid one
+    assert harness.planner.inputs.rejections.totals() == {"lander state": 1}       # only the invalid one after it
 
 
 def test_a_rejected_map_is_named_as_the_reason_no_plan_can_start(harness, obstacle_map):

@@ -34,6 +34,7 @@ from difftraj_ros.core.risk_map import RiskMap
 from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.planning.planner import Planner, PlanStatus
 from difftraj_ros.ros import conversions as messages
+from difftraj_ros.ros.inputs import RISK_MAP, STATE
 from difftraj_ros.ros.interfaces import MAP_QOS, PLAN_ACTION, TRAJECTORY
 from difftraj_ros.ros.planner_node import PlannerNode
 from difftraj_ros.vehicle.problem import Problem
@@ -251,7 +252,7 @@ def test_a_plan_judges_the_newest_queued_state_not_the_one_before_a_long_plan(ha
     fresh = harness.send_state()   # queued: not yet taken when the plan starts
     plan = harness.planner.plan_now()
     assert plan.status.accepted, plan.message
-    assert harness.planner.state_msg.header.stamp == fresh.header.stamp
+    assert harness.planner.inputs.latest(STATE).msg.header.stamp == fresh.header.stamp
 
 
 def test_with_sim_time_the_node_follows_clock(executor, ros_context, bundled_pipeline, tmp_path, obstacle_map):
@@ -401,7 +402,7 @@ def test_the_action_plans_from_the_goal_state_with_feedback(threaded, ros_contex
                                                           obstacle_map):
     harness = Harness(threaded, ros_context, bundled_pipeline, tmp_path)
     harness.send_map(obstacle_map)
-    assert spin_until(threaded, lambda: harness.planner.risk_map is not None)
+    assert spin_until(threaded, lambda: harness.planner.inputs.holds(RISK_MAP))
     client = ActionClient(harness.node, PlanLanding, PLAN_ACTION)
     assert client.wait_for_server(timeout_sec=5.0)
     feedback = []
@@ -432,7 +433,7 @@ def test_a_goal_state_is_checked_like_the_topic_and_malformed_goals_never_stop_t
         threaded, ros_context, bundled_pipeline, tmp_path, obstacle_map):
     harness = Harness(threaded, ros_context, bundled_pipeline, tmp_path)
     harness.send_map(obstacle_map)
-    assert spin_until(threaded, lambda: harness.planner.risk_map is not None)
+    assert spin_until(threaded, lambda: harness.planner.inputs.holds(RISK_MAP))
     client = ActionClient(harness.node, PlanLanding, PLAN_ACTION)
     assert client.wait_for_server(timeout_sec=5.0)
 
@@ -469,7 +470,7 @@ def test_a_goal_state_is_checked_like_the_topic_and_malformed_goals_never_stop_t
         outcomes["refused" if result is None else PlanStatus(result.result.trajectory.status).name] += 1
     assert set(outcomes) <= {"refused", "INVALID_INPUT"} and sum(outcomes.values()) == MALFORMED_GOALS, outcomes
     harness.send_state()
-    assert spin_until(threaded, lambda: harness.planner.state is not None)
+    assert spin_until(threaded, lambda: harness.planner.inputs.holds(STATE))
     assert harness.request_plan().success   # still planning
 
 
@@ -478,7 +479,7 @@ def test_a_canceled_goal_ends_within_a_sampling_step(threaded, ros_context, bund
     harness = Harness(threaded, ros_context, bundled_pipeline, tmp_path, candidates=400, steps=50)
     harness.send_map(obstacle_map)
     harness.send_state()
-    assert spin_until(threaded, lambda: harness.planner.state is not None and harness.planner.risk_map is not None)
+    assert spin_until(threaded, lambda: harness.planner.inputs.holds())
     client = ActionClient(harness.node, PlanLanding, PLAN_ACTION)
     assert client.wait_for_server(timeout_sec=5.0)
     feedback = []
@@ -510,7 +511,7 @@ def test_every_goal_of_a_burst_is_answered_and_every_accepted_goal_gets_a_result
     # a time and rejects the rest; every goal is answered, every accepted one gets a terminal result.
     harness = Harness(threaded, ros_context, bundled_pipeline, tmp_path)
     harness.send_map(obstacle_map)
-    assert spin_until(threaded, lambda: harness.planner.risk_map is not None)
+    assert spin_until(threaded, lambda: harness.planner.inputs.holds(RISK_MAP))
     client = ActionClient(harness.node, PlanLanding, PLAN_ACTION)
     assert client.wait_for_server(timeout_sec=5.0)
     rng = np.random.default_rng(1)
@@ -540,7 +541,7 @@ def test_deactivating_during_a_slow_goal_aborts_it_and_the_waiting_one_with_thei
     harness = Harness(threaded, ros_context, bundled_pipeline, tmp_path, candidates=400, steps=50)
     harness.send_map(obstacle_map)
     harness.send_state()
-    assert spin_until(threaded, lambda: harness.planner.state is not None and harness.planner.risk_map is not None)
+    assert spin_until(threaded, lambda: harness.planner.inputs.holds())
     client = ActionClient(harness.node, PlanLanding, PLAN_ACTION)
     change_state = harness.node.create_client(ChangeState, "planner/change_state")
     assert client.wait_for_server(timeout_sec=5.0)
@@ -573,7 +574,7 @@ def test_on_a_single_threaded_executor_deactivate_delivers_the_queued_goals_resu
     harness = Harness(executor, ros_context, planner_pipeline, tmp_path, state_timeout_s=0.0)
     harness.send_map(obstacle_map)
     harness.send_state()
-    assert spin_until(executor, lambda: harness.planner.state is not None and harness.planner.risk_map is not None)
+    assert spin_until(executor, lambda: harness.planner.inputs.holds())
     client = ActionClient(harness.node, PlanLanding, PLAN_ACTION)
     assert client.wait_for_server(timeout_sec=5.0)
     sent = [client.send_goal_async(PlanLanding.Goal(use_state=False)) for _ in range(4)]
