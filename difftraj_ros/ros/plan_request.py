@@ -24,3 +24,7 @@ class ExecuteResult:
     plan: Plan
     trajectory: object
     plan_id: int
+
+    def summary(self):
+        """``plan <id>: <STATUS>`` and the plan's message, if any (the ``planner/plan`` service's reply)."""
+        return f"plan {self.plan_id}: {self.plan.status.name}" + (f": {self.plan.message}" if self.plan.message else "")

@@ -204,3 +204,33 @@ class PlanLandingServer:
             goal_handle.succeed()
         else:
             goal_handle.abort()
+
+
+class Retiring:
+    """The action server of the node's last deactivate (:attr:`server`, None: none), until its goals' results
+    are sent (:meth:`PlanLandingServer.retire`)."""
+
+    def __init__(self):
+        self.server = None
+
+    def begin(self, server, reason, timeout_s):
+        """Retire ``server`` (closed by ``reason``): destroyed once its results are sent, at most ``timeout_s``."""
+        def retired():
+            if self.server is server:
+                self.server = None
+
+        self.server = server
+        server.retire(reason, timeout_s, retired)
+
+    def settled(self):
+        """Whether every goal the retiring server accepted has its result (True without one)."""
+        return self.server is None or self.server.settled()
+
+    def destroy(self, when_sent=False):
+        """Destroy the retiring server now (activate: its results are sent by now or lost), or ``when_sent``
+        (destroy_node, after shutdown settled its goals: the last response leaves first)."""
+        server, self.server = self.server, None
+        if server is not None and when_sent:
+            server.destroy_when_sent()
+        elif server is not None:
+            server.destroy()

@@ -10,11 +10,10 @@ refused, the plan in progress stopped within one sampling step or SCvx iteration
 action server destroyed once their results are sent, at most :data:`SETTLE_TIMEOUT_S`). Shutdown does the same
 while the executor still spins (:meth:`PlannerNode.begin_shutdown`).
 
-One path plans: the replan timer, the service and the action all call :meth:`PlannerNode.execute`, which
-takes the plan lock, takes and judges the newest inputs, plans on the planner thread (:mod:`staging`),
-publishes and logs (the status last, with this attempt's log fault). A bad message, a failing plan or a
-failing log never stops the node: it publishes a status instead. Time is the node clock throughout, so with
-``use_sim_time:=true`` the node follows ``/clock`` (:mod:`clock_watch` says when it is missing or stopped).
+One path plans: the replan timer, the service and the action all call :meth:`PlannerNode.execute` (the plan
+lock, the newest inputs judged, the plan on the planner thread of :mod:`staging`, then published and logged by
+:mod:`node_log`); a bad message, a failing plan or a failing log never stops the node: it publishes a status.
+Time is the node clock throughout (``use_sim_time``: :mod:`clock_watch` says when ``/clock`` is missing).
 """
 
 import functools
@@ -37,15 +36,16 @@ from difftraj_ros.ros.clock_watch import ClockWatch
 from difftraj_ros.ros.inputs import RISK_MAP, InputCache
 from difftraj_ros.ros.keep_out_input import MAX_KEEP_OUTS, KeepOutInput
 from difftraj_ros.ros.lifecycle import refuse_unavailable_transitions
+from difftraj_ros.ros.node_log import NodeLog
 from difftraj_ros.ros.parameter_handler import ParameterHandler
 from difftraj_ros.ros.parameters import default_parameters, parameter_help
 from difftraj_ros.ros.plan_gate import LOCK_POLL_S, PlanGate
-from difftraj_ros.ros.plan_log import PlanLog, configuration_msg
+from difftraj_ros.ros.plan_log import configuration_msg
 from difftraj_ros.ros.plan_outputs import PlanOutputs
 from difftraj_ros.ros.plan_request import ExecuteRequest, ExecuteResult
-from difftraj_ros.ros.planner_action import PlanLandingServer
+from difftraj_ros.ros.planner_action import PlanLandingServer, Retiring
 from difftraj_ros.ros.runner import node_help, refuse_second_node, run_node
-from difftraj_ros.ros.staging import PlannerThread, Staging, built
+from difftraj_ros.ros.staging import PlannerThread, Staging
 
 NODE_NAME = names.PLANNER_NODE
 USAGE = ("The planner node: lander/state (difftraj_msgs/LanderState) and landing/risk_map (nav_msgs/OccupancyGrid)\n"
@@ -72,26 +72,25 @@ class PlannerNode(LifecycleNode):
         created = time.monotonic()
         refuse_unavailable_transitions(self)   # success=false, not an exception (rclpy 7.1: lifecycle.py)
         self.configuration = None     # configuration.Configuration in force (None: unconfigured)
-        self.planner = self.log = None
+        self.planner = None
+        self._mcap = NodeLog(self, lambda: self.outputs)   # the MCAP log (its PlanLog: self.log)
         self.configure_error = None
         self.gate = PlanGate()        # one plan at a time (timer, service, action), and the closing reason
         self.plan_lock = self.gate.lock
-        # Every warm-up and plan runs on this one thread: SCvx caches its compiled sub-problem per
-        # thread, so a plan from a fresh executor thread would otherwise compile inside its deadline.
+        # Every warm-up, build and plan runs on this one thread: SCvx caches its compiled sub-problem per thread,
+        # so a plan from a fresh executor thread would otherwise compile inside its deadline. Parameter sets are
+        # staged for it to build, and put in force between plans (staging.py).
         self._worker = PlannerThread()
-        # Parameter sets staged for the planner thread to build and put in force between plans (staging.py).
         self.staging = Staging(self._worker.submit, self._in_force, self._put_in_force, self.plan_lock,
                                self._revert_parameters, lambda message: self.get_logger().error(bounded(message)))
-        # The plan triggers' own group: parameter and lifecycle services (the default group) are
-        # answered while a plan runs.
+        # The plan triggers' own group: parameter and lifecycle services (the default group) answer while a plan runs.
         self._plan_group = MutuallyExclusiveCallbackGroup()
         self.plan_id = 0
         self.last_plan = None
         self.last_accepted = None   # the last accepted Plan, the next plan's `previous` (Planner.plan)
-        self.inputs = self.outputs = None   # InputCache and PlanOutputs while active
-        self.keep_outs = None                # KeepOutInput (landing/keep_outs) while active
+        self.inputs = self.outputs = self.keep_outs = None   # InputCache, PlanOutputs, KeepOutInput while active
         self._service = self._action = self._poll_timer = self.timer = None
-        self._retiring = None         # the action server of the last deactivate, until its goals' results are sent
+        self._retiring = Retiring()   # the action server of the last deactivate, until its goals' results are sent
         self._destroyed = False       # destroy_node began: a build in progress puts nothing in force
         self._clock_watch = ClockWatch()   # with use_sim_time: a missing or stopped /clock
         try:
@@ -108,7 +107,6 @@ class PlannerNode(LifecycleNode):
                 error = self.configure_error
                 self.destroy_node()
                 raise error
-        if self._autostarting:
             self.trigger_activate()
             self._autostarting = False
 
@@ -127,18 +125,14 @@ class PlannerNode(LifecycleNode):
                 self.get_logger().error(bounded(f"configure failed: {exc}"))
             return TransitionCallbackReturn.FAILURE
         self.configure_error = None
-        self.log = self._open_log(configuration.settings)
+        self._mcap.open(configuration.settings)
         self._apply_configuration(configuration, ())
-        config = configuration.config
-        self.get_logger().info(
-            f"{config.describe()}; replan {configuration.settings.replan_rate_hz:g} Hz; "
-            f"log: {self.log.path or self.log.fault or 'off'}")
+        self.get_logger().info(f"{configuration.config.describe()}; replan {self.settings.replan_rate_hz:g} Hz; "
+                               f"log: {self.log.path or self.log.fault or 'off'}")
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state):
-        if self._retiring is not None:   # the last deactivate's goals: their results are sent by now or lost
-            retiring, self._retiring = self._retiring, None
-            retiring.destroy()
+        self._retiring.destroy()   # the last deactivate's goals: their results are sent by now or lost
         self.inputs = InputCache(self, lambda: self.settings, self._report_rejections)
         self.outputs = PlanOutputs(self, self.settings.frame_id, self.get_fully_qualified_name())
         self.keep_outs = KeepOutInput(self, lambda: (self.settings.frame_id, MAX_KEEP_OUTS), self.get_logger().warning)
@@ -173,7 +167,7 @@ class PlannerNode(LifecycleNode):
 
     def settled(self):
         """Whether no plan runs and every accepted goal's result is with the action server."""
-        return self.gate.idle() and all(action is None or action.settled() for action in (self._action, self._retiring))
+        return self.gate.idle() and (self._action is None or self._action.settled()) and self._retiring.settled()
 
     def _stop_requests(self, reason):
         """Refuse new goals, stop the plan in progress within one step or iteration, abort waiting goals."""
@@ -200,16 +194,7 @@ class PlannerNode(LifecycleNode):
             self._service = self._poll_timer = self.timer = None
             self.outputs = self.inputs = self.keep_outs = None
         if action is not None:
-            self._retire(action, reason)
-
-    def _retire(self, action, reason):
-        """Destroy the action server once every accepted goal's result is sent (:meth:`PlanLandingServer.retire`)."""
-        def retired():
-            if self._retiring is action:
-                self._retiring = None
-
-        self._retiring = action
-        action.retire(reason, SETTLE_TIMEOUT_S, retired)
+            self._retiring.begin(action, reason, SETTLE_TIMEOUT_S)
 
     def _cleanup(self):
         self.close_log()
@@ -229,9 +214,7 @@ class PlannerNode(LifecycleNode):
         once: the next plan waits for its build."""
         if self.configuration is None:
             if not changed:   # configure (a set while unconfigured: configure reads the parameters)
-                planner = self._worker.submit(built, configuration, None).result()
-                with self.plan_lock:
-                    self._put_in_force(configuration, planner)
+                self.staging.put_in_force_now(configuration)
             return
         self.staging.stage(configuration)
 
@@ -239,8 +222,7 @@ class PlannerNode(LifecycleNode):
         return (self.configuration, self.planner) if self.configuration is not None else None
 
     def _revert_parameters(self, in_force):
-        """Put the parameters back to ``in_force`` after a failed build (:meth:`ParameterHandler.put_back`), unless
-        another set arrived meanwhile (its build decides) or the node is being destroyed."""
+        """After a failed build: the parameters back to ``in_force``, unless a newer set came or the node goes."""
         sets = self.staging.sets
         self.parameters.put_back(in_force, lambda: sets == self.staging.sets and not self._destroyed)
 
@@ -261,8 +243,7 @@ class PlannerNode(LifecycleNode):
         if old is None:
             return
         if configuration.settings.log_settings() != old.settings.log_settings():
-            self.close_log()
-            self.log = self._open_log(configuration.settings)
+            self._mcap.open(configuration.settings)
         if configuration.settings.unknown_risk != old.settings.unknown_risk and self.inputs is not None:
             self.inputs.revalidate_map()
         if configuration.settings.replan_rate_hz != old.settings.replan_rate_hz and self.activated:
@@ -271,10 +252,8 @@ class PlannerNode(LifecycleNode):
     def _start_timer(self):
         if self.timer is not None:
             self.destroy_timer(self.timer)
-            self.timer = None
-        if self.settings.replan_rate_hz > 0:
-            self.timer = self.create_timer(1.0 / self.settings.replan_rate_hz, self._on_timer,
-                                           callback_group=self._plan_group)
+        rate, group = self.settings.replan_rate_hz, self._plan_group
+        self.timer = self.create_timer(1.0 / rate, self._on_timer, callback_group=group) if rate > 0 else None
 
     # --- inputs and housekeeping ------------------------------------------------------------------
 
@@ -293,12 +272,12 @@ class PlannerNode(LifecycleNode):
         message = self._clock_watch.warning(clock.now().nanoseconds, now, self.settings.replan_rate_hz)
         if message is not None:
             self.outputs.publish_diagnostics(DiagnosticStatus.WARN, message, {})
-            self._log([self.outputs.publish_status(Plan(PlanStatus.NO_INPUT, message), 0, 0.0)])
+            self._mcap.write([self.outputs.publish_status(Plan(PlanStatus.NO_INPUT, message), 0, 0.0)])
 
     def _report_rejections(self, report):
         self.get_logger().warning(report.message)   # bounded: Rejections.message
         if self.outputs is not None:
-            self._log([self.outputs.publish_rejections(report, self._log_note())])
+            self._mcap.write([self.outputs.publish_rejections(report, self._mcap.note())])
 
     # --- triggers: every one goes through execute -------------------------------------------------
 
@@ -309,11 +288,8 @@ class PlannerNode(LifecycleNode):
         attempt = self.execute(ExecuteRequest(), wait=False)
         if attempt is None:
             response.success, response.message = False, "busy: a plan is in progress"
-            return response
-        plan = attempt.plan
-        response.success = plan.status.accepted
-        message = f"plan {attempt.plan_id}: {plan.status.name}" + (f": {plan.message}" if plan.message else "")
-        response.message = bounded(message)
+        else:
+            response.success, response.message = attempt.plan.status.accepted, bounded(attempt.summary())
         return response
 
     def plan_now(self, **request):
@@ -344,8 +320,7 @@ class PlannerNode(LifecycleNode):
             self.get_logger().error(bounded(f"parameters not put in force: {exc!r}"))
         self.plan_id += 1
         plan_id, start = self.plan_id, time.perf_counter()
-        if self.log is not None:
-            self.log.start_plan(int(self.settings.log_plan_limit_mib * 2**20))
+        self._mcap.start_plan(self.settings.log_plan_limit_mib)
         state, blocked = self.inputs.take_for_attempt(request.state_msg)
         plan = Plan(*blocked) if blocked is not None else self._plan(request, state, plan_id)
         try:
@@ -362,9 +337,10 @@ class PlannerNode(LifecycleNode):
         """Log the inputs, then plan from ``state`` (:class:`~difftraj_ros.ros.inputs.Taken`) on the planner thread."""
         risk_map = self.inputs.latest(RISK_MAP)
         volumes, keep_out_record = self.keep_outs.current()[0], self.keep_outs.log_record()
-        self._log([(self.resolve_topic_name(names.own(names.CONFIGURATION)), self._configuration_msg, True,
-                    None)])   # once per file and configuration: what `difftraj mcap replan` plans with
-        self._log(self.inputs.records(state, risk_map) + ([keep_out_record] if keep_out_record else []), capped=True)
+        self._mcap.write([(self.resolve_topic_name(names.own(names.CONFIGURATION)), self._configuration_msg, True,
+                           None)])   # once per file and configuration: what `difftraj mcap replan` plans with
+        self._mcap.write(self.inputs.records(state, risk_map) + ([keep_out_record] if keep_out_record else []),
+                         capped=True)
         try:
             plan = self._worker.submit(self.planner.plan, state.value, risk_map.value,
                                        deadline_s=request.deadline_s,
@@ -384,49 +360,29 @@ class PlannerNode(LifecycleNode):
     def _publish(self, plan, plan_id, state_msg, start):
         """Publish and log an attempt's outputs; the status last, so it carries this attempt's log fault."""
         trajectory, records = self.outputs.publish_plan(plan, plan_id, state_msg, self.settings.log_candidates)
-        self._log(records, capped=True)
+        self._mcap.write(records, capped=True)
         total = time.perf_counter() - start
-        note = self._log_note(self.settings.log_plan_limit_mib)
-        self._log([self.outputs.publish_status(plan, plan_id, total, note)])
+        note = self._mcap.note(self.settings.log_plan_limit_mib)
+        self._mcap.write([self.outputs.publish_status(plan, plan_id, total, note)])
         self.outputs.publish_outcome(plan, plan_id, total)
         return trajectory
 
     # --- MCAP log ---------------------------------------------------------------------------------
 
-    def _open_log(self, settings):
-        return PlanLog(settings.mcap_dir, self._on_log_event, **settings.log_limits())
-
-    def _log(self, records, capped=False):
-        """Write ``(topic, msg, transient_local, publish time ns or None)`` records at the node's now
-        (``capped``: a plan's inputs and outputs, within ``log_plan_limit_mib``)."""
-        if self.log is not None and records:
-            self.log.write(records, self.get_clock().now().nanoseconds, capped=capped)
-
-    def _log_note(self, limit_mib=None):
-        return self.log.note(limit_mib) if self.log is not None else ""
-
-    def _on_log_event(self, kind, message):
-        if kind == "error":
-            self.get_logger().error(bounded(f"MCAP log: {message}"), throttle_duration_sec=5.0)
-        else:
-            self.get_logger().info(bounded(f"MCAP log: {message}"))
-        if self.outputs is not None:
-            level = DiagnosticStatus.ERROR if kind == "error" else DiagnosticStatus.OK
-            self.outputs.publish_diagnostics(level, message, {}, name="log")
+    @property
+    def log(self):
+        """The :class:`~difftraj_ros.ros.plan_log.PlanLog` in use (None: unconfigured)."""
+        return self._mcap.plan_log
 
     def close_log(self):
-        if self.log is not None:
-            self.log.close()
-            self.log = None
+        self._mcap.close()
 
     def destroy_node(self):
         self._destroyed = True
         self.staging.stop()
         if self.activated:
             self._deactivate("the node is shutting down")
-        if self._retiring is not None:   # shutdown settled its goals first: their last response leaves
-            retiring, self._retiring = self._retiring, None
-            retiring.destroy_when_sent()
+        self._retiring.destroy(when_sent=True)   # shutdown settled its goals first: their last response leaves
         self.close_log()
         self._worker.shutdown(WORKER_JOIN_S)
         return super().destroy_node()

@@ -82,6 +82,13 @@ class Staging:
             if self._build is None:
                 self._build = self._submit(self._build_staged)
 
+    def put_in_force_now(self, configuration):
+        """Configure: build ``configuration`` on the planner thread, wait for it, and put it in force (under
+        the plan lock); a build error is raised."""
+        planner = self._submit(self._built, configuration, None).result()
+        with self._plan_lock:
+            self._put_in_force(configuration, planner)
+
     def await_sets(self):
         """Under the plan lock: wait for the builds of every set staged so far (a burst may need two: the
         one in progress, then the newest staged), and put the newest in force."""

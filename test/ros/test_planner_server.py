@@ -372,7 +372,7 @@ def test_two_renamed_planners_in_one_domain_each_answer_only_their_own_requests(
     assert spin_until(executor, lambda: state_pub.get_subscription_count() == 2 == map_pub.get_subscription_count())
     map_pub.publish(messages.risk_map_to_msg(obstacle_map, client.get_clock().now().to_msg(), "map"))
     state_pub.publish(messages.state_to_msg(Problem().x0, client.get_clock().now().to_msg(), "map"))
-    assert spin_until(executor, lambda: all(p.inputs.take() or p.state is not None for p in planners.values()))
+    assert spin_until(executor, lambda: all(p.inputs.take() or p.inputs.holds(STATE) for p in planners.values()))
     assert client.get_service_names_and_types_by_node("planner_a", "/") and "/planner/plan" not in dict(
         client.get_service_names_and_types())
     for name in ("planner_a", "planner_a", "planner_b"):
@@ -590,7 +590,7 @@ def test_on_a_single_threaded_executor_deactivate_delivers_the_queued_goals_resu
     delay = time.monotonic() - begin
     assert results and [r.result().status for r in results] == [6] * len(results)   # GoalStatus.STATUS_ABORTED
     assert all("aborted: the node is deactivating" in r.result().result.trajectory.status_message for r in results)
-    assert spin_until(executor, lambda: harness.planner.settled() and harness.planner._retiring is None, 5.0)
+    assert spin_until(executor, lambda: harness.planner.settled() and harness.planner._retiring.server is None, 5.0)
     print(f"\ndeactivate returned in {returned:.2f} s, {len(results)} goals' results {delay:.2f} s after it began")
 
 

@@ -98,3 +98,16 @@ def test_the_planner_thread_runs_calls_in_order_and_hands_errors_back():
     begin = time.monotonic()
     thread.shutdown(0.1)   # returns: the daemon thread does not hold up the end of the process
     assert time.monotonic() - begin < 1.0 and not slow.done()
+
+
+def test_configure_builds_on_the_planner_thread_and_puts_in_force_under_the_plan_lock(node):
+    node.in_force = None   # unconfigured
+    seen = []
+    node.put = lambda configuration, planner: seen.append((configuration, planner, node.plan_lock.locked()))
+    node.staging = Staging(node.worker.submit, lambda: node.in_force, node.put, node.plan_lock,
+                           node.failures.append, node.logged.append, build=node.build)
+    node.staging.put_in_force_now("configured")
+    assert seen == [("configured", "planner of configured", True)] and node.builds == ["configured"]
+    node.failing = ("broken",)
+    with pytest.raises(MemoryError):   # configure fails with the build's own error
+        node.staging.put_in_force_now("broken")
