@@ -19,9 +19,8 @@ from difftraj_msgs.msg import KeepOutArray
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
-from difftraj_ros.core.validation import as_scalar
-from difftraj_ros.ros.interfaces import MAP_QOS
 from difftraj_ros.ros.keep_out_input import KEEP_OUTS, keep_outs_to_msg
+from difftraj_ros.ros.latched import LatchedTopic, period_and_frame
 from difftraj_ros.ros.runner import node_help, run_node
 from difftraj_ros.vehicle.problem import load_keep_outs
 
@@ -36,24 +35,14 @@ class KeepOutPublisher(Node):
         try:
             path = self.declare_parameter("keep_outs_file", "").value
             self.keep_outs = load_keep_outs(path) if path else ()
-            period = as_scalar("period_s", self.declare_parameter("period_s", 0.0).value, low=0.0)
-            frame_id = self.declare_parameter("frame_id", "map").value
+            period, frame_id = period_and_frame(self)
         except (ValueError, ParameterException):
             self.destroy_node()
             raise
-        self._msg = keep_outs_to_msg(self.keep_outs, self.get_clock().now().to_msg(), frame_id)
-        self._publisher = self.create_publisher(KeepOutArray, KEEP_OUTS, MAP_QOS)
-        self.publish_keep_outs()
-        if period > 0.0:
-            self.create_timer(period, self.publish_keep_outs)
-        self.get_logger().info(f"publishing {self._publisher.topic_name}: {len(self.keep_outs)} volumes in frame "
-                               f"'{frame_id}' ({path or 'none'}), "
-                               + (f"every {period} s" if period > 0.0 else "once (transient local)"))
-
-    def publish_keep_outs(self):
-        """Publish the set, stamped now."""
-        self._msg.header.stamp = self.get_clock().now().to_msg()
-        self._publisher.publish(self._msg)
+        msg = keep_outs_to_msg(self.keep_outs, self.get_clock().now().to_msg(), frame_id)
+        self.topic = LatchedTopic(self, KeepOutArray, KEEP_OUTS, msg, period)
+        self.get_logger().info(f"publishing {self.topic.publisher.topic_name}: {len(self.keep_outs)} volumes in frame "
+                               f"'{frame_id}' ({path or 'none'}), {self.topic.schedule}")
 
 
 def main(argv=None):

@@ -24,9 +24,10 @@ from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
 from difftraj_ros.core.risk_map import RiskMap, load_obstacles, load_risk_map, random_obstacle_field
-from difftraj_ros.core.validation import ConfigError, as_scalar
+from difftraj_ros.core.validation import ConfigError
 from difftraj_ros.ros.conversions import risk_map_to_msg
-from difftraj_ros.ros.interfaces import MAP_QOS, RISK_MAP
+from difftraj_ros.ros.interfaces import RISK_MAP
+from difftraj_ros.ros.latched import LatchedTopic, period_and_frame
 from difftraj_ros.ros.runner import node_help, run_node
 
 
@@ -41,21 +42,16 @@ class RiskMapPublisher(Node):
         super().__init__("risk_map_publisher", **node_kwargs)
         try:
             self.risk_map, source = self._load_map()
-            period = as_scalar("period_s", self.declare_parameter("period_s", 0.0).value, low=0.0)
-            frame_id = self.declare_parameter("frame_id", "map").value
+            period, frame_id = period_and_frame(self)
         except (ValueError, ParameterException):
             self.destroy_node()
             raise
-        self._msg = risk_map_to_msg(self.risk_map, self.get_clock().now().to_msg(), frame_id)
-        self._publisher = self.create_publisher(OccupancyGrid, RISK_MAP, MAP_QOS)
-        self.publish_map()
-        if period > 0.0:
-            self.create_timer(period, self.publish_map)
+        msg = risk_map_to_msg(self.risk_map, self.get_clock().now().to_msg(), frame_id)
+        self.topic = LatchedTopic(self, OccupancyGrid, RISK_MAP, msg, period)   # map_load_time: construction
         height, width = self.risk_map.risk.shape
         self.get_logger().info(
-            f"publishing {self._publisher.topic_name}: {width} x {height} cells of {self.risk_map.resolution} m from "
-            f"{self.risk_map.origin.tolist()} in frame '{frame_id}' ({source}), "
-            + (f"every {period} s" if period > 0.0 else "once (transient local)"))
+            f"publishing {self.topic.publisher.topic_name}: {width} x {height} cells of {self.risk_map.resolution} m "
+            f"from {self.risk_map.origin.tolist()} in frame '{frame_id}' ({source}), {self.topic.schedule}")
 
     def _load_map(self):
         """``(RiskMap, description of its source)`` from the map parameters."""
@@ -70,11 +66,6 @@ class RiskMapPublisher(Node):
             return RiskMap.from_obstacles(load_obstacles(obstacles_file)), obstacles_file
         obstacles = random_obstacle_field(np.random.default_rng(seed))
         return RiskMap.from_obstacles(obstacles), f"random field, seed {seed}"
-
-    def publish_map(self):
-        """Publish the map, stamped now (``info.map_load_time`` stays the construction time)."""
-        self._msg.header.stamp = self.get_clock().now().to_msg()
-        self._publisher.publish(self._msg)
 
 
 def main(argv=None):
