@@ -126,5 +126,6 @@ planner:
       inexact_above: 4.0        # step (in tol_step) above which sub-problems are solved inexactly [1…1000]
       stall_window: 10          # iterations over which the smallest defect must fall by 10 % (the stall test runs from
                                 # twice this many on) [1…250]
+      stall_defect: 0.0         # a stall counts only with defects above this (0: STALL_DEFECT x tol_defect) [0…1]
       keep_out_weight: 1000.0   # w_b, L1 penalty on the keep-out buffers (scvx/keep_outs.py) [1…1e+07]
       keep_out_margin: 0.03     # keep-outs imposed with semi-axes this much longer (relative) [0…1]
