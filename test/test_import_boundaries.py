@@ -79,6 +79,26 @@ def test_the_core_imports_without_ros():
     assert f"imported {len(modules)}" in result.stdout
 
 
+def _import_blocked(modules):
+    blocked = ["rclpy", "difftraj_msgs", "std_msgs", "nav_msgs", "geometry_msgs", "sensor_msgs",
+               "visualization_msgs", "diagnostic_msgs", "builtin_interfaces", "rosidl_runtime_py",
+               "ament_index_python", "mcap_ros2", "rcl_interfaces", "lifecycle_msgs", "std_srvs"]
+    script = (f"import sys\nfor name in {blocked!r}:\n    sys.modules[name] = None\n"
+              f"import importlib\nfor module in {modules!r}:\n    importlib.import_module(module)\n"
+              f"print('imported', {len(modules)})")
+    return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+
+
+def test_the_ros_free_modules_of_ros_import_without_ros():
+    """The ``ros/`` modules whose docstring's first line says "(no ROS import)" (staging, plan gate, clock
+    watch, configuration, parameters, ...) import with rclpy and the message packages blocked."""
+    paths = [path for path in sorted((PACKAGE / "ros").glob("*.py"))
+             if "(no ROS import)" in ast.get_docstring(ast.parse(path.read_text())).splitlines()[0]]
+    assert len(paths) >= 6
+    result = _import_blocked([f"difftraj_ros.ros.{path.stem}" for path in paths])
+    assert result.returncode == 0, result.stderr[-3000:]
+
+
 def test_the_check_catches_an_upward_import(tmp_path):
     module = tmp_path / "bad.py"
     module.write_text("from difftraj_ros.ros.planner_node import PlannerNode\n"
