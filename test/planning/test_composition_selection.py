@@ -3,7 +3,7 @@
 import numpy as np
 
 from difftraj_ros.core import layout as L
-from difftraj_ros.planning.selections.composition import landing_regions, sample_penalty
+from difftraj_ros.planning.selections.composition import landing_regions, passage_classes, sample_penalty
 
 
 def test_regions_group_sites_around_the_best_of_each():
@@ -12,6 +12,27 @@ def test_regions_group_sites_around_the_best_of_each():
     assert landing_regions(sites, order, radius=1.0) == [[2, 3], [0, 1, 4]]
     assert landing_regions(sites, order, radius=0.0) == [[2], [0], [1], [4], [3]]
     assert landing_regions(sites, [], radius=1.0) == []
+
+
+def test_candidates_passing_a_volume_on_different_sides_are_different_regions():
+    """Same landing ground, two ways round: the left and right candidates lead regions of their own."""
+    sites = np.array([[0.0, 0.0], [0.1, 0.0], [0.2, 0.0], [0.0, 0.1]])
+    classes = [("left",), ("right",), ("left",), ("over",)]
+    assert landing_regions(sites, [0, 1, 2, 3], radius=1.0) == [[0, 1, 2, 3]]
+    assert landing_regions(sites, [0, 1, 2, 3], radius=1.0, classes=classes) == [[0, 2], [1], [3]]
+
+
+def test_passage_classes_name_the_side_of_each_volume(default_solution):
+    from difftraj_ros.scvx.detours import detour_guess
+    from difftraj_ros.vehicle.problem import KeepOut
+    problem, solution = default_solution
+    middle = solution.trajectory[len(solution.trajectory) // 2, L.R]
+    tower = KeepOut((float(middle[0]), float(middle[1]), 0.0), (0.3, 0.3, 2 * float(middle[2]) + 1.0))
+    problem = problem.replace(keep_outs=(tower,))
+    left, _ = detour_guess(problem, tower, "left")
+    right, _ = detour_guess(problem, tower, "right")
+    assert passage_classes(problem, [left, right]) == [("left",), ("right",)]
+    assert passage_classes(problem.replace(keep_outs=()), [left]) == [()]
 
 
 def test_the_penalty_is_the_defect_plus_the_glideslope_excess(default_solution):

@@ -13,11 +13,15 @@
    default).
 3. **Group** the admissible candidates into landing **regions** (:func:`landing_regions`): sites within
    ``selection.composition.site_box_width`` of a better candidate's site share its region. The samples split
-   into several where a hazard lies between their sites.
+   into several where a hazard lies between their sites. With keep-out volumes, candidates that pass a volume
+   on different sides (:func:`passage_classes`: left, right, over) are in different regions even when they
+   land together.
 4. **Refine** the best candidate of the best region warm, its site free in the safe box around it; then the
    best of each other region whose predicted cost could still beat the plan so far (within
-   :data:`REGION_MARGIN` of it). The refined plan of least cost wins. A region whose refinement failed is
-   not refined again, and no more than ``max_refinements`` solves run in all.
+   :data:`REGION_MARGIN` of it). With keep-outs the best region of the second-best passage class is refined
+   too, whatever its predicted cost (the two best classes: a sample's cost predicts poorly which way around
+   a volume is cheaper). The refined plan of least cost wins. A region whose refinement failed is not refined
+   again, and no more than ``max_refinements`` solves run in all.
 5. With no admissible candidate: the admissible cells nearest the mean's site, screened by the 3-DoF
    reachability test, warm from the mean of samples given each cell.
 
@@ -39,11 +43,13 @@ from difftraj_ros.planning.refinement import admissible, rank, target_for
 from difftraj_ros.planning.sampling import Sampling, ensemble_mean
 from difftraj_ros.planning.selections import SiteSelection
 from difftraj_ros.planning.sites import targets
+from difftraj_ros.scvx.detours import passage_class
 from difftraj_ros.scvx.solver import estimate_t_f
 from difftraj_ros.vehicle.problem import Problem
 
 # Another region is refined when its best predicted cost is within this fraction of the best refined cost so far.
 REGION_MARGIN = 0.02
+CLASSES_REFINED = 2   # with keep-outs, the best region of this many passage classes is refined whatever its cost
 
 
 def sample_penalty(candidates, glideslope_deg, gravity):
@@ -59,13 +65,22 @@ def sample_penalty(candidates, glideslope_deg, gravity):
     return penalty
 
 
-def landing_regions(sites, order, radius):
+def passage_classes(problem, candidates):
+    """``[(class, ...), ...]``: for each candidate ``(K, 17)`` of ``candidates``, the way it passes each of
+    ``problem``'s keep-out volumes (:func:`~difftraj_ros.scvx.detours.passage_class`: left, right, over or
+    through); empty tuples without volumes."""
+    return [tuple(passage_class(problem, volume, z) for volume in problem.keep_outs) for z in candidates]
+
+
+def landing_regions(sites, order, radius, classes=None):
     """``[[index, ...], ...]``: the candidates ``order`` (best first) grouped by site ``sites (N, 2)``, each
-    region led by its best; a site within ``radius`` of a leader's joins that region."""
+    region led by its best; a site within ``radius`` of a leader's joins that region if it has the leader's
+    passage class (``classes``, one per candidate; None: all alike)."""
     regions = []
     for index in order:
         for region in regions:
-            if np.linalg.norm(sites[index] - sites[region[0]]) <= radius:
+            alike = classes is None or classes[index] == classes[region[0]]
+            if alike and np.linalg.norm(sites[index] - sites[region[0]]) <= radius:
                 region.append(index)
                 break
         else:
@@ -99,14 +114,15 @@ class Composition(SiteSelection):
         samples = self.sampling.site_hidden(context, init)
         if samples is None:
             return context.stopped("sampling")
-        candidates, regions = self.ranked(context, samples)
+        candidates, regions, classes = self.ranked(context, samples)
         if regions:
-            return self.refine_regions(context, candidates, regions)
+            return self.refine_regions(context, candidates, regions, classes)
         return self.nearest_cells(context, candidates[-1])
 
     def ranked(self, context, samples):
-        """``(candidates (N + 1, K, 17), regions)``: the samples with their mean last, scored into the context
-        (module docstring, step 2), and the admissible ones grouped by landing region, best first."""
+        """``(candidates (N + 1, K, 17), regions, classes)``: the samples with their mean last, scored into the
+        context (module docstring, step 2), the admissible ones grouped by landing region, best first, and their
+        :func:`passage_classes` (None without keep-outs)."""
         context.report("ranking", 1, 1)
         with context.timing("ranking"):
             candidates = np.concatenate([samples, ensemble_mean(samples)[None]])
@@ -116,18 +132,22 @@ class Composition(SiteSelection):
             context.scores = np.where(fine, context.scores * (1.0 + penalty), context.scores)
             order = [int(i) for i in np.argsort(context.scores, kind="stable") if fine[i]]
             box_width = self.config.selection.composition.site_box_width
-            regions = landing_regions(candidates[:, -1, L.R_XY], order, box_width)
+            classes = passage_classes(context.problem, candidates) if context.problem.keep_outs else None
+            regions = landing_regions(candidates[:, -1, L.R_XY], order, box_width, classes)
         best = order[0] if order else len(samples)   # none admissible: the mean, whose nearest cells come next
         context.report.best = (best, float(context.scores[best]))
-        return candidates, regions
+        return candidates, regions, classes
 
-    def refine_regions(self, context, candidates, regions):
+    def refine_regions(self, context, candidates, regions, classes=None):
         """Step 4 of the module docstring: the plan of least refined cost, or None."""
-        best = None
+        best, tried = None, []   # tried: the passage classes refined so far
         for region in regions:
             leader = region[0]
-            if best is not None and context.scores[leader] > self.cost(best) * (1.0 + REGION_MARGIN):
-                break   # ranked best first: no later region can beat the plan so far
+            passage = classes[leader] if classes is not None else None
+            new_class = passage is not None and passage not in tried and len(tried) < CLASSES_REFINED
+            beaten = best is not None and context.scores[leader] > self.cost(best) * (1.0 + REGION_MARGIN)
+            if beaten and not new_class:
+                continue   # ranked best first: only another passage class may still beat the plan so far
             site = candidates[leader, -1, L.R_XY]
             if context.refinements >= self.config.max_refinements or context.failed_near(site):
                 continue
@@ -137,6 +157,7 @@ class Composition(SiteSelection):
             context.report("refining", context.refinements + 1, self.config.max_refinements)
             problem = context.at(target.anchor) if target.fixed else context.within(target.box)
             attempt = context.solve(problem, candidates[leader], estimate_t_f(candidates[leader]))
+            tried += [passage] if passage not in tried else []
             if attempt.stopped:
                 return best or context.stopped(f"refining candidate {leader}")
             if attempt.accepted:
