@@ -16,6 +16,9 @@ def register_keep_outs(evaluate_sub):
                    help="dome: the issue's half-sphere; hill: up to R above the straight line; tower: twice the "
                         "start's altitude (default dome)")
     e.add_argument("--no-model", action="store_true", help="SCvx methods only (no torch)")
+    e.add_argument("--planner", action="store_true",
+                   help="the planner itself (Planner.plan with the volume, its model and defaults) and its "
+                        "mean-substitution control, on its own vehicle (studies/keep_out_planner.py)")
     e.add_argument("--steps", type=int, default=10, help="DDIM steps per sample (default 10)")
     e.add_argument("--settings", help="SCvx settings YAML")
     e.add_argument("--distribution", help="problem distribution YAML (default Table 2)")
@@ -27,6 +30,8 @@ def register_keep_outs(evaluate_sub):
 
 def cmd_evaluate_keep_outs(args):
     """``(table, record)`` of the keep-out study."""
+    if args.planner:
+        return planner_study(args)
     from difftraj_ros.studies.keep_out_report import format_report
     from difftraj_ros.studies.keep_out_study import evaluate_keep_outs
     pipeline = None
@@ -41,3 +46,18 @@ def cmd_evaluate_keep_outs(args):
         from difftraj_ros.studies.keep_out_report import write_figure
         text += f"\nwrote {write_figure(report, args.figure)}"
     return text, report
+
+
+def planner_study(args):
+    """``(table, record)`` of the planner's keep-out study (``--planner``)."""
+    from difftraj_ros.diffusion.checkpoint import planner_model
+    from difftraj_ros.diffusion.pipeline import TrajectoryPipeline
+    from difftraj_ros.planning.config import PlannerConfig
+    from difftraj_ros.planning.planner import Planner
+    from difftraj_ros.studies.keep_out_planner import evaluate_planner_keep_outs, format_planner_report
+    torch_threads(args.threads)
+    config = PlannerConfig()
+    planner = Planner(TrajectoryPipeline.from_file(args.model or planner_model(False), device=args.device), config)
+    planner.warm_up()
+    report = evaluate_planner_keep_outs(planner, args.n, args.seed, config.scvx, args.shape)
+    return format_planner_report(report), report
