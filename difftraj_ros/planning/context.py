@@ -78,6 +78,10 @@ class PlanContext:
     found no refinement fits the deadline any more (the fallback chain goes straight to the cold start), and
     ``failed_sites``: the anchors ``(2,)`` whose refinement failed or that the reachability test refused, so
     that no later step of the chain poses nearly the same problem again (:meth:`failed_near`);
+    ``abandoned_sites``: the anchors whose warm refinement from a diffusion sample failed: the short stall
+    test abandons the guess, it does not prove the site infeasible, so only the composition's later regions
+    skip them (a cold or divert-warm solve there is another problem; on ``bench planner --n 50 --seed 11``
+    the baseline planned such a site cold);
     ``divert_site``: the touchdown ``(2,)`` of the plan's free-site divert solve, where it ran and has one
     (None otherwise), which the cold start aims at.
     """
@@ -89,6 +93,7 @@ class PlanContext:
         self.samples = np.zeros((0, L.HORIZON, L.CHANNELS))
         self.sample_risks, self.scores = np.zeros(0), np.zeros(0)
         self.replan, self.exhausted, self.failed_sites, self.divert_site = replan, False, [], None
+        self.abandoned_sites = []
         self.time_sampling = self.time_ranking = self.time_refining = 0.0
 
     # --- the problems of this plan ------------------------------------------------------------
@@ -119,9 +124,11 @@ class PlanContext:
         self.iterations += attempt.solution.iterations if attempt.solution is not None else 0
         return attempt
 
-    def failed_near(self, site):
-        """Whether ``site (2,)`` lies within ``FAILED_SITE_RADIUS`` of a site that already failed in this plan."""
-        return any(np.linalg.norm(np.asarray(site) - failed) < FAILED_SITE_RADIUS for failed in self.failed_sites)
+    def failed_near(self, site, abandoned=False):
+        """Whether ``site (2,)`` lies within ``FAILED_SITE_RADIUS`` of a site that already failed in this plan
+        (with ``abandoned``, or of one whose sample refinement was abandoned)."""
+        sites = self.failed_sites + (self.abandoned_sites if abandoned else [])
+        return any(np.linalg.norm(np.asarray(site) - failed) < FAILED_SITE_RADIUS for failed in sites)
 
     @contextmanager
     def timing(self, name):

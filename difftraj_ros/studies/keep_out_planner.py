@@ -30,7 +30,7 @@ from difftraj_ros.studies.keep_out_study import STARTS, draw_dome, solve_from
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 from difftraj_ros.vehicle.problem import Problem
 
-SAFE_RADIUS = 1.0   # m: the safe disc around the touchdown (0.25: the site boxes of samples on its rim miss the touchdown)
+SAFE_RADIUS = 1.0   # m, the safe disc around the touchdown (at 0.25 the site boxes on its rim miss the touchdown)
 MAP_CELLS, MAP_RESOLUTION = 80, 0.1
 PLANNER_METHODS = ("straight", "best_of_three", "planner", "mean")
 

@@ -288,12 +288,13 @@ def test_a_stop_request_ends_sampling_and_scvx_within_one_step(planner, obstacle
 
 
 
-@pytest.mark.parametrize("radius, refinements, fallback_targets", [(0.0, 3, 3), (100.0, 1, 0)])
+@pytest.mark.parametrize("radius, refinements, fallback_targets", [(0.0, 3, 3), (100.0, 1, 1)])
 def test_candidates_near_a_failed_site_are_skipped(planner_pipeline, obstacle_map, monkeypatch, radius, refinements,
                                                     fallback_targets):
     """With one SCvx iteration no refinement converges: every candidate (or, none admissible, every cell near
     the samples' mean) is refined while no site is excluded, and only the first when its failure excludes
-    every other site, in the composition and in the no-model fallback after it. Fixed sites (a box width of 0)
+    every other site. A failed sample refinement abandons the guess, not the site: the no-model fallback after
+    it still refines its first target, and its own failure excludes the rest. Fixed sites (a box width of 0)
     make every distinct sample site a region of its own, whatever the model's scatter."""
     monkeypatch.setattr(context_module, "FAILED_SITE_RADIUS", radius)
     config = PlannerConfig(**{**SMALL, "cold_start": False}, selection={"composition": {"site_box_width": 0.0}})

@@ -25,8 +25,9 @@
 5. With no admissible candidate: the admissible cells nearest the mean's site, screened by the 3-DoF
    reachability test, warm from the mean of samples given each cell.
 
-Nothing accepted: None, and the planner's fallback chain goes on (the divert, then the cold start); the
-divert skips the regions that already failed here.
+Nothing accepted: None, and the planner's fallback chain goes on (the divert, then the cold start). A failed
+refinement here abandons a sample, not a site (``PlanContext.abandoned_sites``): the divert still tries the
+cells there, from its own solution.
 """
 
 import math
@@ -149,7 +150,7 @@ class Composition(SiteSelection):
             if beaten and not new_class:
                 continue   # ranked best first: only another passage class may still beat the plan so far
             site = candidates[leader, -1, L.R_XY]
-            if context.refinements >= self.config.max_refinements or context.failed_near(site):
+            if context.refinements >= self.config.max_refinements or context.failed_near(site, abandoned=True):
                 continue
             if not context.fits():
                 return best or context.out_of_time()
@@ -166,7 +167,7 @@ class Composition(SiteSelection):
             else:
                 context.rejections.append(f"candidate {leader} at {np.round(target.anchor, 2).tolist()}: "
                                           f"{attempt.rejection}")
-                context.failed_sites.append(target.anchor)
+                context.abandoned_sites.append(target.anchor)
         return best
 
     def cost(self, plan):
@@ -182,7 +183,7 @@ class Composition(SiteSelection):
             context.rejections.append(f"no admissible landing site (risk <= {config.risk_threshold:g})")
         reach = Reachability(context.problem)
         for target in cells:
-            if context.refinements >= config.max_refinements or context.failed_near(target.anchor):
+            if context.refinements >= config.max_refinements or context.failed_near(target.anchor, abandoned=True):
                 continue
             if config.reachability and not context.reachable(reach, target.anchor):
                 context.rejections.append(f"cell {np.round(target.anchor, 2).tolist()}: unreachable (3-DoF)")
@@ -202,6 +203,6 @@ class Composition(SiteSelection):
                 mean = len(context.samples) - 1
                 return context.result(PlanStatus.OK, "", attempt, stage="candidate", selected=mean)
             context.rejections.append(f"cell {np.round(target.anchor, 2).tolist()}: {attempt.rejection}")
-            context.failed_sites.append(target.anchor)
+            context.abandoned_sites.append(target.anchor)
         return None
 
