@@ -114,9 +114,14 @@ def targets(risk_map, problem, threshold, preferred, width, count, spacing):
 def safe_box(risk_map, problem, threshold, site, width):
     """The :class:`Target` around ``site (2,)``: its anchor the admissible cell nearest to it, its box the
     largest square of cells centred on the anchor, up to ``width`` (m) wide, whose every cell is admissible
-    (a fixed site when even the first ring is not). None when no cell is admissible. The refinement of a
+    (a fixed site when even the first ring is not), then grown side by side (:func:`_grown`) while every cell
+    stays admissible and neither side passes ``width``. None when no cell is admissible. The refinement of a
     candidate landing at ``site`` moves it freely inside (module docstring: any point of such a box is
-    admissible)."""
+    admissible).
+
+    Why grown: a sample steered onto the rim of a small safe area has a square of one or two cells, and the
+    cheapest site of the area may lie a few cells inwards (a 0.5 m safe disc around the free-site optimum:
+    the planner's t_f was 1.037 of SCvx's to the optimum, about 4 % per 0.1 m off it)."""
     cells, ok = admissible_cells(risk_map, problem, threshold)
     site = np.asarray(site, dtype=float)
     distance = np.where(ok, np.hypot(cells[..., 0] - site[0], cells[..., 1] - site[1]), np.inf)
@@ -130,6 +135,28 @@ def safe_box(risk_map, problem, threshold, site, width):
         if i - m < 0 or j - m < 0 or i + m >= H or j + m >= W or not ok[i - m:i + m + 1, j - m:j + m + 1].all():
             break
         half = m
-    lo, hi = cells[i - half, j - half], cells[i + half, j + half]
+    rows, cols = _grown(ok, [i - half, i + half], [j - half, j + half], 2 * _cells_within(width / 2, risk_map))
+    lo, hi = cells[rows[0], cols[0]], cells[rows[1], cols[1]]
     box = (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
     return Target(cells[i, j].copy(), box, float(distance.flat[flat]))
+
+
+def _grown(ok, rows, cols, span):
+    """The cell rectangle ``rows = [first, last]``, ``cols = [first, last]`` of ``ok (H, W)`` (every cell
+    admissible) grown one row or column at a time on any side whose new cells are all admissible, until no
+    side can grow or both spans reach ``span`` cells. At most ``2 (H + W)`` growth steps."""
+    H, W = ok.shape
+    grown = True
+    while grown:
+        grown = False
+        if rows[1] - rows[0] < span:
+            if rows[0] > 0 and ok[rows[0] - 1, cols[0]:cols[1] + 1].all():
+                rows[0], grown = rows[0] - 1, True
+            if rows[1] - rows[0] < span and rows[1] + 1 < H and ok[rows[1] + 1, cols[0]:cols[1] + 1].all():
+                rows[1], grown = rows[1] + 1, True
+        if cols[1] - cols[0] < span:
+            if cols[0] > 0 and ok[rows[0]:rows[1] + 1, cols[0] - 1].all():
+                cols[0], grown = cols[0] - 1, True
+            if cols[1] - cols[0] < span and cols[1] + 1 < W and ok[rows[0]:rows[1] + 1, cols[1] + 1].all():
+                cols[1], grown = cols[1] + 1, True
+    return rows, cols

@@ -12,10 +12,13 @@ def test_bench_replan_replans_from_the_previous_plan_and_fresh(bundled_pipeline)
     for row in replanned:
         assert 0.1 <= row["elapsed_fraction"] <= 0.3
         assert row["previous"]["replan"].startswith("from the previous plan") and row["fresh"]["replan"] == ""
-        assert row["previous"]["accepted"] and row["previous"]["stage"] == "replan", row["previous"]["message"]
+        # from the previous plan: the composition's samples started at it, or the divert's solve of its rest
+        assert row["previous"]["accepted"] and row["previous"]["stage"] in ("candidate", "replan"), \
+            row["previous"]["message"]
         assert row["previous"]["iterations"] >= 1 and row["fresh"]["iterations"] >= 1
     s = replan.summary(report)
-    assert s["previous"]["stage_replan"] == len(replanned) and s["fresh"]["from_previous"] == 0
+    assert s["previous"]["from_previous"] == len(replanned) and s["fresh"]["from_previous"] == 0
+    assert s["previous"]["stage_replan"] <= len(replanned) and s["fresh"]["stage_replan"] == 0
     assert "t_f previous / fresh" in replan.format_report(report)
 
 

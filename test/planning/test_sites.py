@@ -56,13 +56,13 @@ def test_no_admissible_cell_gives_no_target(problem):
 
 
 @pytest.mark.parametrize("site", [(-1.0, 0.5), (2.0, 2.0), (0.9, -0.6)])
-def test_a_safe_box_is_centred_on_the_nearest_admissible_cell_and_all_admissible(problem, risk_map, site):
+def test_a_safe_box_holds_the_nearest_admissible_cell_and_is_all_admissible(problem, risk_map, site):
     target = safe_box(risk_map, problem, THRESHOLD, site, 1.0)
     cells, ok = admissible_cells(risk_map, problem, THRESHOLD)
     nearest = np.min(np.where(ok, np.hypot(*(cells - np.array(site)).transpose(2, 0, 1)), np.inf))
     assert target.distance == pytest.approx(nearest)
     x_min, x_max, y_min, y_max = target.box
-    np.testing.assert_allclose([(x_min + x_max) / 2, (y_min + y_max) / 2], target.anchor)
+    assert x_min <= target.anchor[0] <= x_max and y_min <= target.anchor[1] <= y_max
     assert x_max - x_min <= 1.0 + 1e-9 and y_max - y_min <= 1.0 + 1e-9
     grid = np.stack(np.meshgrid(np.linspace(x_min, x_max, 9), np.linspace(y_min, y_max, 9)), axis=-1)
     assert risk_map.lookup(grid.reshape(-1, 2)).max() <= THRESHOLD
@@ -73,6 +73,20 @@ def test_a_safe_box_in_open_terrain_has_the_full_width_and_none_without_admissib
     assert x_max - x_min == pytest.approx(1.0, abs=risk_map.resolution)
     assert y_max - y_min == pytest.approx(x_max - x_min)
     assert safe_box(RiskMap(np.ones((80, 80)), (-4.0, -4.0), 0.1), problem, THRESHOLD, (0.0, 0.0), 1.0) is None
+
+
+def test_a_safe_box_on_the_rim_of_a_small_safe_area_grows_inwards(problem):
+    """A 0.5 m safe disc: a site just outside its rim gets a box that reaches the disc's centre, not the one or
+    two cells a square centred on the rim holds."""
+    centers = -4.0 + 0.1 * (np.arange(80) + 0.5)
+    x, y = np.meshgrid(centers, centers)
+    center = np.array([1.05, -0.95])
+    disc = RiskMap(np.where(np.hypot(x - center[0], y - center[1]) <= 0.25, 0.0, 1.0), (-4.0, -4.0), 0.1)
+    target = safe_box(disc, problem, THRESHOLD, center + [0.4, 0.0], 1.0)
+    x_min, x_max, y_min, y_max = target.box
+    assert x_min <= center[0] <= x_max and y_min <= center[1] <= y_max
+    grid = np.stack(np.meshgrid(np.linspace(x_min, x_max, 9), np.linspace(y_min, y_max, 9)), axis=-1)
+    assert disc.lookup(grid.reshape(-1, 2)).max() <= THRESHOLD
 
 
 def _largest_block(ok, i, j, di, dj, n):
