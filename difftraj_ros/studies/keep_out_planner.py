@@ -11,7 +11,7 @@ composition: site-hidden samples projected out of the volume, candidates passing
 different regions, the two best passage classes refined); ``mean``: the same planner with its samples replaced
 by copies of their mean (the control: the class choice must come from the samples); ``straight`` and
 ``best_of_three``: SCvx to the touchdown from the straight line, and the best of the straight line and the
-left and right detours (:func:`~difftraj_ros.studies.keep_out_study.solve_from`). A planner plan is accepted by
+left and right detours (:func:`~difftraj_ros.studies.keep_out_study.scvx_methods`). A planner plan is accepted by
 the planner's own checks, which include the dense propagated keep-out test; the SCvx methods by
 :func:`~difftraj_ros.studies.keep_out_study.accepted`. A request is *two-sided* when the planner's samples pass
 the volume in two classes or more.
@@ -26,7 +26,7 @@ from difftraj_ros.core.risk_map import RiskMap
 from difftraj_ros.planning.baseline import baseline_plan
 from difftraj_ros.planning.sampling import ensemble_mean
 from difftraj_ros.scvx.detours import CLASSES, passage_class
-from difftraj_ros.studies.keep_out_study import STARTS, draw_dome, solve_from
+from difftraj_ros.studies.keep_out_study import draw_dome, scvx_methods
 from difftraj_ros.vehicle.distribution import ProblemDistribution, problem_rng
 from difftraj_ros.vehicle.problem import Problem
 
@@ -90,11 +90,7 @@ def _with_mean_samples(selection):
 def evaluate_request(planner, state, touchdown, volume, problem, settings):
     """One request's row: each of :data:`PLANNER_METHODS`."""
     risk_map = site_map(touchdown)
-    runs = {start: solve_from(problem, start, settings) for start in STARTS}
-    good = [run for run in runs.values() if run["accepted"]]
-    best = dict(min(good, key=lambda run: run["t_f"])) if good else dict(runs["straight"], accepted=False, t_f=None)
-    best["time_s"] = sum(run["time_s"] for run in runs.values())
-    methods = {"straight": runs["straight"], "best_of_three": best}
+    runs, methods = scvx_methods(problem, settings)
     for method in ("planner", "mean"):
         undo = _with_mean_samples(planner.selections["composition"]) if method == "mean" else (lambda: None)
         try:
@@ -105,7 +101,7 @@ def evaluate_request(planner, state, touchdown, volume, problem, settings):
             undo()
     return {"volume": volume.to_dict(), "landing_site": touchdown.tolist(), "methods": methods,
             "two_sided": sum(k > 0 for k in methods["planner"]["sample_classes"].values()) > 1,
-            "classes": sorted({run["class"] for run in good})}
+            "classes": sorted({run["class"] for run in runs.values() if run["accepted"]})}
 
 
 def evaluate_planner_keep_outs(planner, n, seed, settings, shape="dome"):

@@ -115,6 +115,16 @@ def solve_from(problem, start, settings):
     return _run(problem, solution, start, solution.solve_time_s)
 
 
+def scvx_methods(problem, settings):
+    """``(runs, methods)``: the solve of each of :data:`STARTS` (:func:`solve_from`) and the ``straight`` and
+    ``best_of_three`` methods (the accepted start of least t_f, at the three solves' time)."""
+    runs = {start: solve_from(problem, start, settings) for start in STARTS}
+    good = [run for run in runs.values() if run["accepted"]]
+    best = dict(min(good, key=lambda run: run["t_f"])) if good else dict(runs["straight"], accepted=False, t_f=None)
+    best["time_s"] = sum(run["time_s"] for run in runs.values())
+    return runs, {"straight": runs["straight"], "best_of_three": best}
+
+
 def sampled(pipeline, problem, settings, project, seed, steps=SAMPLE_STEPS):
     """The composed (``project``) or plain diffusion method on ``problem``: a row of :func:`_run` plus the
     classes of the samples (``sample_classes``); with ``project`` also the ``mean`` control, the same samples
@@ -154,11 +164,8 @@ def _refined(problem, batch, guess, settings, sampling_s, name):
 
 def evaluate_request(problem, settings, pipeline=None, seed=0, steps=SAMPLE_STEPS):
     """One request's row: each method's run (:data:`METHODS`; the diffusion ones with ``pipeline``)."""
-    runs = {start: solve_from(problem, start, settings) for start in STARTS}
+    runs, methods = scvx_methods(problem, settings)
     good = [run for run in runs.values() if run["accepted"]]
-    best = dict(min(good, key=lambda run: run["t_f"])) if good else dict(runs["straight"], accepted=False, t_f=None)
-    best["time_s"] = sum(run["time_s"] for run in runs.values())
-    methods = {"straight": runs["straight"], "best_of_three": best}
     if pipeline is not None:
         methods.update(sampled(pipeline, problem, settings, True, seed, steps))
         methods.update(sampled(pipeline, problem, settings, False, seed, steps))
