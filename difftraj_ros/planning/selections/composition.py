@@ -158,7 +158,8 @@ class Composition(SiteSelection):
             context.report("refining", context.refinements + 1, self.config.max_refinements)
             problem = context.at(target.anchor) if target.fixed else context.within(target.box)
             attempt = context.solve(problem, candidates[leader], estimate_t_f(candidates[leader]))
-            tried += [passage] if passage not in tried else []
+            if passage not in tried:
+                tried.append(passage)
             if attempt.stopped:
                 return best or context.stopped(f"refining candidate {leader}")
             if attempt.accepted:
